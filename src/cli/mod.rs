@@ -1,0 +1,19 @@
+//! Command-line interface: one file per area, each with its clap arguments and a `run`.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    // Areas are added here as they land.
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {}
+}

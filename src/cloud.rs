@@ -1,0 +1,226 @@
+//! Labelled point clouds and binary PLY I/O.
+//!
+//! A fused point is `[x, y, z, part, person_id, camera]` in the world frame (metres), plus
+//! colour. `person` is [`NO_PERSON`] when the point belongs to nobody.
+
+use crate::geom::Point3;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+
+/// `person` value of a point that belongs to no person.
+pub const NO_PERSON: u16 = u16::MAX;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LabelledPoint {
+    pub p_world: [f32; 3],
+    pub rgb: [u8; 3],
+    /// Canonical part id ([`crate::parts::Part`]); 0 = background / unlabelled.
+    pub part: u8,
+    /// Person instance id, or [`NO_PERSON`].
+    pub person: u16,
+    /// Index of the camera (in the rig) that saw the point.
+    pub camera: u8,
+}
+
+impl LabelledPoint {
+    pub fn point(&self) -> Point3 {
+        Point3::new(self.p_world[0] as f64, self.p_world[1] as f64, self.p_world[2] as f64)
+    }
+}
+
+/// A labelled cloud (struct of points; order is meaningful to callers that index it).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LabelledCloud {
+    pub points: Vec<LabelledPoint>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlyError {
+    #[error("{path}: cannot read/write: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a supported PLY file: {message}")]
+    Format { path: PathBuf, message: String },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum PlyType {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl PlyType {
+    fn parse(s: &str) -> Option<PlyType> {
+        Some(match s {
+            "char" | "int8" => PlyType::I8,
+            "uchar" | "uint8" => PlyType::U8,
+            "short" | "int16" => PlyType::I16,
+            "ushort" | "uint16" => PlyType::U16,
+            "int" | "int32" => PlyType::I32,
+            "uint" | "uint32" => PlyType::U32,
+            "float" | "float32" => PlyType::F32,
+            "double" | "float64" => PlyType::F64,
+            _ => return None,
+        })
+    }
+    fn size(self) -> usize {
+        match self {
+            PlyType::I8 | PlyType::U8 => 1,
+            PlyType::I16 | PlyType::U16 => 2,
+            PlyType::I32 | PlyType::U32 | PlyType::F32 => 4,
+            PlyType::F64 => 8,
+        }
+    }
+    fn read_le(self, b: &[u8]) -> f64 {
+        match self {
+            PlyType::I8 => b[0] as i8 as f64,
+            PlyType::U8 => b[0] as f64,
+            PlyType::I16 => i16::from_le_bytes([b[0], b[1]]) as f64,
+            PlyType::U16 => u16::from_le_bytes([b[0], b[1]]) as f64,
+            PlyType::I32 => i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+            PlyType::U32 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+            PlyType::F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+            PlyType::F64 => f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]),
+        }
+    }
+}
+
+impl LabelledCloud {
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Writes binary little-endian PLY with properties
+    /// `x y z` (float), `red green blue` (uchar), `part` (uchar), `person` (ushort), `camera` (uchar).
+    pub fn write_ply(&self, path: &Path) -> Result<(), PlyError> {
+        let io = |source| PlyError::Io { path: path.to_owned(), source };
+        let file = std::fs::File::create(path).map_err(io)?;
+        let mut w = std::io::BufWriter::new(file);
+        let header = format!(
+            "ply\nformat binary_little_endian 1.0\ncomment bodyfuse labelled cloud: world frame, metres; part = canonical part id, person = instance ({NO_PERSON} = none)\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar part\nproperty ushort person\nproperty uchar camera\nend_header\n",
+            self.points.len()
+        );
+        w.write_all(header.as_bytes()).map_err(io)?;
+        let mut buf = Vec::with_capacity(self.points.len() * 19);
+        for p in &self.points {
+            for c in p.p_world {
+                buf.extend_from_slice(&c.to_le_bytes());
+            }
+            buf.extend_from_slice(&p.rgb);
+            buf.push(p.part);
+            buf.extend_from_slice(&p.person.to_le_bytes());
+            buf.push(p.camera);
+        }
+        w.write_all(&buf).map_err(io)?;
+        w.flush().map_err(io)
+    }
+
+    /// Reads a binary little-endian or ASCII PLY vertex element. `x y z` are required; colour
+    /// (`red green blue`), `part` (or `label`), `person` (or `person_id`) and `camera` are
+    /// optional (missing: 0 / [`NO_PERSON`] / 0).
+    pub fn read_ply(path: &Path) -> Result<LabelledCloud, PlyError> {
+        let io = |source| PlyError::Io { path: path.to_owned(), source };
+        let fmt = |message: String| PlyError::Format { path: path.to_owned(), message };
+        let file = std::fs::File::open(path).map_err(io)?;
+        let mut r = BufReader::new(file);
+        let mut line = String::new();
+        r.read_line(&mut line).map_err(io)?;
+        if line.trim() != "ply" {
+            return Err(fmt("missing 'ply' magic line".into()));
+        }
+        let mut ascii = false;
+        let mut n_vertex: Option<usize> = None;
+        let mut in_vertex = false;
+        let mut props: Vec<(String, PlyType)> = Vec::new();
+        let mut elements_before_vertex = false;
+        loop {
+            line.clear();
+            if r.read_line(&mut line).map_err(io)? == 0 {
+                return Err(fmt("header has no 'end_header'".into()));
+            }
+            let toks: Vec<&str> = line.split_whitespace().collect();
+            match toks.as_slice() {
+                ["end_header"] => break,
+                ["format", "ascii", _] => ascii = true,
+                ["format", "binary_little_endian", _] => ascii = false,
+                ["format", f, _] => return Err(fmt(format!("format '{f}' is not supported (binary_little_endian or ascii)"))),
+                ["element", "vertex", n] => {
+                    n_vertex = Some(n.parse().map_err(|_| fmt(format!("bad vertex count '{n}'")))?);
+                    in_vertex = true;
+                }
+                ["element", ..] => {
+                    if n_vertex.is_none() {
+                        elements_before_vertex = true;
+                    }
+                    in_vertex = false;
+                }
+                ["property", "list", ..] if in_vertex => return Err(fmt("list properties on vertices are not supported".into())),
+                ["property", ty, name] if in_vertex => {
+                    let t = PlyType::parse(ty).ok_or_else(|| fmt(format!("unknown property type '{ty}' of '{name}'")))?;
+                    props.push((name.to_string(), t));
+                }
+                _ => {}
+            }
+        }
+        if elements_before_vertex {
+            return Err(fmt("the vertex element must come first".into()));
+        }
+        let n = n_vertex.ok_or_else(|| fmt("no 'element vertex'".into()))?;
+        let find = |names: &[&str]| props.iter().position(|(p, _)| names.contains(&p.as_str()));
+        let (ix, iy, iz) = match (find(&["x"]), find(&["y"]), find(&["z"])) {
+            (Some(a), Some(b), Some(c)) => (a, b, c),
+            _ => return Err(fmt("vertex element lacks x, y or z".into())),
+        };
+        let ired = find(&["red", "r"]);
+        let igreen = find(&["green", "g"]);
+        let iblue = find(&["blue", "b"]);
+        let ipart = find(&["part", "label"]);
+        let iperson = find(&["person", "person_id"]);
+        let icam = find(&["camera"]);
+        let mut values = vec![0.0f64; props.len()];
+        let mut points = Vec::with_capacity(n);
+        let row_size: usize = props.iter().map(|(_, t)| t.size()).sum();
+        let mut row = vec![0u8; row_size];
+        let mut text = String::new();
+        if ascii {
+            r.read_to_string(&mut text).map_err(io)?;
+        }
+        let mut ascii_tokens = text.split_whitespace();
+        for k in 0..n {
+            if ascii {
+                for (j, v) in values.iter_mut().enumerate() {
+                    let tok = ascii_tokens.next().ok_or_else(|| fmt(format!("vertex {k}: file ends early")))?;
+                    *v = tok.parse().map_err(|_| fmt(format!("vertex {k}, property '{}': bad number '{tok}'", props[j].0)))?;
+                }
+            } else {
+                r.read_exact(&mut row).map_err(|e| fmt(format!("vertex {k} of {n}: {e}")))?;
+                let mut off = 0;
+                for (j, (_, t)) in props.iter().enumerate() {
+                    values[j] = t.read_le(&row[off..off + t.size()]);
+                    off += t.size();
+                }
+            }
+            let p = [values[ix] as f32, values[iy] as f32, values[iz] as f32];
+            if !p.iter().all(|c| c.is_finite()) {
+                return Err(fmt(format!("vertex {k}: coordinate is not finite")));
+            }
+            let get_u8 = |i: Option<usize>| i.map(|i| values[i].clamp(0.0, 255.0) as u8).unwrap_or(0);
+            points.push(LabelledPoint {
+                p_world: p,
+                rgb: [get_u8(ired), get_u8(igreen), get_u8(iblue)],
+                part: get_u8(ipart),
+                person: iperson.map(|i| values[i].clamp(0.0, 65535.0) as u16).unwrap_or(NO_PERSON),
+                camera: get_u8(icam),
+            });
+        }
+        Ok(LabelledCloud { points })
+    }
+}

@@ -1,0 +1,1 @@
+//! Contours (in progress: owned by the fusion work).

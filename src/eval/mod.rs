@@ -1,0 +1,4 @@
+//! Evaluation metrics.
+
+pub mod seg;
+pub mod body;

@@ -1,0 +1,36 @@
+//! bodyfuse: a calibrated network of RGB-D cameras → a 3D body-part-labelled picture of every
+//! person in the room, and a fitted body model for each.
+//!
+//! # Conventions (everywhere in the crate)
+//! - Metres, radians, seconds. Names carry units where they could be ambiguous (`max_depth_m`).
+//! - Camera frames are OpenCV optical frames: x right, y down, z forward.
+//! - Transforms are named `a_from_b` (`p_world = world_from_cam * p_cam`).
+//! - Depth images are uint16 in `depth_units_per_m` units per metre; 0 means no return.
+//! - Left/right of a body part is the person's own left/right.
+//! - Body models use their own native frame (the Anny default is Z up, the SMPL-X layout Y up);
+//!   a fit's `global_orient`/`transl` map the model into the world frame.
+//!
+//! # Modules in pipeline order
+//! `calib` (rigs) → `recording` (frames on disk) → `parse` (2D parsing + detection, the only
+//! `ort` user) → `project` (back-projection) → `fuse` (multi-view fusion, seed 003) → `body`
+//! (body model + LBS) → `fit` (SegFit-style fitting, seed 000) → `eval` (metrics) → `viz` (the
+//! only `rerun` user) → `pipeline` (the per-frame job). `cv` is the OpenCV adapter; `sim` the
+//! ground-truth simulator.
+
+pub mod geom;
+pub mod parts;
+pub mod image;
+pub mod cloud;
+pub mod cv;
+pub mod calib;
+pub mod recording;
+pub mod parse;
+pub mod project;
+pub mod fuse;
+pub mod body;
+pub mod fit;
+pub mod sim;
+pub mod eval;
+pub mod viz;
+pub mod pipeline;
+pub mod cli;
