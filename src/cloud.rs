@@ -101,7 +101,10 @@ impl LabelledCloud {
     /// Writes binary little-endian PLY with properties
     /// `x y z` (float), `red green blue` (uchar), `part` (uchar), `person` (ushort), `camera` (uchar).
     pub fn write_ply(&self, path: &Path) -> Result<(), PlyError> {
-        let io = |source| PlyError::Io { path: path.to_owned(), source };
+        let io = |source| PlyError::Io {
+            path: path.to_owned(),
+            source,
+        };
         let file = std::fs::File::create(path).map_err(io)?;
         let mut w = std::io::BufWriter::new(file);
         let header = format!(
@@ -127,8 +130,14 @@ impl LabelledCloud {
     /// (`red green blue`), `part` (or `label`), `person` (or `person_id`) and `camera` are
     /// optional (missing: 0 / [`NO_PERSON`] / 0).
     pub fn read_ply(path: &Path) -> Result<LabelledCloud, PlyError> {
-        let io = |source| PlyError::Io { path: path.to_owned(), source };
-        let fmt = |message: String| PlyError::Format { path: path.to_owned(), message };
+        let io = |source| PlyError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let fmt = |message: String| PlyError::Format {
+            path: path.to_owned(),
+            message,
+        };
         let file = std::fs::File::open(path).map_err(io)?;
         let mut r = BufReader::new(file);
         let mut line = String::new();
@@ -198,7 +207,9 @@ impl LabelledCloud {
             if ascii {
                 for (j, v) in values.iter_mut().enumerate() {
                     let tok = ascii_tokens.next().ok_or_else(|| fmt(format!("vertex {k}: file ends early")))?;
-                    *v = tok.parse().map_err(|_| fmt(format!("vertex {k}, property '{}': bad number '{tok}'", props[j].0)))?;
+                    *v = tok
+                        .parse()
+                        .map_err(|_| fmt(format!("vertex {k}, property '{}': bad number '{tok}'", props[j].0)))?;
                 }
             } else {
                 r.read_exact(&mut row).map_err(|e| fmt(format!("vertex {k} of {n}: {e}")))?;

@@ -29,7 +29,10 @@ pub fn rotation_from_axis_angle(r: &Vector3) -> Matrix3 {
 /// Builds an isometry from a rotation matrix that the caller has already validated.
 pub fn isometry_from_rt(rotation: &Matrix3, translation: &Vector3) -> Isometry3 {
     let rot = Rotation3::from_matrix_unchecked(*rotation);
-    Isometry3::from_parts(nalgebra::Translation3::from(*translation), UnitQuaternion::from_rotation_matrix(&rot))
+    Isometry3::from_parts(
+        nalgebra::Translation3::from(*translation),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    )
 }
 
 /// Largest absolute entry of `R^T R - I`, and the determinant: a rotation has ~0 and +1.

@@ -18,13 +18,28 @@ pub type LabelImage = Image<u8>;
 
 impl<T: Copy + Default> Image<T> {
     pub fn new(width: u32, height: u32, channels: u32) -> Self {
-        Self { width, height, channels, data: vec![T::default(); (width * height * channels) as usize] }
+        Self {
+            width,
+            height,
+            channels,
+            data: vec![T::default(); (width * height * channels) as usize],
+        }
     }
     pub fn filled(width: u32, height: u32, channels: u32, value: T) -> Self {
-        Self { width, height, channels, data: vec![value; (width * height * channels) as usize] }
+        Self {
+            width,
+            height,
+            channels,
+            data: vec![value; (width * height * channels) as usize],
+        }
     }
     pub fn from_vec(width: u32, height: u32, channels: u32, data: Vec<T>) -> Option<Self> {
-        ((width * height * channels) as usize == data.len()).then_some(Self { width, height, channels, data })
+        ((width * height * channels) as usize == data.len()).then_some(Self {
+            width,
+            height,
+            channels,
+            data,
+        })
     }
     #[inline]
     pub fn index(&self, u: u32, v: u32) -> usize {

@@ -17,20 +17,20 @@
 //! only `rerun` user) → `pipeline` (the per-frame job). `cv` is the OpenCV adapter; `sim` the
 //! ground-truth simulator.
 
-pub mod geom;
-pub mod parts;
-pub mod image;
+pub mod body;
+pub mod calib;
+pub mod cli;
 pub mod cloud;
 pub mod cv;
-pub mod calib;
-pub mod recording;
-pub mod parse;
-pub mod project;
-pub mod fuse;
-pub mod body;
-pub mod fit;
-pub mod sim;
 pub mod eval;
-pub mod viz;
+pub mod fit;
+pub mod fuse;
+pub mod geom;
+pub mod image;
+pub mod parse;
+pub mod parts;
 pub mod pipeline;
-pub mod cli;
+pub mod project;
+pub mod recording;
+pub mod sim;
+pub mod viz;

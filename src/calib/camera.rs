@@ -41,7 +41,15 @@ pub struct PinholeCamera {
 
 impl PinholeCamera {
     pub fn new(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Self { width, height, fx, fy, cx, cy, dist: [0.0; 8] }
+        Self {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            dist: [0.0; 8],
+        }
     }
 
     pub fn with_distortion(mut self, coeffs: &[f64]) -> Self {

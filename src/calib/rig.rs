@@ -36,7 +36,12 @@ pub enum CalibError {
     #[error("{path}: not a valid rig file: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}: camera '{camera}': field '{field}': {message}")]
-    Invalid { path: PathBuf, camera: String, field: String, message: String },
+    Invalid {
+        path: PathBuf,
+        camera: String,
+        field: String,
+        message: String,
+    },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
 }
@@ -54,7 +59,11 @@ impl PoseSpec {
         let r = iso.rotation.to_rotation_matrix().into_inner();
         let t = iso.translation.vector;
         PoseSpec {
-            rotation: [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]],
+            rotation: [
+                [r[(0, 0)], r[(0, 1)], r[(0, 2)]],
+                [r[(1, 0)], r[(1, 1)], r[(1, 2)]],
+                [r[(2, 0)], r[(2, 1)], r[(2, 2)]],
+            ],
             translation: [t.x, t.y, t.z],
         }
     }
@@ -63,7 +72,10 @@ impl PoseSpec {
         Matrix3::new(r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2])
     }
     pub fn identity() -> Self {
-        PoseSpec { rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translation: [0.0; 3] }
+        PoseSpec {
+            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            translation: [0.0; 3],
+        }
     }
 }
 
@@ -92,11 +104,22 @@ impl IntrinsicsSpec {
     pub fn from_camera(c: &PinholeCamera) -> Self {
         let distortion = if c.has_distortion() {
             let n = if c.dist[5..].iter().any(|d| *d != 0.0) { 8 } else { 5 };
-            Some(DistortionSpec { model: DistortionModel::PlumbBob, coeffs: c.dist[..n].to_vec() })
+            Some(DistortionSpec {
+                model: DistortionModel::PlumbBob,
+                coeffs: c.dist[..n].to_vec(),
+            })
         } else {
             None
         };
-        IntrinsicsSpec { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy, distortion }
+        IntrinsicsSpec {
+            width: c.width,
+            height: c.height,
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            distortion,
+        }
     }
 }
 
@@ -167,7 +190,10 @@ impl RgbdCamera {
             depth: if self.registered {
                 None
             } else {
-                Some(DepthSpec { intrinsics: IntrinsicsSpec::from_camera(&self.depth), color_from_depth: PoseSpec::from_isometry(&self.color_from_depth) })
+                Some(DepthSpec {
+                    intrinsics: IntrinsicsSpec::from_camera(&self.depth),
+                    color_from_depth: PoseSpec::from_isometry(&self.color_from_depth),
+                })
             },
             depth_units_per_m: self.depth_units_per_m,
             world_from_camera: PoseSpec::from_isometry(&self.world_from_color),
@@ -189,18 +215,27 @@ impl Rig {
 
     /// Reads and validates a rig YAML file.
     pub fn load(path: &Path) -> Result<Rig, CalibError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CalibError::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| CalibError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::from_yaml_str(&text, path)
     }
 
     /// Parses and validates rig YAML; `path` is used in error messages only.
     pub fn from_yaml_str(text: &str, path: &Path) -> Result<Rig, CalibError> {
-        let spec: RigSpec = serde_norway::from_str(text).map_err(|e| CalibError::Parse { path: path.to_owned(), message: e.to_string() })?;
+        let spec: RigSpec = serde_norway::from_str(text).map_err(|e| CalibError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
         spec.validate(path)
     }
 
     pub fn to_spec(&self) -> RigSpec {
-        RigSpec { world_frame: self.world_frame.clone(), cameras: self.cameras.iter().map(|c| c.to_spec()).collect() }
+        RigSpec {
+            world_frame: self.world_frame.clone(),
+            cameras: self.cameras.iter().map(|c| c.to_spec()).collect(),
+        }
     }
 
     pub fn to_yaml(&self) -> String {
@@ -209,7 +244,10 @@ impl Rig {
     }
 
     pub fn save(&self, path: &Path) -> Result<(), CalibError> {
-        std::fs::write(path, self.to_yaml()).map_err(|source| CalibError::Io { path: path.to_owned(), source })
+        std::fs::write(path, self.to_yaml()).map_err(|source| CalibError::Io {
+            path: path.to_owned(),
+            source,
+        })
     }
 
     /// A human-readable summary (what `bodyfuse calib check` prints).
@@ -248,39 +286,77 @@ impl Rig {
 }
 
 fn invalid(path: &Path, camera: &str, field: &str, message: impl Into<String>) -> CalibError {
-    CalibError::Invalid { path: path.to_owned(), camera: camera.to_owned(), field: field.to_owned(), message: message.into() }
+    CalibError::Invalid {
+        path: path.to_owned(),
+        camera: camera.to_owned(),
+        field: field.to_owned(),
+        message: message.into(),
+    }
 }
 
 impl IntrinsicsSpec {
     /// Validates into a camera; `field` is the YAML path prefix used in errors (e.g. `color`).
     pub fn validate(&self, path: &Path, camera: &str, field: &str) -> Result<PinholeCamera, CalibError> {
         if self.width == 0 || self.height == 0 {
-            return Err(invalid(path, camera, &format!("{field}.width/height"), format!("image size must be positive, got {}x{}", self.width, self.height)));
+            return Err(invalid(
+                path,
+                camera,
+                &format!("{field}.width/height"),
+                format!("image size must be positive, got {}x{}", self.width, self.height),
+            ));
         }
         for (name, v) in [("fx", self.fx), ("fy", self.fy)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(path, camera, &format!("{field}.{name}"), format!("focal length must be positive and finite, got {v}")));
+                return Err(invalid(
+                    path,
+                    camera,
+                    &format!("{field}.{name}"),
+                    format!("focal length must be positive and finite, got {v}"),
+                ));
             }
         }
         for (name, v, lim) in [("cx", self.cx, self.width), ("cy", self.cy, self.height)] {
             if !v.is_finite() || v < -0.5 || v > lim as f64 {
-                return Err(invalid(path, camera, &format!("{field}.{name}"), format!("principal point {v} is outside the image (0..{lim})")));
+                return Err(invalid(
+                    path,
+                    camera,
+                    &format!("{field}.{name}"),
+                    format!("principal point {v} is outside the image (0..{lim})"),
+                ));
             }
         }
         let mut cam = PinholeCamera::new(self.width, self.height, self.fx, self.fy, self.cx, self.cy);
         if let Some(d) = &self.distortion {
             if let Some(bad) = d.coeffs.iter().find(|c| !c.is_finite()) {
-                return Err(invalid(path, camera, &format!("{field}.distortion.coeffs"), format!("coefficient {bad} is not finite")));
+                return Err(invalid(
+                    path,
+                    camera,
+                    &format!("{field}.distortion.coeffs"),
+                    format!("coefficient {bad} is not finite"),
+                ));
             }
             match d.model {
                 DistortionModel::None => {
                     if d.coeffs.iter().any(|c| *c != 0.0) {
-                        return Err(invalid(path, camera, &format!("{field}.distortion"), "model 'none' with non-zero coefficients"));
+                        return Err(invalid(
+                            path,
+                            camera,
+                            &format!("{field}.distortion"),
+                            "model 'none' with non-zero coefficients",
+                        ));
                     }
                 }
                 DistortionModel::PlumbBob => {
                     if ![4, 5, 8].contains(&d.coeffs.len()) {
-                        return Err(invalid(path, camera, &format!("{field}.distortion.coeffs"), format!("plumb_bob takes 4, 5 or 8 coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {}", d.coeffs.len())));
+                        return Err(invalid(
+                            path,
+                            camera,
+                            &format!("{field}.distortion.coeffs"),
+                            format!(
+                                "plumb_bob takes 4, 5 or 8 coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6]]), got {}",
+                                d.coeffs.len()
+                            ),
+                        ));
                     }
                     cam = cam.with_distortion(&d.coeffs);
                 }
@@ -296,7 +372,12 @@ impl PoseSpec {
         let r = self.rotation_matrix();
         if !is_rotation(&r) {
             let (orth, det) = rotation_defect(&r);
-            return Err(invalid(path, camera, &format!("{field}.rotation"), format!("not a rotation matrix (max |RᵀR − I| = {orth:.2e}, det = {det:.6})")));
+            return Err(invalid(
+                path,
+                camera,
+                &format!("{field}.rotation"),
+                format!("not a rotation matrix (max |RᵀR − I| = {orth:.2e}, det = {det:.6})"),
+            ));
         }
         let t = Vector3::new(self.translation[0], self.translation[1], self.translation[2]);
         if !t.iter().all(|x| x.is_finite()) {
@@ -309,7 +390,10 @@ impl PoseSpec {
 impl RigSpec {
     pub fn validate(&self, path: &Path) -> Result<Rig, CalibError> {
         if self.cameras.is_empty() {
-            return Err(CalibError::Format { path: path.to_owned(), message: "the rig has no cameras".into() });
+            return Err(CalibError::Format {
+                path: path.to_owned(),
+                message: "the rig has no cameras".into(),
+            });
         }
         let mut cameras = Vec::with_capacity(self.cameras.len());
         for (i, c) in self.cameras.iter().enumerate() {
@@ -322,15 +406,35 @@ impl RigSpec {
             }
             let color = c.color.validate(path, &id, "color")?;
             let (depth, color_from_depth, registered) = match &c.depth {
-                Some(d) => (d.intrinsics.validate(path, &id, "depth.intrinsics")?, d.color_from_depth.validate(path, &id, "depth.color_from_depth")?, false),
+                Some(d) => (
+                    d.intrinsics.validate(path, &id, "depth.intrinsics")?,
+                    d.color_from_depth.validate(path, &id, "depth.color_from_depth")?,
+                    false,
+                ),
                 None => (color.clone(), Isometry3::identity(), true),
             };
             if !(c.depth_units_per_m.is_finite() && c.depth_units_per_m > 0.0) {
-                return Err(invalid(path, &id, "depth_units_per_m", format!("must be positive, got {}", c.depth_units_per_m)));
+                return Err(invalid(
+                    path,
+                    &id,
+                    "depth_units_per_m",
+                    format!("must be positive, got {}", c.depth_units_per_m),
+                ));
             }
             let world_from_color = c.world_from_camera.validate(path, &id, "world_from_camera")?;
-            cameras.push(RgbdCamera { id, color, depth, color_from_depth, world_from_color, depth_units_per_m: c.depth_units_per_m, registered });
+            cameras.push(RgbdCamera {
+                id,
+                color,
+                depth,
+                color_from_depth,
+                world_from_color,
+                depth_units_per_m: c.depth_units_per_m,
+                registered,
+            });
         }
-        Ok(Rig { world_frame: self.world_frame.clone(), cameras })
+        Ok(Rig {
+            world_frame: self.world_frame.clone(),
+            cameras,
+        })
     }
 }

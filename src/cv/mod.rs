@@ -12,7 +12,11 @@ pub enum ImageError {
     #[error("{path}: cannot read image (missing, unreadable or not an image)")]
     Unreadable { path: PathBuf },
     #[error("{path}: expected {expected}, found {found}")]
-    WrongType { path: PathBuf, expected: &'static str, found: String },
+    WrongType {
+        path: PathBuf,
+        expected: &'static str,
+        found: String,
+    },
     #[error("{path}: cannot write image: {message}")]
     Write { path: PathBuf, message: String },
     #[error("opencv: {0}")]
@@ -45,7 +49,11 @@ fn imread(path: &Path, flags: i32) -> Result<Mat, ImageError> {
 }
 
 fn mat_bytes(m: &Mat) -> Result<Vec<u8>, ImageError> {
-    let m = if m.is_continuous() { m.clone() } else { m.try_clone().map_err(cv_err)? };
+    let m = if m.is_continuous() {
+        m.clone()
+    } else {
+        m.try_clone().map_err(cv_err)?
+    };
     Ok(m.data_bytes().map_err(cv_err)?.to_vec())
 }
 
@@ -55,34 +63,66 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage, ImageError> {
     let mut rgb = Mat::default();
     imgproc::cvt_color_def(&bgr, &mut rgb, imgproc::COLOR_BGR2RGB).map_err(cv_err)?;
     let (w, h) = (rgb.cols() as u32, rgb.rows() as u32);
-    Ok(Image { width: w, height: h, channels: 3, data: mat_bytes(&rgb)? })
+    Ok(Image {
+        width: w,
+        height: h,
+        channels: 3,
+        data: mat_bytes(&rgb)?,
+    })
 }
 
 /// Reads a 16-bit single-channel depth PNG. 8-bit or multi-channel files are an error.
 pub fn read_depth(path: &Path) -> Result<DepthImage, ImageError> {
     let m = imread(path, imgcodecs::IMREAD_UNCHANGED)?;
     if m.typ() != CV_16UC1 {
-        return Err(ImageError::WrongType { path: path.to_owned(), expected: "16-bit 1-channel depth PNG", found: type_name(m.typ()) });
+        return Err(ImageError::WrongType {
+            path: path.to_owned(),
+            expected: "16-bit 1-channel depth PNG",
+            found: type_name(m.typ()),
+        });
     }
     let bytes = mat_bytes(&m)?;
     let data = bytes.chunks_exact(2).map(|b| u16::from_ne_bytes([b[0], b[1]])).collect();
-    Ok(Image { width: m.cols() as u32, height: m.rows() as u32, channels: 1, data })
+    Ok(Image {
+        width: m.cols() as u32,
+        height: m.rows() as u32,
+        channels: 1,
+        data,
+    })
 }
 
 /// Reads an 8-bit single-channel label PNG (part ids or instance ids).
 pub fn read_labels(path: &Path) -> Result<LabelImage, ImageError> {
     let m = imread(path, imgcodecs::IMREAD_UNCHANGED)?;
     if m.typ() != CV_8UC1 {
-        return Err(ImageError::WrongType { path: path.to_owned(), expected: "8-bit 1-channel label PNG", found: type_name(m.typ()) });
+        return Err(ImageError::WrongType {
+            path: path.to_owned(),
+            expected: "8-bit 1-channel label PNG",
+            found: type_name(m.typ()),
+        });
     }
-    Ok(Image { width: m.cols() as u32, height: m.rows() as u32, channels: 1, data: mat_bytes(&m)? })
+    Ok(Image {
+        width: m.cols() as u32,
+        height: m.rows() as u32,
+        channels: 1,
+        data: mat_bytes(&m)?,
+    })
 }
 
 fn write_mat(path: &Path, m: &Mat) -> Result<(), ImageError> {
-    let p = path.to_str().ok_or_else(|| ImageError::Write { path: path.to_owned(), message: "path is not UTF-8".into() })?;
-    let ok = imgcodecs::imwrite(p, m, &Vector::new()).map_err(|e| ImageError::Write { path: path.to_owned(), message: e.to_string() })?;
+    let p = path.to_str().ok_or_else(|| ImageError::Write {
+        path: path.to_owned(),
+        message: "path is not UTF-8".into(),
+    })?;
+    let ok = imgcodecs::imwrite(p, m, &Vector::new()).map_err(|e| ImageError::Write {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     if !ok {
-        return Err(ImageError::Write { path: path.to_owned(), message: "OpenCV refused to write (unknown extension or unwritable)".into() });
+        return Err(ImageError::Write {
+            path: path.to_owned(),
+            message: "OpenCV refused to write (unknown extension or unwritable)".into(),
+        });
     }
     Ok(())
 }
@@ -91,7 +131,11 @@ fn mat_from_bytes(w: u32, h: u32, typ: i32, bytes: &[u8]) -> Result<Mat, ImageEr
     let mut m = Mat::new_rows_cols_with_default(h as i32, w as i32, typ, Scalar::all(0.0)).map_err(cv_err)?;
     let dst = m.data_bytes_mut().map_err(cv_err)?;
     if dst.len() != bytes.len() {
-        return Err(ImageError::OpenCv(format!("buffer of {} bytes for a {w}x{h} image of {} bytes", bytes.len(), dst.len())));
+        return Err(ImageError::OpenCv(format!(
+            "buffer of {} bytes for a {w}x{h} image of {} bytes",
+            bytes.len(),
+            dst.len()
+        )));
     }
     dst.copy_from_slice(bytes);
     Ok(m)
@@ -125,15 +169,33 @@ pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, ImageError> {
     }
     let mut rgb = Mat::default();
     imgproc::cvt_color_def(&bgr, &mut rgb, imgproc::COLOR_BGR2RGB).map_err(cv_err)?;
-    Ok(Image { width: rgb.cols() as u32, height: rgb.rows() as u32, channels: 3, data: mat_bytes(&rgb)? })
+    Ok(Image {
+        width: rgb.cols() as u32,
+        height: rgb.rows() as u32,
+        channels: 3,
+        data: mat_bytes(&rgb)?,
+    })
 }
 
 /// Resizes an RGB image with bilinear interpolation (for model inputs).
 pub fn resize_rgb(img: &RgbImage, width: u32, height: u32) -> Result<RgbImage, ImageError> {
     let src = mat_from_bytes(img.width, img.height, CV_8UC3, &img.data)?;
     let mut dst = Mat::default();
-    imgproc::resize(&src, &mut dst, opencv::core::Size::new(width as i32, height as i32), 0.0, 0.0, imgproc::INTER_LINEAR).map_err(cv_err)?;
-    Ok(Image { width, height, channels: 3, data: mat_bytes(&dst)? })
+    imgproc::resize(
+        &src,
+        &mut dst,
+        opencv::core::Size::new(width as i32, height as i32),
+        0.0,
+        0.0,
+        imgproc::INTER_LINEAR,
+    )
+    .map_err(cv_err)?;
+    Ok(Image {
+        width,
+        height,
+        channels: 3,
+        data: mat_bytes(&dst)?,
+    })
 }
 
 pub mod contour;

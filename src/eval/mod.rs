@@ -1,4 +1,4 @@
 //! Evaluation metrics.
 
-pub mod seg;
 pub mod body;
+pub mod seg;
