@@ -1,0 +1,290 @@
+//! Analytic derivatives of posed vertices and joints with respect to pose, shape and translation.
+//!
+//! With `x_ij = A_j v_posed_i` (vertex `i` moved rigidly by joint `j`), `t_k` the posed joint `k`
+//! and `ω_ka = Q_parent(k) · vee(∂R_k/∂θ_ka · R_kᵀ)` the world-frame angular velocity of joint `k`'s
+//! axis-angle component `a`:
+//! - rigid part: `∂v_i/∂θ_ka = ω_ka × Σ_{j ∈ subtree(k)} w_ij (x_ij − t_k)`;
+//!   `∂t_j/∂θ_ka = ω_ka × (t_j − t_k)` for `j` in `subtree(k)`;
+//! - pose correctives: `∂v_i/∂θ_ka += M_i · posedirs_i[:, block k] · vec(∂R_k/∂θ_ka)`, with
+//!   `M_i = Σ_j w_ij Q_j`;
+//! - shape: `∂v_i/∂β_b = M_i s_ib + Σ_j w_ij (∂t_j/∂β_b − Q_j ∂J_j/∂β_b)`, with `∂t_j/∂β_b` carried
+//!   down the chain like the joints themselves;
+//! - translation: the identity.
+//!
+//! `∂R/∂θ` is the exact Rodrigues derivative ([`super::rodrigues`]), series-expanded near zero.
+
+use super::lbs::{self, VertexSet};
+use super::{BodyError, BodyModel, BodyOutput, BodyParams};
+use crate::geom::{Matrix3, Vector3};
+
+/// Which derivatives to compute.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JacobianRequest {
+    /// Vertices to pose and differentiate (request order); `None` = all.
+    pub vertices: Option<Vec<usize>>,
+    /// Joints whose axis-angle is a parameter (3 columns each, in this order).
+    pub free_joints: Vec<usize>,
+    /// Add the model's `num_betas()` identity betas as parameters (after the joints).
+    pub betas: bool,
+    /// Add the translation as 3 parameters (last).
+    pub transl: bool,
+}
+
+impl JacobianRequest {
+    /// Number of parameter columns: `3 · free_joints + betas + 3 · transl`.
+    pub fn n_params(&self, model: &BodyModel) -> usize {
+        3 * self.free_joints.len() + if self.betas { model.num_betas } else { 0 } + if self.transl { 3 } else { 0 }
+    }
+    /// Column of the first beta (when `betas`).
+    pub fn betas_offset(&self) -> usize {
+        3 * self.free_joints.len()
+    }
+    /// Column of the first translation component (when `transl`).
+    pub fn transl_offset(&self, model: &BodyModel) -> usize {
+        3 * self.free_joints.len() + if self.betas { model.num_betas } else { 0 }
+    }
+}
+
+/// Derivatives, row-major: `d_vertices[(k * 3 + c) * n_params + p]` is `∂ vertex_k[c] / ∂ param_p`
+/// for the k-th requested vertex, `d_joints[(j * 3 + c) * n_params + p]` the same for joint `j`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BodyJacobian {
+    pub n_params: usize,
+    pub d_vertices: Vec<f64>,
+    pub d_joints: Vec<f64>,
+}
+
+impl BodyJacobian {
+    /// `∂ vertex_k[c] / ∂ params` (one row of `n_params`).
+    pub fn vertex_row(&self, k: usize, c: usize) -> &[f64] {
+        &self.d_vertices[(3 * k + c) * self.n_params..(3 * k + c + 1) * self.n_params]
+    }
+    /// `∂ joint_j[c] / ∂ params`.
+    pub fn joint_row(&self, j: usize, c: usize) -> &[f64] {
+        &self.d_joints[(3 * j + c) * self.n_params..(3 * j + c + 1) * self.n_params]
+    }
+}
+
+/// Per free joint: the rotation derivative, flattened row-major, and the world angular velocities.
+struct FreeJoint {
+    joint: usize,
+    d_rot_vec: [[f64; 9]; 3],
+    omega: [Vector3; 3],
+}
+
+impl BodyModel {
+    /// Forward pass plus analytic jacobian (see [`JacobianRequest`]).
+    ///
+    /// # Panics
+    /// When the request names a vertex or joint the model does not have, or a joint twice
+    /// (a programming error; use [`BodyModel::try_forward_with_jacobian`] to get an error instead).
+    pub fn forward_with_jacobian(&self, params: &BodyParams, request: &JacobianRequest) -> (BodyOutput, BodyJacobian) {
+        match self.try_forward_with_jacobian(params, request) {
+            Ok(r) => r,
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    /// [`BodyModel::forward_with_jacobian`] that reports a bad request as an error.
+    pub fn try_forward_with_jacobian(&self, params: &BodyParams, request: &JacobianRequest) -> Result<(BodyOutput, BodyJacobian), BodyError> {
+        self.check_request(request)?;
+        let nj = self.num_joints;
+        let set = match &request.vertices {
+            Some(v) => VertexSet::Subset(v),
+            None => VertexSet::All,
+        };
+        let n = request.n_params(self);
+        let stride = self.num_betas + self.num_expression;
+        let nb = if request.betas { self.num_betas } else { 0 };
+        let col_betas = request.betas_offset();
+        let col_transl = request.transl_offset(self);
+
+        // Forward pass, keeping the intermediates.
+        let coeffs = lbs::shape_coefficients(self, params);
+        let mut rotations = lbs::joint_rotations(self, params);
+        let mut v_posed = lbs::shape_blend(self, &coeffs, set);
+        let joints_rest = lbs::joints_from_shape(self, &coeffs);
+        let mut free: Vec<FreeJoint> = Vec::with_capacity(request.free_joints.len());
+        for &k in &request.free_joints {
+            let theta = params.pose.get(k).copied().unwrap_or_else(Vector3::zeros);
+            let (rot, d) = super::rodrigues::rotation_and_derivatives(&theta);
+            rotations[k] = rot;
+            let mut d_rot_vec = [[0.0; 9]; 3];
+            for a in 0..3 {
+                d_rot_vec[a].copy_from_slice(d[a].transpose().as_slice()); // row-major
+            }
+            free.push(FreeJoint { joint: k, d_rot_vec, omega: [Vector3::zeros(); 3] });
+        }
+        lbs::pose_blend(self, &rotations, set, &mut v_posed);
+        let chain = lbs::rigid_chain(self, &rotations, &joints_rest);
+        let vertices = lbs::skin(self, &chain, set, &v_posed, &params.transl);
+        let (joints, world_from_joint) = lbs::joint_outputs(&chain, &params.transl);
+
+        for f in free.iter_mut() {
+            let q_parent = self.parents[f.joint].map_or_else(Matrix3::identity, |p| chain.rotation[p]);
+            let r_t = rotations[f.joint].transpose();
+            for a in 0..3 {
+                let d = Matrix3::from_row_slice(&f.d_rot_vec[a]);
+                f.omega[a] = q_parent * super::rodrigues::vee(&(d * r_t));
+            }
+        }
+        let mut free_col: Vec<Option<usize>> = vec![None; nj];
+        for (q, f) in free.iter().enumerate() {
+            free_col[f.joint] = Some(q);
+        }
+
+        // Shape derivatives of the posed joints (dt) and of the skinning translations (D).
+        let mut dt = vec![Vector3::zeros(); nj * nb];
+        let mut d_skin_t = vec![Vector3::zeros(); nj * nb];
+        if nb > 0 {
+            let dj = |j: usize, b: usize| -> Vector3 { Vector3::from_fn(|c, _| self.j_shapedirs[(3 * j + c) * stride + b]) };
+            for &j in &self.order {
+                for b in 0..nb {
+                    dt[j * nb + b] = match self.parents[j] {
+                        None => dj(j, b),
+                        Some(p) => chain.rotation[p] * (dj(j, b) - dj(p, b)) + dt[p * nb + b],
+                    };
+                    d_skin_t[j * nb + b] = dt[j * nb + b] - chain.rotation[j] * dj(j, b);
+                }
+            }
+        }
+
+        // Joints.
+        let mut d_joints = vec![0.0; 3 * nj * n];
+        for j in 0..nj {
+            let mut m = Some(j);
+            while let Some(k) = m {
+                if let Some(q) = free_col[k] {
+                    let rel = chain.joint[j] - chain.joint[k];
+                    for a in 0..3 {
+                        let d = free[q].omega[a].cross(&rel);
+                        for c in 0..3 {
+                            d_joints[(3 * j + c) * n + 3 * q + a] = d[c];
+                        }
+                    }
+                }
+                m = self.parents[k];
+            }
+            for b in 0..nb {
+                for c in 0..3 {
+                    d_joints[(3 * j + c) * n + col_betas + b] = dt[j * nb + b][c];
+                }
+            }
+            if request.transl {
+                for c in 0..3 {
+                    d_joints[(3 * j + c) * n + col_transl + c] = 1.0;
+                }
+            }
+        }
+
+        // Vertices.
+        let nv = set.len(self);
+        let p = self.num_pose_features;
+        let mut d_vertices = vec![0.0; 3 * nv * n];
+        let mut acc = vec![Vector3::zeros(); free.len()];
+        let mut wsum = vec![0.0f64; free.len()];
+        let mut is_touched = vec![false; free.len()];
+        let mut touched: Vec<usize> = Vec::with_capacity(free.len());
+        for k in 0..nv {
+            let i = set.index(k);
+            let vp = &v_posed[3 * k..3 * k + 3];
+            let t = lbs::blended_transform(self, &chain, i);
+            let m_i = Matrix3::new(t[0], t[1], t[2], t[4], t[5], t[6], t[8], t[9], t[10]);
+            let rows = &mut d_vertices[3 * k * n..3 * (k + 1) * n];
+
+            // Rigid part: subtree sums of the per-joint moved points.
+            if !free.is_empty() {
+                for (j, w) in self.weights.row(i) {
+                    let x = lbs::apply_3x4(&chain.skin[j], vp);
+                    let mut m = Some(j);
+                    while let Some(a) = m {
+                        if let Some(q) = free_col[a] {
+                            if !is_touched[q] {
+                                is_touched[q] = true;
+                                touched.push(q);
+                            }
+                            acc[q] += w * x;
+                            wsum[q] += w;
+                        }
+                        m = self.parents[a];
+                    }
+                }
+                for &q in &touched {
+                    let rel = acc[q] - wsum[q] * chain.joint[free[q].joint];
+                    for a in 0..3 {
+                        let d = free[q].omega[a].cross(&rel);
+                        for c in 0..3 {
+                            rows[c * n + 3 * q + a] = d[c];
+                        }
+                    }
+                    acc[q] = Vector3::zeros();
+                    wsum[q] = 0.0;
+                    is_touched[q] = false;
+                }
+                touched.clear();
+            }
+
+            // Pose correctives.
+            if p > 0 {
+                for (q, f) in free.iter().enumerate() {
+                    if f.joint == 0 {
+                        continue;
+                    }
+                    let off = 9 * (f.joint - 1);
+                    let mut dvp = Matrix3::zeros(); // column a = ∂v_posed/∂θ_a
+                    for c in 0..3 {
+                        let row = &self.posedirs[(3 * i + c) * p + off..(3 * i + c) * p + off + 9];
+                        for a in 0..3 {
+                            dvp[(c, a)] = row.iter().zip(&f.d_rot_vec[a]).map(|(x, y)| *x as f64 * y).sum();
+                        }
+                    }
+                    let d = m_i * dvp;
+                    for a in 0..3 {
+                        for c in 0..3 {
+                            rows[c * n + 3 * q + a] += d[(c, a)];
+                        }
+                    }
+                }
+            }
+
+            // Shape.
+            for b in 0..nb {
+                let s = Vector3::from_fn(|c, _| self.shapedirs[(3 * i + c) * stride + b] as f64);
+                let mut d = m_i * s;
+                for (j, w) in self.weights.row(i) {
+                    d += w * d_skin_t[j * nb + b];
+                }
+                for c in 0..3 {
+                    rows[c * n + col_betas + b] = d[c];
+                }
+            }
+
+            if request.transl {
+                for c in 0..3 {
+                    rows[c * n + col_transl + c] = 1.0;
+                }
+            }
+        }
+
+        Ok((BodyOutput { vertices, joints, world_from_joint }, BodyJacobian { n_params: n, d_vertices, d_joints }))
+    }
+
+    fn check_request(&self, request: &JacobianRequest) -> Result<(), BodyError> {
+        if let Some(v) = &request.vertices {
+            if let Some(&bad) = v.iter().find(|&&i| i >= self.num_vertices) {
+                return Err(BodyError::Request { message: format!("vertex {bad} out of range (model has {})", self.num_vertices) });
+            }
+        }
+        let mut seen = vec![false; self.num_joints];
+        for &k in &request.free_joints {
+            if k >= self.num_joints {
+                return Err(BodyError::Request { message: format!("free joint {k} out of range (model has {})", self.num_joints) });
+            }
+            if seen[k] {
+                return Err(BodyError::Request { message: format!("free joint {k} listed twice") });
+            }
+            seen[k] = true;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,169 @@
+//! `bodyfuse model info|forward|bench`: inspect, pose and time a body model.
+
+use crate::body::{BodyModel, BodyParams, JacobianRequest, SmplxParams};
+use crate::parts::Part;
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct ModelArgs {
+    #[command(subcommand)]
+    pub command: ModelCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ModelCommand {
+    /// Print counts, joint names and part-label counts of a model file.
+    Info {
+        /// Body model `.npz` (SMPL-X key layout).
+        model: PathBuf,
+    },
+    /// Pose a model and write `vertices` (V×3) and `joints` (J×3) as float64 arrays to an npz.
+    Forward {
+        #[arg(long)]
+        model: PathBuf,
+        /// JSON with SMPL-X-named arrays (`betas`, `expression`, `global_orient`, `body_pose`, ...,
+        /// `transl`, or `full_pose`); missing ones are zero.
+        #[arg(long)]
+        params: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Median time of one forward pass, with and without derivatives, measured in-process.
+    Bench {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        iters: usize,
+        /// Vertex subset size for the jacobian timing (the fitter's use); 0 = all vertices.
+        #[arg(long, default_value_t = 2000)]
+        subset: usize,
+    },
+}
+
+pub fn run(args: &ModelArgs) -> anyhow::Result<()> {
+    match &args.command {
+        ModelCommand::Info { model } => info(&load(model)?),
+        ModelCommand::Forward { model, params, out } => forward(&load(model)?, params, out),
+        ModelCommand::Bench { model, iters, subset } => bench(&load(model)?, *iters, *subset),
+    }
+}
+
+fn load(path: &Path) -> anyhow::Result<BodyModel> {
+    BodyModel::load_npz(path).with_context(|| format!("loading body model {}", path.display()))
+}
+
+fn info(m: &BodyModel) -> anyhow::Result<()> {
+    println!("vertices: {}", m.num_vertices());
+    println!("faces: {}", m.faces().len());
+    println!("joints: {}", m.num_joints());
+    println!("betas: {}", m.num_betas());
+    println!("expression: {}", m.num_expression());
+    println!("pose features: {}", m.num_pose_features());
+    let w = m.skinning_weights();
+    println!("skinning weights: {} non-zeros, at most {} per vertex", w.nnz(), w.max_row_nnz());
+    println!("joint regressor: {}", if m.joint_regressor().is_some() { "yes" } else { "no" });
+    if let Some(h) = m.hand_pca() {
+        println!("hand PCA: {} components", h.num_components);
+    }
+    if let Some(l) = m.landmarks() {
+        println!("landmarks: {}", l.face_index.len());
+    }
+    if let Some(k) = m.keypoint_regressor() {
+        println!("keypoints: {} ({})", k.names.len(), k.names.join(", "));
+    }
+    println!("joint names:");
+    for (j, (name, parent)) in m.joint_names().iter().zip(m.parents()).enumerate() {
+        let parent = parent.map_or("-".to_string(), |p| p.to_string());
+        println!("  {j:3} {name} (parent {parent})");
+    }
+    println!("vertex parts ({}):", m.vertex_parts_source());
+    let mut counts = [0usize; crate::parts::NUM_PARTS];
+    for p in m.vertex_parts() {
+        counts[*p as usize] += 1;
+    }
+    for p in Part::ALL {
+        if counts[p as usize] > 0 {
+            println!("  {:2} {:16} {:6}  (pascal: {})", p.id(), p.name(), counts[p as usize], p.pascal().name());
+        }
+    }
+    Ok(())
+}
+
+fn forward(m: &BodyModel, params_path: &Path, out: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(params_path).with_context(|| format!("reading {}", params_path.display()))?;
+    let smplx: SmplxParams = serde_json::from_str(&text).with_context(|| format!("parsing {}", params_path.display()))?;
+    let params = smplx.to_body_params(m).with_context(|| format!("{}", params_path.display()))?;
+    let body = m.forward(&params);
+    let to_array = |pts: &[crate::geom::Point3]| {
+        ndarray::Array2::from_shape_fn((pts.len(), 3), |(i, c)| pts[i][c])
+    };
+    let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut npz = ndarray_npy::NpzWriter::new(std::io::BufWriter::new(file));
+    npz.add_array("vertices", &to_array(&body.vertices)).with_context(|| format!("writing {}", out.display()))?;
+    npz.add_array("joints", &to_array(&body.joints)).with_context(|| format!("writing {}", out.display()))?;
+    npz.finish().with_context(|| format!("writing {}", out.display()))?;
+    println!("wrote {} ({} vertices, {} joints)", out.display(), body.vertices.len(), body.joints.len());
+    Ok(())
+}
+
+/// A reproducible "random pose" (every joint rotated; ~0.3 rad per component) and shape.
+fn bench_params(m: &BodyModel) -> BodyParams {
+    let mut p = BodyParams::zeros(m);
+    for (j, r) in p.pose.iter_mut().enumerate() {
+        let s = j as f64 + 1.0;
+        *r = crate::geom::Vector3::new((s * 0.7).sin(), (s * 1.3).cos(), (s * 0.37).sin()) * 0.3;
+    }
+    for (b, x) in p.betas.iter_mut().enumerate() {
+        *x = ((b as f64 + 1.0) * 0.9).sin();
+    }
+    p.transl = crate::geom::Vector3::new(0.1, -0.2, 1.5);
+    p
+}
+
+fn median_ms(iters: usize, mut f: impl FnMut()) -> f64 {
+    let mut times: Vec<f64> = (0..iters.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
+    let params = bench_params(m);
+    println!("model: {} vertices, {} joints, {} betas, {} pose features", m.num_vertices(), m.num_joints(), m.num_betas(), m.num_pose_features());
+    // Warm-up.
+    std::hint::black_box(m.forward(&params));
+    let fwd = median_ms(iters, || {
+        std::hint::black_box(m.forward(std::hint::black_box(&params)));
+    });
+    println!("forward (all vertices): median {fwd:.3} ms over {iters} iterations");
+    let joints = median_ms(iters, || {
+        std::hint::black_box(m.forward_joints(std::hint::black_box(&params)));
+    });
+    println!("forward (joints only): median {joints:.4} ms");
+    let n = if subset == 0 { m.num_vertices() } else { subset.min(m.num_vertices()) };
+    let step = m.num_vertices() as f64 / n as f64;
+    let vertices: Vec<usize> = (0..n).map(|k| ((k as f64 * step) as usize).min(m.num_vertices() - 1)).collect();
+    let request = JacobianRequest { vertices: Some(vertices), free_joints: (0..m.num_joints()).collect(), betas: true, transl: true };
+    let sub = median_ms(iters, || {
+        std::hint::black_box(m.forward_with_jacobian(&params, &request));
+    });
+    let sub_fwd = median_ms(iters, || {
+        std::hint::black_box(m.forward_vertices(&params, crate::body::VertexSet::Subset(request.vertices.as_deref().unwrap_or(&[]))));
+    });
+    println!("forward ({n} vertices): median {sub_fwd:.3} ms");
+    println!(
+        "forward + jacobian ({n} vertices, all {} joints free + {} betas + transl = {} params): median {sub:.3} ms",
+        m.num_joints(),
+        m.num_betas(),
+        request.n_params(m)
+    );
+    Ok(())
+}

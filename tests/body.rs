@@ -1,0 +1,521 @@
+//! Body model: loader, exact LBS (golden parity with the `smplx` package), analytic jacobian
+//! (against finite differences), SMPL-X-named parameters, part labels, the shipped Anny model.
+
+use bodyfuse::body::rodrigues;
+use bodyfuse::body::synthetic::{random_arrays, SyntheticSpec};
+use bodyfuse::body::{BodyError, BodyModel, BodyParams, JacobianRequest, SmplxParams, VertexSet};
+use bodyfuse::geom::{Point3, Vector3};
+use bodyfuse::parts::Part;
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+fn data(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/body").join(name)
+}
+
+fn anny_path() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/anny/anny.npz")
+}
+
+fn max_dist(a: &[Point3], b: &[Point3]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
+}
+
+fn random_params(model: &BodyModel, rng: &mut ChaCha8Rng, max_angle: f64) -> BodyParams {
+    let mut p = BodyParams::zeros(model);
+    p.betas = (0..model.num_betas() + model.num_expression()).map(|_| rng.random_range(-2.0..2.0)).collect();
+    for r in p.pose.iter_mut() {
+        let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize();
+        *r = axis * rng.random_range(0.0..max_angle);
+    }
+    p.transl = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+    p
+}
+
+fn read_npz_f64(path: &std::path::Path, key: &str) -> Vec<Point3> {
+    let mut npz = ndarray_npy::NpzReader::new(std::fs::File::open(path).unwrap()).unwrap();
+    let a: ndarray::Array2<f64> = npz.by_name(key).unwrap();
+    a.rows().into_iter().map(|r| Point3::new(r[0], r[1], r[2])).collect()
+}
+
+// ---------------------------------------------------------------- Rodrigues
+
+proptest! {
+    #[test]
+    fn rodrigues_matches_nalgebra_and_its_derivative_matches_finite_differences(
+        x in -3.2f64..3.2, y in -3.2f64..3.2, z in -3.2f64..3.2, scale_exp in -9i32..1
+    ) {
+        let r = Vector3::new(x, y, z) * 10f64.powi(scale_exp);
+        let (rot, d) = rodrigues::rotation_and_derivatives(&r);
+        let reference = nalgebra::Rotation3::new(r).into_inner();
+        prop_assert!((rot - reference).abs().max() < 1e-12);
+        prop_assert!((rodrigues::rotation(&r) - rot).abs().max() == 0.0);
+        let h = 1e-6;
+        for a in 0..3 {
+            let mut rp = r;
+            rp[a] += h;
+            let mut rm = r;
+            rm[a] -= h;
+            let fd = (rodrigues::rotation(&rp) - rodrigues::rotation(&rm)) / (2.0 * h);
+            prop_assert!((fd - d[a]).abs().max() < 1e-8, "axis {} r {:?}: {}", a, r, (fd - d[a]).abs().max());
+        }
+    }
+}
+
+#[test]
+fn rodrigues_derivative_at_zero_is_the_generators() {
+    let (rot, d) = rodrigues::rotation_and_derivatives(&Vector3::zeros());
+    assert_eq!(rot, bodyfuse::geom::Matrix3::identity());
+    for a in 0..3 {
+        assert_eq!(d[a], rodrigues::skew(&Vector3::ith(a, 1.0)));
+    }
+}
+
+// ---------------------------------------------------------------- golden parity with smplx
+
+#[derive(serde::Deserialize)]
+struct GoldenCase {
+    name: String,
+    params: SmplxParams,
+}
+
+#[test]
+fn golden_parity_with_smplx_package() {
+    let model = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
+    assert_eq!((model.num_vertices(), model.num_joints(), model.num_betas(), model.num_expression(), model.num_pose_features()), (300, 55, 10, 10, 486));
+    let cases: Vec<GoldenCase> = serde_json::from_str(&std::fs::read_to_string(data("golden_params.json")).unwrap()).unwrap();
+    assert!(cases.len() >= 6);
+    let mut worst = 0.0f64;
+    for (k, case) in cases.iter().enumerate() {
+        let params = case.params.to_body_params(&model).unwrap();
+        let out = model.forward(&params);
+        let want_v = read_npz_f64(&data("golden_outputs.npz"), &format!("vertices_{k}"));
+        let want_j = read_npz_f64(&data("golden_outputs.npz"), &format!("joints_{k}"));
+        let ev = max_dist(&out.vertices, &want_v);
+        let ej = max_dist(&out.joints, &want_j);
+        println!("golden case {k} ({}): max vertex error {ev:.3e} m, max joint error {ej:.3e} m", case.name);
+        assert!(ev <= 1e-5 && ej <= 1e-5, "case {}: vertex {ev:e} joint {ej:e}", case.name);
+        worst = worst.max(ev).max(ej);
+        // The per-joint frames agree with the joints.
+        for (f, j) in out.world_from_joint.iter().zip(&out.joints) {
+            assert!((f.translation.vector - j.coords).norm() < 1e-12);
+        }
+    }
+    println!("golden parity: worst error {worst:.3e} m");
+}
+
+#[test]
+fn golden_model_reads_optional_keys() {
+    let model = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
+    let pca = model.hand_pca().expect("hand PCA present in the file");
+    assert_eq!(pca.num_components, 12);
+    assert_eq!(model.landmarks().map(|l| l.face_index.len()), Some(8));
+    assert_eq!(model.joint_names()[4], "left_knee");
+    assert_eq!(model.vertex_parts_source(), "skinning weights + joint names");
+}
+
+// ---------------------------------------------------------------- jacobian vs finite differences
+
+/// Central differences with step `h`. Models with pose correctives need a larger step: the pose
+/// blend runs in f32 (features rounded to f32), which puts ~1e-8 m of rounding noise on the
+/// vertices, i.e. ~noise / h on a finite difference.
+fn check_jacobian(model: &BodyModel, params: &BodyParams, request: &JacobianRequest, h: f64, tol: f64) {
+    let (out, jac) = model.forward_with_jacobian(params, request);
+    let n = request.n_params(model);
+    assert_eq!(jac.n_params, n);
+    let set: Vec<usize> = request.vertices.clone().unwrap_or_else(|| (0..model.num_vertices()).collect());
+    assert_eq!(jac.d_vertices.len(), 3 * set.len() * n);
+    assert_eq!(jac.d_joints.len(), 3 * model.num_joints() * n);
+    // The outputs are the plain forward pass.
+    let plain = model.forward_vertices(params, VertexSet::Subset(&set));
+    assert!(max_dist(&out.vertices, &plain.vertices) == 0.0);
+    assert!(max_dist(&out.joints, &plain.joints) == 0.0);
+
+    let perturbed = |p: usize, h: f64| -> (Vec<Point3>, Vec<Point3>) {
+        let mut q = params.clone();
+        let nf = 3 * request.free_joints.len();
+        if p < nf {
+            q.pose[request.free_joints[p / 3]][p % 3] += h;
+        } else if request.betas && p < nf + model.num_betas() {
+            q.betas[p - nf] += h;
+        } else {
+            q.transl[p - request.transl_offset(model)] += h;
+        }
+        let o = model.forward_vertices(&q, VertexSet::Subset(&set));
+        (o.vertices, o.joints)
+    };
+    let mut worst = 0.0f64;
+    for p in 0..n {
+        let (vp, jp) = perturbed(p, h);
+        let (vm, jm) = perturbed(p, -h);
+        for k in 0..set.len() {
+            for c in 0..3 {
+                let fd = (vp[k][c] - vm[k][c]) / (2.0 * h);
+                let an = jac.vertex_row(k, c)[p];
+                worst = worst.max((fd - an).abs());
+                assert!((fd - an).abs() < tol, "vertex {} coord {c} param {p}: analytic {an} fd {fd}", set[k]);
+            }
+        }
+        for j in 0..model.num_joints() {
+            for c in 0..3 {
+                let fd = (jp[j][c] - jm[j][c]) / (2.0 * h);
+                let an = jac.joint_row(j, c)[p];
+                assert!((fd - an).abs() < tol, "joint {j} coord {c} param {p}: analytic {an} fd {fd}");
+            }
+        }
+    }
+    println!("jacobian: {n} params, worst |analytic - fd| = {worst:.2e}");
+}
+
+#[test]
+fn jacobian_matches_finite_differences_on_synthetic_model() {
+    let model = BodyModel::synthetic(&SyntheticSpec::small(7));
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for trial in 0..3 {
+        let params = random_params(&model, &mut rng, if trial == 2 { 3.1 } else { 1.5 });
+        let vertices: Vec<usize> = (0..40).map(|_| rng.random_range(0..model.num_vertices())).collect();
+        let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 3, 5, 1, 11, 8], betas: true, transl: true };
+        check_jacobian(&model, &params, &request, 1e-3, 1e-5);
+    }
+    // All vertices, all joints, no betas / transl.
+    let params = random_params(&model, &mut rng, 2.0);
+    let request = JacobianRequest { vertices: None, free_joints: (0..model.num_joints()).rev().collect(), betas: false, transl: false };
+    check_jacobian(&model, &params, &request, 1e-3, 1e-5);
+}
+
+#[test]
+fn jacobian_matches_finite_differences_at_zero_and_tiny_rotations() {
+    let model = BodyModel::synthetic(&SyntheticSpec::small(9));
+    let mut params = BodyParams::zeros(&model);
+    let request = JacobianRequest { vertices: Some((0..60).collect()), free_joints: (0..model.num_joints()).collect(), betas: true, transl: true };
+    check_jacobian(&model, &params, &request, 1e-6, 1e-7);
+    for (j, r) in params.pose.iter_mut().enumerate() {
+        *r = Vector3::new(1e-7, -2e-7, 3e-8) * (j as f64 + 1.0);
+    }
+    check_jacobian(&model, &params, &request, 1e-6, 1e-7);
+}
+
+#[test]
+fn jacobian_matches_finite_differences_on_smplx_layout_file() {
+    let model = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let params = random_params(&model, &mut rng, 2.5);
+    let vertices: Vec<usize> = (0..30).map(|_| rng.random_range(0..model.num_vertices())).collect();
+    let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 1, 4, 7, 12, 20, 30, 54], betas: true, transl: true };
+    check_jacobian(&model, &params, &request, 1e-3, 2e-5);
+}
+
+#[test]
+fn jacobian_rejects_bad_requests() {
+    let model = BodyModel::synthetic(&SyntheticSpec::small(1));
+    let p = BodyParams::zeros(&model);
+    let bad_vertex = JacobianRequest { vertices: Some(vec![model.num_vertices()]), ..Default::default() };
+    assert!(matches!(model.try_forward_with_jacobian(&p, &bad_vertex), Err(BodyError::Request { .. })));
+    let twice = JacobianRequest { free_joints: vec![2, 2], ..Default::default() };
+    assert!(matches!(model.try_forward_with_jacobian(&p, &twice), Err(BodyError::Request { .. })));
+    let bad_joint = JacobianRequest { free_joints: vec![model.num_joints()], ..Default::default() };
+    assert!(matches!(model.try_forward_with_jacobian(&p, &bad_joint), Err(BodyError::Request { .. })));
+}
+
+// ---------------------------------------------------------------- forward-pass properties
+
+#[test]
+fn subset_forward_equals_full_forward() {
+    let model = BodyModel::synthetic(&SyntheticSpec::small(4));
+    let params = random_params(&model, &mut ChaCha8Rng::seed_from_u64(5), 2.0);
+    let full = model.forward(&params);
+    let subset = vec![17, 3, 150, 3, 0];
+    let part = model.forward_vertices(&params, VertexSet::Subset(&subset));
+    for (k, &i) in subset.iter().enumerate() {
+        assert_eq!(part.vertices[k], full.vertices[i]);
+    }
+    assert_eq!(part.joints, full.joints);
+    assert_eq!(model.forward_joints(&params), full.joints);
+}
+
+#[test]
+fn rigid_motion_of_the_root_moves_the_whole_body_rigidly() {
+    // Ground truth first: a body posed with some pose; then rotating the root by R and adding t
+    // must equal applying (R, t) about the root joint to the unrotated result.
+    let model = BodyModel::synthetic(&SyntheticSpec::small(11));
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut params = random_params(&model, &mut rng, 1.0);
+    params.pose[0] = Vector3::zeros();
+    params.transl = Vector3::zeros();
+    let base = model.forward(&params);
+    let root = base.joints[0];
+    let r = Vector3::new(0.3, -1.2, 2.0);
+    let t = Vector3::new(0.5, 1.0, -2.0);
+    params.pose[0] = r;
+    params.transl = t;
+    let moved = model.forward(&params);
+    let rot = nalgebra::Rotation3::new(r);
+    let expect: Vec<Point3> = base.vertices.iter().map(|v| root + rot * (v - root) + t).collect();
+    assert!(max_dist(&moved.vertices, &expect) < 1e-9);
+}
+
+#[test]
+fn with_num_betas_equals_zeroing_the_tail() {
+    let model = BodyModel::synthetic(&SyntheticSpec::small(2));
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut params = random_params(&model, &mut rng, 1.0);
+    let truncated = model.clone().with_num_betas(2);
+    assert_eq!(truncated.num_betas(), 2);
+    assert_eq!(truncated.num_expression(), model.num_expression());
+    let expression: Vec<f64> = params.betas[model.num_betas()..].to_vec();
+    let mut short = params.clone();
+    short.betas = params.betas[..2].iter().copied().chain(expression.iter().copied()).collect();
+    for b in 2..model.num_betas() {
+        params.betas[b] = 0.0;
+    }
+    assert!(max_dist(&model.forward(&params).vertices, &truncated.forward(&short).vertices) < 1e-12);
+}
+
+// ---------------------------------------------------------------- SMPL-X-named parameters
+
+#[test]
+fn smplx_params_round_trip_and_name_bad_fields() {
+    let model = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
+    let params = random_params(&model, &mut ChaCha8Rng::seed_from_u64(8), 2.0);
+    let named = SmplxParams::from_body_params(&model, &params);
+    assert_eq!(named.body_pose.len(), 63);
+    assert_eq!(named.left_hand_pose.len(), 45);
+    assert_eq!(named.expression.len(), 10);
+    let back = named.to_body_params(&model).unwrap();
+    assert_eq!(back, params);
+    let json = serde_json::to_string(&named).unwrap();
+    let parsed: SmplxParams = serde_json::from_str(&json).unwrap();
+    let reparsed = parsed.to_body_params(&model).unwrap();
+    assert!(reparsed.pose.iter().zip(&params.pose).all(|(a, b)| (a - b).norm() < 1e-14));
+    assert!(reparsed.betas.iter().zip(&params.betas).all(|(a, b)| (a - b).abs() < 1e-14));
+
+    // Nested arrays (smplx's (1, N)) and missing fields.
+    let nested: SmplxParams = serde_json::from_str(r#"{"body_pose": [[0.1, 0.2, 0.3]], "transl": [[1, 2, 3]]}"#).unwrap();
+    assert_eq!(nested.body_pose, vec![0.1, 0.2, 0.3]);
+    let err = nested.to_body_params(&model).unwrap_err();
+    assert!(matches!(&err, BodyError::Params { field, .. } if field == "body_pose"), "{err}");
+    let bad: Result<SmplxParams, _> = serde_json::from_str(r#"{"bodypose": [0.0]}"#);
+    assert!(bad.is_err());
+    let too_many = SmplxParams { betas: vec![0.0; 11], ..Default::default() };
+    assert!(matches!(too_many.to_body_params(&model), Err(BodyError::Params { field, .. }) if field == "betas"));
+    // Generic models take global_orient + body_pose (J − 1 joints) or full_pose.
+    let anny = BodyModel::load_npz(&anny_path()).unwrap();
+    let full = SmplxParams { full_pose: vec![0.1; 3 * anny.num_joints()], ..Default::default() };
+    assert_eq!(full.to_body_params(&anny).unwrap().pose[103], Vector3::new(0.1, 0.1, 0.1));
+    let jaw = SmplxParams { jaw_pose: vec![0.0; 3], ..Default::default() };
+    assert!(matches!(jaw.to_body_params(&anny), Err(BodyError::Params { field, .. }) if field == "jaw_pose"));
+}
+
+// ---------------------------------------------------------------- loader errors
+
+fn write_npz(arrays: &[(&str, ndarray::ArrayD<f64>)], int_arrays: &[(&str, ndarray::ArrayD<i64>)]) -> Vec<u8> {
+    let mut npz = ndarray_npy::NpzWriter::new(std::io::Cursor::new(Vec::new()));
+    for (k, a) in arrays {
+        npz.add_array(*k, a).unwrap();
+    }
+    for (k, a) in int_arrays {
+        npz.add_array(*k, a).unwrap();
+    }
+    npz.finish().unwrap().into_inner()
+}
+
+struct Dense {
+    floats: Vec<(&'static str, ndarray::ArrayD<f64>)>,
+    ints: Vec<(&'static str, ndarray::ArrayD<i64>)>,
+}
+
+/// A small valid model as dense SMPL-X-layout arrays.
+fn dense_model() -> Dense {
+    let a = random_arrays(&SyntheticSpec { num_vertices: 20, num_joints: 4, num_betas: 2, num_expression: 0, pose_correctives: true, max_weights_per_vertex: 2, seed: 3 });
+    let (nv, nj) = (20, 4);
+    let arr = |shape: &[usize], v: Vec<f64>| ndarray::ArrayD::from_shape_vec(shape.to_vec(), v).unwrap();
+    let mut w = vec![0.0; nv * nj];
+    for v in 0..nv {
+        for (j, x) in a.weights.row(v) {
+            w[v * nj + j] = x;
+        }
+    }
+    let r = a.joint_regressor.clone().unwrap();
+    let mut jr = vec![0.0; nj * nv];
+    for j in 0..nj {
+        for (v, x) in r.row(j) {
+            jr[j * nv + v] = x;
+        }
+    }
+    let parents: Vec<i64> = a.parents.iter().map(|p| p.map_or(-1, |p| p as i64)).collect();
+    let kintree: Vec<i64> = parents.iter().copied().chain(0..nj as i64).collect();
+    Dense {
+        floats: vec![
+            ("v_template", arr(&[nv, 3], a.v_template.clone())),
+            ("shapedirs", arr(&[nv, 3, 2], a.shapedirs.iter().map(|&x| x as f64).collect())),
+            ("posedirs", arr(&[nv, 3, 27], a.posedirs.iter().map(|&x| x as f64).collect())),
+            ("weights", arr(&[nv, nj], w)),
+            ("J_regressor", arr(&[nj, nv], jr)),
+        ],
+        ints: vec![
+            ("f", ndarray::ArrayD::from_shape_vec(vec![2, 3], vec![0, 1, 2, 3, 4, 5]).unwrap()),
+            ("kintree_table", ndarray::ArrayD::from_shape_vec(vec![2, nj], kintree).unwrap()),
+        ],
+    }
+}
+
+fn load_dense(d: &Dense) -> Result<BodyModel, BodyError> {
+    BodyModel::from_npz_reader(std::io::Cursor::new(write_npz(&d.floats, &d.ints)))
+}
+
+fn key_of(e: &BodyError) -> String {
+    match e {
+        BodyError::MissingKey { key } | BodyError::Shape { key, .. } | BodyError::NotFinite { key, .. } | BodyError::Invalid { key, .. } | BodyError::Read { key, .. } => key.clone(),
+        other => panic!("unexpected error {other}"),
+    }
+}
+
+#[test]
+fn loader_accepts_a_dense_smplx_layout_file_and_matches_the_arrays() {
+    let d = dense_model();
+    let model = load_dense(&d).unwrap();
+    assert_eq!((model.num_vertices(), model.num_joints(), model.num_betas(), model.num_pose_features()), (20, 4, 2, 27));
+    // Rest pose at zero parameters is the template.
+    let out = model.forward(&BodyParams::zeros(&model));
+    assert!(max_dist(&out.vertices, &model.template_vertices()) < 1e-12);
+}
+
+#[test]
+fn loader_errors_name_the_key() {
+    for key in ["v_template", "f", "shapedirs", "posedirs", "weights", "kintree_table", "J_regressor"] {
+        let mut d = dense_model();
+        d.floats.retain(|(k, _)| *k != key);
+        d.ints.retain(|(k, _)| *k != key);
+        let e = load_dense(&d).unwrap_err();
+        assert!(matches!(&e, BodyError::MissingKey { .. }), "{key}: {e}");
+        assert_eq!(key_of(&e), key);
+    }
+    // Wrong shape.
+    let mut d = dense_model();
+    d.floats[3].1 = ndarray::ArrayD::zeros(vec![20, 5]);
+    assert_eq!(key_of(&load_dense(&d).unwrap_err()), "weights");
+    let mut d = dense_model();
+    d.floats[2].1 = ndarray::ArrayD::zeros(vec![20, 3, 26]);
+    assert_eq!(key_of(&load_dense(&d).unwrap_err()), "posedirs");
+    // NaN.
+    let mut d = dense_model();
+    d.floats[1].1[[5, 1, 0].as_slice()] = f64::NAN;
+    let e = load_dense(&d).unwrap_err();
+    assert!(matches!(&e, BodyError::NotFinite { key, index } if key == "shapedirs" && *index == 5 * 6 + 2), "{e}");
+    // Kintree with a cycle (1 -> 2 -> 1), and with two roots.
+    let mut d = dense_model();
+    d.ints[1].1 = ndarray::ArrayD::from_shape_vec(vec![2, 4], vec![-1, 2, 1, 0, 0, 1, 2, 3]).unwrap();
+    let e = load_dense(&d).unwrap_err();
+    assert_eq!(key_of(&e), "kintree_table");
+    assert!(e.to_string().contains("not a tree"), "{e}");
+    let mut d = dense_model();
+    d.ints[1].1 = ndarray::ArrayD::from_shape_vec(vec![2, 4], vec![-1, 0, -1, 0, 0, 1, 2, 3]).unwrap();
+    assert_eq!(key_of(&load_dense(&d).unwrap_err()), "kintree_table");
+    // Face index out of range.
+    let mut d = dense_model();
+    d.ints[0].1 = ndarray::ArrayD::from_shape_vec(vec![1, 3], vec![0, 1, 20]).unwrap();
+    assert_eq!(key_of(&load_dense(&d).unwrap_err()), "f");
+    // Not an npz at all.
+    assert!(matches!(BodyModel::from_npz_reader(std::io::Cursor::new(b"hello".to_vec())), Err(BodyError::Archive { .. })));
+    // A missing file names the path.
+    let e = BodyModel::load_npz(std::path::Path::new("/nonexistent/model.npz")).unwrap_err();
+    assert!(e.to_string().contains("/nonexistent/model.npz"));
+}
+
+#[test]
+fn loader_accepts_smpl_style_root_markers_and_float32() {
+    let mut d = dense_model();
+    // SMPL pickles mark the root's parent with 2^32 - 1.
+    d.ints[1].1[[0, 0].as_slice()] = 4294967295;
+    let model = load_dense(&d).unwrap();
+    assert_eq!(model.parents()[0], None);
+}
+
+#[test]
+fn loader_skips_pickled_object_arrays() {
+    // Made by tools/body_make_golden.py: a small model plus `joint2num`/`part2num` object arrays
+    // (as real SMPL-X files carry), which Rust npz readers cannot decode.
+    let model = BodyModel::load_npz(&data("with_pickled_keys.npz")).unwrap();
+    assert_eq!(model.num_joints(), 55);
+}
+
+// ---------------------------------------------------------------- part labels
+
+#[test]
+fn smplx_parts_come_from_weights_and_joint_names() {
+    let model = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
+    let names = model.joint_names();
+    let w = model.skinning_weights();
+    for v in 0..model.num_vertices() {
+        let (j, _) = w.row(v).max_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+        let mut mass = std::collections::HashMap::new();
+        for (j, x) in w.row(v) {
+            *mass.entry(bodyfuse::body::labels::part_from_joint_name(&names[j]).unwrap()).or_insert(0.0) += x;
+        }
+        if mass.len() == 1 {
+            assert_eq!(model.vertex_parts()[v], bodyfuse::body::labels::part_from_joint_name(&names[j]).unwrap());
+        }
+    }
+    use bodyfuse::body::labels::part_from_joint_name as p;
+    assert_eq!(p("left_knee"), Some(Part::LowerLegLeft));
+    assert_eq!(p("right_shoulder"), Some(Part::UpperArmRight));
+    assert_eq!(p("right_elbow"), Some(Part::LowerArmRight));
+    assert_eq!(p("left_thumb2"), Some(Part::HandLeft));
+    assert_eq!(p("left_hip"), Some(Part::UpperLegLeft));
+    assert_eq!(p("right_foot"), Some(Part::FootRight));
+    assert_eq!(p("jaw"), Some(Part::Head));
+    assert_eq!(p("spine3"), Some(Part::Torso));
+    assert_eq!(p("lowerarm01.L"), Some(Part::LowerArmLeft));
+    assert_eq!(p("upperleg02.R"), Some(Part::UpperLegRight));
+}
+
+// ---------------------------------------------------------------- the shipped Anny model
+
+#[test]
+fn shipped_anny_model_loads_with_parts_and_joints_from_shape() {
+    let model = BodyModel::load_npz(&anny_path()).unwrap();
+    assert_eq!((model.num_vertices(), model.num_joints(), model.num_betas(), model.num_pose_features()), (13718, 104, 16, 0));
+    assert_eq!(model.faces().len(), 27420);
+    assert_eq!(model.vertex_parts_source(), "file (vertex_part_fine)");
+    assert_eq!(model.joint_names()[0], "root");
+    assert!(model.skinning_weights().max_row_nnz() <= 9);
+    let mut counts = [0usize; bodyfuse::parts::NUM_PARTS];
+    for p in model.vertex_parts() {
+        counts[*p as usize] += 1;
+    }
+    assert_eq!(counts[Part::Background as usize], 0);
+    assert!(Part::body().iter().all(|p| counts[*p as usize] > 100), "{counts:?}");
+    // Left is the person's left: +X for a body facing −Y with Z up.
+    let v = model.template_vertices();
+    let mean_x = |part: Part| {
+        let xs: Vec<f64> = v.iter().zip(model.vertex_parts()).filter(|(_, p)| **p == part).map(|(v, _)| v.x).collect();
+        xs.iter().sum::<f64>() / xs.len() as f64
+    };
+    assert!(mean_x(Part::HandLeft) > 0.2 && mean_x(Part::HandRight) < -0.2);
+    // Zero parameters: template vertices, joints from J_template.
+    // (The stored f32 weights sum to one within ~1e-7.)
+    let out = model.forward(&BodyParams::zeros(&model));
+    assert!(max_dist(&out.vertices, &v) < 1e-6);
+    // Shape changes height (first component is mostly size).
+    let mut tall = BodyParams::zeros(&model);
+    tall.betas[0] = 1.0;
+    let h = |pts: &[Point3]| pts.iter().map(|p| p.z).fold(f64::MIN, f64::max) - pts.iter().map(|p| p.z).fold(f64::MAX, f64::min);
+    let (h0, h1) = (h(&out.vertices), h(&model.shaped_vertices(&tall)));
+    assert!((h1 - h0).abs() > 0.05, "height {h0} -> {h1}");
+    assert_eq!(model.keypoint_regressor().map(|k| k.names.len()), Some(23));
+}
+
+#[test]
+fn anny_jacobian_matches_finite_differences() {
+    let model = BodyModel::load_npz(&anny_path()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let params = random_params(&model, &mut rng, 0.8);
+    let vertices: Vec<usize> = (0..25).map(|_| rng.random_range(0..model.num_vertices())).collect();
+    let hand = model.joint_index("finger2-2.L").unwrap();
+    let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 45, 50, hand, 3], betas: true, transl: true };
+    // No pose correctives: the forward pass is all f64, so a small step and a tight tolerance.
+    check_jacobian(&model, &params, &request, 1e-6, 1e-7);
+}
