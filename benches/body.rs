@@ -67,8 +67,33 @@ fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
     g.finish();
 }
 
+/// The five LBS steps one by one (where the forward pass spends its time).
+fn bench_steps(c: &mut Criterion, name: &str, model: &BodyModel) {
+    use bodyfuse::body::lbs;
+    let params = random_pose(model);
+    let coeffs = lbs::shape_coefficients(model, &params);
+    let rotations = lbs::joint_rotations(model, &params);
+    let joints = lbs::joints_from_shape(model, &coeffs);
+    let v_shaped = lbs::shape_blend(model, &coeffs, VertexSet::All);
+    let chain = lbs::rigid_chain(model, &rotations, &joints);
+    let mut g = c.benchmark_group(format!("body_steps/{name}"));
+    g.bench_function("1_shape_blend", |b| b.iter(|| black_box(lbs::shape_blend(model, black_box(&coeffs), VertexSet::All))));
+    g.bench_function("2_joints_from_shape", |b| b.iter(|| black_box(lbs::joints_from_shape(model, black_box(&coeffs)))));
+    g.bench_function("3_pose_blend", |b| {
+        b.iter(|| {
+            let mut v = v_shaped.clone();
+            lbs::pose_blend(model, black_box(&rotations), VertexSet::All, &mut v);
+            black_box(v)
+        })
+    });
+    g.bench_function("4_rigid_chain", |b| b.iter(|| black_box(lbs::rigid_chain(model, black_box(&rotations), &joints))));
+    g.bench_function("5_skin", |b| b.iter(|| black_box(lbs::skin(model, black_box(&chain), VertexSet::All, &v_shaped, &params.transl))));
+    g.finish();
+}
+
 fn benches(c: &mut Criterion) {
     let smplx = BodyModel::synthetic(&SyntheticSpec::smplx_size(1));
+    bench_steps(c, "smplx_size", &smplx);
     bench_model(c, "smplx_size", &smplx);
     let anny_path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/anny/anny.npz");
     match BodyModel::load_npz(&anny_path) {

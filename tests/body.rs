@@ -205,7 +205,7 @@ fn jacobian_matches_finite_differences_on_smplx_layout_file() {
     let params = random_params(&model, &mut rng, 2.5);
     let vertices: Vec<usize> = (0..30).map(|_| rng.random_range(0..model.num_vertices())).collect();
     let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 1, 4, 7, 12, 20, 30, 54], betas: true, transl: true };
-    check_jacobian(&model, &params, &request, 1e-3, 2e-5);
+    check_jacobian(&model, &params, &request, 2e-3, 2e-5);
 }
 
 #[test]
@@ -518,4 +518,55 @@ fn anny_jacobian_matches_finite_differences() {
     let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 45, 50, hand, 3], betas: true, transl: true };
     // No pose correctives: the forward pass is all f64, so a small step and a tight tolerance.
     check_jacobian(&model, &params, &request, 1e-6, 1e-7);
+}
+
+// ---------------------------------------------------------------- CLI
+
+#[test]
+fn cli_model_forward_writes_float64_vertices_and_joints() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: Vec<GoldenCase> = serde_json::from_str(&std::fs::read_to_string(data("golden_params.json")).unwrap()).unwrap();
+    let params_path = dir.path().join("params.json");
+    std::fs::write(&params_path, serde_json::to_string(&cases[5].params).unwrap()).unwrap();
+    let out_path = dir.path().join("out.npz");
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(["model", "forward", "--model"])
+        .arg(data("random_smplx.npz"))
+        .arg("--params")
+        .arg(&params_path)
+        .arg("--out")
+        .arg(&out_path)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let got_v = read_npz_f64(&out_path, "vertices");
+    let got_j = read_npz_f64(&out_path, "joints");
+    assert_eq!((got_v.len(), got_j.len()), (300, 55));
+    assert!(max_dist(&got_v, &read_npz_f64(&data("golden_outputs.npz"), "vertices_5")) < 1e-5);
+    assert!(max_dist(&got_j, &read_npz_f64(&data("golden_outputs.npz"), "joints_5")) < 1e-5);
+
+    // A wrong-length array is reported by name, and the command fails.
+    std::fs::write(&params_path, r#"{"body_pose": [0.1, 0.2]}"#).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(["model", "forward", "--model"])
+        .arg(data("random_smplx.npz"))
+        .arg("--params")
+        .arg(&params_path)
+        .arg("--out")
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("body_pose"));
+}
+
+#[test]
+fn cli_model_info_lists_counts_joints_and_parts() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse")).args(["model", "info"]).arg(anny_path()).output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("vertices: 13718"), "{text}");
+    assert!(text.contains("joints: 104"));
+    assert!(text.contains("upperarm01.L"));
+    assert!(text.contains("hand_left"));
 }

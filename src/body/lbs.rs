@@ -125,17 +125,26 @@ fn active_feature_ranges(features: &[f32]) -> Vec<(usize, usize)> {
     ranges
 }
 
-/// Dot product with 16 independent accumulators (vectorises; the pose blend is bandwidth-bound).
+/// Dot product with 16 independent accumulators over fixed-size blocks (vectorises without
+/// bounds checks; the pose blend is bandwidth-bound).
 #[inline]
 pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0f32; 16];
-    let ca = a.chunks_exact(16);
-    let cb = b.chunks_exact(16);
-    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in ca.zip(cb) {
-        for k in 0..16 {
-            acc[k] += x[k] * y[k];
+    const W: usize = 16;
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0f32; W];
+    let blocks = n / W;
+    for k in 0..blocks {
+        let (Ok(x), Ok(y)) = (<&[f32; W]>::try_from(&a[k * W..k * W + W]), <&[f32; W]>::try_from(&b[k * W..k * W + W])) else {
+            unreachable!("slices of length W")
+        };
+        for l in 0..W {
+            acc[l] += x[l] * y[l];
         }
+    }
+    let mut tail = 0.0f32;
+    for k in blocks * W..n {
+        tail += a[k] * b[k];
     }
     acc.iter().sum::<f32>() + tail
 }
