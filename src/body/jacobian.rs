@@ -180,7 +180,8 @@ impl BodyModel {
         // Vertices.
         let nv = set.len(self);
         let p = self.num_pose_features;
-        let mut d_vertices = vec![0.0; 3 * nv * n];
+        // Filled vertex by vertex (zeroed while the rows are in cache, not in one big memset).
+        let mut d_vertices: Vec<f64> = Vec::with_capacity(3 * nv * n);
         let mut acc = vec![Vector3::zeros(); free.len()];
         let mut wsum = vec![0.0f64; free.len()];
         let mut is_touched = vec![false; free.len()];
@@ -190,6 +191,7 @@ impl BodyModel {
             let vp = &v_posed[3 * k..3 * k + 3];
             let t = lbs::blended_transform(self, &chain, i);
             let m_i = Matrix3::new(t[0], t[1], t[2], t[4], t[5], t[6], t[8], t[9], t[10]);
+            d_vertices.resize(3 * (k + 1) * n, 0.0);
             let rows = &mut d_vertices[3 * k * n..3 * (k + 1) * n];
 
             // Rigid part: subtree sums of the per-joint moved points.

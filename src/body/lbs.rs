@@ -60,22 +60,43 @@ fn active_len(coeffs: &[f64]) -> usize {
     coeffs.iter().rposition(|&c| c != 0.0).map_or(0, |p| p + 1)
 }
 
+/// `base + Σ_b dirs[b] · coeffs[b]` with four partial sums (the sum is latency-bound otherwise).
+#[inline]
+fn blend_row(base: f64, dirs: &[f32], coeffs: &[f64]) -> f64 {
+    let n = dirs.len().min(coeffs.len());
+    let (dirs, coeffs) = (&dirs[..n], &coeffs[..n]);
+    let mut acc = [0.0f64; 4];
+    let blocks = n / 4;
+    for k in 0..blocks {
+        for l in 0..4 {
+            acc[l] += dirs[4 * k + l] as f64 * coeffs[4 * k + l];
+        }
+    }
+    let mut tail = base;
+    for k in 4 * blocks..n {
+        tail += dirs[k] as f64 * coeffs[k];
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
 /// Step 1 — shape blend: rest vertices of this shape, `[3 · set.len()]` (x, y, z per vertex).
 pub fn shape_blend(model: &BodyModel, coeffs: &[f64], set: VertexSet) -> Vec<f64> {
     let stride = model.num_betas + model.num_expression;
     let active = active_len(&coeffs[..stride.min(coeffs.len())]);
     let n = set.len(model);
     let mut out = vec![0.0; 3 * n];
+    if active == 0 {
+        for k in 0..n {
+            let i = set.index(k);
+            out[3 * k..3 * k + 3].copy_from_slice(&model.v_template[3 * i..3 * i + 3]);
+        }
+        return out;
+    }
     for k in 0..n {
         let i = set.index(k);
         for c in 0..3 {
             let row = 3 * i + c;
-            let dirs = &model.shapedirs[row * stride..row * stride + active];
-            let mut acc = model.v_template[row];
-            for (d, b) in dirs.iter().zip(coeffs) {
-                acc += *d as f64 * b;
-            }
-            out[3 * k + c] = acc;
+            out[3 * k + c] = blend_row(model.v_template[row], &model.shapedirs[row * stride..row * stride + active], coeffs);
         }
     }
     out

@@ -56,6 +56,19 @@ fn load(path: &Path) -> anyhow::Result<BodyModel> {
 }
 
 fn info(m: &BodyModel) -> anyhow::Result<()> {
+    let mut text = String::new();
+    write_info(m, &mut text)?;
+    use std::io::Write;
+    // A closed pipe (`| head`) ends the output quietly.
+    let _ = std::io::stdout().lock().write_all(text.as_bytes());
+    Ok(())
+}
+
+fn write_info(m: &BodyModel, out: &mut String) -> std::fmt::Result {
+    use std::fmt::Write;
+    macro_rules! println {
+        ($($t:tt)*) => { writeln!(out, $($t)*)? };
+    }
     println!("vertices: {}", m.num_vertices());
     println!("faces: {}", m.faces().len());
     println!("joints: {}", m.num_joints());
