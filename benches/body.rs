@@ -5,7 +5,8 @@
 //! Run: `cargo bench --bench body` (single-threaded: the body code uses no threads).
 
 use bodyfuse::body::synthetic::SyntheticSpec;
-use bodyfuse::body::{BodyModel, BodyParams, JacobianRequest, VertexSet};
+use bodyfuse::body::labels::is_body_joint;
+use bodyfuse::body::{BodyJacobian, BodyModel, BodyParams, JacobianRequest, VertexSet};
 use bodyfuse::geom::Vector3;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::hint::black_box;
@@ -50,6 +51,7 @@ fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
     }
     g.bench_function("forward_joints_only", |b| b.iter(|| black_box(model.forward_joints(black_box(&params)))));
     let all_joints: Vec<usize> = (0..model.num_joints()).collect();
+    let body_joints: Vec<usize> = all_joints.iter().copied().filter(|&j| is_body_joint(&model.joint_names()[j])).collect();
     for n in [1000usize, 3000] {
         let vertices = subset(model, n);
         g.throughput(Throughput::Elements(n as u64));
@@ -57,8 +59,13 @@ fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
             b.iter(|| black_box(model.forward_vertices(black_box(&params), VertexSet::Subset(v))))
         });
         let request = JacobianRequest { vertices: Some(vertices.clone()), free_joints: all_joints.clone(), betas: true, transl: true };
+        let mut jac = BodyJacobian { n_params: 0, d_vertices: Vec::new(), d_joints: Vec::new() };
         g.bench_with_input(BenchmarkId::new("jacobian_subset_all_joints", n), &request, |b, r| {
-            b.iter(|| black_box(model.forward_with_jacobian(black_box(&params), r)))
+            b.iter(|| black_box(model.forward_with_jacobian_into(black_box(&params), r, &mut jac).ok()))
+        });
+        let request = JacobianRequest { vertices: Some(vertices.clone()), free_joints: body_joints.clone(), betas: true, transl: true };
+        g.bench_with_input(BenchmarkId::new("jacobian_subset_body_joints", n), &request, |b, r| {
+            b.iter(|| black_box(model.forward_with_jacobian_into(black_box(&params), r, &mut jac).ok()))
         });
     }
     g.throughput(Throughput::Elements(model.num_vertices() as u64));

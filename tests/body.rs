@@ -570,3 +570,21 @@ fn cli_model_info_lists_counts_joints_and_parts() {
     assert!(text.contains("upperarm01.L"));
     assert!(text.contains("hand_left"));
 }
+
+#[test]
+fn jacobian_into_reuses_buffers_and_matches() {
+    let model = BodyModel::synthetic(&SyntheticSpec::small(5));
+    let params = random_params(&model, &mut ChaCha8Rng::seed_from_u64(6), 1.0);
+    let big = JacobianRequest { vertices: None, free_joints: (0..model.num_joints()).collect(), betas: true, transl: true };
+    let small = JacobianRequest { vertices: Some(vec![3, 9]), free_joints: vec![2], betas: false, transl: true };
+    let mut jac = bodyfuse::body::BodyJacobian { n_params: 0, d_vertices: Vec::new(), d_joints: Vec::new() };
+    for request in [&big, &small, &big] {
+        let out = model.forward_with_jacobian_into(&params, request, &mut jac).unwrap();
+        let (out2, jac2) = model.forward_with_jacobian(&params, request);
+        assert_eq!(out, out2);
+        assert_eq!(jac, jac2);
+    }
+    use bodyfuse::body::labels::is_body_joint;
+    let smplx = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
+    assert_eq!(smplx.joint_names().iter().filter(|n| is_body_joint(n)).count(), 22);
+}

@@ -87,6 +87,15 @@ impl BodyModel {
 
     /// [`BodyModel::forward_with_jacobian`] that reports a bad request as an error.
     pub fn try_forward_with_jacobian(&self, params: &BodyParams, request: &JacobianRequest) -> Result<(BodyOutput, BodyJacobian), BodyError> {
+        let mut jac = BodyJacobian { n_params: 0, d_vertices: Vec::new(), d_joints: Vec::new() };
+        let out = self.forward_with_jacobian_into(params, request, &mut jac)?;
+        Ok((out, jac))
+    }
+
+    /// Like [`BodyModel::try_forward_with_jacobian`], writing the derivatives into `jac` and reusing
+    /// its buffers: an optimiser calling this every iteration saves the allocation (and the page
+    /// faults) of a fresh multi-megabyte jacobian each time.
+    pub fn forward_with_jacobian_into(&self, params: &BodyParams, request: &JacobianRequest, jac: &mut BodyJacobian) -> Result<BodyOutput, BodyError> {
         self.check_request(request)?;
         let nj = self.num_joints;
         let set = match &request.vertices {
@@ -150,7 +159,9 @@ impl BodyModel {
         }
 
         // Joints.
-        let mut d_joints = vec![0.0; 3 * nj * n];
+        let mut d_joints = std::mem::take(&mut jac.d_joints);
+        d_joints.clear();
+        d_joints.resize(3 * nj * n, 0.0);
         for j in 0..nj {
             let mut m = Some(j);
             while let Some(k) = m {
@@ -181,10 +192,13 @@ impl BodyModel {
         let nv = set.len(self);
         let p = self.num_pose_features;
         // Filled vertex by vertex (zeroed while the rows are in cache, not in one big memset).
-        let mut d_vertices: Vec<f64> = Vec::with_capacity(3 * nv * n);
+        let mut d_vertices = std::mem::take(&mut jac.d_vertices);
+        d_vertices.clear();
+        d_vertices.reserve(3 * nv * n);
         let mut acc = vec![Vector3::zeros(); free.len()];
         let mut wsum = vec![0.0f64; free.len()];
         let mut is_touched = vec![false; free.len()];
+        let mut d_skin_sum = vec![Vector3::zeros(); nb];
         let mut touched: Vec<usize> = Vec::with_capacity(free.len());
         for k in 0..nv {
             let i = set.index(k);
@@ -249,15 +263,21 @@ impl BodyModel {
                 }
             }
 
-            // Shape.
-            for b in 0..nb {
-                let s = Vector3::from_fn(|c, _| self.shapedirs[(3 * i + c) * stride + b] as f64);
-                let mut d = m_i * s;
+            // Shape: M_i s_ib + Σ_j w_ij (∂t_j/∂β_b − Q_j ∂J_j/∂β_b).
+            if nb > 0 {
+                d_skin_sum.iter_mut().for_each(|x| *x = Vector3::zeros());
                 for (j, w) in self.weights.row(i) {
-                    d += w * d_skin_t[j * nb + b];
+                    for (acc, d) in d_skin_sum.iter_mut().zip(&d_skin_t[j * nb..(j + 1) * nb]) {
+                        *acc += w * d;
+                    }
                 }
-                for c in 0..3 {
-                    rows[c * n + col_betas + b] = d[c];
+                let s_rows: [&[f32]; 3] = [0, 1, 2].map(|c| &self.shapedirs[(3 * i + c) * stride..(3 * i + c) * stride + nb]);
+                for (b, sum) in d_skin_sum.iter().enumerate() {
+                    let s = Vector3::new(s_rows[0][b] as f64, s_rows[1][b] as f64, s_rows[2][b] as f64);
+                    let d = m_i * s + sum;
+                    for c in 0..3 {
+                        rows[c * n + col_betas + b] = d[c];
+                    }
                 }
             }
 
@@ -268,7 +288,8 @@ impl BodyModel {
             }
         }
 
-        Ok((BodyOutput { vertices, joints, world_from_joint }, BodyJacobian { n_params: n, d_vertices, d_joints }))
+        *jac = BodyJacobian { n_params: n, d_vertices, d_joints };
+        Ok(BodyOutput { vertices, joints, world_from_joint })
     }
 
     fn check_request(&self, request: &JacobianRequest) -> Result<(), BodyError> {

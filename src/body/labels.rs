@@ -171,3 +171,10 @@ pub fn parts_from_weights(weights: &SparseRows, joint_names: &[String]) -> Vec<P
         })
         .collect()
 }
+
+/// `true` for the joints of the body proper, `false` for fingers, toes, eyes and jaw (the joints a
+/// body fit from a point cloud usually leaves at rest). SMPL-X: the first 22 joints; Anny: 36.
+pub fn is_body_joint(name: &str) -> bool {
+    let n = name.to_lowercase();
+    !["finger", "toe", "metacarpal", "eye", "thumb", "index", "middle", "ring", "pinky", "jaw", "tongue"].iter().any(|k| n.contains(k))
+}

@@ -164,19 +164,26 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
     let n = if subset == 0 { m.num_vertices() } else { subset.min(m.num_vertices()) };
     let step = m.num_vertices() as f64 / n as f64;
     let vertices: Vec<usize> = (0..n).map(|k| ((k as f64 * step) as usize).min(m.num_vertices() - 1)).collect();
-    let request = JacobianRequest { vertices: Some(vertices), free_joints: (0..m.num_joints()).collect(), betas: true, transl: true };
-    let sub = median_ms(iters, || {
-        std::hint::black_box(m.forward_with_jacobian(&params, &request));
-    });
     let sub_fwd = median_ms(iters, || {
-        std::hint::black_box(m.forward_vertices(&params, crate::body::VertexSet::Subset(request.vertices.as_deref().unwrap_or(&[]))));
+        std::hint::black_box(m.forward_vertices(&params, crate::body::VertexSet::Subset(&vertices)));
     });
     println!("forward ({n} vertices): median {sub_fwd:.3} ms");
-    println!(
-        "forward + jacobian ({n} vertices, all {} joints free + {} betas + transl = {} params): median {sub:.3} ms",
-        m.num_joints(),
-        m.num_betas(),
-        request.n_params(m)
-    );
+    let body_joints: Vec<usize> = (0..m.num_joints()).filter(|&j| crate::body::labels::is_body_joint(&m.joint_names()[j])).collect();
+    for (what, free_joints) in [("all", (0..m.num_joints()).collect::<Vec<_>>()), ("body", body_joints)] {
+        let request = JacobianRequest { vertices: Some(vertices.clone()), free_joints, betas: true, transl: true };
+        let mut jac = crate::body::BodyJacobian { n_params: 0, d_vertices: Vec::new(), d_joints: Vec::new() };
+        let reused = median_ms(iters, || {
+            std::hint::black_box(m.forward_with_jacobian_into(&params, &request, &mut jac).ok());
+        });
+        let fresh = median_ms(iters, || {
+            std::hint::black_box(m.forward_with_jacobian(&params, &request));
+        });
+        println!(
+            "forward + jacobian ({n} vertices, {} {what} joints free + {} betas + transl = {} params): median {reused:.3} ms reusing the buffers, {fresh:.3} ms allocating",
+            request.free_joints.len(),
+            m.num_betas(),
+            request.n_params(m)
+        );
+    }
     Ok(())
 }
