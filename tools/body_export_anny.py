@@ -146,6 +146,18 @@ def main():
     order = np.argsort(evals)[::-1][: args.components]
     sv = np.sqrt(np.maximum(evals[order], 0))
     comps = (evecs[:, order].T @ xc) / sv[:, None]  # K x D, orthonormal rows
+    # Deterministic signs: component 0 makes the body taller (Z up), the others have their largest
+    # entry positive.
+    nvx_ = 3 * verts.shape[1]
+    for k in range(len(comps)):
+        if k == 0:
+            z = comps[k, :nvx_].reshape(-1, 3)[:, 2]
+            zt = mean[:nvx_].reshape(-1, 3)[:, 2]
+            flip = z[zt.argmax()] - z[zt.argmin()] < 0
+        else:
+            flip = comps[k, np.abs(comps[k]).argmax()] < 0
+        if flip:
+            comps[k] *= -1
     std = sv / np.sqrt(args.samples)
     dirs = comps * std[:, None]  # beta ~ N(0, 1)
     explained = np.cumsum(evals[np.argsort(evals)[::-1]]) / evals.sum()
@@ -168,11 +180,11 @@ def main():
     for k in range(bw.shape[1]):
         np.add.at(weights, (np.arange(nv), bi[:, k]), bw[:, k])
     weights[np.abs(weights) < 1e-12] = 0.0
-    # Affine regressor per joint from its 32 nearest template vertices: ridge least squares over the
+    # Affine regressor per joint from its 128 nearest template vertices: ridge least squares over the
     # samples with the weights summing to one (substitution w_0 = 1 - sum(rest)).
     j_regressor = np.zeros((nj, nv))
     for j in range(nj):
-        cand = np.argsort(np.linalg.norm(v_template - j_template[j], axis=1))[:32]
+        cand = np.argsort(np.linalg.norm(v_template - j_template[j], axis=1))[:128]
         a_mat = verts[train][:, cand, :].transpose(0, 2, 1).reshape(-1, len(cand))
         b_vec = joints[train][:, j, :].reshape(-1)
         a0 = a_mat[:, :1]
@@ -181,7 +193,14 @@ def main():
         sol = np.linalg.solve(m.T @ m + lam * np.eye(m.shape[1]), m.T @ (b_vec - a0[:, 0]))
         j_regressor[j, cand] = np.concatenate([[1.0 - sol.sum()], sol])
     jr_err = np.linalg.norm(np.einsum("jv,nvc->njc", j_regressor, verts[test]) - joints[test], axis=2)
-    print(f"affine J_regressor: held-out joint error max {jr_err.max() * 1e3:.1f} mm")
+    worst = int(jr_err.max(0).argmax())
+    print(f"affine J_regressor: held-out joint error max {jr_err.max() * 1e3:.1f} mm ({bone_names[worst]}), "
+          f"median joint's max {np.median(jr_err.max(0)) * 1e3:.1f} mm")
+
+    # Keypoints: Anny's own COCO-WholeBody-style regressor.
+    kp = anny.KeypointsRegressor.coco(model)
+    coco_regressor = kp.regression_weights.cpu().numpy().astype(np.float64)
+    coco_names = list(kp.labels) if hasattr(kp, "labels") else [f"keypoint_{i}" for i in range(len(coco_regressor))]
 
     # 4. Part labels from bones.
     bone_part = [part_from_bone_name(n) or "torso" for n in bone_names]
@@ -221,6 +240,8 @@ def main():
         "joint_names": np.asarray(bone_names),
         "vertex_part_fine": vertex_part.astype(np.uint8),
         "part_names_fine": np.asarray(CANONICAL),
+        "coco_regressor": coco_regressor,
+        "coco_names": np.asarray(coco_names),
         "pca_std": std,
         "phenotype_labels": np.asarray(labels),
     }
@@ -230,9 +251,8 @@ def main():
             ref_parts = np.array([CANONICAL.index(body_pack_npz.canonical_part_name(names[i])) for i in ref["vertex_part_fine"]])
             print(f"part labels agree with {args.compare} on {np.mean(ref_parts == vertex_part) * 100:.1f}% of vertices")
             print(f"template differs from the reference by max {np.abs(ref['v_template'] - v_template).max() * 1e3:.1f} mm")
-            if "coco_regressor" in ref.files and ref["coco_regressor"].shape[1] == nv:
-                dense["coco_regressor"] = ref["coco_regressor"]
-                dense["coco_names"] = ref["coco_names"]
+            if "coco_regressor" in ref.files and ref["coco_regressor"].shape == coco_regressor.shape:
+                print(f"coco regressor differs from the reference by max {np.abs(ref['coco_regressor'] - coco_regressor).max():.2e}")
     packed = body_pack_npz.pack(dense)
     body_pack_npz.check_roundtrip(dense, packed)
     np.savez_compressed(args.out, **packed)
