@@ -1,6 +1,7 @@
 //! Calibrated camera rigs: the camera model, the `rig.yaml` format and importers.
 
 pub mod camera;
+pub mod import;
 pub mod rig;
 
 pub use camera::{DistortionModel, PinholeCamera, ProjectionReject};

@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod calib;
+
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
 pub struct Cli {
@@ -12,8 +14,12 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Camera rigs: import other calibration formats, check a rig file.
+    Calib(calib::CalibArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Calib(a) => calib::run(a),
+    }
 }
