@@ -120,14 +120,22 @@ pub struct Backprojected {
     pub color_visible: Vec<bool>,
 }
 
-/// Undistorted ray table of a camera: `(x/z, y/z)` per pixel, row-major.
+/// Undistorted ray table of a camera: `(x/z, y/z)` per pixel, row-major. A pixel whose ray
+/// does not project back onto it (outside the region where the distortion is invertible) gets
+/// NaN and yields no point.
 fn compute_ray_table(cam: &PinholeCamera) -> Vec<[f32; 2]> {
     let w = cam.width as usize;
     let mut table = vec![[0.0f32; 2]; w * cam.height as usize];
     table.par_chunks_mut(w.max(1)).enumerate().for_each(|(v, row)| {
         for (u, r) in row.iter_mut().enumerate() {
-            let ray = cam.ray(&Point2::new(u as f64, v as f64));
-            *r = [ray.x as f32, ray.y as f32];
+            let uv = Point2::new(u as f64, v as f64);
+            let ray = cam.ray(&uv);
+            let ok = ray.x.is_finite()
+                && ray.y.is_finite()
+                && cam
+                    .project_unchecked(&Point3::new(ray.x, ray.y, 1.0))
+                    .is_ok_and(|back| (back - uv).norm() < 0.01);
+            *r = if ok { [ray.x as f32, ray.y as f32] } else { [f32::NAN, f32::NAN] };
         }
     });
     table
@@ -321,6 +329,9 @@ impl Backprojector {
                     }
                     let pixel = v * w + u;
                     let r = self.rays[pixel];
+                    if r[0].is_nan() {
+                        continue;
+                    }
                     let z = d as f64 * inv_units;
                     let p_depth = Point3::new(r[0] as f64 * z, r[1] as f64 * z, z);
                     let pw = wfd * p_depth;

@@ -84,8 +84,9 @@ mod geometry {
 
         /// project(ray(uv)) == uv for pixels in the image.
         #[test]
-        fn ray_project_round_trip(cam in camera_strategy(), u in 60.0f64..580.0, v in 40.0f64..440.0) {
-            let uv = Point2::new(u, v);
+        fn ray_project_round_trip(cam in camera_strategy(), a in -0.45f64..0.45, b in -0.35f64..0.35) {
+            // Pixels within the field of view where the sampled distortion is invertible.
+            let uv = Point2::new(cam.cx + cam.fx * a, cam.cy + cam.fy * b);
             let r = cam.ray(&uv);
             let back = cam.project_unchecked(&Point3::from(r * 2.0)).unwrap();
             prop_assert!((back - uv).norm() < 1e-6, "{uv:?} -> {back:?}");
@@ -635,6 +636,7 @@ mod import {
         bodyfuse::cli::run(cli).unwrap();
         assert_eq!(Rig::load(&out).unwrap().cameras.len(), 2);
         let ex = manifest("calib/examples/easymocap");
+        let (intri, extri) = (ex.join("intri.yml"), ex.join("extri.yml"));
         let out2 = dir.path().join("rig2.yaml");
         let args = [
             "bodyfuse",
@@ -643,9 +645,9 @@ mod import {
             "--format",
             "easymocap",
             "--intri",
-            ex.join("intri.yml").to_str().unwrap(),
+            intri.to_str().unwrap(),
             "--extri",
-            ex.join("extri.yml").to_str().unwrap(),
+            extri.to_str().unwrap(),
             "--image-size",
             "1920x1080",
             "--out",
@@ -831,7 +833,7 @@ mod project {
         let c2 = separate(
             "azure",
             PinholeCamera::new(200, 150, 180.0, 181.0, 100.3, 74.6),
-            PinholeCamera::new(100, 100, 70.0, 70.0, 49.5, 49.5).with_distortion(&[-0.1, 0.01, 0.0, 0.0, 0.0]),
+            PinholeCamera::new(100, 100, 110.0, 110.0, 49.5, 49.5).with_distortion(&[-0.1, 0.01, 0.0, 0.0, 0.0]),
             isometry_from_rt(
                 &bodyfuse::geom::rotation_from_axis_angle(&Vector3::new(-0.1, 0.0, 0.0)),
                 &Vector3::new(-0.032, 0.004, 0.0),
