@@ -305,8 +305,15 @@ impl Backprojector {
         }
         let (dmin, dmax) = (dmin as u16, dmax as u16);
         let inv_units = 1.0 / units;
-        let wfd = &self.world_from_depth;
-        let cfd = &cam.color_from_depth;
+        // Rotation matrices: cheaper per point than quaternion rotation.
+        let (wfd_r, wfd_t) = (
+            self.world_from_depth.rotation.to_rotation_matrix().into_inner(),
+            self.world_from_depth.translation.vector,
+        );
+        let (cfd_r, cfd_t) = (
+            cam.color_from_depth.rotation.to_rotation_matrix().into_inner(),
+            cam.color_from_depth.translation.vector,
+        );
         let want_color = color.is_some() || labels.is_some();
         let registered = cam.registered;
 
@@ -334,7 +341,7 @@ impl Backprojector {
                     }
                     let z = d as f64 * inv_units;
                     let p_depth = Point3::new(r[0] as f64 * z, r[1] as f64 * z, z);
-                    let pw = wfd * p_depth;
+                    let pw = wfd_r * p_depth + wfd_t;
                     let mut s = Sample {
                         pixel: pixel as u32,
                         p_world: [pw.x as f32, pw.y as f32, pw.z as f32],
@@ -346,7 +353,7 @@ impl Backprojector {
                             s.uv = [u as f32, v as f32];
                             s.z_color = z as f32;
                         } else {
-                            let pc = cfd * p_depth;
+                            let pc = cfd_r * p_depth + cfd_t;
                             zrow[u] = pc.z as f32;
                             if let Ok(uv) = cam.color.project(&pc) {
                                 s.uv = [uv.x as f32, uv.y as f32];
@@ -395,7 +402,7 @@ impl Backprojector {
         };
         // The z-buffer window's extent in depth pixels: (dilation + 1) cells.
         let reach = (occ.slope_factor * (occ.dilate_cells as f64 + 1.0) * self.cell_px as f64 / self.ratio.max(1e-6)) as f32;
-        let results: Vec<(LabelledPoint, bool)> = samples
+        let (points, color_visible): (Vec<LabelledPoint>, Vec<bool>) = samples
             .par_iter()
             .map(|s| {
                 let mut p = LabelledPoint {
@@ -432,18 +439,13 @@ impl Backprojector {
                 }
                 (p, visible)
             })
-            .collect();
-        let mut out = Backprojected {
-            points: Vec::with_capacity(n),
-            depth_pixels: Vec::with_capacity(n),
-            color_visible: Vec::with_capacity(n),
-        };
-        for ((p, vis), s) in results.into_iter().zip(&samples) {
-            out.points.push(p);
-            out.depth_pixels.push(s.pixel);
-            out.color_visible.push(vis);
-        }
-        Ok(out)
+            .unzip();
+        let depth_pixels = samples.par_iter().map(|s| s.pixel).collect();
+        Ok(Backprojected {
+            points,
+            depth_pixels,
+            color_visible,
+        })
     }
 }
 
