@@ -169,6 +169,8 @@ pub struct GtPerson {
     pub vertices: Option<Vec<Point3>>,
     /// Joints from `<frame>_bodies.npz` (`joints_<id>`), when present.
     pub npz_joints: Option<Vec<Point3>>,
+    /// Any other per-person fields of the JSON (e.g. the simulator's `girth_scale`, `pose_kind`).
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 impl GtPerson {
@@ -190,6 +192,7 @@ impl GtPerson {
 #[derive(Clone, Debug, PartialEq)]
 pub struct GtFrame {
     pub frame: usize,
+    pub timestamp_s: Option<f64>,
     pub persons: Vec<GtPerson>,
 }
 
@@ -197,6 +200,8 @@ pub struct GtFrame {
 struct GtFrameJson {
     #[serde(default)]
     frame: Option<usize>,
+    #[serde(default)]
+    timestamp_s: Option<f64>,
     #[serde(default)]
     persons: Vec<GtPersonJson>,
 }
@@ -210,6 +215,8 @@ struct GtPersonJson {
     params: BTreeMap<String, serde_json::Value>,
     #[serde(default)]
     joints: Vec<[f64; 3]>,
+    #[serde(flatten)]
+    extra: BTreeMap<String, serde_json::Value>,
 }
 
 /// Why a camera has no frame in a timestamp-synchronised set.
@@ -689,9 +696,10 @@ impl Recording {
                 joints: p.joints.iter().map(|q| Point3::new(q[0], q[1], q[2])).collect(),
                 vertices,
                 npz_joints,
+                extra: p.extra,
             });
         }
-        Ok(GtFrame { frame, persons })
+        Ok(GtFrame { frame, timestamp_s: j.timestamp_s, persons })
     }
 }
 

@@ -1133,7 +1133,7 @@ mod recording {
         cloud.write_ply(&gt.join("frames/000000_points.ply")).unwrap();
         std::fs::write(
             gt.join("frames/000000.json"),
-            r#"{"frame":0,"persons":[{"id":0,"model":"anny","params":{"betas":[0.1,0.2],"body_pose":[[0,0,0.5],[0,0.1,0]]},"joints":[[0,0,1],[0,0,1.5]]}]}"#,
+            r#"{"frame":0,"timestamp_s":10.0,"persons":[{"id":0,"model":"anny","params":{"betas":[0.1,0.2],"body_pose":[[0,0,0.5],[0,0.1,0]]},"joints":[[0,0,1],[0,0,1.5]],"pose_kind":"walk"}]}"#,
         )
         .unwrap();
         let mut npz = ndarray_npy::NpzWriter::new(std::fs::File::create(gt.join("frames/000000_bodies.npz")).unwrap());
@@ -1221,6 +1221,7 @@ mod recording {
         assert_eq!(bodies.persons.len(), 1);
         let p = &bodies.persons[0];
         assert_eq!(p.model, "anny");
+        assert_eq!((bodies.timestamp_s, p.extra.get("pose_kind").and_then(|v| v.as_str())), (Some(10.0), Some("walk")));
         assert_eq!(p.param_flat("body_pose").unwrap(), vec![0.0, 0.0, 0.5, 0.0, 0.1, 0.0]);
         assert_eq!(p.joints.len(), 2);
         assert_eq!(p.vertices.as_ref().unwrap().len(), 3);
