@@ -699,7 +699,11 @@ impl Recording {
                 extra: p.extra,
             });
         }
-        Ok(GtFrame { frame, timestamp_s: j.timestamp_s, persons })
+        Ok(GtFrame {
+            frame,
+            timestamp_s: j.timestamp_s,
+            persons,
+        })
     }
 }
 

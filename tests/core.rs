@@ -232,7 +232,10 @@ cameras:
         match load(&text) {
             Err(CalibError::Parse { path, message }) => {
                 assert_eq!(path, Path::new("test_rig.yaml"));
-                assert!(message.contains("fx"), "{message}");
+                assert!(
+                    message.contains("camera 'b'") && message.contains("color") && message.contains("fx"),
+                    "{message}"
+                );
             }
             other => panic!("{other:?}"),
         }
@@ -242,7 +245,9 @@ cameras:
     fn unknown_field_is_an_error() {
         let text = GOOD.replace("depth_units_per_m: 1000.0", "depth_units_per_m: 1000.0\n    colour_gain: 2");
         match load(&text) {
-            Err(CalibError::Parse { message, .. }) => assert!(message.contains("colour_gain"), "{message}"),
+            Err(CalibError::Parse { message, .. }) => {
+                assert!(message.contains("camera 'a'") && message.contains("colour_gain"), "{message}")
+            }
             other => panic!("{other:?}"),
         }
     }
@@ -1221,7 +1226,10 @@ mod recording {
         assert_eq!(bodies.persons.len(), 1);
         let p = &bodies.persons[0];
         assert_eq!(p.model, "anny");
-        assert_eq!((bodies.timestamp_s, p.extra.get("pose_kind").and_then(|v| v.as_str())), (Some(10.0), Some("walk")));
+        assert_eq!(
+            (bodies.timestamp_s, p.extra.get("pose_kind").and_then(|v| v.as_str())),
+            (Some(10.0), Some("walk"))
+        );
         assert_eq!(p.param_flat("body_pose").unwrap(), vec![0.0, 0.0, 0.5, 0.0, 0.1, 0.0]);
         assert_eq!(p.joints.len(), 2);
         assert_eq!(p.vertices.as_ref().unwrap().len(), 3);

@@ -226,7 +226,7 @@ impl Rig {
     pub fn from_yaml_str(text: &str, path: &Path) -> Result<Rig, CalibError> {
         let spec: RigSpec = serde_norway::from_str(text).map_err(|e| CalibError::Parse {
             path: path.to_owned(),
-            message: e.to_string(),
+            message: name_camera_in_message(text, e.to_string()),
         })?;
         spec.validate(path)
     }
@@ -282,6 +282,24 @@ impl Rig {
             );
         }
         s
+    }
+}
+
+/// Serde's messages locate errors as `cameras[N].field: ...`; prefix the camera's id when the
+/// document has one there, so the message names camera and field.
+fn name_camera_in_message(text: &str, message: String) -> String {
+    let Some(rest) = message.strip_prefix("cameras[") else {
+        return message;
+    };
+    let Some(n) = rest.split(']').next().and_then(|n| n.parse::<usize>().ok()) else {
+        return message;
+    };
+    let id = serde_norway::from_str::<serde_norway::Value>(text)
+        .ok()
+        .and_then(|v| v.get("cameras")?.get(n)?.get("id")?.as_str().map(|s| s.to_string()));
+    match id {
+        Some(id) => format!("camera '{id}': {message}"),
+        None => message,
     }
 }
 
