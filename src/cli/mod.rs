@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod calib;
+pub mod model;
 
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
@@ -16,10 +17,13 @@ pub enum Command {
     // Areas are added here as they land.
     /// Camera rigs: import other calibration formats, check a rig file.
     Calib(calib::CalibArgs),
+    /// Body models: info, forward pass, bench.
+    Model(model::ModelArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calib(a) => calib::run(a),
+        Command::Model(args) => model::run(&args),
     }
 }
