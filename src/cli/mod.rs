@@ -1,5 +1,7 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
+pub mod parse;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -12,8 +14,12 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Parse and detect people in photos: label masks, overlays, boxes.
+    Parse(parse::ParseArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Parse(a) => parse::run(a),
+    }
 }

@@ -1,0 +1,96 @@
+//! `bodyfuse parse <image>... --out <dir>`: run the parser and detector on photos, to see whether a
+//! model suits your cameras. Writes, per image `<stem>`: `<stem>_labels.png` (canonical part ids),
+//! `<stem>_overlay.png` (part colours + boxes) and `<stem>_boxes.json` (`[{"box": [x0, y0, x1, y1], "score": s}]`).
+
+use crate::cv;
+use crate::parse::{self, Detector, MaskParser, Parser, ParserChoice, RuntimeConfig};
+use crate::parts::Part;
+use anyhow::{bail, Context};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args, Debug)]
+pub struct ParseArgs {
+    /// Colour images (PNG/JPEG).
+    #[arg(required = true)]
+    pub images: Vec<PathBuf>,
+    /// Output folder (created).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Parser: `bodypix` (models/bodypix.yaml), `masks` (with --masks), or a spec YAML path.
+    #[arg(long, default_value = "bodypix")]
+    pub spec: String,
+    /// Detector spec YAML (default: models/yolox_nano.yaml).
+    #[arg(long)]
+    pub detector_spec: Option<PathBuf>,
+    /// Skip person detection.
+    #[arg(long)]
+    pub no_detector: bool,
+    /// For `--spec masks`: one label PNG per image, in the same order.
+    #[arg(long, num_args = 1..)]
+    pub masks: Vec<PathBuf>,
+    /// Intra-op threads per model (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Path of libonnxruntime (default: ORT_DYLIB_PATH, then .ort/ beside the repo/executable).
+    #[arg(long)]
+    pub ort_library: Option<PathBuf>,
+}
+
+pub fn run(args: ParseArgs) -> anyhow::Result<()> {
+    let runtime = RuntimeConfig { ort_library: args.ort_library.clone(), intra_threads: args.threads, ..RuntimeConfig::default() };
+    let choice: ParserChoice = args.spec.parse()?;
+    if choice == ParserChoice::Masks && args.masks.len() != args.images.len() {
+        bail!("--spec masks needs one --masks file per image ({} images, {} masks)", args.images.len(), args.masks.len());
+    }
+    let parser: Box<dyn Parser> = match &choice {
+        ParserChoice::Masks => Box::new(MaskParser::new()),
+        c => parse::open_parser(c, &runtime)?,
+    };
+    let detector = if args.no_detector { None } else { Some(parse::open_detector(args.detector_spec.as_deref(), &runtime)?) };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut failed = 0;
+    for (i, path) in args.images.iter().enumerate() {
+        let result = (|| -> anyhow::Result<()> {
+            let image = cv::read_rgb(path)?;
+            let masks = match choice {
+                ParserChoice::Masks => Some(cv::read_labels(&args.masks[i])?),
+                _ => None,
+            };
+            let t0 = Instant::now();
+            let labels = parser.parse(&image, masks.as_ref())?;
+            let t1 = Instant::now();
+            let boxes = match &detector {
+                Some(d) => d.detect(&image)?,
+                None => Vec::new(),
+            };
+            let t2 = Instant::now();
+            let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("image");
+            cv::write_labels(&args.out.join(format!("{stem}_labels.png")), &labels)?;
+            cv::write_rgb(&args.out.join(format!("{stem}_overlay.png")), &parse::overlay(&image, &labels, &boxes, 0.55))?;
+            let json = args.out.join(format!("{stem}_boxes.json"));
+            std::fs::write(&json, serde_json::to_string_pretty(&boxes)?).with_context(|| format!("cannot write {}", json.display()))?;
+            let person = labels.data.iter().filter(|l| **l != Part::Background.id()).count() as f64 / labels.data.len().max(1) as f64;
+            println!(
+                "{}: {}x{}, parser {} {:.1} ms ({:.1}% person pixels), detector {:.1} ms, {} person box(es)",
+                path.display(),
+                image.width,
+                image.height,
+                parser.name(),
+                (t1 - t0).as_secs_f64() * 1e3,
+                person * 100.0,
+                (t2 - t1).as_secs_f64() * 1e3,
+                boxes.len()
+            );
+            Ok(())
+        })();
+        if let Err(e) = result {
+            eprintln!("{}: {e:#}", path.display());
+            failed += 1;
+        }
+    }
+    if failed > 0 {
+        bail!("{failed} of {} image(s) failed", args.images.len());
+    }
+    Ok(())
+}
