@@ -1,4 +1,4 @@
-//! Parser and detector latency at the default input sizes (640x480 photo: BodyPix 481x361,
+//! Parser and detector latency at the default input sizes (640x480 photo: BodyPix 481x353,
 //! YOLOX-Nano 416x416), the logit upsampling + argmax alone, and 3-camera frame sets
 //! (parser + detector per camera, cameras in parallel) for session/thread layouts.
 //! Run: `cargo bench --bench parse` (needs .ort/, see tools/setup.sh).

@@ -7,8 +7,8 @@ input:
   name: input
   layout: nhwc            # [1, H, W, 3]
   colour: rgb
-  # Each side 16k + 1, longer side about 481 px: 640x480 -> 481x361, 1920x1080 -> 481x273.
-  size: { dynamic: { long_side: 481, stride: 16, offset: 1 } }
+  # Each side 16k + 1, longer side about 481 px: 640x480 -> 481x353, 1920x1080 -> 481x273.
+  size: { long_side: 481, stride: 16, offset: 1 }
   resize: stretch
   normalise: { scale: 0.00784313725490196, mean: [1.0, 1.0, 1.0], std: [1.0, 1.0, 1.0] }
 output:

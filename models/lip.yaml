@@ -9,7 +9,7 @@ input:
   name: input
   layout: nchw
   colour: bgr
-  size: { fixed: { width: 473, height: 473 } }
+  size: { width: 473, height: 473 }
   resize: letterbox
   pad_value: 0
   normalise: { scale: 0.00392156862745098, mean: [0.406, 0.456, 0.485], std: [0.225, 0.224, 0.229] }

@@ -13,7 +13,7 @@ input:
   name: input
   layout: nchw
   colour: bgr
-  size: { fixed: { width: 512, height: 512 } }
+  size: { width: 512, height: 512 }
   resize: letterbox
   pad_value: 0
   normalise: { scale: 0.00392156862745098, mean: [0.406, 0.456, 0.485], std: [0.225, 0.224, 0.229] }

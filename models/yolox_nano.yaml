@@ -6,7 +6,7 @@ input:
   name: images
   layout: nchw            # [1, 3, 416, 416]
   colour: bgr
-  size: { fixed: { width: 416, height: 416 } }
+  size: { width: 416, height: 416 }
   resize: letterbox       # aspect kept, image at the top-left, padding 114 at the bottom/right
   pad_value: 114
   normalise: { scale: 1.0, mean: [0.0, 0.0, 0.0], std: [1.0, 1.0, 1.0] }   # raw 0..255

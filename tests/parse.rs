@@ -49,7 +49,7 @@ fn norm(p: u8, c: usize) -> f32 {
 
 fn nchw_spec(dir: &Path, logits: &str, classes: &str, extra_input: &str) -> PathBuf {
     let yaml = format!(
-        "name: tiny_nchw\nmodel: {}\ninput:\n  name: pixels\n  layout: nchw\n  colour: rgb\n  size: {{ fixed: {{ width: 8, height: 6 }} }}\n  {NORM}\n{extra_input}output:\n  logits: {logits}\n  layout: nchw\nclasses:\n{classes}",
+        "name: tiny_nchw\nmodel: {}\ninput:\n  name: pixels\n  layout: nchw\n  colour: rgb\n  size: {{ width: 8, height: 6 }}\n  {NORM}\n{extra_input}output:\n  logits: {logits}\n  layout: nchw\nclasses:\n{classes}",
         data("tiny_nchw.onnx").display()
     );
     write_spec(dir, "tiny_nchw.yaml", &yaml)
@@ -122,7 +122,7 @@ fn nhwc_bgr_dynamic_input_and_person_logit() {
     let rt = RuntimeConfig::default();
     let img = pattern_image();
     // Echo: NHWC, model channel c = image channel 2 - c.
-    let spec = nhwc_spec(dir.path(), "{ dynamic: { long_side: 8, stride: 1, offset: 0 } }", "echo", "", ECHO3);
+    let spec = nhwc_spec(dir.path(), "{ long_side: 8, stride: 1, offset: 0 }", "echo", "", ECHO3);
     let p = SpecParser::from_spec_file(&spec, &rt).unwrap();
     let (input, out) = p.run_raw(&img).unwrap();
     assert_eq!(input.shape, [1, 6, 8, 3]);
@@ -134,7 +134,7 @@ fn nhwc_bgr_dynamic_input_and_person_logit() {
     // Person logit = sum of the normalised channels; threshold 0.5 means logit > 0.
     let spec = nhwc_spec(
         dir.path(),
-        "{ dynamic: { long_side: 8, stride: 1, offset: 0 } }",
+        "{ long_side: 8, stride: 1, offset: 0 }",
         "logits",
         "  person: { name: person, threshold: 0.5 }\n",
         CLS4,
@@ -157,14 +157,14 @@ fn nhwc_bgr_dynamic_input_and_person_logit() {
 #[test]
 fn dynamic_size_follows_the_stride_rule() {
     let dir = tempfile::tempdir().unwrap();
-    let spec = nhwc_spec(dir.path(), "{ dynamic: { long_side: 33, stride: 16, offset: 1 } }", "echo", "", ECHO3);
+    let spec = nhwc_spec(dir.path(), "{ long_side: 33, stride: 16, offset: 1 }", "echo", "", ECHO3);
     let p = SpecParser::from_spec_file(&spec, &RuntimeConfig::default()).unwrap();
     let (input, out) = p.run_raw(&pattern_image()).unwrap();
     assert_eq!(input.shape, [1, 17, 33, 3]);
     assert_eq!(out[0].shape, vec![1, 17, 33, 3]);
     // BodyPix-style sizes for common frames.
     let s = InputSize::Dynamic { long_side: 481, stride: 16, offset: 1 };
-    assert_eq!(s.for_image(640, 480), (481, 361));
+    assert_eq!(s.for_image(640, 480), (481, 353));
     assert_eq!(s.for_image(1920, 1080), (481, 273));
     for (w, h) in [(640, 480), (1280, 720), (100, 37)] {
         let (a, b) = s.for_image(w, h);
@@ -223,12 +223,13 @@ fn spec_validation_errors_name_the_field() {
         assert!(matches!(e, ParseError::Spec { .. }), "{e}");
         assert!(e.to_string().contains(needle), "error `{e}` should mention `{needle}`");
     }
-    let e = spec_error("name: x\nmodel: m.onnx\ninput: {name: a, layout: nchw, colour: rgb, size: {fixed: {width: 4, height: 4}}}\noutput: {logits: y, layout: nchw}\nclasses: []\n");
+    let e = spec_error("name: x\nmodel: m.onnx\ninput: {name: a, layout: nchw, colour: rgb, size: {width: 4, height: 4}}\noutput: {logits: y, layout: nchw}\nclasses: []\n");
     assert!(e.to_string().contains("classes"), "{e}");
     // Every shipped and example spec loads.
     for s in ["bodypix.yaml", "schp_pascal.yaml", "lip.yaml", "atr.yaml"] {
         let spec = bodyfuse::parse::ParserSpec::load(&root().join("models").join(s)).unwrap_or_else(|e| panic!("{s}: {e}"));
-        assert_eq!(spec.has_left_right(), s != "schp_pascal.yaml", "{s}");
+        // Only BodyPix gives every class a side; LIP/ATR have side-less clothing classes (pants, gloves).
+        assert_eq!(spec.has_left_right(), s == "bodypix.yaml", "{s}");
     }
     assert_eq!(bodyfuse::parse::ParserSpec::load(&root().join("models/lip.yaml")).unwrap().classes.len(), 20);
     assert_eq!(bodyfuse::parse::ParserSpec::load(&root().join("models/atr.yaml")).unwrap().classes.len(), 18);
@@ -248,7 +249,7 @@ fn model_is_checked_against_its_spec_at_start() {
         (text.replace("width: 8, height: 6", "width: 6, height: 8"), "fixed size"),
         (text.replace("logits: logits", "logits: scores"), "not a model output"),
         (text.replace("  - { name: b, part: upper_arm_left }\n", ""), "3 classes"),
-        (text.replace("size: { fixed: { width: 8, height: 6 } }", "size: { dynamic: { long_side: 8, stride: 1, offset: 0 } }"), "static size"),
+        (text.replace("size: { width: 8, height: 6 }", "size: { long_side: 8, stride: 1, offset: 0 }"), "static size"),
     ];
     for (yaml, needle) in cases {
         let p = write_spec(dir.path(), "case.yaml", &yaml);

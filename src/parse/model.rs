@@ -72,7 +72,7 @@ fn check_input(path: &Path, session: &Session, spec: &InputSpec) -> Result<(), P
         }
         InputSize::Dynamic { .. } => {
             if w >= 0 || h >= 0 {
-                return Err(mismatch(path, format!("input `{}` has a static size {dims:?}; use `size: {{fixed: ...}}` in the spec", spec.name)));
+                return Err(mismatch(path, format!("input `{}` has a static size {dims:?}; give the spec a fixed `size: {{ width: .., height: .. }}`", spec.name)));
             }
         }
     }

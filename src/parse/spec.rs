@@ -42,14 +42,15 @@ pub enum ResizeMode {
     Letterbox,
 }
 
-/// Input size: fixed, or chosen per image by a stride rule.
+/// Input size: fixed (`{ width: 416, height: 416 }`), or chosen per image by a stride rule
+/// (`{ long_side: 481, stride: 16, offset: 1 }`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", deny_unknown_fields)]
+#[serde(untagged, deny_unknown_fields)]
 pub enum InputSize {
     /// The model takes exactly `width` × `height`.
     Fixed { width: u32, height: u32 },
     /// Each side becomes `stride * k + offset` (k ≥ 1), the image scaled so that its longer side is
-    /// about `long_side` pixels (BodyPix: stride 16, offset 1, e.g. 640×480 → 481×361).
+    /// about `long_side` pixels (BodyPix: stride 16, offset 1, e.g. 640×480 → 481×353).
     Dynamic { long_side: u32, stride: u32, offset: u32 },
 }
 

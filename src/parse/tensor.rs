@@ -209,7 +209,7 @@ pub struct PartDecode<'a> {
 /// With a person grid (one channel), only pixels whose upsampled person logit exceeds the threshold get a part;
 /// the rest are background. Rows run in parallel.
 pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeometry, d: &PartDecode) -> LabelImage {
-    let (w, h) = (geometry.image_width as usize, geometry.image_height as usize);
+    let w = geometry.image_width as usize;
     let tx = axis_taps(geometry.image_width, geometry.scale_x, geometry.input_width, logits.width, d.alignment);
     let ty = axis_taps(geometry.image_height, geometry.scale_y, geometry.input_height, logits.height, d.alignment);
     let c = logits.channels;
