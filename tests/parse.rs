@@ -5,7 +5,7 @@ use bodyfuse::cv;
 use bodyfuse::image::{LabelImage, RgbImage};
 use bodyfuse::parse::runtime::{resolve_library, RuntimeConfig};
 use bodyfuse::parse::spec::{GridAlignment, InputSize, InputSpec, Layout, ResizeMode};
-use bodyfuse::parse::tensor::{axis_taps, decode_boxes, nms, prepare_input, BoxDecode, InputGeometry};
+use bodyfuse::parse::tensor::{axis_taps, decode_boxes, decode_parts, nms, prepare_input, BoxDecode, Grid, InputGeometry, PartDecode};
 use bodyfuse::parse::{self, Detector, MaskParser, ParseError, Parser, PersonBox, SpecDetector, SpecParser, ViewInput};
 use bodyfuse::parts::Part;
 use std::path::{Path, PathBuf};
@@ -506,4 +506,74 @@ fn cli_writes_labels_overlay_and_boxes() {
     assert_eq!((overlay.width, overlay.height), (640, 480));
     let boxes: Vec<PersonBox> = serde_json::from_str(&std::fs::read_to_string(dir.path().join(format!("{stem}_boxes.json"))).unwrap()).unwrap();
     assert!(!boxes.is_empty());
+}
+
+/// Naive reference: full bilinear interpolation of every channel at every pixel, then argmax.
+fn decode_reference(logits: &Grid, person: Option<&Grid>, g: &InputGeometry, parts: &[u8], thr: f32, align: GridAlignment) -> Vec<u8> {
+    let tx = axis_taps(g.image_width, g.scale_x, g.input_width, logits.width, align);
+    let ty = axis_taps(g.image_height, g.scale_y, g.input_height, logits.height, align);
+    let at = |gr: &Grid, x: usize, y: usize, k: usize| gr.data[(y * gr.width + x) * gr.channels + k];
+    let lerp = |gr: &Grid, u: usize, v: usize, k: usize| {
+        let (a, b) = (ty[v], tx[u]);
+        let top = at(gr, b.i0 as usize, a.i0 as usize, k) + (at(gr, b.i1 as usize, a.i0 as usize, k) - at(gr, b.i0 as usize, a.i0 as usize, k)) * b.w1;
+        let bot = at(gr, b.i0 as usize, a.i1 as usize, k) + (at(gr, b.i1 as usize, a.i1 as usize, k) - at(gr, b.i0 as usize, a.i1 as usize, k)) * b.w1;
+        (1.0 - a.w1) * top + a.w1 * bot
+    };
+    let mut out = Vec::new();
+    for v in 0..g.image_height as usize {
+        for u in 0..g.image_width as usize {
+            if let Some(p) = person {
+                if lerp(p, u, v, 0) <= thr {
+                    out.push(0);
+                    continue;
+                }
+            }
+            let vals: Vec<f32> = (0..logits.channels).map(|k| lerp(logits, u, v, k)).collect();
+            let best = (0..vals.len()).fold(0, |b, k| if vals[k] > vals[b] { k } else { b });
+            out.push(parts[best]);
+        }
+    }
+    out
+}
+
+#[test]
+fn fast_logit_upsampling_matches_the_naive_reference() {
+    let mut seed = 12345u64;
+    let mut rnd = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 33) as f32 / (1u64 << 31) as f32) * 8.0 - 4.0
+    };
+    for (align, iw, ih, gw, gh, w, h) in [(GridAlignment::Corners, 65, 49, 5, 4, 80, 60), (GridAlignment::Centers, 32, 24, 8, 6, 70, 50)] {
+        let c = 6;
+        // Smooth-ish logits (a ramp per class plus noise) so that cells agree in places.
+        let mut data = Vec::new();
+        for y in 0..gh {
+            for x in 0..gw {
+                for k in 0..c {
+                    data.push(rnd() + if (x + y) % c == k { 3.0 } else { 0.0 });
+                }
+            }
+        }
+        let logits = Grid { width: gw, height: gh, channels: c, data };
+        let person = Grid { width: gw, height: gh, channels: 1, data: (0..gw * gh).map(|_| rnd()).collect() };
+        let g = InputGeometry {
+            image_width: w,
+            image_height: h,
+            input_width: iw,
+            input_height: ih,
+            content_width: iw,
+            content_height: ih,
+            scale_x: iw as f64 / w as f64,
+            scale_y: ih as f64 / h as f64,
+        };
+        let parts = [0u8, 1, 2, 3, 9, 13];
+        for person in [None, Some(&person)] {
+            let d = PartDecode { class_parts: &parts, person_logit_threshold: 0.0, min_class_probability: None, alignment: align };
+            let fast = decode_parts(&logits, person, &g, &d);
+            let slow = decode_reference(&logits, person, &g, &parts, 0.0, align);
+            let diff = fast.data.iter().zip(&slow).filter(|(a, b)| a != b).count();
+            assert_eq!(diff, 0, "{align:?}: {diff} of {} pixels differ", slow.len());
+            assert!(fast.data.iter().collect::<std::collections::HashSet<_>>().len() >= 4);
+        }
+    }
 }

@@ -214,6 +214,21 @@ pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeomet
     let ty = axis_taps(geometry.image_height, geometry.scale_y, geometry.input_height, logits.height, d.alignment);
     let c = logits.channels;
     let gw = logits.width;
+    // First argmax of each grid cell (u16: up to 65535 classes).
+    let cell_best: Vec<u16> = logits
+        .data
+        .chunks_exact(c.max(1))
+        .map(|l| {
+            let mut best = 0usize;
+            for (k, v) in l.iter().enumerate() {
+                if *v > l[best] {
+                    best = k;
+                }
+            }
+            best as u16
+        })
+        .collect();
+    let shortcut = d.min_class_probability.is_none();
     let mut out = LabelImage::new(geometry.image_width, geometry.image_height, 1);
     out.data.par_chunks_mut(w).enumerate().for_each_init(
         || (vec![0f32; gw * c], vec![0f32; gw], vec![0f32; c]),
@@ -235,7 +250,8 @@ pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeomet
                     return;
                 }
             }
-            lerp_rows(&logits.data, c, row_l);
+            let mut row_l_ready = false;
+            let (ca, cb) = (&cell_best[a * gw..(a + 1) * gw], &cell_best[b * gw..(b + 1) * gw]);
             for (x, o) in out_row.iter_mut().enumerate() {
                 let tp = tx[x];
                 let (i0, i1) = (tp.i0 as usize, tp.i1 as usize);
@@ -245,6 +261,17 @@ pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeomet
                         *o = 0;
                         continue;
                     }
+                }
+                // If the four cells around the pixel share their (first) argmax k, every convex
+                // combination of them has k as its first argmax too: no need to interpolate.
+                let k = ca[i0];
+                if shortcut && ca[i1] == k && cb[i0] == k && cb[i1] == k {
+                    *o = d.class_parts[k as usize];
+                    continue;
+                }
+                if !row_l_ready {
+                    lerp_rows(&logits.data, c, row_l);
+                    row_l_ready = true;
                 }
                 let (l0, l1) = (&row_l[i0 * c..(i0 + 1) * c], &row_l[i1 * c..(i1 + 1) * c]);
                 let mut best = 0usize;
