@@ -17,14 +17,22 @@ fn root() -> PathBuf {
 }
 
 fn images() -> Vec<RgbImage> {
-    ["pexels-fauxels-3184419.jpg", "pexels-jack-sparrow-4046265.jpg", "pexels-karolina-grabowska-4378882.jpg"]
-        .iter()
-        .map(|n| cv::read_rgb(&root().join("tests/data/parse").join(n)).expect("test photo"))
-        .collect()
+    [
+        "pexels-fauxels-3184419.jpg",
+        "pexels-jack-sparrow-4046265.jpg",
+        "pexels-karolina-grabowska-4378882.jpg",
+    ]
+    .iter()
+    .map(|n| cv::read_rgb(&root().join("tests/data/parse").join(n)).expect("test photo"))
+    .collect()
 }
 
 fn models(intra_threads: usize, sessions: usize) -> (SpecParser, SpecDetector) {
-    let rt = RuntimeConfig { intra_threads, sessions_per_model: sessions, ..RuntimeConfig::default() };
+    let rt = RuntimeConfig {
+        intra_threads,
+        sessions_per_model: sessions,
+        ..RuntimeConfig::default()
+    };
     (
         SpecParser::from_spec_file(&root().join("models/bodypix.yaml"), &rt).expect("bodypix"),
         SpecDetector::from_spec_file(&root().join("models/yolox_nano.yaml"), &rt).expect("yolox"),
@@ -36,8 +44,12 @@ fn bench(c: &mut Criterion) {
     let img = &imgs[0];
     for threads in [1usize, 2] {
         let (p, d) = models(threads, 1);
-        c.bench_function(&format!("bodypix_640x480_{threads}thr"), |b| b.iter(|| p.parse_rgb(img).expect("parse")));
-        c.bench_function(&format!("yolox_nano_640x480_{threads}thr"), |b| b.iter(|| d.detect_rgb(img).expect("detect")));
+        c.bench_function(&format!("bodypix_640x480_{threads}thr"), |b| {
+            b.iter(|| p.parse_rgb(img).expect("parse"))
+        });
+        c.bench_function(&format!("yolox_nano_640x480_{threads}thr"), |b| {
+            b.iter(|| d.detect_rgb(img).expect("detect"))
+        });
         if threads == 1 {
             // Upsampling + argmax alone, on the real BodyPix outputs of the photo.
             let (input, out) = p.run_raw(img).expect("raw");
@@ -50,7 +62,9 @@ fn bench(c: &mut Criterion) {
                 min_class_probability: None,
                 alignment: p.spec.output.grid_alignment,
             };
-            c.bench_function("bodypix_decode_upsample_argmax_640x480", |b| b.iter(|| decode_parts(&logits, Some(&person), &input.geometry, &dec)));
+            c.bench_function("bodypix_decode_upsample_argmax_640x480", |b| {
+                b.iter(|| decode_parts(&logits, Some(&person), &input.geometry, &dec))
+            });
         }
     }
     let views: Vec<ViewInput> = imgs.iter().map(|c| ViewInput { color: c, masks: None }).collect();

@@ -163,7 +163,11 @@ fn dynamic_size_follows_the_stride_rule() {
     assert_eq!(input.shape, [1, 17, 33, 3]);
     assert_eq!(out[0].shape, vec![1, 17, 33, 3]);
     // BodyPix-style sizes for common frames.
-    let s = InputSize::Dynamic { long_side: 481, stride: 16, offset: 1 };
+    let s = InputSize::Dynamic {
+        long_side: 481,
+        stride: 16,
+        offset: 1,
+    };
     assert_eq!(s.for_image(640, 480), (481, 353));
     assert_eq!(s.for_image(1920, 1080), (481, 273));
     for (w, h) in [(640, 480), (1280, 720), (100, 37)] {
@@ -211,12 +215,18 @@ fn spec_validation_errors_name_the_field() {
     let good = std::fs::read_to_string(root().join("models/bodypix.yaml")).unwrap();
     bodyfuse::parse::ParserSpec::load(&root().join("models/bodypix.yaml")).unwrap();
     let cases = [
-        (good.replace("resize: stretch", "resize: stretch\n  colour_space: srgb"), "colour_space"),
+        (
+            good.replace("resize: stretch", "resize: stretch\n  colour_space: srgb"),
+            "colour_space",
+        ),
         (good.replace("std: [1.0, 1.0, 1.0]", "std: [1.0, 0.0, 1.0]"), "input.normalise"),
         (good.replace("threshold: 0.5", "threshold: 1.5"), "output.person.threshold"),
         (good.replace("layout: nhwc            # [1, H, W, 3]", "layout: hwc"), "hwc"),
         (good.replace("part: foot_right", "part: tail"), "tail"),
-        (good.replace("  person: { name: segments, channel: 0, threshold: 0.5 }", ""), "background"),
+        (
+            good.replace("  person: { name: segments, channel: 0, threshold: 0.5 }", ""),
+            "background",
+        ),
     ];
     for (yaml, needle) in cases {
         let e = spec_error(&yaml);
@@ -231,9 +241,27 @@ fn spec_validation_errors_name_the_field() {
         // Only BodyPix gives every class a side; LIP/ATR have side-less clothing classes (pants, gloves).
         assert_eq!(spec.has_left_right(), s == "bodypix.yaml", "{s}");
     }
-    assert_eq!(bodyfuse::parse::ParserSpec::load(&root().join("models/lip.yaml")).unwrap().classes.len(), 20);
-    assert_eq!(bodyfuse::parse::ParserSpec::load(&root().join("models/atr.yaml")).unwrap().classes.len(), 18);
-    assert_eq!(bodyfuse::parse::ParserSpec::load(&root().join("models/schp_pascal.yaml")).unwrap().classes.len(), 7);
+    assert_eq!(
+        bodyfuse::parse::ParserSpec::load(&root().join("models/lip.yaml"))
+            .unwrap()
+            .classes
+            .len(),
+        20
+    );
+    assert_eq!(
+        bodyfuse::parse::ParserSpec::load(&root().join("models/atr.yaml"))
+            .unwrap()
+            .classes
+            .len(),
+        18
+    );
+    assert_eq!(
+        bodyfuse::parse::ParserSpec::load(&root().join("models/schp_pascal.yaml"))
+            .unwrap()
+            .classes
+            .len(),
+        7
+    );
     bodyfuse::parse::DetectorSpec::load(&root().join("models/yolox_nano.yaml")).unwrap();
 }
 
@@ -249,7 +277,10 @@ fn model_is_checked_against_its_spec_at_start() {
         (text.replace("width: 8, height: 6", "width: 6, height: 8"), "fixed size"),
         (text.replace("logits: logits", "logits: scores"), "not a model output"),
         (text.replace("  - { name: b, part: upper_arm_left }\n", ""), "3 classes"),
-        (text.replace("size: { width: 8, height: 6 }", "size: { long_side: 8, stride: 1, offset: 0 }"), "static size"),
+        (
+            text.replace("size: { width: 8, height: 6 }", "size: { long_side: 8, stride: 1, offset: 0 }"),
+            "static size",
+        ),
     ];
     for (yaml, needle) in cases {
         let p = write_spec(dir.path(), "case.yaml", &yaml);
@@ -292,11 +323,20 @@ fn cli_reports_a_missing_or_broken_runtime_without_panicking() {
     let dir = tempfile::tempdir().unwrap();
     let broken = dir.path().join("libonnxruntime.so.1.31.1");
     std::fs::write(&broken, b"not a library").unwrap();
-    for (lib, needle) in [(dir.path().join("absent.so"), "ONNX Runtime library not found"), (broken, "cannot load ONNX Runtime")] {
+    for (lib, needle) in [
+        (dir.path().join("absent.so"), "ONNX Runtime library not found"),
+        (broken, "cannot load ONNX Runtime"),
+    ] {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
             .current_dir(dir.path())
             .env("ORT_DYLIB_PATH", &lib)
-            .args(["parse", data("pexels-fauxels-3184419.jpg").to_str().unwrap(), "--out", "out", "--spec"])
+            .args([
+                "parse",
+                data("pexels-fauxels-3184419.jpg").to_str().unwrap(),
+                "--out",
+                "out",
+                "--spec",
+            ])
             .arg(root().join("models/bodypix.yaml"))
             .output()
             .unwrap();
@@ -316,7 +356,10 @@ fn masks_backend_checks_and_passes_labels() {
     let p = MaskParser::new();
     assert_eq!(p.parse(&img, Some(&m)).unwrap(), m);
     assert!(matches!(p.parse(&img, None), Err(ParseError::MissingMasks)));
-    assert!(matches!(p.parse(&RgbImage::new(5, 3, 3), Some(&m)), Err(ParseError::MaskFormat { .. })));
+    assert!(matches!(
+        p.parse(&RgbImage::new(5, 3, 3), Some(&m)),
+        Err(ParseError::MaskFormat { .. })
+    ));
     let mut bad = m.clone();
     bad.data[0] = 15;
     assert!(p.parse(&img, Some(&bad)).unwrap_err().to_string().contains("(0, 0)"));
@@ -326,7 +369,10 @@ fn masks_backend_checks_and_passes_labels() {
     pm.data[1] = 4;
     pm.data[2] = 6;
     let out = pascal.parse(&img, Some(&pm)).unwrap();
-    assert_eq!((out.data[1], out.data[2], out.data[0]), (Part::LowerArmLeft.id(), Part::LowerLegLeft.id(), 0));
+    assert_eq!(
+        (out.data[1], out.data[2], out.data[0]),
+        (Part::LowerArmLeft.id(), Part::LowerLegLeft.id(), 0)
+    );
     pm.data[3] = 7;
     assert!(pascal.parse(&img, Some(&pm)).is_err());
 }
@@ -364,7 +410,16 @@ fn bilinear_taps_and_box_decode() {
     r.copy_from_slice(&[0.5, 0.5, 0.0, (0.5f32).ln(), 0.9, 0.8, 0.1]);
     // A class-1 (not person) detection elsewhere is ignored.
     rows[17 * cols..18 * cols].copy_from_slice(&[0.5, 0.5, 0.0, 0.0, 0.9, 0.1, 0.9]);
-    let d = BoxDecode { strides: &strides, num_classes: 2, person_class: 0, objectness: true, apply_sigmoid: false, score_threshold: 0.3, nms_iou: 0.45, max_detections: 10 };
+    let d = BoxDecode {
+        strides: &strides,
+        num_classes: 2,
+        person_class: 0,
+        objectness: true,
+        apply_sigmoid: false,
+        score_threshold: 0.3,
+        nms_iou: 0.45,
+        max_detections: 10,
+    };
     let boxes = decode_boxes(&rows, &g, &d).unwrap();
     assert_eq!(boxes.len(), 1);
     let b = boxes[0];
@@ -377,9 +432,18 @@ fn bilinear_taps_and_box_decode() {
     // NMS keeps the better of two overlapping boxes and a separate one.
     let kept = nms(
         vec![
-            PersonBox { box_px: [0.0, 0.0, 10.0, 10.0], score: 0.5 },
-            PersonBox { box_px: [1.0, 0.0, 11.0, 10.0], score: 0.9 },
-            PersonBox { box_px: [20.0, 0.0, 30.0, 10.0], score: 0.4 },
+            PersonBox {
+                box_px: [0.0, 0.0, 10.0, 10.0],
+                score: 0.5,
+            },
+            PersonBox {
+                box_px: [1.0, 0.0, 11.0, 10.0],
+                score: 0.9,
+            },
+            PersonBox {
+                box_px: [20.0, 0.0, 30.0, 10.0],
+                score: 0.4,
+            },
         ],
         0.45,
         10,
@@ -394,7 +458,10 @@ fn bilinear_taps_and_box_decode() {
 fn models() -> &'static (SpecParser, SpecDetector) {
     static M: OnceLock<(SpecParser, SpecDetector)> = OnceLock::new();
     M.get_or_init(|| {
-        let rt = RuntimeConfig { intra_threads: 2, ..RuntimeConfig::default() };
+        let rt = RuntimeConfig {
+            intra_threads: 2,
+            ..RuntimeConfig::default()
+        };
         (
             SpecParser::from_spec_file(&root().join("models/bodypix.yaml"), &rt).unwrap(),
             SpecDetector::from_spec_file(&root().join("models/yolox_nano.yaml"), &rt).unwrap(),
@@ -418,14 +485,21 @@ fn centroid_v(labels: &LabelImage, b: &[f32; 4], parts: &[Part]) -> Option<(f64,
 #[test]
 fn detector_finds_the_people_in_the_photos() {
     let (_, det) = models();
-    for (name, n) in [("pexels-fauxels-3184419.jpg", 5), ("pexels-jack-sparrow-4046265.jpg", 2), ("pexels-karolina-grabowska-4378882.jpg", 1)] {
+    for (name, n) in [
+        ("pexels-fauxels-3184419.jpg", 5),
+        ("pexels-jack-sparrow-4046265.jpg", 2),
+        ("pexels-karolina-grabowska-4378882.jpg", 1),
+    ] {
         let img = cv::read_rgb(&data(name)).unwrap();
         let boxes = det.detect(&img).unwrap();
         let strong: Vec<_> = boxes.iter().filter(|b| b.score > 0.5).collect();
         assert_eq!(strong.len(), n, "{name}: {boxes:?}");
         for b in &boxes {
             let [x0, y0, x1, y1] = b.box_px;
-            assert!(0.0 <= x0 && x0 < x1 && x1 <= img.width as f32 && 0.0 <= y0 && y0 < y1 && y1 <= img.height as f32, "{b:?}");
+            assert!(
+                0.0 <= x0 && x0 < x1 && x1 <= img.width as f32 && 0.0 <= y0 && y0 < y1 && y1 <= img.height as f32,
+                "{b:?}"
+            );
             // A person box is tall or roughly square, at least 20% of the image height.
             assert!(y1 - y0 > 0.2 * img.height as f32, "{name}: {b:?}");
         }
@@ -441,7 +515,14 @@ fn parser_labels_each_person_head_above_torso_above_legs() {
     assert!(labels.data.iter().all(|l| (*l as usize) < bodyfuse::parts::NUM_PARTS));
     let boxes: Vec<_> = det.detect(&img).unwrap().into_iter().filter(|b| b.score > 0.5).collect();
     assert_eq!(boxes.len(), 5);
-    let legs = [Part::UpperLegLeft, Part::UpperLegRight, Part::LowerLegLeft, Part::LowerLegRight, Part::FootLeft, Part::FootRight];
+    let legs = [
+        Part::UpperLegLeft,
+        Part::UpperLegRight,
+        Part::LowerLegLeft,
+        Part::LowerLegRight,
+        Part::FootLeft,
+        Part::FootRight,
+    ];
     let mut with_legs = 0;
     for b in &boxes {
         let area = ((b.box_px[2] - b.box_px[0]) * (b.box_px[3] - b.box_px[1])) as f64;
@@ -462,17 +543,23 @@ fn parser_labels_each_person_head_above_torso_above_legs() {
     assert!(with_legs >= 2, "legs found in only {with_legs} boxes");
     // Smooth masks: the bilinear logit upsampling gives boundaries that are not 16-px blocks
     // (count distinct row-to-row label changes not on the 16-px grid).
-    let off_grid = (1..labels.height).filter(|v| v % 16 != 0).any(|v| (0..labels.width).any(|u| labels.get(u, v) != labels.get(u, v - 1)));
+    let off_grid = (1..labels.height)
+        .filter(|v| v % 16 != 0)
+        .any(|v| (0..labels.width).any(|u| labels.get(u, v) != labels.get(u, v - 1)));
     assert!(off_grid);
 }
 
 #[test]
 fn cameras_in_parallel_match_one_by_one() {
     let (parser, det) = models();
-    let imgs: Vec<RgbImage> = ["pexels-fauxels-3184419.jpg", "pexels-jack-sparrow-4046265.jpg", "pexels-karolina-grabowska-4378882.jpg"]
-        .iter()
-        .map(|n| cv::read_rgb(&data(n)).unwrap())
-        .collect();
+    let imgs: Vec<RgbImage> = [
+        "pexels-fauxels-3184419.jpg",
+        "pexels-jack-sparrow-4046265.jpg",
+        "pexels-karolina-grabowska-4378882.jpg",
+    ]
+    .iter()
+    .map(|n| cv::read_rgb(&data(n)).unwrap())
+    .collect();
     let views: Vec<ViewInput> = imgs.iter().map(|c| ViewInput { color: c, masks: None }).collect();
     let results = parse::parse_views(parser, Some(det as &dyn Detector), &views);
     assert_eq!(results.len(), 3);
@@ -483,7 +570,16 @@ fn cameras_in_parallel_match_one_by_one() {
     }
     // A bad view fails alone.
     let empty = RgbImage::new(0, 0, 3);
-    let views = [ViewInput { color: &imgs[0], masks: None }, ViewInput { color: &empty, masks: None }];
+    let views = [
+        ViewInput {
+            color: &imgs[0],
+            masks: None,
+        },
+        ViewInput {
+            color: &empty,
+            masks: None,
+        },
+    ];
     let r = parse::parse_views(parser, None, &views);
     assert!(r[0].is_ok() && matches!(r[1], Err(ParseError::BadImage { .. })));
 }
@@ -493,7 +589,13 @@ fn cli_writes_labels_overlay_and_boxes() {
     let dir = tempfile::tempdir().unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
         .current_dir(root())
-        .args(["parse", data("pexels-karolina-grabowska-4378882.jpg").to_str().unwrap(), "--threads", "2", "--out"])
+        .args([
+            "parse",
+            data("pexels-karolina-grabowska-4378882.jpg").to_str().unwrap(),
+            "--threads",
+            "2",
+            "--out",
+        ])
         .arg(dir.path())
         .output()
         .unwrap();
@@ -504,7 +606,8 @@ fn cli_writes_labels_overlay_and_boxes() {
     assert!(labels.data.iter().any(|l| *l == Part::Head.id()));
     let overlay = cv::read_rgb(&dir.path().join(format!("{stem}_overlay.png"))).unwrap();
     assert_eq!((overlay.width, overlay.height), (640, 480));
-    let boxes: Vec<PersonBox> = serde_json::from_str(&std::fs::read_to_string(dir.path().join(format!("{stem}_boxes.json"))).unwrap()).unwrap();
+    let boxes: Vec<PersonBox> =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(format!("{stem}_boxes.json"))).unwrap()).unwrap();
     assert!(!boxes.is_empty());
 }
 
@@ -515,8 +618,10 @@ fn decode_reference(logits: &Grid, person: Option<&Grid>, g: &InputGeometry, par
     let at = |gr: &Grid, x: usize, y: usize, k: usize| gr.data[(y * gr.width + x) * gr.channels + k];
     let lerp = |gr: &Grid, u: usize, v: usize, k: usize| {
         let (a, b) = (ty[v], tx[u]);
-        let top = at(gr, b.i0 as usize, a.i0 as usize, k) + (at(gr, b.i1 as usize, a.i0 as usize, k) - at(gr, b.i0 as usize, a.i0 as usize, k)) * b.w1;
-        let bot = at(gr, b.i0 as usize, a.i1 as usize, k) + (at(gr, b.i1 as usize, a.i1 as usize, k) - at(gr, b.i0 as usize, a.i1 as usize, k)) * b.w1;
+        let top = at(gr, b.i0 as usize, a.i0 as usize, k)
+            + (at(gr, b.i1 as usize, a.i0 as usize, k) - at(gr, b.i0 as usize, a.i0 as usize, k)) * b.w1;
+        let bot = at(gr, b.i0 as usize, a.i1 as usize, k)
+            + (at(gr, b.i1 as usize, a.i1 as usize, k) - at(gr, b.i0 as usize, a.i1 as usize, k)) * b.w1;
         (1.0 - a.w1) * top + a.w1 * bot
     };
     let mut out = Vec::new();
@@ -543,7 +648,10 @@ fn fast_logit_upsampling_matches_the_naive_reference() {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((seed >> 33) as f32 / (1u64 << 31) as f32) * 8.0 - 4.0
     };
-    for (align, iw, ih, gw, gh, w, h) in [(GridAlignment::Corners, 65, 49, 5, 4, 80, 60), (GridAlignment::Centers, 32, 24, 8, 6, 70, 50)] {
+    for (align, iw, ih, gw, gh, w, h) in [
+        (GridAlignment::Corners, 65, 49, 5, 4, 80, 60),
+        (GridAlignment::Centers, 32, 24, 8, 6, 70, 50),
+    ] {
         let c = 6;
         // Smooth-ish logits (a ramp per class plus noise) so that cells agree in places.
         let mut data = Vec::new();
@@ -554,8 +662,18 @@ fn fast_logit_upsampling_matches_the_naive_reference() {
                 }
             }
         }
-        let logits = Grid { width: gw, height: gh, channels: c, data };
-        let person = Grid { width: gw, height: gh, channels: 1, data: (0..gw * gh).map(|_| rnd()).collect() };
+        let logits = Grid {
+            width: gw,
+            height: gh,
+            channels: c,
+            data,
+        };
+        let person = Grid {
+            width: gw,
+            height: gh,
+            channels: 1,
+            data: (0..gw * gh).map(|_| rnd()).collect(),
+        };
         let g = InputGeometry {
             image_width: w,
             image_height: h,
@@ -568,7 +686,12 @@ fn fast_logit_upsampling_matches_the_naive_reference() {
         };
         let parts = [0u8, 1, 2, 3, 9, 13];
         for person in [None, Some(&person)] {
-            let d = PartDecode { class_parts: &parts, person_logit_threshold: 0.0, min_class_probability: None, alignment: align };
+            let d = PartDecode {
+                class_parts: &parts,
+                person_logit_threshold: 0.0,
+                min_class_probability: None,
+                alignment: align,
+            };
             let fast = decode_parts(&logits, person, &g, &d);
             let slow = decode_reference(&logits, person, &g, &parts, 0.0, align);
             let diff = fast.data.iter().zip(&slow).filter(|(a, b)| a != b).count();

@@ -38,16 +38,28 @@ pub struct ParseArgs {
 }
 
 pub fn run(args: ParseArgs) -> anyhow::Result<()> {
-    let runtime = RuntimeConfig { ort_library: args.ort_library.clone(), intra_threads: args.threads, ..RuntimeConfig::default() };
+    let runtime = RuntimeConfig {
+        ort_library: args.ort_library.clone(),
+        intra_threads: args.threads,
+        ..RuntimeConfig::default()
+    };
     let choice: ParserChoice = args.spec.parse()?;
     if choice == ParserChoice::Masks && args.masks.len() != args.images.len() {
-        bail!("--spec masks needs one --masks file per image ({} images, {} masks)", args.images.len(), args.masks.len());
+        bail!(
+            "--spec masks needs one --masks file per image ({} images, {} masks)",
+            args.images.len(),
+            args.masks.len()
+        );
     }
     let parser: Box<dyn Parser> = match &choice {
         ParserChoice::Masks => Box::new(MaskParser::new()),
         c => parse::open_parser(c, &runtime)?,
     };
-    let detector = if args.no_detector { None } else { Some(parse::open_detector(args.detector_spec.as_deref(), &runtime)?) };
+    let detector = if args.no_detector {
+        None
+    } else {
+        Some(parse::open_detector(args.detector_spec.as_deref(), &runtime)?)
+    };
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut failed = 0;
     for (i, path) in args.images.iter().enumerate() {
@@ -67,7 +79,10 @@ pub fn run(args: ParseArgs) -> anyhow::Result<()> {
             let t2 = Instant::now();
             let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("image");
             cv::write_labels(&args.out.join(format!("{stem}_labels.png")), &labels)?;
-            cv::write_rgb(&args.out.join(format!("{stem}_overlay.png")), &parse::overlay(&image, &labels, &boxes, 0.55))?;
+            cv::write_rgb(
+                &args.out.join(format!("{stem}_overlay.png")),
+                &parse::overlay(&image, &labels, &boxes, 0.55),
+            )?;
             let json = args.out.join(format!("{stem}_boxes.json"));
             std::fs::write(&json, serde_json::to_string_pretty(&boxes)?).with_context(|| format!("cannot write {}", json.display()))?;
             let person = labels.data.iter().filter(|l| **l != Part::Background.id()).count() as f64 / labels.data.len().max(1) as f64;

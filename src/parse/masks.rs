@@ -33,7 +33,10 @@ impl MaskParser {
         let mut remap = [u8::MAX; 256];
         for (i, &t) in table.iter().enumerate().take(256) {
             if t as usize >= NUM_PARTS {
-                return Err(ParseError::Config { field: "masks.remap".into(), message: format!("entry {i} = {t} is not a canonical part id") });
+                return Err(ParseError::Config {
+                    field: "masks.remap".into(),
+                    message: format!("entry {i} = {t} is not a canonical part id"),
+                });
             }
             remap[i] = t;
         }
@@ -43,11 +46,15 @@ impl MaskParser {
     /// Checks and remaps one mask (`width`/`height`: the colour image it must match, if known).
     pub fn labels(&self, masks: &LabelImage, size: Option<(u32, u32)>) -> Result<LabelImage, ParseError> {
         if masks.channels != 1 {
-            return Err(ParseError::MaskFormat { message: format!("mask has {} channels; label masks have 1", masks.channels) });
+            return Err(ParseError::MaskFormat {
+                message: format!("mask has {} channels; label masks have 1", masks.channels),
+            });
         }
         if let Some((w, h)) = size {
             if (masks.width, masks.height) != (w, h) {
-                return Err(ParseError::MaskFormat { message: format!("mask is {}x{}, the colour image {w}x{h}", masks.width, masks.height) });
+                return Err(ParseError::MaskFormat {
+                    message: format!("mask is {}x{}, the colour image {w}x{h}", masks.width, masks.height),
+                });
             }
         }
         let mut out = masks.clone();
@@ -55,7 +62,9 @@ impl MaskParser {
             let m = self.remap[*v as usize];
             if m as usize >= NUM_PARTS {
                 let (u, vv) = (i as u32 % masks.width, i as u32 / masks.width);
-                return Err(ParseError::MaskFormat { message: format!("value {} at pixel ({u}, {vv}) is not a part id", *v) });
+                return Err(ParseError::MaskFormat {
+                    message: format!("value {} at pixel ({u}, {vv}) is not a part id", *v),
+                });
             }
             *v = m;
         }

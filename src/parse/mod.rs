@@ -130,7 +130,10 @@ pub fn find_model_file(name: &str) -> Result<PathBuf, ParseError> {
         }
         searched.push(p);
     }
-    Err(ParseError::ModelFileNotFound { name: name.to_owned(), searched })
+    Err(ParseError::ModelFileNotFound {
+        name: name.to_owned(),
+        searched,
+    })
 }
 
 /// Builds the chosen parser.
@@ -174,7 +177,10 @@ pub fn parse_views(parser: &dyn Parser, detector: Option<&dyn Detector>, views: 
                 || parser.parse(v.color, v.masks),
                 || detector.map(|d| d.detect(v.color)).unwrap_or_else(|| Ok(Vec::new())),
             );
-            Ok(ViewParse { labels: labels?, boxes: boxes? })
+            Ok(ViewParse {
+                labels: labels?,
+                boxes: boxes?,
+            })
         })
         .collect()
 }

@@ -33,46 +33,78 @@ fn tensor_dims(t: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
 }
 
 fn mismatch(path: &Path, message: String) -> ParseError {
-    ParseError::ModelMismatch { path: path.to_owned(), message }
+    ParseError::ModelMismatch {
+        path: path.to_owned(),
+        message,
+    }
 }
 
 /// Checks the model's image input against the spec.
 fn check_input(path: &Path, session: &Session, spec: &InputSpec) -> Result<(), ParseError> {
     let names: Vec<&str> = session.inputs().iter().map(|i| i.name()).collect();
-    let input = session
-        .inputs()
-        .iter()
-        .find(|i| i.name() == spec.name)
-        .ok_or_else(|| mismatch(path, format!("spec input `{}` is not a model input (model inputs: {names:?})", spec.name)))?;
+    let input = session.inputs().iter().find(|i| i.name() == spec.name).ok_or_else(|| {
+        mismatch(
+            path,
+            format!("spec input `{}` is not a model input (model inputs: {names:?})", spec.name),
+        )
+    })?;
     if names.len() != 1 {
-        return Err(mismatch(path, format!("model has {} inputs {names:?}; bodyfuse feeds exactly one image", names.len())));
+        return Err(mismatch(
+            path,
+            format!("model has {} inputs {names:?}; bodyfuse feeds exactly one image", names.len()),
+        ));
     }
     let (ty, dims) = tensor_dims(input.dtype()).ok_or_else(|| mismatch(path, format!("input `{}` is not a tensor", spec.name)))?;
     if ty != TensorElementType::Float32 {
         return Err(mismatch(path, format!("input `{}` is {ty:?}; float32 is supported", spec.name)));
     }
     if dims.len() != 4 {
-        return Err(mismatch(path, format!("input `{}` has rank {} ({dims:?}); an image input has rank 4", spec.name, dims.len())));
+        return Err(mismatch(
+            path,
+            format!(
+                "input `{}` has rank {} ({dims:?}); an image input has rank 4",
+                spec.name,
+                dims.len()
+            ),
+        ));
     }
     let (c, h, w) = match spec.layout {
         Layout::Nchw => (dims[1], dims[2], dims[3]),
         Layout::Nhwc => (dims[3], dims[1], dims[2]),
     };
     if c != 3 && c >= 0 {
-        return Err(mismatch(path, format!("input `{}` {dims:?} has {c} channels in the spec's {:?} layout; expected 3", spec.name, spec.layout)));
+        return Err(mismatch(
+            path,
+            format!(
+                "input `{}` {dims:?} has {c} channels in the spec's {:?} layout; expected 3",
+                spec.name, spec.layout
+            ),
+        ));
     }
     if dims[0] > 1 {
-        return Err(mismatch(path, format!("input `{}` {dims:?} has batch {}; batch 1 is fed", spec.name, dims[0])));
+        return Err(mismatch(
+            path,
+            format!("input `{}` {dims:?} has batch {}; batch 1 is fed", spec.name, dims[0]),
+        ));
     }
     match spec.size {
         InputSize::Fixed { width, height } => {
             if (w >= 0 && w != width as i64) || (h >= 0 && h != height as i64) {
-                return Err(mismatch(path, format!("input `{}` is {dims:?}; the spec's fixed size is {width}x{height}", spec.name)));
+                return Err(mismatch(
+                    path,
+                    format!("input `{}` is {dims:?}; the spec's fixed size is {width}x{height}", spec.name),
+                ));
             }
         }
         InputSize::Dynamic { .. } => {
             if w >= 0 || h >= 0 {
-                return Err(mismatch(path, format!("input `{}` has a static size {dims:?}; give the spec a fixed `size: {{ width: .., height: .. }}`", spec.name)));
+                return Err(mismatch(
+                    path,
+                    format!(
+                        "input `{}` has a static size {dims:?}; give the spec a fixed `size: {{ width: .., height: .. }}`",
+                        spec.name
+                    ),
+                ));
             }
         }
     }
@@ -82,17 +114,21 @@ fn check_input(path: &Path, session: &Session, spec: &InputSpec) -> Result<(), P
 /// Checks an output exists, is float32, and has the expected rank; returns its dims.
 fn check_output(path: &Path, session: &Session, name: &str, rank: usize) -> Result<Vec<i64>, ParseError> {
     let names: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();
-    let out = session
-        .outputs()
-        .iter()
-        .find(|o| o.name() == name)
-        .ok_or_else(|| mismatch(path, format!("spec output `{name}` is not a model output (model outputs: {names:?})")))?;
+    let out = session.outputs().iter().find(|o| o.name() == name).ok_or_else(|| {
+        mismatch(
+            path,
+            format!("spec output `{name}` is not a model output (model outputs: {names:?})"),
+        )
+    })?;
     let (ty, dims) = tensor_dims(out.dtype()).ok_or_else(|| mismatch(path, format!("output `{name}` is not a tensor")))?;
     if ty != TensorElementType::Float32 {
         return Err(mismatch(path, format!("output `{name}` is {ty:?}; float32 is supported")));
     }
     if dims.len() != rank {
-        return Err(mismatch(path, format!("output `{name}` has rank {} ({dims:?}); expected {rank}", dims.len())));
+        return Err(mismatch(
+            path,
+            format!("output `{name}` has rank {} ({dims:?}); expected {rank}", dims.len()),
+        ));
     }
     Ok(dims)
 }
@@ -108,7 +144,11 @@ impl OnnxModel {
     ) -> Result<OnnxModel, ParseError> {
         let pool = SessionPool::open(path, runtime)?;
         pool.with(|s| check(&*s))?;
-        Ok(OnnxModel { pool, input_name: input_name.to_owned(), outputs })
+        Ok(OnnxModel {
+            pool,
+            input_name: input_name.to_owned(),
+            outputs,
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -122,7 +162,10 @@ impl OnnxModel {
     /// Runs the model on a prepared input; returns the spec's outputs in order.
     pub fn run(&self, input: &InputTensor) -> Result<Vec<OutputTensor>, ParseError> {
         let path = self.path().to_owned();
-        let err = |e: String| ParseError::Inference { path: path.clone(), message: e };
+        let err = |e: String| ParseError::Inference {
+            path: path.clone(),
+            message: e,
+        };
         let tensor = TensorRef::from_array_view((input.shape, input.data.as_slice())).map_err(|e| err(e.to_string()))?;
         let mut selector = OutputSelector::no_default();
         for o in &self.outputs {
@@ -130,13 +173,20 @@ impl OnnxModel {
         }
         let options = RunOptions::new().map_err(|e| err(e.to_string()))?.with_outputs(selector);
         self.pool.with(|session| {
-            let out = session.run_with_options(ort::inputs![self.input_name.as_str() => tensor], &options).map_err(|e| err(e.to_string()))?;
+            let out = session
+                .run_with_options(ort::inputs![self.input_name.as_str() => tensor], &options)
+                .map_err(|e| err(e.to_string()))?;
             self.outputs
                 .iter()
                 .map(|name| {
-                    let v = out.get(name).ok_or_else(|| err(format!("output `{name}` missing from the results")))?;
+                    let v = out
+                        .get(name)
+                        .ok_or_else(|| err(format!("output `{name}` missing from the results")))?;
                     let (shape, data) = v.try_extract_tensor::<f32>().map_err(|e| err(format!("output `{name}`: {e}")))?;
-                    Ok(OutputTensor { shape: shape.to_vec(), data: data.to_vec() })
+                    Ok(OutputTensor {
+                        shape: shape.to_vec(),
+                        data: data.to_vec(),
+                    })
                 })
                 .collect()
         })
@@ -175,13 +225,22 @@ impl SpecParser {
             let dims = check_output(&path, s, &spec.output.logits, 4)?;
             let c = channel_dim(&dims);
             if c >= 0 && c != n_classes {
-                return Err(mismatch(&path, format!("output `{}` {dims:?} has {c} channels; the spec lists {n_classes} classes", spec.output.logits)));
+                return Err(mismatch(
+                    &path,
+                    format!(
+                        "output `{}` {dims:?} has {c} channels; the spec lists {n_classes} classes",
+                        spec.output.logits
+                    ),
+                ));
             }
             if let Some(p) = &spec.output.person {
                 let dims = check_output(&path, s, &p.name, 4)?;
                 let c = channel_dim(&dims);
                 if c >= 0 && p.channel as i64 >= c {
-                    return Err(mismatch(&path, format!("person output `{}` {dims:?} has no channel {}", p.name, p.channel)));
+                    return Err(mismatch(
+                        &path,
+                        format!("person output `{}` {dims:?} has no channel {}", p.name, p.channel),
+                    ));
                 }
             }
             Ok(())
@@ -213,7 +272,12 @@ impl SpecParser {
         if logits.channels != self.class_parts.len() {
             return Err(ParseError::Inference {
                 path: self.model_path().to_owned(),
-                message: format!("output `{}` has {} channels; the spec lists {} classes", o.logits, logits.channels, self.class_parts.len()),
+                message: format!(
+                    "output `{}` has {} channels; the spec lists {} classes",
+                    o.logits,
+                    logits.channels,
+                    self.class_parts.len()
+                ),
             });
         }
         let person = match &o.person {
@@ -225,7 +289,10 @@ impl SpecParser {
                 if g.width != logits.width || g.height != logits.height {
                     return Err(ParseError::Inference {
                         path: self.model_path().to_owned(),
-                        message: format!("person grid {}x{} differs from the logit grid {}x{}", g.width, g.height, logits.width, logits.height),
+                        message: format!(
+                            "person grid {}x{} differs from the logit grid {}x{}",
+                            g.width, g.height, logits.width, logits.height
+                        ),
                     });
                 }
                 Some(g)
@@ -272,12 +339,24 @@ impl SpecDetector {
             let dims = check_output(&path, s, &spec.output.name, 3)?;
             let cols = 4 + spec.output.objectness as i64 + spec.output.num_classes as i64;
             if dims[2] >= 0 && dims[2] != cols {
-                return Err(mismatch(&path, format!("output `{}` {dims:?} has {} columns; the spec implies {cols}", spec.output.name, dims[2])));
+                return Err(mismatch(
+                    &path,
+                    format!(
+                        "output `{}` {dims:?} has {} columns; the spec implies {cols}",
+                        spec.output.name, dims[2]
+                    ),
+                ));
             }
             if let InputSize::Fixed { width, height } = spec.input.size {
                 let n = spec.num_anchors(width, height) as i64;
                 if dims[1] >= 0 && dims[1] != n {
-                    return Err(mismatch(&path, format!("output `{}` {dims:?} has {} rows; strides {:?} give {n}", spec.output.name, dims[1], spec.output.strides)));
+                    return Err(mismatch(
+                        &path,
+                        format!(
+                            "output `{}` {dims:?} has {} rows; strides {:?} give {n}",
+                            spec.output.name, dims[1], spec.output.strides
+                        ),
+                    ));
                 }
             }
             Ok(())
@@ -305,7 +384,10 @@ impl SpecDetector {
         };
         decode_boxes(&out[0].data, &input.geometry, &d).ok_or_else(|| ParseError::Inference {
             path: self.model_path().to_owned(),
-            message: format!("output `{}` shape {:?} does not match strides {:?} for input {:?}", o.name, out[0].shape, o.strides, input.shape),
+            message: format!(
+                "output `{}` shape {:?} does not match strides {:?} for input {:?}",
+                o.name, out[0].shape, o.strides, input.shape
+            ),
         })
     }
 }

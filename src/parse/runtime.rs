@@ -46,17 +46,28 @@ pub struct RuntimeConfig {
 
 impl Default for RuntimeConfig {
     fn default() -> Self {
-        Self { ort_library: None, intra_threads: 1, sessions_per_model: 1, execution_provider: ExecutionProvider::Cpu }
+        Self {
+            ort_library: None,
+            intra_threads: 1,
+            sessions_per_model: 1,
+            execution_provider: ExecutionProvider::Cpu,
+        }
     }
 }
 
 impl RuntimeConfig {
     pub fn validate(&self) -> Result<(), ParseError> {
         if self.sessions_per_model == 0 || self.sessions_per_model > 64 {
-            return Err(ParseError::Config { field: "sessions_per_model".into(), message: format!("{} must be in 1..=64", self.sessions_per_model) });
+            return Err(ParseError::Config {
+                field: "sessions_per_model".into(),
+                message: format!("{} must be in 1..=64", self.sessions_per_model),
+            });
         }
         if self.intra_threads > 256 {
-            return Err(ParseError::Config { field: "intra_threads".into(), message: format!("{} is too many", self.intra_threads) });
+            return Err(ParseError::Config {
+                field: "intra_threads".into(),
+                message: format!("{} is too many", self.intra_threads),
+            });
         }
         #[cfg(not(feature = "cuda"))]
         if self.execution_provider == ExecutionProvider::Cuda {
@@ -76,7 +87,10 @@ fn library_in(dir: &Path) -> Option<PathBuf> {
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            p.is_file() && (n.starts_with("libonnxruntime.so") || (n.starts_with("libonnxruntime") && n.ends_with(".dylib")) || n == "onnxruntime.dll")
+            p.is_file()
+                && (n.starts_with("libonnxruntime.so")
+                    || (n.starts_with("libonnxruntime") && n.ends_with(".dylib"))
+                    || n == "onnxruntime.dll")
         })
         .collect();
     found.sort();
@@ -102,11 +116,21 @@ pub fn default_search_roots() -> Vec<PathBuf> {
 /// an error (not silently skipped).
 pub fn resolve_library(explicit: Option<&Path>, env_path: Option<OsString>, roots: &[PathBuf]) -> Result<PathBuf, ParseError> {
     if let Some(p) = explicit {
-        return if p.is_file() { Ok(p.to_owned()) } else { Err(ParseError::RuntimeNotFound { searched: vec![p.to_owned()] }) };
+        return if p.is_file() {
+            Ok(p.to_owned())
+        } else {
+            Err(ParseError::RuntimeNotFound {
+                searched: vec![p.to_owned()],
+            })
+        };
     }
     if let Some(p) = env_path.filter(|p| !p.is_empty()) {
         let p = PathBuf::from(p);
-        return if p.is_file() { Ok(p) } else { Err(ParseError::RuntimeNotFound { searched: vec![p] }) };
+        return if p.is_file() {
+            Ok(p)
+        } else {
+            Err(ParseError::RuntimeNotFound { searched: vec![p] })
+        };
     }
     let mut searched = Vec::new();
     for r in roots {
@@ -132,11 +156,24 @@ pub fn environment(config: &RuntimeConfig) -> Result<(Environment, PathBuf), Par
     if let Some(e) = env.as_ref() {
         return Ok(e.clone());
     }
-    let path = resolve_library(config.ort_library.as_deref(), std::env::var_os("ORT_DYLIB_PATH"), &default_search_roots())?;
-    let builder = ort::init_from(&path).map_err(|e| ParseError::RuntimeLoad { path: path.clone(), message: e.to_string() })?;
-    let built = builder.with_name("bodyfuse").build().map_err(|e| ParseError::RuntimeLoad { path: path.clone(), message: e.to_string() })?;
+    let path = resolve_library(
+        config.ort_library.as_deref(),
+        std::env::var_os("ORT_DYLIB_PATH"),
+        &default_search_roots(),
+    )?;
+    let builder = ort::init_from(&path).map_err(|e| ParseError::RuntimeLoad {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    let built = builder.with_name("bodyfuse").build().map_err(|e| ParseError::RuntimeLoad {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
     *env = Some((built, path));
-    env.as_ref().cloned().ok_or_else(|| ParseError::RuntimeLoad { path: PathBuf::new(), message: "environment vanished".into() })
+    env.as_ref().cloned().ok_or_else(|| ParseError::RuntimeLoad {
+        path: PathBuf::new(),
+        message: "environment vanished".into(),
+    })
 }
 
 /// A few sessions of one model; [`SessionPool::with`] takes a free one (or waits for one).
@@ -151,10 +188,16 @@ impl SessionPool {
     pub fn open(model_path: &Path, config: &RuntimeConfig) -> Result<SessionPool, ParseError> {
         config.validate()?;
         if !model_path.is_file() {
-            return Err(ParseError::ModelLoad { path: model_path.to_owned(), message: "no such file".into() });
+            return Err(ParseError::ModelLoad {
+                path: model_path.to_owned(),
+                message: "no such file".into(),
+            });
         }
         let (env, _) = environment(config)?;
-        let err = |e: String| ParseError::ModelLoad { path: model_path.to_owned(), message: e };
+        let err = |e: String| ParseError::ModelLoad {
+            path: model_path.to_owned(),
+            message: e,
+        };
         let mut sessions = Vec::with_capacity(config.sessions_per_model);
         for _ in 0..config.sessions_per_model {
             #[allow(unused_mut)]
@@ -166,12 +209,18 @@ impl SessionPool {
                 .map_err(|e| err(e.to_string()))?;
             #[cfg(feature = "cuda")]
             if config.execution_provider == ExecutionProvider::Cuda {
-                b = b.with_execution_providers([ort::ep::CUDA::default().build()]).map_err(|e| err(e.to_string()))?;
+                b = b
+                    .with_execution_providers([ort::ep::CUDA::default().build()])
+                    .map_err(|e| err(e.to_string()))?;
             }
             let s = b.commit_from_file(model_path).map_err(|e| err(e.to_string()))?;
             sessions.push(Mutex::new(s));
         }
-        Ok(SessionPool { sessions, next: AtomicUsize::new(0), model_path: model_path.to_owned() })
+        Ok(SessionPool {
+            sessions,
+            next: AtomicUsize::new(0),
+            model_path: model_path.to_owned(),
+        })
     }
 
     pub fn len(&self) -> usize {

@@ -8,8 +8,8 @@
 //! Input tensor value for a pixel channel `p` (0..255, in the spec's colour order):
 //! `(p * scale - mean[c]) / std[c]`, with `mean`/`std` given in the model's channel order.
 
-use crate::parts::{PascalPart, Part};
 use crate::parse::ParseError;
+use crate::parts::{Part, PascalPart};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -85,7 +85,11 @@ pub struct Normalise {
 
 impl Default for Normalise {
     fn default() -> Self {
-        Self { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] }
+        Self {
+            scale: 1.0,
+            mean: [0.0; 3],
+            std: [1.0; 3],
+        }
     }
 }
 
@@ -185,8 +189,15 @@ impl<'de> Deserialize<'de> for PartTarget {
         if let Some(g) = PascalPart::from_name(&name) {
             return Ok(PartTarget::Group(g));
         }
-        let all: Vec<&str> = Part::ALL.iter().map(|p| p.name()).chain(PascalPart::ALL[3..].iter().map(|g| g.name())).collect();
-        Err(serde::de::Error::custom(format!("unknown part `{name}`; expected one of {}", all.join(", "))))
+        let all: Vec<&str> = Part::ALL
+            .iter()
+            .map(|p| p.name())
+            .chain(PascalPart::ALL[3..].iter().map(|g| g.name()))
+            .collect();
+        Err(serde::de::Error::custom(format!(
+            "unknown part `{name}`; expected one of {}",
+            all.join(", ")
+        )))
     }
 }
 
@@ -284,11 +295,18 @@ pub struct DetectorSpec {
 }
 
 fn spec_err(path: &Path, field: &str, message: impl Into<String>) -> ParseError {
-    ParseError::Spec { path: path.to_owned(), field: field.to_owned(), message: message.into() }
+    ParseError::Spec {
+        path: path.to_owned(),
+        field: field.to_owned(),
+        message: message.into(),
+    }
 }
 
 fn read_yaml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, ParseError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ParseError::SpecIo { path: path.to_owned(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(path).map_err(|e| ParseError::SpecIo {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     serde_norway::from_str(&text).map_err(|e| spec_err(path, "(yaml)", e.to_string()))
 }
 
@@ -307,7 +325,11 @@ impl InputSpec {
         }
         match self.size {
             InputSize::Fixed { width, height } if width == 0 || height == 0 => {
-                return Err(spec_err(path, "input.size.fixed", format!("{width}x{height}: both sides must be > 0")));
+                return Err(spec_err(
+                    path,
+                    "input.size.fixed",
+                    format!("{width}x{height}: both sides must be > 0"),
+                ));
             }
             InputSize::Dynamic { long_side, stride, .. } if stride == 0 || long_side == 0 => {
                 return Err(spec_err(path, "input.size.dynamic", "stride and long_side must be > 0"));
@@ -316,7 +338,11 @@ impl InputSpec {
         }
         let n = &self.normalise;
         if !n.scale.is_finite() || n.scale == 0.0 {
-            return Err(spec_err(path, "input.normalise.scale", format!("{} must be finite and non-zero", n.scale)));
+            return Err(spec_err(
+                path,
+                "input.normalise.scale",
+                format!("{} must be finite and non-zero", n.scale),
+            ));
         }
         if n.std.iter().any(|s| !s.is_finite() || *s == 0.0) || n.mean.iter().any(|m| !m.is_finite()) {
             return Err(spec_err(path, "input.normalise", "std must be finite and non-zero, mean finite"));
@@ -398,7 +424,11 @@ impl DetectorSpec {
             return Err(spec_err(path, "output.strides", "need at least one stride, all > 0"));
         }
         if o.num_classes == 0 || o.person_class >= o.num_classes {
-            return Err(spec_err(path, "output.person_class", format!("{} must be < num_classes {}", o.person_class, o.num_classes)));
+            return Err(spec_err(
+                path,
+                "output.person_class",
+                format!("{} must be < num_classes {}", o.person_class, o.num_classes),
+            ));
         }
         check_prob(path, "output.score_threshold", o.score_threshold)?;
         check_prob(path, "output.nms_iou", o.nms_iou)?;
@@ -407,7 +437,11 @@ impl DetectorSpec {
         }
         if let InputSize::Fixed { width, height } = self.input.size {
             if let Some(s) = o.strides.iter().find(|s| width % **s != 0 || height % **s != 0) {
-                return Err(spec_err(path, "output.strides", format!("input {width}x{height} is not a multiple of stride {s}")));
+                return Err(spec_err(
+                    path,
+                    "output.strides",
+                    format!("input {width}x{height} is not a multiple of stride {s}"),
+                ));
             }
         }
         Ok(())

@@ -29,7 +29,10 @@ impl InputGeometry {
             ResizeMode::Stretch => (iw, ih),
             ResizeMode::Letterbox => {
                 let r = (iw as f64 / image_width as f64).min(ih as f64 / image_height as f64);
-                (((image_width as f64 * r).round() as u32).clamp(1, iw), ((image_height as f64 * r).round() as u32).clamp(1, ih))
+                (
+                    ((image_width as f64 * r).round() as u32).clamp(1, iw),
+                    ((image_height as f64 * r).round() as u32).clamp(1, ih),
+                )
             }
         };
         InputGeometry {
@@ -68,7 +71,12 @@ fn channel_luts(spec: &InputSpec) -> [[f32; 256]; 3] {
 /// Builds the model input for `image` (resize, pad, channel order, normalisation, layout).
 pub fn prepare_input(spec: &InputSpec, image: &RgbImage) -> Result<InputTensor, ParseError> {
     if image.channels != 3 || image.width == 0 || image.height == 0 {
-        return Err(ParseError::BadImage { message: format!("{}x{}x{}: need a non-empty 3-channel RGB image", image.width, image.height, image.channels) });
+        return Err(ParseError::BadImage {
+            message: format!(
+                "{}x{}x{}: need a non-empty 3-channel RGB image",
+                image.width, image.height, image.channels
+            ),
+        });
     }
     let g = InputGeometry::new(spec, image.width, image.height);
     let resized;
@@ -162,7 +170,12 @@ impl Grid {
                 out
             }
         };
-        Some(Grid { width: w, height: h, channels: c, data })
+        Some(Grid {
+            width: w,
+            height: h,
+            channels: c,
+            data,
+        })
     }
 }
 
@@ -189,7 +202,11 @@ pub fn axis_taps(n_image: u32, scale: f64, input_len: u32, cells: usize, align: 
             .clamp(0.0, last);
             let i0 = g.floor() as u32;
             let i1 = (i0 + 1).min(last as u32);
-            Tap { i0, i1, w1: (g - i0 as f64) as f32 }
+            Tap {
+                i0,
+                i1,
+                w1: (g - i0 as f64) as f32,
+            }
         })
         .collect()
 }
@@ -210,8 +227,20 @@ pub struct PartDecode<'a> {
 /// the rest are background. Rows run in parallel.
 pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeometry, d: &PartDecode) -> LabelImage {
     let w = geometry.image_width as usize;
-    let tx = axis_taps(geometry.image_width, geometry.scale_x, geometry.input_width, logits.width, d.alignment);
-    let ty = axis_taps(geometry.image_height, geometry.scale_y, geometry.input_height, logits.height, d.alignment);
+    let tx = axis_taps(
+        geometry.image_width,
+        geometry.scale_x,
+        geometry.input_width,
+        logits.width,
+        d.alignment,
+    );
+    let ty = axis_taps(
+        geometry.image_height,
+        geometry.scale_y,
+        geometry.input_height,
+        logits.height,
+        d.alignment,
+    );
     let c = logits.channels;
     let gw = logits.width;
     // First argmax of each grid cell (u16: up to 65535 classes).
@@ -305,7 +334,12 @@ impl Grid {
             return None;
         }
         let data = self.data.chunks_exact(self.channels).map(|px| px[c]).collect();
-        Some(Grid { width: self.width, height: self.height, channels: 1, data })
+        Some(Grid {
+            width: self.width,
+            height: self.height,
+            channels: 1,
+            data,
+        })
     }
 }
 
