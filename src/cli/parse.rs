@@ -3,7 +3,7 @@
 //! `<stem>_overlay.png` (part colours + boxes) and `<stem>_boxes.json` (`[{"box": [x0, y0, x1, y1], "score": s}]`).
 
 use crate::cv;
-use crate::parse::{self, Detector, MaskParser, Parser, ParserChoice, RuntimeConfig};
+use crate::parse::{self, Detector, ExecutionProvider, MaskParser, Parser, ParserChoice, RuntimeConfig};
 use crate::parts::Part;
 use anyhow::{bail, Context};
 use std::path::PathBuf;
@@ -32,6 +32,9 @@ pub struct ParseArgs {
     /// Intra-op threads per model (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Use the CUDA execution provider (build with `--features cuda`).
+    #[arg(long)]
+    pub cuda: bool,
     /// Path of libonnxruntime (default: ORT_DYLIB_PATH, then .ort/ beside the repo/executable).
     #[arg(long)]
     pub ort_library: Option<PathBuf>,
@@ -41,6 +44,11 @@ pub fn run(args: ParseArgs) -> anyhow::Result<()> {
     let runtime = RuntimeConfig {
         ort_library: args.ort_library.clone(),
         intra_threads: args.threads,
+        execution_provider: if args.cuda {
+            ExecutionProvider::Cuda
+        } else {
+            ExecutionProvider::Cpu
+        },
         ..RuntimeConfig::default()
     };
     let choice: ParserChoice = args.spec.parse()?;
