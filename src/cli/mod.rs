@@ -1,5 +1,7 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
+pub mod parse;
+
 use clap::{Parser, Subcommand};
 
 pub mod calib;
@@ -19,11 +21,14 @@ pub enum Command {
     Calib(calib::CalibArgs),
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
+    /// Parse and detect people in photos: label masks, overlays, boxes.
+    Parse(parse::ParseArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calib(a) => calib::run(a),
         Command::Model(args) => model::run(&args),
+        Command::Parse(a) => parse::run(a),
     }
 }
