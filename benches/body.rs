@@ -4,8 +4,8 @@
 //!
 //! Run: `cargo bench --bench body` (single-threaded: the body code uses no threads).
 
-use bodyfuse::body::synthetic::SyntheticSpec;
 use bodyfuse::body::labels::is_body_joint;
+use bodyfuse::body::synthetic::SyntheticSpec;
 use bodyfuse::body::{BodyJacobian, BodyModel, BodyParams, JacobianRequest, VertexSet};
 use bodyfuse::geom::Vector3;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
@@ -49,28 +49,55 @@ fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
         let body = body_only_pose(model);
         g.bench_function("forward_body_only_pose", |b| b.iter(|| black_box(model.forward(black_box(&body)))));
     }
-    g.bench_function("forward_joints_only", |b| b.iter(|| black_box(model.forward_joints(black_box(&params)))));
+    g.bench_function("forward_joints_only", |b| {
+        b.iter(|| black_box(model.forward_joints(black_box(&params))))
+    });
     let all_joints: Vec<usize> = (0..model.num_joints()).collect();
-    let body_joints: Vec<usize> = all_joints.iter().copied().filter(|&j| is_body_joint(&model.joint_names()[j])).collect();
+    let body_joints: Vec<usize> = all_joints
+        .iter()
+        .copied()
+        .filter(|&j| is_body_joint(&model.joint_names()[j]))
+        .collect();
     for n in [1000usize, 3000] {
         let vertices = subset(model, n);
         g.throughput(Throughput::Elements(n as u64));
         g.bench_with_input(BenchmarkId::new("forward_subset", n), &vertices, |b, v| {
             b.iter(|| black_box(model.forward_vertices(black_box(&params), VertexSet::Subset(v))))
         });
-        let request = JacobianRequest { vertices: Some(vertices.clone()), free_joints: all_joints.clone(), betas: true, transl: true };
-        let mut jac = BodyJacobian { n_params: 0, d_vertices: Vec::new(), d_joints: Vec::new() };
+        let request = JacobianRequest {
+            vertices: Some(vertices.clone()),
+            free_joints: all_joints.clone(),
+            betas: true,
+            transl: true,
+        };
+        let mut jac = BodyJacobian {
+            n_params: 0,
+            d_vertices: Vec::new(),
+            d_joints: Vec::new(),
+        };
         g.bench_with_input(BenchmarkId::new("jacobian_subset_all_joints", n), &request, |b, r| {
             b.iter(|| black_box(model.forward_with_jacobian_into(black_box(&params), r, &mut jac).ok()))
         });
-        let request = JacobianRequest { vertices: Some(vertices.clone()), free_joints: body_joints.clone(), betas: true, transl: true };
+        let request = JacobianRequest {
+            vertices: Some(vertices.clone()),
+            free_joints: body_joints.clone(),
+            betas: true,
+            transl: true,
+        };
         g.bench_with_input(BenchmarkId::new("jacobian_subset_body_joints", n), &request, |b, r| {
             b.iter(|| black_box(model.forward_with_jacobian_into(black_box(&params), r, &mut jac).ok()))
         });
     }
     g.throughput(Throughput::Elements(model.num_vertices() as u64));
-    let request = JacobianRequest { vertices: None, free_joints: all_joints, betas: true, transl: true };
-    g.bench_function("jacobian_all_vertices_all_joints", |b| b.iter(|| black_box(model.forward_with_jacobian(black_box(&params), &request))));
+    let request = JacobianRequest {
+        vertices: None,
+        free_joints: all_joints,
+        betas: true,
+        transl: true,
+    };
+    g.bench_function("jacobian_all_vertices_all_joints", |b| {
+        b.iter(|| black_box(model.forward_with_jacobian(black_box(&params), &request)))
+    });
     g.finish();
 }
 
@@ -84,8 +111,12 @@ fn bench_steps(c: &mut Criterion, name: &str, model: &BodyModel) {
     let v_shaped = lbs::shape_blend(model, &coeffs, VertexSet::All);
     let chain = lbs::rigid_chain(model, &rotations, &joints);
     let mut g = c.benchmark_group(format!("body_steps/{name}"));
-    g.bench_function("1_shape_blend", |b| b.iter(|| black_box(lbs::shape_blend(model, black_box(&coeffs), VertexSet::All))));
-    g.bench_function("2_joints_from_shape", |b| b.iter(|| black_box(lbs::joints_from_shape(model, black_box(&coeffs)))));
+    g.bench_function("1_shape_blend", |b| {
+        b.iter(|| black_box(lbs::shape_blend(model, black_box(&coeffs), VertexSet::All)))
+    });
+    g.bench_function("2_joints_from_shape", |b| {
+        b.iter(|| black_box(lbs::joints_from_shape(model, black_box(&coeffs))))
+    });
     g.bench_function("3_pose_blend", |b| {
         b.iter(|| {
             let mut v = v_shaped.clone();
@@ -93,8 +124,12 @@ fn bench_steps(c: &mut Criterion, name: &str, model: &BodyModel) {
             black_box(v)
         })
     });
-    g.bench_function("4_rigid_chain", |b| b.iter(|| black_box(lbs::rigid_chain(model, black_box(&rotations), &joints))));
-    g.bench_function("5_skin", |b| b.iter(|| black_box(lbs::skin(model, black_box(&chain), VertexSet::All, &v_shaped, &params.transl))));
+    g.bench_function("4_rigid_chain", |b| {
+        b.iter(|| black_box(lbs::rigid_chain(model, black_box(&rotations), &joints)))
+    });
+    g.bench_function("5_skin", |b| {
+        b.iter(|| black_box(lbs::skin(model, black_box(&chain), VertexSet::All, &v_shaped, &params.transl)))
+    });
     g.finish();
 }
 

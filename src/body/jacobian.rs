@@ -86,8 +86,16 @@ impl BodyModel {
     }
 
     /// [`BodyModel::forward_with_jacobian`] that reports a bad request as an error.
-    pub fn try_forward_with_jacobian(&self, params: &BodyParams, request: &JacobianRequest) -> Result<(BodyOutput, BodyJacobian), BodyError> {
-        let mut jac = BodyJacobian { n_params: 0, d_vertices: Vec::new(), d_joints: Vec::new() };
+    pub fn try_forward_with_jacobian(
+        &self,
+        params: &BodyParams,
+        request: &JacobianRequest,
+    ) -> Result<(BodyOutput, BodyJacobian), BodyError> {
+        let mut jac = BodyJacobian {
+            n_params: 0,
+            d_vertices: Vec::new(),
+            d_joints: Vec::new(),
+        };
         let out = self.forward_with_jacobian_into(params, request, &mut jac)?;
         Ok((out, jac))
     }
@@ -95,7 +103,12 @@ impl BodyModel {
     /// Like [`BodyModel::try_forward_with_jacobian`], writing the derivatives into `jac` and reusing
     /// its buffers: an optimiser calling this every iteration saves the allocation (and the page
     /// faults) of a fresh multi-megabyte jacobian each time.
-    pub fn forward_with_jacobian_into(&self, params: &BodyParams, request: &JacobianRequest, jac: &mut BodyJacobian) -> Result<BodyOutput, BodyError> {
+    pub fn forward_with_jacobian_into(
+        &self,
+        params: &BodyParams,
+        request: &JacobianRequest,
+        jac: &mut BodyJacobian,
+    ) -> Result<BodyOutput, BodyError> {
         self.check_request(request)?;
         let nj = self.num_joints;
         let set = match &request.vertices {
@@ -122,7 +135,11 @@ impl BodyModel {
             for a in 0..3 {
                 d_rot_vec[a].copy_from_slice(d[a].transpose().as_slice()); // row-major
             }
-            free.push(FreeJoint { joint: k, d_rot_vec, omega: [Vector3::zeros(); 3] });
+            free.push(FreeJoint {
+                joint: k,
+                d_rot_vec,
+                omega: [Vector3::zeros(); 3],
+            });
         }
         lbs::pose_blend(self, &rotations, set, &mut v_posed);
         let chain = lbs::rigid_chain(self, &rotations, &joints_rest);
@@ -288,23 +305,37 @@ impl BodyModel {
             }
         }
 
-        *jac = BodyJacobian { n_params: n, d_vertices, d_joints };
-        Ok(BodyOutput { vertices, joints, world_from_joint })
+        *jac = BodyJacobian {
+            n_params: n,
+            d_vertices,
+            d_joints,
+        };
+        Ok(BodyOutput {
+            vertices,
+            joints,
+            world_from_joint,
+        })
     }
 
     fn check_request(&self, request: &JacobianRequest) -> Result<(), BodyError> {
         if let Some(v) = &request.vertices {
             if let Some(&bad) = v.iter().find(|&&i| i >= self.num_vertices) {
-                return Err(BodyError::Request { message: format!("vertex {bad} out of range (model has {})", self.num_vertices) });
+                return Err(BodyError::Request {
+                    message: format!("vertex {bad} out of range (model has {})", self.num_vertices),
+                });
             }
         }
         let mut seen = vec![false; self.num_joints];
         for &k in &request.free_joints {
             if k >= self.num_joints {
-                return Err(BodyError::Request { message: format!("free joint {k} out of range (model has {})", self.num_joints) });
+                return Err(BodyError::Request {
+                    message: format!("free joint {k} out of range (model has {})", self.num_joints),
+                });
             }
             if seen[k] {
-                return Err(BodyError::Request { message: format!("free joint {k} listed twice") });
+                return Err(BodyError::Request {
+                    message: format!("free joint {k} listed twice"),
+                });
             }
             seen[k] = true;
         }

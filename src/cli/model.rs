@@ -99,7 +99,13 @@ fn write_info(m: &BodyModel, out: &mut String) -> std::fmt::Result {
     }
     for p in Part::ALL {
         if counts[p as usize] > 0 {
-            println!("  {:2} {:16} {:6}  (pascal: {})", p.id(), p.name(), counts[p as usize], p.pascal().name());
+            println!(
+                "  {:2} {:16} {:6}  (pascal: {})",
+                p.id(),
+                p.name(),
+                counts[p as usize],
+                p.pascal().name()
+            );
         }
     }
     Ok(())
@@ -110,15 +116,20 @@ fn forward(m: &BodyModel, params_path: &Path, out: &Path) -> anyhow::Result<()> 
     let smplx: SmplxParams = serde_json::from_str(&text).with_context(|| format!("parsing {}", params_path.display()))?;
     let params = smplx.to_body_params(m).with_context(|| format!("{}", params_path.display()))?;
     let body = m.forward(&params);
-    let to_array = |pts: &[crate::geom::Point3]| {
-        ndarray::Array2::from_shape_fn((pts.len(), 3), |(i, c)| pts[i][c])
-    };
+    let to_array = |pts: &[crate::geom::Point3]| ndarray::Array2::from_shape_fn((pts.len(), 3), |(i, c)| pts[i][c]);
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
     let mut npz = ndarray_npy::NpzWriter::new(std::io::BufWriter::new(file));
-    npz.add_array("vertices", &to_array(&body.vertices)).with_context(|| format!("writing {}", out.display()))?;
-    npz.add_array("joints", &to_array(&body.joints)).with_context(|| format!("writing {}", out.display()))?;
+    npz.add_array("vertices", &to_array(&body.vertices))
+        .with_context(|| format!("writing {}", out.display()))?;
+    npz.add_array("joints", &to_array(&body.joints))
+        .with_context(|| format!("writing {}", out.display()))?;
     npz.finish().with_context(|| format!("writing {}", out.display()))?;
-    println!("wrote {} ({} vertices, {} joints)", out.display(), body.vertices.len(), body.joints.len());
+    println!(
+        "wrote {} ({} vertices, {} joints)",
+        out.display(),
+        body.vertices.len(),
+        body.joints.len()
+    );
     Ok(())
 }
 
@@ -150,7 +161,13 @@ fn median_ms(iters: usize, mut f: impl FnMut()) -> f64 {
 
 fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
     let params = bench_params(m);
-    println!("model: {} vertices, {} joints, {} betas, {} pose features", m.num_vertices(), m.num_joints(), m.num_betas(), m.num_pose_features());
+    println!(
+        "model: {} vertices, {} joints, {} betas, {} pose features",
+        m.num_vertices(),
+        m.num_joints(),
+        m.num_betas(),
+        m.num_pose_features()
+    );
     // Warm-up.
     std::hint::black_box(m.forward(&params));
     let fwd = median_ms(iters, || {
@@ -161,17 +178,32 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
         std::hint::black_box(m.forward_joints(std::hint::black_box(&params)));
     });
     println!("forward (joints only): median {joints:.4} ms");
-    let n = if subset == 0 { m.num_vertices() } else { subset.min(m.num_vertices()) };
+    let n = if subset == 0 {
+        m.num_vertices()
+    } else {
+        subset.min(m.num_vertices())
+    };
     let step = m.num_vertices() as f64 / n as f64;
     let vertices: Vec<usize> = (0..n).map(|k| ((k as f64 * step) as usize).min(m.num_vertices() - 1)).collect();
     let sub_fwd = median_ms(iters, || {
         std::hint::black_box(m.forward_vertices(&params, crate::body::VertexSet::Subset(&vertices)));
     });
     println!("forward ({n} vertices): median {sub_fwd:.3} ms");
-    let body_joints: Vec<usize> = (0..m.num_joints()).filter(|&j| crate::body::labels::is_body_joint(&m.joint_names()[j])).collect();
+    let body_joints: Vec<usize> = (0..m.num_joints())
+        .filter(|&j| crate::body::labels::is_body_joint(&m.joint_names()[j]))
+        .collect();
     for (what, free_joints) in [("all", (0..m.num_joints()).collect::<Vec<_>>()), ("body", body_joints)] {
-        let request = JacobianRequest { vertices: Some(vertices.clone()), free_joints, betas: true, transl: true };
-        let mut jac = crate::body::BodyJacobian { n_params: 0, d_vertices: Vec::new(), d_joints: Vec::new() };
+        let request = JacobianRequest {
+            vertices: Some(vertices.clone()),
+            free_joints,
+            betas: true,
+            transl: true,
+        };
+        let mut jac = crate::body::BodyJacobian {
+            n_params: 0,
+            d_vertices: Vec::new(),
+            d_joints: Vec::new(),
+        };
         let reused = median_ms(iters, || {
             std::hint::black_box(m.forward_with_jacobian_into(&params, &request, &mut jac).ok());
         });
