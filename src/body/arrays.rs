@@ -204,7 +204,14 @@ impl BodyModel {
             }
         }
         if let Some(k) = &a.keypoints {
-            check_sparse("coco_regressor", &k.regressor, k.names.len().max(k.regressor.num_rows()), nv)?;
+            if k.names.len() != k.regressor.num_rows() {
+                return Err(shape_err(
+                    "coco_names",
+                    vec![k.names.len()],
+                    format!("[{}] (one per coco_regressor row)", k.regressor.num_rows()),
+                ));
+            }
+            check_sparse("coco_regressor", &k.regressor, k.regressor.num_rows(), nv)?;
         }
 
         let mut is_ancestor = vec![false; nj * nj];

@@ -47,7 +47,7 @@ impl JacobianRequest {
 
 /// Derivatives, row-major: `d_vertices[(k * 3 + c) * n_params + p]` is `∂ vertex_k[c] / ∂ param_p`
 /// for the k-th requested vertex, `d_joints[(j * 3 + c) * n_params + p]` the same for joint `j`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct BodyJacobian {
     pub n_params: usize,
     pub d_vertices: Vec<f64>,
@@ -69,6 +69,8 @@ impl BodyJacobian {
 struct FreeJoint {
     joint: usize,
     d_rot_vec: [[f64; 9]; 3],
+    /// `d_rot_lanes[m][a] = d_rot_vec[a][m]` as f32, lane 3 zero (the pose-corrective derivative).
+    d_rot_lanes: [[f32; 4]; 9],
     omega: [Vector3; 3],
 }
 
@@ -135,15 +137,25 @@ impl BodyModel {
             for a in 0..3 {
                 d_rot_vec[a].copy_from_slice(d[a].transpose().as_slice()); // row-major
             }
+            let mut d_rot_lanes = [[0f32; 4]; 9];
+            for (m, lanes) in d_rot_lanes.iter_mut().enumerate() {
+                for a in 0..3 {
+                    lanes[a] = d_rot_vec[a][m] as f32;
+                }
+            }
             free.push(FreeJoint {
                 joint: k,
                 d_rot_vec,
+                d_rot_lanes,
                 omega: [Vector3::zeros(); 3],
             });
         }
-        lbs::pose_blend(self, &rotations, set, &mut v_posed);
+        // Steps 3 and 5 run per vertex in the loop below, so each vertex's pose-corrective rows are
+        // read once (for its offset and for its derivatives) while they are in cache.
+        let p = self.num_pose_features;
+        let features = if p > 0 { lbs::pose_features(&rotations) } else { Vec::new() };
+        let ranges = lbs::active_feature_ranges(&features);
         let chain = lbs::rigid_chain(self, &rotations, &joints_rest);
-        let vertices = lbs::skin(self, &chain, set, &v_posed, &params.transl);
         let (joints, world_from_joint) = lbs::joint_outputs(&chain, &params.transl);
 
         for f in free.iter_mut() {
@@ -207,7 +219,7 @@ impl BodyModel {
 
         // Vertices.
         let nv = set.len(self);
-        let p = self.num_pose_features;
+        let mut vertices = Vec::with_capacity(nv);
         // Filled vertex by vertex (zeroed while the rows are in cache, not in one big memset).
         let mut d_vertices = std::mem::take(&mut jac.d_vertices);
         d_vertices.clear();
@@ -219,8 +231,14 @@ impl BodyModel {
         let mut touched: Vec<usize> = Vec::with_capacity(free.len());
         for k in 0..nv {
             let i = set.index(k);
+            if !ranges.is_empty() {
+                for c in 0..3 {
+                    v_posed[3 * k + c] += lbs::pose_offset(self, 3 * i + c, &features, &ranges);
+                }
+            }
             let vp = &v_posed[3 * k..3 * k + 3];
             let t = lbs::blended_transform(self, &chain, i);
+            vertices.push(crate::geom::Point3::from(lbs::apply_3x4(&t, vp) + params.transl));
             let m_i = Matrix3::new(t[0], t[1], t[2], t[4], t[5], t[6], t[8], t[9], t[10]);
             d_vertices.resize(3 * (k + 1) * n, 0.0);
             let rows = &mut d_vertices[3 * k * n..3 * (k + 1) * n];
@@ -257,7 +275,7 @@ impl BodyModel {
                 touched.clear();
             }
 
-            // Pose correctives.
+            // Pose correctives: M_i · posedirs_i[:, block k] · vec(∂R_k/∂θ_a), in f32 lanes (a = 0..3).
             if p > 0 {
                 for (q, f) in free.iter().enumerate() {
                     if f.joint == 0 {
@@ -266,9 +284,17 @@ impl BodyModel {
                     let off = 9 * (f.joint - 1);
                     let mut dvp = Matrix3::zeros(); // column a = ∂v_posed/∂θ_a
                     for c in 0..3 {
-                        let row = &self.posedirs[(3 * i + c) * p + off..(3 * i + c) * p + off + 9];
+                        let start = (3 * i + c) * p + off;
+                        let row = &self.posedirs[start..start + 9];
+                        let mut acc = [0f32; 4];
+                        for (m, &x) in row.iter().enumerate() {
+                            let d = &f.d_rot_lanes[m];
+                            for l in 0..4 {
+                                acc[l] += x * d[l];
+                            }
+                        }
                         for a in 0..3 {
-                            dvp[(c, a)] = row.iter().zip(&f.d_rot_vec[a]).map(|(x, y)| *x as f64 * y).sum();
+                            dvp[(c, a)] = acc[a] as f64;
                         }
                     }
                     let d = m_i * dvp;

@@ -134,7 +134,7 @@ pub fn pose_features(rotations: &[Matrix3]) -> Vec<f32> {
 }
 
 /// Ranges of features that are not all zero (unrotated joints contribute nothing and are skipped).
-fn active_feature_ranges(features: &[f32]) -> Vec<(usize, usize)> {
+pub(crate) fn active_feature_ranges(features: &[f32]) -> Vec<(usize, usize)> {
     let mut ranges: Vec<(usize, usize)> = Vec::new();
     for (j, block) in features.chunks_exact(9).enumerate() {
         if block.iter().any(|&x| x != 0.0) {
@@ -189,11 +189,18 @@ pub fn pose_blend(model: &BodyModel, rotations: &[Matrix3], set: VertexSet, v_sh
     for k in 0..set.len(model) {
         let i = set.index(k);
         for c in 0..3 {
-            let row = &model.posedirs[(3 * i + c) * p..(3 * i + c + 1) * p];
-            let delta: f32 = ranges.iter().map(|&(s, e)| dot_f32(&row[s..e], &features[s..e])).sum();
-            v_shaped[3 * k + c] += delta as f64;
+            v_shaped[3 * k + c] += pose_offset(model, 3 * i + c, &features, &ranges);
         }
     }
+}
+
+/// The pose-corrective offset of one vertex coordinate (`row` = 3 · vertex + coordinate).
+#[inline]
+pub(crate) fn pose_offset(model: &BodyModel, row: usize, features: &[f32], ranges: &[(usize, usize)]) -> f64 {
+    let p = model.num_pose_features;
+    let dirs = &model.posedirs[row * p..(row + 1) * p];
+    let delta: f32 = ranges.iter().map(|&(s, e)| dot_f32(&dirs[s..e], &features[s..e])).sum();
+    delta as f64
 }
 
 /// World transforms of the kinematic chain.

@@ -31,7 +31,37 @@ pub use params::SmplxParams;
 
 use crate::geom::{Isometry3, Point3, Vector3};
 use crate::parts::Part;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// The shipped default model, relative to the repository root.
+pub const DEFAULT_MODEL_RELATIVE_PATH: &str = "models/anny/anny.npz";
+
+/// Where the default model file is: `$BODYFUSE_MODEL` if set, else `models/anny/anny.npz` under the
+/// current directory, next to the executable or one of its ancestors (an installed or
+/// `target/release` binary), or the source tree this crate was built from.
+pub fn default_model_path() -> PathBuf {
+    if let Some(p) = std::env::var_os("BODYFUSE_MODEL") {
+        return PathBuf::from(p);
+    }
+    let rel = Path::new(DEFAULT_MODEL_RELATIVE_PATH);
+    let mut candidates = vec![rel.to_path_buf()];
+    if let Ok(exe) = std::env::current_exe() {
+        candidates.extend(exe.ancestors().skip(1).map(|d| d.join(rel)));
+    }
+    candidates.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(rel));
+    candidates
+        .iter()
+        .find(|p| p.is_file())
+        .cloned()
+        .unwrap_or_else(|| rel.to_path_buf())
+}
+
+impl BodyModel {
+    /// Loads the default model ([`default_model_path`]).
+    pub fn load_default() -> Result<BodyModel, BodyError> {
+        BodyModel::load_npz(&default_model_path())
+    }
+}
 
 /// Errors of the body-model module: every variant names the key / field it is about.
 #[derive(Debug, thiserror::Error)]

@@ -33,8 +33,12 @@ pub enum ModelCommand {
     },
     /// Median time of one forward pass, with and without derivatives, measured in-process.
     Bench {
+        /// Body model `.npz` to time (default: the shipped Anny model).
+        #[arg(long, conflicts_with = "synthetic_smplx")]
+        model: Option<PathBuf>,
+        /// Time a random SMPL-X-size model instead (10475 vertices, 55 joints, 486 pose features).
         #[arg(long)]
-        model: PathBuf,
+        synthetic_smplx: bool,
         #[arg(long, default_value_t = 200)]
         iters: usize,
         /// Vertex subset size for the jacobian timing (the fitter's use); 0 = all vertices.
@@ -47,7 +51,19 @@ pub fn run(args: &ModelArgs) -> anyhow::Result<()> {
     match &args.command {
         ModelCommand::Info { model } => info(&load(model)?),
         ModelCommand::Forward { model, params, out } => forward(&load(model)?, params, out),
-        ModelCommand::Bench { model, iters, subset } => bench(&load(model)?, *iters, *subset),
+        ModelCommand::Bench {
+            model,
+            synthetic_smplx,
+            iters,
+            subset,
+        } => {
+            let m = if *synthetic_smplx {
+                BodyModel::synthetic(&crate::body::synthetic::SyntheticSpec::smplx_size(1))
+            } else {
+                load(&model.clone().unwrap_or_else(crate::body::default_model_path))?
+            };
+            bench(&m, *iters, *subset)
+        }
     }
 }
 
@@ -147,16 +163,41 @@ fn bench_params(m: &BodyModel) -> BodyParams {
     p
 }
 
-fn median_ms(iters: usize, mut f: impl FnMut()) -> f64 {
-    let mut times: Vec<f64> = (0..iters.max(1))
+/// Time this thread has spent on a CPU (ns), from the scheduler (`/proc/thread-self/schedstat`):
+/// unlike wall time it does not grow while other processes hold the cores.
+fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// Median wall time (ms) over `iters` calls, and the mean on-CPU time per call (ms) when known.
+fn median_ms(iters: usize, mut f: impl FnMut()) -> (f64, Option<f64>) {
+    let n = iters.max(1);
+    let cpu0 = thread_cpu_ns();
+    let mut times: Vec<f64> = (0..n)
         .map(|_| {
             let t = Instant::now();
             f();
             t.elapsed().as_secs_f64() * 1e3
         })
         .collect();
+    let cpu = match (cpu0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => Some((b.saturating_sub(a)) as f64 / 1e6 / n as f64),
+        _ => None,
+    };
     times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    (times[times.len() / 2], cpu)
+}
+
+fn fmt_time((wall, cpu): (f64, Option<f64>)) -> String {
+    match cpu {
+        Some(c) => format!("median {wall:.3} ms wall, {c:.3} ms on-CPU (mean)"),
+        None => format!("median {wall:.3} ms wall"),
+    }
 }
 
 fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
@@ -168,16 +209,16 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
         m.num_betas(),
         m.num_pose_features()
     );
-    // Warm-up.
+    println!("(one thread; on-CPU time excludes time the scheduler gave to other processes)");
     std::hint::black_box(m.forward(&params));
-    let fwd = median_ms(iters, || {
+    let t = median_ms(iters, || {
         std::hint::black_box(m.forward(std::hint::black_box(&params)));
     });
-    println!("forward (all vertices): median {fwd:.3} ms over {iters} iterations");
-    let joints = median_ms(iters, || {
+    println!("forward (all vertices, every joint rotated): {}", fmt_time(t));
+    let t = median_ms(iters, || {
         std::hint::black_box(m.forward_joints(std::hint::black_box(&params)));
     });
-    println!("forward (joints only): median {joints:.4} ms");
+    println!("forward (joints only): {}", fmt_time(t));
     let n = if subset == 0 {
         m.num_vertices()
     } else {
@@ -185,10 +226,10 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
     };
     let step = m.num_vertices() as f64 / n as f64;
     let vertices: Vec<usize> = (0..n).map(|k| ((k as f64 * step) as usize).min(m.num_vertices() - 1)).collect();
-    let sub_fwd = median_ms(iters, || {
+    let t = median_ms(iters, || {
         std::hint::black_box(m.forward_vertices(&params, crate::body::VertexSet::Subset(&vertices)));
     });
-    println!("forward ({n} vertices): median {sub_fwd:.3} ms");
+    println!("forward ({n} vertices): {}", fmt_time(t));
     let body_joints: Vec<usize> = (0..m.num_joints())
         .filter(|&j| crate::body::labels::is_body_joint(&m.joint_names()[j]))
         .collect();
@@ -199,22 +240,16 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
             betas: true,
             transl: true,
         };
-        let mut jac = crate::body::BodyJacobian {
-            n_params: 0,
-            d_vertices: Vec::new(),
-            d_joints: Vec::new(),
-        };
-        let reused = median_ms(iters, || {
+        let mut jac = crate::body::BodyJacobian::default();
+        let t = median_ms(iters, || {
             std::hint::black_box(m.forward_with_jacobian_into(&params, &request, &mut jac).ok());
         });
-        let fresh = median_ms(iters, || {
-            std::hint::black_box(m.forward_with_jacobian(&params, &request));
-        });
         println!(
-            "forward + jacobian ({n} vertices, {} {what} joints free + {} betas + transl = {} params): median {reused:.3} ms reusing the buffers, {fresh:.3} ms allocating",
+            "forward + jacobian ({n} vertices, {} {what} joints free + {} betas + transl = {} params, buffers reused): {}",
             request.free_joints.len(),
             m.num_betas(),
-            request.n_params(m)
+            request.n_params(m),
+            fmt_time(t)
         );
     }
     Ok(())
