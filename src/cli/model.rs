@@ -195,7 +195,8 @@ fn median_ms(iters: usize, mut f: impl FnMut()) -> (f64, Option<f64>) {
 
 fn fmt_time((wall, cpu): (f64, Option<f64>)) -> String {
     match cpu {
-        Some(c) => format!("median {wall:.3} ms wall, {c:.3} ms on-CPU (mean)"),
+        Some(c) if c > 0.0 => format!("median {wall:.3} ms wall, {c:.3} ms on-CPU (mean)"),
+        Some(_) => format!("median {wall:.3} ms wall (on-CPU time below the scheduler's resolution)"),
         None => format!("median {wall:.3} ms wall"),
     }
 }
