@@ -317,6 +317,66 @@ impl Backprojector {
         let want_color = color.is_some() || labels.is_some();
         let registered = cam.registered;
 
+        // Single pass when no occlusion test is needed (registered camera, or no colour/labels).
+        if registered || !want_color {
+            let (lsx, lsy) = match labels {
+                Some(l) => (l.width as f32 / cam.color.width as f32, l.height as f32 / cam.color.height as f32),
+                None => (1.0, 1.0),
+            };
+            let rows: Vec<(Vec<LabelledPoint>, Vec<u32>)> = depth
+                .data
+                .par_chunks(w.max(1))
+                .enumerate()
+                .map(|(v, row)| {
+                    let mut pts = Vec::with_capacity(row.len());
+                    let mut pix = Vec::with_capacity(row.len());
+                    let lv = labels.map(|l| (((v as f32 + 0.5) * lsy) as u32).min(l.height.saturating_sub(1)));
+                    for (u, &d) in row.iter().enumerate() {
+                        if d < dmin || d > dmax {
+                            continue;
+                        }
+                        let pixel = v * w + u;
+                        let r = self.rays[pixel];
+                        if r[0].is_nan() {
+                            continue;
+                        }
+                        let z = d as f64 * inv_units;
+                        let pw = wfd_r * Point3::new(r[0] as f64 * z, r[1] as f64 * z, z) + wfd_t;
+                        let mut p = LabelledPoint {
+                            p_world: [pw.x as f32, pw.y as f32, pw.z as f32],
+                            rgb: [0, 0, 0],
+                            part: 0,
+                            person: NO_PERSON,
+                            camera: camera_index,
+                        };
+                        if let Some(c) = color {
+                            let i = pixel * 3;
+                            p.rgb = [c.data[i], c.data[i + 1], c.data[i + 2]];
+                        }
+                        if let (Some(l), Some(lv)) = (labels, lv) {
+                            let lu = (((u as f32 + 0.5) * lsx) as u32).min(l.width.saturating_sub(1));
+                            p.part = l.get(lu, lv);
+                        }
+                        pts.push(p);
+                        pix.push(pixel as u32);
+                    }
+                    (pts, pix)
+                })
+                .collect();
+            let n: usize = rows.iter().map(|r| r.0.len()).sum();
+            let mut out = Backprojected {
+                points: Vec::with_capacity(n),
+                depth_pixels: Vec::with_capacity(n),
+                color_visible: Vec::new(),
+            };
+            for (pts, pix) in rows {
+                out.points.extend_from_slice(&pts);
+                out.depth_pixels.extend_from_slice(&pix);
+            }
+            out.color_visible = vec![want_color; n];
+            return Ok(out);
+        }
+
         // Pass 1: points and their colour-camera pixels, per row in parallel.
         let need_zimg = want_color && !registered;
         let h = depth.height as usize;
