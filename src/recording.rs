@@ -20,7 +20,7 @@
 //! past the largest index found in any camera's `color/` or `depth/` folder.
 //!
 //! # CMU Panoptic Kinoptic extracts
-//! A folder holding `kcalibration_<seq>.json` with `color_<k>.png` / `depth_<k>.png` (k = sensor
+//! A folder holding `kcalibration_<seq>.json` with `color_<k>.png` (or `.jpg`) / `depth_<k>.png` (k = sensor
 //! index, zero-padded to five digits) is read as a one-frame recording: the rig comes from the
 //! calibration ([`crate::calib::import::import_panoptic`]), camera k of the rig is sensor k of
 //! the file. Indices may start at 0 or at 1 (detected from the files present).
@@ -400,9 +400,23 @@ impl Recording {
     fn open_panoptic(path: &Path, calib: &Path) -> Result<Recording, RecordingError> {
         let rig = import_panoptic(calib)?;
         let n = rig.cameras.len();
-        let exists = |k: usize| path.join(format!("color_{k:05}.png")).is_file() || path.join(format!("depth_{k:05}.png")).is_file();
+        let exists = |k: usize| {
+            ["color_{k}.png", "color_{k}.jpg", "depth_{k}.png"]
+                .iter()
+                .any(|f| path.join(f.replace("{k}", &format!("{k:05}"))).is_file())
+        };
         let offset = if exists(0) || !exists(1) { 0 } else { 1 };
-        let color = (0..n).map(|k| path.join(format!("color_{:05}.png", k + offset))).collect();
+        let color = (0..n)
+            .map(|k| {
+                let png = path.join(format!("color_{:05}.png", k + offset));
+                let jpg = path.join(format!("color_{:05}.jpg", k + offset));
+                if !png.is_file() && jpg.is_file() {
+                    jpg
+                } else {
+                    png
+                }
+            })
+            .collect();
         let depth = (0..n).map(|k| path.join(format!("depth_{:05}.png", k + offset))).collect();
         Ok(Recording {
             root: path.to_owned(),
