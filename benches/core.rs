@@ -33,6 +33,16 @@ fn cameras() -> Vec<RgbdCamera> {
     vec![reg("a"), reg("b"), kinect]
 }
 
+/// Process CPU time (user + system) in seconds from /proc/self/stat (10 ms resolution): on a
+/// shared, loaded machine wall time says little, CPU time per call on one thread does.
+fn cpu_time_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let (ut, st): (f64, f64) = (f.get(11)?.parse().ok()?, f.get(12)?.parse().ok()?);
+    Some((ut + st) / 100.0)
+}
+
 fn bench(c: &mut Criterion) {
     let cams = cameras();
     let bps: Vec<Backprojector> = cams.iter().map(Backprojector::new).collect();
@@ -51,6 +61,25 @@ fn bench(c: &mut Criterion) {
         })
         .collect();
     let limits = DepthLimits::default();
+    // Single-thread CPU time per call (printed once).
+    if let Ok(pool) = rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+        pool.install(|| {
+            for (k, (bp, (d, rgb, l))) in bps.iter().zip(&inputs).enumerate() {
+                let n_iter = 30;
+                let t0 = cpu_time_s();
+                for _ in 0..n_iter {
+                    std::hint::black_box(bp.run(d, Some(rgb), Some(l), &limits, k as u8).map(|r| r.points.len()).unwrap_or(0));
+                }
+                if let (Some(a), Some(b)) = (t0, cpu_time_s()) {
+                    println!(
+                        "single-thread CPU time per call, camera '{}': {:.1} ms",
+                        cams[k].id,
+                        (b - a) * 1e3 / n_iter as f64
+                    );
+                }
+            }
+        });
+    }
     c.bench_function("backproject 2x640x480 registered + kinect 512x424->1920x1080", |b| {
         b.iter(|| {
             let mut n = 0;
