@@ -4,6 +4,9 @@ pub mod parse;
 
 use clap::{Parser, Subcommand};
 
+pub mod calib;
+pub mod model;
+
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
 pub struct Cli {
@@ -14,12 +17,18 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Camera rigs: import other calibration formats, check a rig file.
+    Calib(calib::CalibArgs),
+    /// Body models: info, forward pass, bench.
+    Model(model::ModelArgs),
     /// Parse and detect people in photos: label masks, overlays, boxes.
     Parse(parse::ParseArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Calib(a) => calib::run(a),
+        Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
     }
 }
