@@ -1,11 +1,10 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
-pub mod parse;
-
 use clap::{Parser, Subcommand};
 
 pub mod calib;
 pub mod model;
+pub mod parse;
 
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
