@@ -223,6 +223,7 @@ fn spec_validation_errors_name_the_field() {
         (good.replace("threshold: 0.5", "threshold: 1.5"), "output.person.threshold"),
         (good.replace("layout: nhwc            # [1, H, W, 3]", "layout: hwc"), "hwc"),
         (good.replace("part: foot_right", "part: tail"), "tail"),
+        (good.replace("offset: 1 }", "offset: 1, pad: 2 }"), "InputSize"),
         (
             good.replace("  person: { name: segments, channel: 0, threshold: 0.5 }", ""),
             "background",
@@ -582,6 +583,14 @@ fn cameras_in_parallel_match_one_by_one() {
     ];
     let r = parse::parse_views(parser, None, &views);
     assert!(r[0].is_ok() && matches!(r[1], Err(ParseError::BadImage { .. })));
+    let short = RgbImage {
+        width: 4,
+        height: 4,
+        channels: 3,
+        data: vec![0; 10],
+    };
+    assert!(matches!(parser.parse(&short, None), Err(ParseError::BadImage { .. })));
+    assert!(matches!(det.detect(&short), Err(ParseError::BadImage { .. })));
 }
 
 #[test]

@@ -70,7 +70,7 @@ fn channel_luts(spec: &InputSpec) -> [[f32; 256]; 3] {
 
 /// Builds the model input for `image` (resize, pad, channel order, normalisation, layout).
 pub fn prepare_input(spec: &InputSpec, image: &RgbImage) -> Result<InputTensor, ParseError> {
-    if image.channels != 3 || image.width == 0 || image.height == 0 {
+    if image.channels != 3 || image.width == 0 || image.height == 0 || image.data.len() != image.len_pixels() * 3 {
         return Err(ParseError::BadImage {
             message: format!(
                 "{}x{}x{}: need a non-empty 3-channel RGB image",
