@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod sim;
+
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
 pub struct Cli {
@@ -12,8 +14,12 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
+    Simulate(sim::SimulateArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Simulate(a) => sim::run(a),
+    }
 }

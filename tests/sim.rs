@@ -1,0 +1,348 @@
+//! Simulator tests: analytic depth of known shapes, label/depth agreement, determinism, config
+//! validation, the depth error model, and the written recording.
+
+use approx::assert_relative_eq;
+use bodyfuse::calib::{PinholeCamera, RgbdCamera};
+use bodyfuse::geom::{Isometry3, Point2, Point3, Vector3};
+use bodyfuse::sim::mesh::{grid, sphere, Material, Mesh};
+use bodyfuse::sim::raster::{ray_table, RenderScene};
+use bodyfuse::sim::scene::look_at;
+use bodyfuse::sim::shade::Lighting;
+use bodyfuse::sim::{self, render_view, CameraRays, SimConfig, ViewSeeds};
+use std::path::PathBuf;
+
+fn noise_free(mut cfg: SimConfig) -> SimConfig {
+    cfg.depth_noise.enabled = false;
+    cfg.color_noise.sigma = 0.0;
+    cfg.color_noise.vignetting = 0.0;
+    cfg.cameras.min_depth_m = 0.1;
+    cfg.cameras.max_depth_m = 20.0;
+    cfg
+}
+
+/// A Kinect-like camera pair: distorted colour, distorted depth 5 cm to the side.
+fn test_camera(world_from_color: Isometry3) -> RgbdCamera {
+    let color = PinholeCamera::new(160, 120, 130.0, 130.0, 80.3, 59.6).with_distortion(&[0.06, -0.12, 0.0005, -0.0004, 0.03]);
+    let depth = PinholeCamera::new(128, 106, 92.0, 92.0, 63.8, 53.1).with_distortion(&[0.09, -0.25, 0.0, 0.0, 0.09]);
+    RgbdCamera {
+        id: "t".into(),
+        color,
+        depth,
+        color_from_depth: Isometry3::new(Vector3::new(-0.052, 0.003, 0.0), Vector3::new(0.004, -0.006, 0.002)),
+        world_from_color,
+        depth_units_per_m: 1000.0,
+        registered: false,
+    }
+}
+
+fn materials() -> Vec<Material> {
+    vec![
+        Material::solid([0.6, 0.6, 0.6]),
+        Material::solid([0.8, 0.3, 0.2]),
+        Material::solid([0.2, 0.3, 0.8]),
+    ]
+}
+
+fn render(scene: &RenderScene, cam: &RgbdCamera, cfg: &SimConfig, ss: u32) -> sim::SimView {
+    let rays = CameraRays::new(cam, ss);
+    render_view(scene, cam, &rays, cfg, &Lighting::default(), ViewSeeds { color: 1, depth: 2 })
+}
+
+/// Ray-plane depth: plane {p : n·p = d} in the depth camera frame.
+fn plane_depth(ray: [f64; 2], n: &Vector3, d: f64) -> f64 {
+    d / n.dot(&Vector3::new(ray[0], ray[1], 1.0))
+}
+
+#[test]
+fn plane_depth_matches_analytic_through_distorted_lens() {
+    // A tilted 6 m × 5 m plane ~2 m in front of the camera, tessellated coarsely (0.5 m cells):
+    // the depth must still be exact because depth comes from the ray-plane intersection.
+    let origin = Point3::new(-3.0, 2.5, -2.5);
+    let u = Vector3::new(6.0, 0.0, 0.0);
+    let v = Vector3::new(0.0, -1.0, 5.0);
+    let mut plane = grid(origin, u, v, 12, 10);
+    plane.recompute_normals();
+    let mut scene = RenderScene::new(materials());
+    scene.add(&plane);
+    let cam = test_camera(look_at(Point3::new(0.3, 0.0, 0.2), Point3::new(0.0, 2.0, 0.0)));
+    let cfg = noise_free(SimConfig::default());
+    let view = render(&scene, &cam, &cfg, 1);
+    let depth_from_world = cam.world_from_depth().inverse();
+    let n_world = u.cross(&v).normalize();
+    let n = depth_from_world.rotation * n_world;
+    let d = n.dot(&(depth_from_world * origin).coords);
+    let rays = ray_table(&cam.depth);
+    let mut checked = 0;
+    for (i, &z) in view.depth.data.iter().enumerate() {
+        let want = plane_depth(rays[i], &n, d);
+        assert!(z > 0, "pixel {i}: plane fills the view but depth is missing");
+        assert!(
+            (z as f64 - want * 1000.0).abs() <= 0.51,
+            "pixel {i}: depth {z} mm, analytic {:.2} mm",
+            want * 1000.0
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 128 * 106);
+}
+
+#[test]
+fn sphere_depth_matches_analytic() {
+    let centre = Point3::new(0.1, -0.05, 1.6);
+    let radius = 0.3;
+    let mut scene = RenderScene::new(materials());
+    scene.add(&sphere(radius, 96, 192).transformed(&Isometry3::translation(centre.x, centre.y, centre.z)));
+    // Camera at the world origin looking down +z (optical frame = world frame for the depth camera).
+    let mut cam = test_camera(Isometry3::identity());
+    cam.color_from_depth = Isometry3::identity();
+    let cfg = noise_free(SimConfig::default());
+    let view = render(&scene, &cam, &cfg, 1);
+    let rays = ray_table(&cam.depth);
+    let (mut hits, mut inside) = (0, 0);
+    for (i, &z) in view.depth.data.iter().enumerate() {
+        let r = Vector3::new(rays[i][0], rays[i][1], 1.0);
+        // |t r - c|² = R²  →  t = (r·c - sqrt((r·c)² - |r|²(|c|² - R²))) / |r|²
+        let (rc, rr, cc) = (r.dot(&centre.coords), r.dot(&r), centre.coords.dot(&centre.coords));
+        let disc = rc * rc - rr * (cc - radius * radius);
+        // Only pixels clearly inside the silhouette (the tessellated rim is slightly inside the true one).
+        let sin_from_rim = disc / (rc * rc);
+        if sin_from_rim > 0.02 {
+            inside += 1;
+            let t = (rc - disc.sqrt()) / rr;
+            assert!(z > 0, "pixel {i} inside the sphere has no depth");
+            let err_mm = (z as f64 - t * 1000.0).abs();
+            assert!(err_mm <= 1.5, "pixel {i}: depth {z} mm, analytic {:.2} mm", t * 1000.0);
+            hits += 1;
+        } else if disc < 0.0 {
+            assert_eq!(z, 0, "pixel {i} misses the sphere but has depth");
+        }
+    }
+    assert!(inside > 300, "the sphere covers {inside} pixels");
+    assert_eq!(hits, inside);
+}
+
+/// Two labelled "person" spheres in front of a wall.
+fn labelled_scene() -> (RenderScene, [(Point3, f64, u8, u16); 2], (Vector3, Point3)) {
+    let mut scene = RenderScene::new(materials());
+    let wall_o = Point3::new(-3.0, -3.0, 3.0);
+    let mut wall = grid(wall_o, Vector3::new(6.0, 0.0, 0.0), Vector3::new(0.0, 6.0, 0.0), 12, 12);
+    wall.recompute_normals();
+    scene.add(&wall);
+    let spheres = [
+        (Point3::new(-0.25, 0.0, 1.8), 0.25, 1u8, 1u16),
+        (Point3::new(0.2, 0.1, 1.5), 0.2, 2u8, 2u16),
+    ];
+    for (k, (c, r, part, inst)) in spheres.iter().enumerate() {
+        let mut m: Mesh = sphere(*r, 48, 96)
+            .transformed(&Isometry3::translation(c.x, c.y, c.z))
+            .with_material(1 + k as u16);
+        m.parts = vec![*part; m.positions.len()];
+        m.instance = *inst;
+        scene.add(&m);
+    }
+    (scene, spheres, (Vector3::new(0.0, 0.0, 1.0), wall_o))
+}
+
+#[test]
+fn labels_and_depth_agree_pixel_by_pixel() {
+    let (scene, spheres, (wall_n, wall_o)) = labelled_scene();
+    let cam = test_camera(Isometry3::translation(0.05, 0.0, 0.0));
+    let cfg = noise_free(SimConfig::default());
+    let view = render(&scene, &cam, &cfg, 2);
+    let rays = ray_table(&cam.depth);
+    let world_from_depth = cam.world_from_depth();
+    let w = view.depth.width as usize;
+    let mut counts = [0usize; 3];
+    for (i, &d) in view.depth.data.iter().enumerate() {
+        let (u, v) = ((i % w) as u32, (i / w) as u32);
+        let (part, inst) = (view.depth_parts.get(u, v), view.depth_instances.get(u, v));
+        assert!(d > 0, "noise-free depth has a hole at ({u}, {v})");
+        let z = d as f64 / 1000.0;
+        let p = world_from_depth * Point3::new(rays[i][0] * z, rays[i][1] * z, z);
+        if inst == 0 {
+            assert_eq!(part, 0);
+            // Background pixels lie on the wall (or on a sphere's silhouette rim: allow 2 cm).
+            let on_wall = (p - wall_o).dot(&wall_n).abs() < 0.002;
+            let on_rim = spheres.iter().any(|(c, r, _, _)| ((p - c).norm() - r).abs() < 0.02);
+            assert!(on_wall || on_rim, "background pixel ({u}, {v}) at {p:?} is on nothing");
+            counts[0] += 1;
+        } else {
+            let (c, r, want_part, _) = spheres[inst as usize - 1];
+            assert_eq!(part, want_part, "pixel ({u}, {v}): instance {inst} with part {part}");
+            let off = ((p - c).norm() - r).abs();
+            assert!(
+                off < 0.005,
+                "pixel ({u}, {v}) labelled instance {inst} is {off:.4} m off its sphere"
+            );
+            counts[inst as usize] += 1;
+        }
+    }
+    assert!(counts.iter().all(|c| *c > 200), "pixels per label: {counts:?}");
+    // The colour camera's labels agree with the depth camera's where both see the same point.
+    let color_from_depth = cam.color_from_depth;
+    let (mut same, mut total) = (0usize, 0usize);
+    for (i, &d) in view.depth.data.iter().enumerate() {
+        let z = d as f64 / 1000.0;
+        let p_depth = Point3::new(rays[i][0] * z, rays[i][1] * z, z);
+        if let Ok(uv) = cam.color.project(&(color_from_depth * p_depth)) {
+            let (cu, cv) = ((uv.x + 0.5).floor() as u32, (uv.y + 0.5).floor() as u32);
+            let (u, v) = ((i % w) as u32, (i / w) as u32);
+            total += 1;
+            if view.instances.get(cu, cv) == view.depth_instances.get(u, v) && view.parts.get(cu, cv) == view.depth_parts.get(u, v) {
+                same += 1;
+            }
+        }
+    }
+    assert!(total > 5000);
+    let agree = same as f64 / total as f64;
+    assert!(
+        agree > 0.97,
+        "colour and depth labels agree on {:.1} % of shared points",
+        100.0 * agree
+    );
+}
+
+#[test]
+fn depth_noise_follows_the_model() {
+    // A fronto-parallel wall at 2.5 m: the axial error's spread must match σ(z) of the config.
+    let z0 = 2.5;
+    let mut scene = RenderScene::new(vec![Material::solid([0.8, 0.8, 0.8])]);
+    scene.add(&grid(
+        Point3::new(-5.0, -5.0, z0),
+        Vector3::new(10.0, 0.0, 0.0),
+        Vector3::new(0.0, 10.0, 0.0),
+        20,
+        20,
+    ));
+    let mut cam = test_camera(Isometry3::identity());
+    cam.color_from_depth = Isometry3::identity();
+    cam.depth = PinholeCamera::new(128, 106, 92.0, 92.0, 63.5, 52.5);
+    let mut cfg = SimConfig::default();
+    cfg.depth_noise.random_dropout_prob = 0.0;
+    let view = render(&scene, &cam, &cfg, 1);
+    let errs: Vec<f64> = view
+        .depth
+        .data
+        .iter()
+        .filter(|d| **d > 0)
+        .map(|d| *d as f64 / 1000.0 - z0)
+        .collect();
+    assert!(
+        errs.len() > 128 * 100,
+        "a bright wall at 2.5 m should return almost everywhere, got {}",
+        errs.len()
+    );
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    let sd = (errs.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / errs.len() as f64).sqrt();
+    let want = sim::depth::axial_sigma_m(&cfg.depth_noise, z0, 0.0);
+    assert!(mean.abs() < 0.001, "mean error {mean}");
+    // Quantisation to 1 mm adds 1/12 mm² of variance.
+    let want_q = (want * want + 1e-6 / 12.0).sqrt();
+    assert_relative_eq!(sd, want_q, max_relative = 0.1);
+    // A dark wall returns less.
+    scene.materials[0] = Material::solid([0.03, 0.03, 0.03]);
+    let dark = render(&scene, &cam, &cfg, 1);
+    let returned = dark.depth.data.iter().filter(|d| **d > 0).count();
+    assert!(returned < errs.len() / 2, "dark wall returned {returned} of {} pixels", errs.len());
+}
+
+#[test]
+fn depth_edges_get_flying_pixels_and_dropouts() {
+    let (scene, _, _) = labelled_scene();
+    let cam = test_camera(Isometry3::identity());
+    let clean = render(&scene, &cam, &noise_free(SimConfig::default()), 1);
+    let mut cfg = SimConfig::default();
+    cfg.depth_noise.random_dropout_prob = 0.0;
+    let noisy = render(&scene, &cam, &cfg, 1);
+    let w = clean.depth.width as usize;
+    let h = clean.depth.height as usize;
+    let (mut edges, mut dropped, mut flying) = (0, 0, 0);
+    for v in 1..h - 1 {
+        for u in 1..w - 1 {
+            let i = v * w + u;
+            let z = clean.depth.data[i] as f64;
+            let jump = [i - 1, i + 1, i - w, i + w]
+                .iter()
+                .map(|&j| (clean.depth.data[j] as f64 - z).abs())
+                .fold(0.0, f64::max);
+            if jump > 0.1 * z {
+                edges += 1;
+                let n = noisy.depth.data[i] as f64;
+                if n == 0.0 {
+                    dropped += 1;
+                } else if (n - z).abs() > 0.05 * z {
+                    flying += 1;
+                }
+            }
+        }
+    }
+    assert!(edges > 100, "{edges} edge pixels");
+    let (fd, ff) = (dropped as f64 / edges as f64, flying as f64 / edges as f64);
+    assert!(fd > 0.15 && fd < 0.5, "edge dropout fraction {fd}");
+    assert!(ff > 0.1 && ff < 0.5, "flying pixel fraction {ff}");
+}
+
+#[test]
+fn config_validation_names_the_field() {
+    let mut cfg = SimConfig::default();
+    cfg.cameras.count = 11;
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("cameras.count"), "{e}");
+    let mut cfg = SimConfig::default();
+    cfg.people.clothing.torso_offset_m = [0.05, 0.01];
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("people.clothing.torso_offset_m"), "{e}");
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.yaml");
+    std::fs::write(&p, "cameras:\n  count: 3\n  colour: {}\n").unwrap();
+    let e = SimConfig::load(&p).unwrap_err().to_string();
+    assert!(e.contains("colour"), "unknown field must be named: {e}");
+    std::fs::write(&p, "scene: crowd\npersons: 9\n").unwrap();
+    let e = SimConfig::load(&p).unwrap_err().to_string();
+    assert!(e.contains("persons"), "{e}");
+    // The documented example config is valid and is the default.
+    let example = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/sim.yaml");
+    let loaded = SimConfig::load(&example).unwrap();
+    assert_eq!(loaded, SimConfig::default());
+}
+
+#[test]
+fn distortion_moves_pixels_like_the_camera_model() {
+    // A small bright sphere far off-axis: its rendered centroid must sit where the distorted
+    // projection of its centre says (within a pixel), not where the pinhole one would.
+    let c = Point3::new(0.55, 0.4, 1.2);
+    let mut scene = RenderScene::new(vec![Material::solid([0.1, 0.1, 0.1]), Material::solid([1.0, 1.0, 1.0])]);
+    scene.add(&grid(
+        Point3::new(-5.0, -5.0, 3.0),
+        Vector3::new(10.0, 0.0, 0.0),
+        Vector3::new(0.0, 10.0, 0.0),
+        10,
+        10,
+    ));
+    let mut s = sphere(0.02, 16, 32)
+        .transformed(&Isometry3::translation(c.x, c.y, c.z))
+        .with_material(1);
+    s.instance = 1;
+    s.parts = vec![1; s.positions.len()];
+    scene.add(&s);
+    let mut cam = test_camera(Isometry3::identity());
+    cam.color = PinholeCamera::new(320, 240, 260.0, 260.0, 160.0, 120.0).with_distortion(&[0.25, -0.1, 0.0, 0.0, 0.0]);
+    let cfg = noise_free(SimConfig::default());
+    let view = render(&scene, &cam, &cfg, 1);
+    let (mut su, mut sv, mut n) = (0.0, 0.0, 0.0);
+    for v in 0..view.instances.height {
+        for u in 0..view.instances.width {
+            if view.instances.get(u, v) == 1 {
+                su += u as f64;
+                sv += v as f64;
+                n += 1.0;
+            }
+        }
+    }
+    assert!(n > 5.0);
+    let want = cam.color.project(&c).unwrap();
+    let pinhole = Point2::new(260.0 * c.x / c.z + 160.0, 260.0 * c.y / c.z + 120.0);
+    let got = Point2::new(su / n, sv / n);
+    assert!((got - want).norm() < 1.0, "centroid {got:?}, distorted projection {want:?}");
+    assert!((pinhole - want).norm() > 5.0, "the test needs visible distortion");
+}
