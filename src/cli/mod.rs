@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod model;
 pub mod sim;
 
 #[derive(Parser, Debug)]
@@ -14,12 +15,15 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Body models: info, forward pass, bench.
+    Model(model::ModelArgs),
     /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
     Simulate(sim::SimulateArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Model(args) => model::run(&args),
         Command::Simulate(a) => sim::run(a),
     }
 }
