@@ -48,7 +48,9 @@ fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
         let body = body_only_pose(model);
         g.bench_function("forward_body_only_pose", |b| b.iter(|| black_box(model.forward(black_box(&body)))));
     }
-    g.bench_function("forward_joints_only", |b| b.iter(|| black_box(model.forward_joints(black_box(&params)))));
+    g.bench_function("forward_joints_only", |b| {
+        b.iter(|| black_box(model.forward_joints(black_box(&params))))
+    });
     let all_joints: Vec<usize> = (0..model.num_joints()).collect();
     for n in [1000usize, 3000] {
         let vertices = subset(model, n);
@@ -56,14 +58,26 @@ fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
         g.bench_with_input(BenchmarkId::new("forward_subset", n), &vertices, |b, v| {
             b.iter(|| black_box(model.forward_vertices(black_box(&params), VertexSet::Subset(v))))
         });
-        let request = JacobianRequest { vertices: Some(vertices.clone()), free_joints: all_joints.clone(), betas: true, transl: true };
+        let request = JacobianRequest {
+            vertices: Some(vertices.clone()),
+            free_joints: all_joints.clone(),
+            betas: true,
+            transl: true,
+        };
         g.bench_with_input(BenchmarkId::new("jacobian_subset_all_joints", n), &request, |b, r| {
             b.iter(|| black_box(model.forward_with_jacobian(black_box(&params), r)))
         });
     }
     g.throughput(Throughput::Elements(model.num_vertices() as u64));
-    let request = JacobianRequest { vertices: None, free_joints: all_joints, betas: true, transl: true };
-    g.bench_function("jacobian_all_vertices_all_joints", |b| b.iter(|| black_box(model.forward_with_jacobian(black_box(&params), &request))));
+    let request = JacobianRequest {
+        vertices: None,
+        free_joints: all_joints,
+        betas: true,
+        transl: true,
+    };
+    g.bench_function("jacobian_all_vertices_all_joints", |b| {
+        b.iter(|| black_box(model.forward_with_jacobian(black_box(&params), &request)))
+    });
     g.finish();
 }
 

@@ -64,10 +64,14 @@ depth_noise:               # Kinect-like error model; enabled: false = exact dep
   edge_relative_jump: 0.04                # a neighbour this much (× z) nearer/farther = a depth edge
   flying_pixel_prob: 0.35                 # edge pixel → depth between the two surfaces
   edge_dropout_prob: 0.3                  # edge pixel → no return
-  min_signal: 0.006                       # IR reflectivity · cos(incidence) / z² below this: no return
-  full_signal: 0.02                       # above this: always a return (linear in between)
+  min_signal: 0.004                       # IR reflectivity · cos(incidence) / z² below this: no return
+  full_signal: 0.012                      # above this: always a return (linear in between)
   random_dropout_prob: 0.001
 
 color_noise:
   sigma: 1.5               # Gaussian read noise, 8-bit levels
   vignetting: 0.15         # brightness loss at the corners
+
+output:
+  color_format: png        # png | jpg (jpg: OpenCV quality 95, ~1/6 of the size)
+  points_stride: 1         # ground_truth/frames/*_points.ply keeps every k-th depth pixel in u and v

@@ -2,13 +2,15 @@
 //! validation, the depth error model, and the written recording.
 
 use approx::assert_relative_eq;
+use bodyfuse::body::{BodyModel, SmplxParams};
 use bodyfuse::calib::{PinholeCamera, RgbdCamera};
 use bodyfuse::geom::{Isometry3, Point2, Point3, Vector3};
+use bodyfuse::sim::config::{SceneKind, SensorConfig};
 use bodyfuse::sim::mesh::{grid, sphere, Material, Mesh};
 use bodyfuse::sim::raster::{ray_table, RenderScene};
 use bodyfuse::sim::scene::look_at;
 use bodyfuse::sim::shade::Lighting;
-use bodyfuse::sim::{self, render_view, CameraRays, SimConfig, ViewSeeds};
+use bodyfuse::sim::{self, render_view, CameraRays, SimConfig, Simulator, ViewSeeds};
 use std::path::PathBuf;
 
 fn noise_free(mut cfg: SimConfig) -> SimConfig {
@@ -240,7 +242,7 @@ fn depth_noise_follows_the_model() {
     let want_q = (want * want + 1e-6 / 12.0).sqrt();
     assert_relative_eq!(sd, want_q, max_relative = 0.1);
     // A dark wall returns less.
-    scene.materials[0] = Material::solid([0.03, 0.03, 0.03]);
+    scene.materials[0] = Material::solid([0.02, 0.02, 0.02]);
     let dark = render(&scene, &cam, &cfg, 1);
     let returned = dark.depth.data.iter().filter(|d| **d > 0).count();
     assert!(returned < errs.len() / 2, "dark wall returned {returned} of {} pixels", errs.len());
@@ -345,4 +347,136 @@ fn distortion_moves_pixels_like_the_camera_model() {
     let got = Point2::new(su / n, sv / n);
     assert!((got - want).norm() < 1.0, "centroid {got:?}, distorted projection {want:?}");
     assert!((pinhole - want).norm() > 5.0, "the test needs visible distortion");
+}
+
+fn anny() -> BodyModel {
+    BodyModel::load_npz(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/anny/anny.npz")).unwrap()
+}
+
+/// A small, fast recording config: 2 people, 2 cameras, tiny images.
+fn small_config(seed: u64) -> SimConfig {
+    let mut cfg = SimConfig::default();
+    cfg.seed = seed;
+    cfg.scene = SceneKind::CrowdOcclusions;
+    cfg.persons = Some(2);
+    cfg.frames = 2;
+    cfg.cameras.count = 2;
+    cfg.cameras.color = SensorConfig {
+        width: 160,
+        height: 120,
+        ..SensorConfig::default()
+    };
+    cfg.cameras.depth = SensorConfig {
+        width: 128,
+        height: 106,
+        hfov_deg: 70.6,
+        distortion: [0.09, -0.25, 0.0, 0.0, 0.09],
+    };
+    cfg.cameras.color_supersample = 1;
+    cfg.clutter.occluders = 1;
+    cfg
+}
+
+#[test]
+fn same_seed_same_recording_other_seed_other_recording() {
+    let model = anny();
+    let a = Simulator::new(&small_config(5), model.clone()).unwrap().render_frame(1);
+    let b = Simulator::new(&small_config(5), model.clone()).unwrap().render_frame(1);
+    let c = Simulator::new(&small_config(6), model).unwrap().render_frame(1);
+    for (va, vb) in a.views.iter().zip(&b.views) {
+        assert_eq!(va.color, vb.color);
+        assert_eq!(va.depth, vb.depth);
+        assert_eq!(va.parts, vb.parts);
+        assert_eq!(va.depth_instances, vb.depth_instances);
+    }
+    assert_eq!(a.points, b.points);
+    assert_eq!(a.persons[0].vertices, b.persons[0].vertices);
+    assert_ne!(a.views[0].color, c.views[0].color);
+    assert_ne!(a.persons[0].params, c.persons[0].params);
+}
+
+#[test]
+fn ground_truth_bodies_explain_the_depth_labels() {
+    // Naked, exact bodies, no noise: every depth pixel labelled (person k, part p) back-projects
+    // onto person k's ground-truth surface, near vertices of part p.
+    let mut cfg = noise_free(small_config(11));
+    cfg.people.clothing.enabled = false;
+    cfg.people.girth_scale = [1.0, 1.0];
+    cfg.cameras.depth = SensorConfig {
+        width: 256,
+        height: 212,
+        hfov_deg: 70.6,
+        distortion: [0.09, -0.25, 0.0, 0.0, 0.09],
+    };
+    let model = anny();
+    let sim = Simulator::new(&cfg, model.clone()).unwrap();
+    let frame = sim.render_frame(0);
+    // The frame's parameters reproduce its vertices.
+    for p in &frame.persons {
+        let again = SmplxParams::from_body_params(&model, &p.params).to_body_params(&model).unwrap();
+        let out = model.forward(&again);
+        let err = out
+            .vertices
+            .iter()
+            .zip(&p.vertices)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-6, "person {}: params reproduce the vertices to {err} m", p.id);
+        let min_z = p.vertices.iter().map(|v| v.z).fold(f64::INFINITY, f64::min);
+        assert!(min_z.abs() < 1e-6, "person {} floats {min_z} m above the floor", p.id);
+    }
+    let parts = model.vertex_parts();
+    let mut labelled = 0;
+    let mut near_part = 0;
+    for (c, (cam, view)) in sim.rig.cameras.iter().zip(&frame.views).enumerate() {
+        let rays = ray_table(&cam.depth);
+        let pts = sim::measured_points(cam, c as u8, view, &rays, 1);
+        for q in pts.iter().filter(|q| q.person != bodyfuse::cloud::NO_PERSON) {
+            labelled += 1;
+            let body = &frame.persons[q.person as usize];
+            let p = q.point();
+            let (mut best_any, mut best_part) = (f64::INFINITY, f64::INFINITY);
+            for (v, part) in body.vertices.iter().zip(parts) {
+                let d = (v - p).norm();
+                best_any = best_any.min(d);
+                if part.id() == q.part {
+                    best_part = best_part.min(d);
+                }
+            }
+            assert!(best_any < 0.03, "point {p:?} of person {} is {best_any} m from its body", q.person);
+            if best_part < 0.03 {
+                near_part += 1;
+            }
+        }
+    }
+    assert!(labelled > 500, "only {labelled} labelled depth pixels");
+    let frac = near_part as f64 / labelled as f64;
+    assert!(frac > 0.99, "only {:.2} % of labelled points are near their part", 100.0 * frac);
+}
+
+#[test]
+fn clothing_is_rendered_outside_the_naked_body() {
+    let mut cfg = noise_free(small_config(12));
+    cfg.people.girth_scale = [1.0, 1.0];
+    cfg.people.clothing.torso_offset_m = [0.03, 0.03];
+    let sim = Simulator::new(&cfg, anny()).unwrap();
+    let frame = sim.render_frame(0);
+    let scene = sim.scene_at(0, &frame.persons);
+    // The rendered torso surface sits ~3 cm outside the naked torso on average.
+    let model = sim.model();
+    let nv = model.num_vertices();
+    let mut base = scene.positions.len() - 2 * nv;
+    for p in &frame.persons {
+        let mut sum = 0.0;
+        let mut n = 0.0;
+        for (k, part) in model.vertex_parts().iter().enumerate() {
+            if *part == bodyfuse::parts::Part::Torso {
+                sum += (scene.positions[base + k] - p.vertices[k]).norm();
+                n += 1.0;
+            }
+        }
+        let mean = sum / n;
+        assert!(mean > 0.015 && mean < 0.045, "person {}: torso clothing offset {mean} m", p.id);
+        base += nv;
+    }
 }

@@ -37,11 +37,18 @@ pub struct ModelArrays {
 }
 
 fn invalid(key: &str, message: impl Into<String>) -> BodyError {
-    BodyError::Invalid { key: key.into(), message: message.into() }
+    BodyError::Invalid {
+        key: key.into(),
+        message: message.into(),
+    }
 }
 
 fn shape_err(key: &str, found: Vec<usize>, expected: impl Into<String>) -> BodyError {
-    BodyError::Shape { key: key.into(), found, expected: expected.into() }
+    BodyError::Shape {
+        key: key.into(),
+        found,
+        expected: expected.into(),
+    }
 }
 
 fn check_finite<T: Copy + Into<f64>>(key: &str, values: &[T]) -> Result<(), BodyError> {
@@ -80,7 +87,10 @@ pub fn kinematic_order(parents: &[Option<usize>]) -> Result<Vec<usize>, BodyErro
     if order.len() != n {
         let reached: std::collections::HashSet<usize> = order.iter().copied().collect();
         let lost: Vec<usize> = (0..n).filter(|j| !reached.contains(j)).take(8).collect();
-        return Err(invalid(key, format!("not a tree: joints {lost:?} are on a cycle or not connected to the root")));
+        return Err(invalid(
+            key,
+            format!("not a tree: joints {lost:?} are on a cycle or not connected to the root"),
+        ));
     }
     Ok(order)
 }
@@ -111,12 +121,20 @@ impl BodyModel {
         }
         let s = a.num_shape_coeffs;
         if a.shapedirs.len() != 3 * nv * s {
-            return Err(shape_err("shapedirs", vec![a.shapedirs.len()], format!("[{nv}, 3, S] with S = {s}")));
+            return Err(shape_err(
+                "shapedirs",
+                vec![a.shapedirs.len()],
+                format!("[{nv}, 3, S] with S = {s}"),
+            ));
         }
         check_finite("shapedirs", &a.shapedirs)?;
         let p = a.num_pose_features;
         if p != 0 && p != 9 * (nj - 1) {
-            return Err(shape_err("posedirs", vec![nv, 3, p], format!("[{nv}, 3, {}] (9 per non-root joint) or [{nv}, 3, 0]", 9 * (nj - 1))));
+            return Err(shape_err(
+                "posedirs",
+                vec![nv, 3, p],
+                format!("[{nv}, 3, {}] (9 per non-root joint) or [{nv}, 3, 0]", 9 * (nj - 1)),
+            ));
         }
         if a.posedirs.len() != 3 * nv * p {
             return Err(shape_err("posedirs", vec![a.posedirs.len()], format!("[{nv}, 3, {p}]")));
@@ -172,11 +190,17 @@ impl BodyModel {
         let (vertex_parts, vertex_parts_source) = match a.vertex_parts {
             Some(parts) if parts.len() == nv => (parts, "file (vertex_part_fine)".to_string()),
             Some(parts) => return Err(shape_err("vertex_part_fine", vec![parts.len()], format!("[{nv}]"))),
-            None => (labels::parts_from_weights(&a.weights, &joint_names), "skinning weights + joint names".to_string()),
+            None => (
+                labels::parts_from_weights(&a.weights, &joint_names),
+                "skinning weights + joint names".to_string(),
+            ),
         };
         if let Some(lm) = &a.landmarks {
             if let Some(bad) = lm.face_index.iter().find(|&&f| f as usize >= a.faces.len()) {
-                return Err(invalid("lmk_faces_idx", format!("face index {bad} out of range ({} faces)", a.faces.len())));
+                return Err(invalid(
+                    "lmk_faces_idx",
+                    format!("face index {bad} out of range ({} faces)", a.faces.len()),
+                ));
             }
         }
         if let Some(k) = &a.keypoints {

@@ -86,7 +86,11 @@ impl BodyModel {
     }
 
     /// [`BodyModel::forward_with_jacobian`] that reports a bad request as an error.
-    pub fn try_forward_with_jacobian(&self, params: &BodyParams, request: &JacobianRequest) -> Result<(BodyOutput, BodyJacobian), BodyError> {
+    pub fn try_forward_with_jacobian(
+        &self,
+        params: &BodyParams,
+        request: &JacobianRequest,
+    ) -> Result<(BodyOutput, BodyJacobian), BodyError> {
         self.check_request(request)?;
         let nj = self.num_joints;
         let set = match &request.vertices {
@@ -113,7 +117,11 @@ impl BodyModel {
             for a in 0..3 {
                 d_rot_vec[a].copy_from_slice(d[a].transpose().as_slice()); // row-major
             }
-            free.push(FreeJoint { joint: k, d_rot_vec, omega: [Vector3::zeros(); 3] });
+            free.push(FreeJoint {
+                joint: k,
+                d_rot_vec,
+                omega: [Vector3::zeros(); 3],
+            });
         }
         lbs::pose_blend(self, &rotations, set, &mut v_posed);
         let chain = lbs::rigid_chain(self, &rotations, &joints_rest);
@@ -266,22 +274,39 @@ impl BodyModel {
             }
         }
 
-        Ok((BodyOutput { vertices, joints, world_from_joint }, BodyJacobian { n_params: n, d_vertices, d_joints }))
+        Ok((
+            BodyOutput {
+                vertices,
+                joints,
+                world_from_joint,
+            },
+            BodyJacobian {
+                n_params: n,
+                d_vertices,
+                d_joints,
+            },
+        ))
     }
 
     fn check_request(&self, request: &JacobianRequest) -> Result<(), BodyError> {
         if let Some(v) = &request.vertices {
             if let Some(&bad) = v.iter().find(|&&i| i >= self.num_vertices) {
-                return Err(BodyError::Request { message: format!("vertex {bad} out of range (model has {})", self.num_vertices) });
+                return Err(BodyError::Request {
+                    message: format!("vertex {bad} out of range (model has {})", self.num_vertices),
+                });
             }
         }
         let mut seen = vec![false; self.num_joints];
         for &k in &request.free_joints {
             if k >= self.num_joints {
-                return Err(BodyError::Request { message: format!("free joint {k} out of range (model has {})", self.num_joints) });
+                return Err(BodyError::Request {
+                    message: format!("free joint {k} out of range (model has {})", self.num_joints),
+                });
             }
             if seen[k] {
-                return Err(BodyError::Request { message: format!("free joint {k} listed twice") });
+                return Err(BodyError::Request {
+                    message: format!("free joint {k} listed twice"),
+                });
             }
             seen[k] = true;
         }

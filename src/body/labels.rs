@@ -116,7 +116,9 @@ pub fn part_from_joint_name(name: &str) -> Option<Part> {
     if has(&["head", "neck", "jaw", "eye", "skull", "tongue", "teeth"]) {
         return Some(Part::Head);
     }
-    if has(&["collar", "clavicle", "spine", "pelvis", "root", "chest", "torso", "belly", "abdomen", "breast"]) {
+    if has(&[
+        "collar", "clavicle", "spine", "pelvis", "root", "chest", "torso", "belly", "abdomen", "breast",
+    ]) {
         return Some(Part::Torso);
     }
     let limb = if has(&["toe", "foot", "ankle", "heel"]) {
@@ -125,7 +127,18 @@ pub fn part_from_joint_name(name: &str) -> Option<Part> {
         (Part::LowerLegLeft, Part::LowerLegRight)
     } else if has(&["hip", "upperleg", "thigh"]) {
         (Part::UpperLegLeft, Part::UpperLegRight)
-    } else if has(&["wrist", "hand", "finger", "thumb", "index", "middle", "ring", "pinky", "metacarpal", "palm"]) {
+    } else if has(&[
+        "wrist",
+        "hand",
+        "finger",
+        "thumb",
+        "index",
+        "middle",
+        "ring",
+        "pinky",
+        "metacarpal",
+        "palm",
+    ]) {
         (Part::HandLeft, Part::HandRight)
     } else if has(&["elbow", "lowerarm", "forearm"]) {
         (Part::LowerArmLeft, Part::LowerArmRight)
@@ -162,7 +175,9 @@ pub fn parts_from_weights(weights: &SparseRows, joint_names: &[String]) -> Vec<P
             for (j, w) in weights.row(v) {
                 mass[joint_part[j] as usize] += w;
             }
-            let best = (1..NUM_PARTS).max_by(|&a, &b| mass[a].total_cmp(&mass[b])).unwrap_or(Part::Torso as usize);
+            let best = (1..NUM_PARTS)
+                .max_by(|&a, &b| mass[a].total_cmp(&mass[b]))
+                .unwrap_or(Part::Torso as usize);
             if mass[best] > 0.0 {
                 Part::ALL[best]
             } else {

@@ -52,7 +52,9 @@ pub fn shape_coefficients(model: &BodyModel, params: &BodyParams) -> Vec<f64> {
 
 /// Rotation matrix of every joint (joints missing from `params.pose` are unrotated).
 pub fn joint_rotations(model: &BodyModel, params: &BodyParams) -> Vec<Matrix3> {
-    (0..model.num_joints).map(|j| params.pose.get(j).map_or_else(Matrix3::identity, super::rodrigues::rotation)).collect()
+    (0..model.num_joints)
+        .map(|j| params.pose.get(j).map_or_else(Matrix3::identity, super::rodrigues::rotation))
+        .collect()
 }
 
 /// Number of leading coefficients that can be non-zero (zero tail skipped).
@@ -193,7 +195,20 @@ pub fn rigid_chain(model: &BodyModel, rotations: &[Matrix3], joints_rest: &[Vect
         .map(|j| {
             let q = &rotation[j];
             let t = joint[j] - q * joints_rest[j];
-            [q[(0, 0)], q[(0, 1)], q[(0, 2)], t.x, q[(1, 0)], q[(1, 1)], q[(1, 2)], t.y, q[(2, 0)], q[(2, 1)], q[(2, 2)], t.z]
+            [
+                q[(0, 0)],
+                q[(0, 1)],
+                q[(0, 2)],
+                t.x,
+                q[(1, 0)],
+                q[(1, 1)],
+                q[(1, 2)],
+                t.y,
+                q[(2, 0)],
+                q[(2, 1)],
+                q[(2, 2)],
+                t.z,
+            ]
         })
         .collect();
     ChainTransforms { rotation, joint, skin }
@@ -262,7 +277,11 @@ impl BodyModel {
         let chain = rigid_chain(self, &rotations, &joints_rest);
         let vertices = skin(self, &chain, set, &v, &params.transl);
         let (joints, world_from_joint) = joint_outputs(&chain, &params.transl);
-        BodyOutput { vertices, joints, world_from_joint }
+        BodyOutput {
+            vertices,
+            joints,
+            world_from_joint,
+        }
     }
 
     /// Joints only (no vertex work): posed joint positions with `transl`.

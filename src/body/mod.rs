@@ -78,11 +78,18 @@ impl SparseRows {
     #[inline]
     pub fn row(&self, r: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
         let span = self.indptr[r]..self.indptr[r + 1];
-        self.cols[span.clone()].iter().map(|&c| c as usize).zip(self.vals[span].iter().copied())
+        self.cols[span.clone()]
+            .iter()
+            .map(|&c| c as usize)
+            .zip(self.vals[span].iter().copied())
     }
     /// Keeps the exact non-zeros of a dense row-major `rows × cols` matrix.
     pub fn from_dense(dense: &[f64], rows: usize, cols: usize) -> SparseRows {
-        let mut out = SparseRows { num_cols: cols, indptr: Vec::with_capacity(rows + 1), ..Default::default() };
+        let mut out = SparseRows {
+            num_cols: cols,
+            indptr: Vec::with_capacity(rows + 1),
+            ..Default::default()
+        };
         out.indptr.push(0);
         for r in 0..rows {
             for (c, &v) in dense[r * cols..(r + 1) * cols].iter().enumerate() {
@@ -185,7 +192,11 @@ pub struct BodyParams {
 impl BodyParams {
     /// The rest body: zero shape, zero pose, zero translation.
     pub fn zeros(model: &BodyModel) -> BodyParams {
-        BodyParams { betas: vec![0.0; model.num_betas()], pose: vec![Vector3::zeros(); model.num_joints()], transl: Vector3::zeros() }
+        BodyParams {
+            betas: vec![0.0; model.num_betas()],
+            pose: vec![Vector3::zeros(); model.num_joints()],
+            transl: Vector3::zeros(),
+        }
     }
 }
 
@@ -275,8 +286,16 @@ impl BodyModel {
         let old = self.num_betas + self.num_expression;
         let keep: Vec<usize> = (0..n).chain(self.num_betas..old).collect();
         let new = keep.len();
-        let pick_f32 = |src: &[f32]| -> Vec<f32> { src.chunks_exact(old.max(1)).flat_map(|row| keep.iter().map(move |&c| row[c])).collect() };
-        let pick_f64 = |src: &[f64]| -> Vec<f64> { src.chunks_exact(old.max(1)).flat_map(|row| keep.iter().map(move |&c| row[c])).collect() };
+        let pick_f32 = |src: &[f32]| -> Vec<f32> {
+            src.chunks_exact(old.max(1))
+                .flat_map(|row| keep.iter().map(move |&c| row[c]))
+                .collect()
+        };
+        let pick_f64 = |src: &[f64]| -> Vec<f64> {
+            src.chunks_exact(old.max(1))
+                .flat_map(|row| keep.iter().map(move |&c| row[c]))
+                .collect()
+        };
         if old > 0 {
             self.shapedirs = pick_f32(&self.shapedirs);
             self.j_shapedirs = pick_f64(&self.j_shapedirs);
@@ -292,7 +311,12 @@ impl BodyModel {
         if params.betas.len() > max_betas {
             return Err(BodyError::Params {
                 field: "betas".into(),
-                message: format!("has {} entries, the model has {} betas + {} expression", params.betas.len(), self.num_betas, self.num_expression),
+                message: format!(
+                    "has {} entries, the model has {} betas + {} expression",
+                    params.betas.len(),
+                    self.num_betas,
+                    self.num_expression
+                ),
             });
         }
         if params.pose.len() > self.num_joints {
@@ -305,7 +329,10 @@ impl BodyModel {
             && params.pose.iter().all(|p| p.iter().all(|x| x.is_finite()))
             && params.transl.iter().all(|x| x.is_finite());
         if !finite {
-            return Err(BodyError::Params { field: "betas/pose/transl".into(), message: "contains a non-finite value".into() });
+            return Err(BodyError::Params {
+                field: "betas/pose/transl".into(),
+                message: "contains a non-finite value".into(),
+            });
         }
         Ok(())
     }

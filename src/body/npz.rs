@@ -144,7 +144,13 @@ impl<R: Read + Seek> Archive<R> {
                 }
                 let f = self.floats(key)?;
                 if let Some(i) = f.iter().position(|x| x.fract() != 0.0) {
-                    return Err(BodyError::Invalid { key: key.into(), message: format!("expected integers, found {} at flat index {i}", f.as_slice_memory_order().map_or(0.0, |s| s[i])) });
+                    return Err(BodyError::Invalid {
+                        key: key.into(),
+                        message: format!(
+                            "expected integers, found {} at flat index {i}",
+                            f.as_slice_memory_order().map_or(0.0, |s| s[i])
+                        ),
+                    });
                 }
                 Ok(f.mapv(|x| x as i64))
             }
@@ -156,7 +162,10 @@ impl<R: Read + Seek> Archive<R> {
         self.npz
             .by_name::<ndarray::OwnedRepr<NpyString>, IxDyn>(key)
             .map(|a| a.iter().map(|s| s.0.clone()).collect())
-            .map_err(|e| BodyError::Read { key: key.into(), message: e.to_string() })
+            .map_err(|e| BodyError::Read {
+                key: key.into(),
+                message: e.to_string(),
+            })
     }
 
     /// A 2-D matrix stored dense under `key` or as `key_csr_*`; `None` when neither is present.
@@ -165,7 +174,11 @@ impl<R: Read + Seek> Archive<R> {
             let a = self.floats(key)?;
             let shape = a.shape().to_vec();
             if shape.len() != 2 {
-                return Err(BodyError::Shape { key: key.into(), found: shape, expected: "a 2-D matrix".into() });
+                return Err(BodyError::Shape {
+                    key: key.into(),
+                    found: shape,
+                    expected: "a 2-D matrix".into(),
+                });
             }
             let std = a.as_standard_layout();
             let dense = std.as_slice().unwrap_or(&[]);
@@ -181,29 +194,52 @@ impl<R: Read + Seek> Archive<R> {
         let shape = self.ints(&k("shape"))?;
         let shape: Vec<i64> = shape.iter().copied().collect();
         if shape.len() != 2 || shape.iter().any(|&d| d < 0) {
-            return Err(BodyError::Shape { key: k("shape"), found: vec![shape.len()], expected: "two non-negative entries".into() });
+            return Err(BodyError::Shape {
+                key: k("shape"),
+                found: vec![shape.len()],
+                expected: "two non-negative entries".into(),
+            });
         }
         let (rows, cols) = (shape[0] as usize, shape[1] as usize);
         let indptr: Vec<i64> = self.ints(&k("indptr"))?.iter().copied().collect();
         let indices: Vec<i64> = self.ints(&k("indices"))?.iter().copied().collect();
         let data: Vec<f64> = self.floats(&k("data"))?.iter().copied().collect();
         if indptr.len() != rows + 1 {
-            return Err(BodyError::Shape { key: k("indptr"), found: vec![indptr.len()], expected: format!("[{}]", rows + 1) });
+            return Err(BodyError::Shape {
+                key: k("indptr"),
+                found: vec![indptr.len()],
+                expected: format!("[{}]", rows + 1),
+            });
         }
         if indices.len() != data.len() {
-            return Err(BodyError::Shape { key: k("indices"), found: vec![indices.len()], expected: format!("[{}] like {}", data.len(), k("data")) });
+            return Err(BodyError::Shape {
+                key: k("indices"),
+                found: vec![indices.len()],
+                expected: format!("[{}] like {}", data.len(), k("data")),
+            });
         }
         let monotone = indptr.first() == Some(&0) && indptr.windows(2).all(|w| w[0] <= w[1]) && indptr.last() == Some(&(data.len() as i64));
         if !monotone {
-            return Err(BodyError::Invalid { key: k("indptr"), message: "not a non-decreasing 0..nnz index".into() });
+            return Err(BodyError::Invalid {
+                key: k("indptr"),
+                message: "not a non-decreasing 0..nnz index".into(),
+            });
         }
         if let Some(&bad) = indices.iter().find(|&&c| c < 0 || c as usize >= cols) {
-            return Err(BodyError::Invalid { key: k("indices"), message: format!("column {bad} out of range ({cols} columns)") });
+            return Err(BodyError::Invalid {
+                key: k("indices"),
+                message: format!("column {bad} out of range ({cols} columns)"),
+            });
         }
         if let Some(index) = data.iter().position(|x| !x.is_finite()) {
             return Err(BodyError::NotFinite { key: k("data"), index });
         }
-        Ok(Some(SparseRows { num_cols: cols, indptr: indptr.iter().map(|&i| i as usize).collect(), cols: indices.iter().map(|&c| c as u32).collect(), vals: data }))
+        Ok(Some(SparseRows {
+            num_cols: cols,
+            indptr: indptr.iter().map(|&i| i as usize).collect(),
+            cols: indices.iter().map(|&c| c as u32).collect(),
+            vals: data,
+        }))
     }
 }
 
@@ -213,7 +249,11 @@ fn expect_shape(key: &str, found: &[usize], expected: &[Option<usize>]) -> Resul
         return Ok(());
     }
     let exp: Vec<String> = expected.iter().map(|e| e.map_or("*".to_string(), |e| e.to_string())).collect();
-    Err(BodyError::Shape { key: key.into(), found: found.to_vec(), expected: format!("[{}]", exp.join(", ")) })
+    Err(BodyError::Shape {
+        key: key.into(),
+        found: found.to_vec(),
+        expected: format!("[{}]", exp.join(", ")),
+    })
 }
 
 fn flat<T: Clone>(a: &ArrayD<T>) -> Vec<T> {
@@ -233,7 +273,11 @@ fn parents_from_kintree(table: &ArrayD<i64>) -> Result<Vec<Option<usize>>, BodyE
     let key = "kintree_table";
     let shape = table.shape();
     if shape.len() != 2 || shape[0] != 2 || shape[1] == 0 {
-        return Err(BodyError::Shape { key: key.into(), found: shape.to_vec(), expected: "[2, J]".into() });
+        return Err(BodyError::Shape {
+            key: key.into(),
+            found: shape.to_vec(),
+            expected: "[2, J]".into(),
+        });
     }
     let nj = shape[1];
     let mut parents = vec![None; nj];
@@ -242,7 +286,10 @@ fn parents_from_kintree(table: &ArrayD<i64>) -> Result<Vec<Option<usize>>, BodyE
         let parent = table[[0, c].as_slice()];
         let child = table[[1, c].as_slice()];
         if child < 0 || child as usize >= nj || seen[child as usize] {
-            return Err(BodyError::Invalid { key: key.into(), message: format!("row 1 must list each joint 0..{nj} once; column {c} has {child}") });
+            return Err(BodyError::Invalid {
+                key: key.into(),
+                message: format!("row 1 must list each joint 0..{nj} once; column {c} has {child}"),
+            });
         }
         seen[child as usize] = true;
         parents[child as usize] = if parent >= 0 && (parent as usize) < nj {
@@ -250,7 +297,10 @@ fn parents_from_kintree(table: &ArrayD<i64>) -> Result<Vec<Option<usize>>, BodyE
         } else if parent < 0 || parent >= (1 << 31) {
             None
         } else {
-            return Err(BodyError::Invalid { key: key.into(), message: format!("joint {child} has parent {parent}, out of range (J = {nj})") });
+            return Err(BodyError::Invalid {
+                key: key.into(),
+                message: format!("joint {child} has parent {parent}, out of range (J = {nj})"),
+            });
         };
     }
     Ok(parents)
@@ -259,8 +309,14 @@ fn parents_from_kintree(table: &ArrayD<i64>) -> Result<Vec<Option<usize>>, BodyE
 impl BodyModel {
     /// Loads a body model `.npz` (SMPL, SMPL+H, SMPL-X, or the Anny export in `models/anny/`).
     pub fn load_npz(path: &Path) -> Result<BodyModel, BodyError> {
-        let file = std::fs::File::open(path).map_err(|source| BodyError::Io { path: path.to_path_buf(), source })?;
-        BodyModel::from_npz_reader(std::io::BufReader::new(file)).map_err(|e| BodyError::InFile { path: path.to_path_buf(), source: Box::new(e) })
+        let file = std::fs::File::open(path).map_err(|source| BodyError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        BodyModel::from_npz_reader(std::io::BufReader::new(file)).map_err(|e| BodyError::InFile {
+            path: path.to_path_buf(),
+            source: Box::new(e),
+        })
     }
 
     /// Loads a body model from npz bytes.
@@ -279,7 +335,10 @@ fn read_arrays<R: Read + Seek>(ar: &mut Archive<R>) -> Result<ModelArrays, BodyE
     let f = ar.ints("f")?;
     expect_shape("f", f.shape(), &[None, Some(3)])?;
     if let Some(&bad) = f.iter().find(|&&i| i < 0 || i as usize >= nv) {
-        return Err(BodyError::Invalid { key: "f".into(), message: format!("vertex index {bad} out of range (V = {nv})") });
+        return Err(BodyError::Invalid {
+            key: "f".into(),
+            message: format!("vertex index {bad} out of range (V = {nv})"),
+        });
     }
     let faces: Vec<[u32; 3]> = flat(&f).chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect();
 
@@ -309,13 +368,21 @@ fn read_arrays<R: Read + Seek>(ar: &mut Archive<R>) -> Result<ModelArrays, BodyE
         }
         (out, p)
     } else {
-        return Err(BodyError::Shape { key: "posedirs".into(), found: pd_shape, expected: format!("[{nv}, 3, P] or [P, {}]", 3 * nv) });
+        return Err(BodyError::Shape {
+            key: "posedirs".into(),
+            found: pd_shape,
+            expected: format!("[{nv}, 3, P] or [P, {}]", 3 * nv),
+        });
     };
     drop(pd);
 
     let weights = ar.matrix("weights")?.ok_or(BodyError::MissingKey { key: "weights".into() })?;
     if weights.num_rows() != nv || weights.num_cols != nj {
-        return Err(BodyError::Shape { key: "weights".into(), found: vec![weights.num_rows(), weights.num_cols], expected: format!("[{nv}, {nj}]") });
+        return Err(BodyError::Shape {
+            key: "weights".into(),
+            found: vec![weights.num_rows(), weights.num_cols],
+            expected: format!("[{nv}, {nj}]"),
+        });
     }
     let joint_regressor = ar.matrix("J_regressor")?;
 
@@ -341,25 +408,40 @@ fn read_arrays<R: Read + Seek>(ar: &mut Archive<R>) -> Result<ModelArrays, BodyE
         let n = ar.ints("num_betas")?;
         match n.iter().next() {
             Some(&b) if n.len() == 1 && b >= 0 => Some(b as usize),
-            _ => return Err(BodyError::Invalid { key: "num_betas".into(), message: "expected one non-negative integer".into() }),
+            _ => {
+                return Err(BodyError::Invalid {
+                    key: "num_betas".into(),
+                    message: "expected one non-negative integer".into(),
+                })
+            }
         }
     } else {
         None
     };
 
     // Optional, non-fatal when undecodable (e.g. pickled object arrays).
-    let joint_names = if ar.has("joint_names") { ar.strings("joint_names").ok() } else { None };
+    let joint_names = if ar.has("joint_names") {
+        ar.strings("joint_names").ok()
+    } else {
+        None
+    };
 
     let vertex_parts = if ar.has("vertex_part_fine") {
         let labels = ar.ints("vertex_part_fine")?;
         expect_shape("vertex_part_fine", labels.shape(), &[Some(nv)])?;
-        let names = if ar.has("part_names_fine") { Some(ar.strings("part_names_fine")?) } else { None };
+        let names = if ar.has("part_names_fine") {
+            Some(ar.strings("part_names_fine")?)
+        } else {
+            None
+        };
         let lut: Vec<Part> = match names {
             Some(names) => names
                 .iter()
                 .map(|n| {
-                    part_from_label_name(n)
-                        .ok_or_else(|| BodyError::Invalid { key: "part_names_fine".into(), message: format!("`{n}` is not a known body part") })
+                    part_from_label_name(n).ok_or_else(|| BodyError::Invalid {
+                        key: "part_names_fine".into(),
+                        message: format!("`{n}` is not a known body part"),
+                    })
                 })
                 .collect::<Result<_, _>>()?,
             None => Part::ALL.to_vec(),
@@ -369,7 +451,10 @@ fn read_arrays<R: Read + Seek>(ar: &mut Archive<R>) -> Result<ModelArrays, BodyE
             match usize::try_from(l).ok().and_then(|l| lut.get(l)) {
                 Some(&p) => parts.push(p),
                 None => {
-                    return Err(BodyError::Invalid { key: "vertex_part_fine".into(), message: format!("vertex {i} has label {l}, not among {} part names", lut.len()) })
+                    return Err(BodyError::Invalid {
+                        key: "vertex_part_fine".into(),
+                        message: format!("vertex {i} has label {l}, not among {} part names", lut.len()),
+                    })
                 }
             }
         }
@@ -385,20 +470,34 @@ fn read_arrays<R: Read + Seek>(ar: &mut Archive<R>) -> Result<ModelArrays, BodyE
         let n = idx.len();
         expect_shape("lmk_bary_coords", bary.shape(), &[Some(n), Some(3)])?;
         if let Some(&bad) = idx.iter().find(|&&i| i < 0 || i as usize >= faces.len()) {
-            return Err(BodyError::Invalid { key: "lmk_faces_idx".into(), message: format!("face index {bad} out of range ({} faces)", faces.len()) });
+            return Err(BodyError::Invalid {
+                key: "lmk_faces_idx".into(),
+                message: format!("face index {bad} out of range ({} faces)", faces.len()),
+            });
         }
         let b = flat(&bary);
         finite("lmk_bary_coords", &b)?;
-        Some(Landmarks { face_index: idx.iter().map(|&i| i as u32).collect(), barycentric: b.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect() })
+        Some(Landmarks {
+            face_index: idx.iter().map(|&i| i as u32).collect(),
+            barycentric: b.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        })
     } else {
         None
     };
     let keypoints = match ar.matrix("coco_regressor")? {
         Some(regressor) => {
-            let names = if ar.has("coco_names") { ar.strings("coco_names").ok() } else { None };
+            let names = if ar.has("coco_names") {
+                ar.strings("coco_names").ok()
+            } else {
+                None
+            };
             let names = names.unwrap_or_else(|| (0..regressor.num_rows()).map(|i| format!("keypoint_{i}")).collect());
             if names.len() != regressor.num_rows() || regressor.num_cols != nv {
-                return Err(BodyError::Shape { key: "coco_regressor".into(), found: vec![regressor.num_rows(), regressor.num_cols], expected: format!("[{}, {nv}]", names.len()) });
+                return Err(BodyError::Shape {
+                    key: "coco_regressor".into(),
+                    found: vec![regressor.num_rows(), regressor.num_cols],
+                    expected: format!("[{}, {nv}]", names.len()),
+                });
             }
             Some(KeypointRegressor { names, regressor })
         }
@@ -440,8 +539,17 @@ fn read_hand_pca<R: Read + Seek>(ar: &mut Archive<R>) -> Result<Option<HandPca>,
     expect_shape(keys[2], ml.shape(), &[Some(45)])?;
     let mr = ar.floats(keys[3])?;
     expect_shape(keys[3], mr.shape(), &[Some(45)])?;
-    let out = HandPca { components_left: flat(&cl), components_right: flat(&cr), mean_left: flat(&ml), mean_right: flat(&mr), num_components: k };
-    for (key, a) in keys.iter().zip([&out.components_left, &out.components_right, &out.mean_left, &out.mean_right]) {
+    let out = HandPca {
+        components_left: flat(&cl),
+        components_right: flat(&cr),
+        mean_left: flat(&ml),
+        mean_right: flat(&mr),
+        num_components: k,
+    };
+    for (key, a) in keys
+        .iter()
+        .zip([&out.components_left, &out.components_right, &out.mean_left, &out.mean_right])
+    {
         finite(key, a)?;
     }
     Ok(Some(out))

@@ -76,7 +76,12 @@ pub fn pose_blocks(model: &BodyModel) -> Vec<(&'static str, usize)> {
             ("left_hand_pose", 15),
             ("right_hand_pose", 15),
         ],
-        52 => vec![("global_orient", 1), ("body_pose", 21), ("left_hand_pose", 15), ("right_hand_pose", 15)],
+        52 => vec![
+            ("global_orient", 1),
+            ("body_pose", 21),
+            ("left_hand_pose", 15),
+            ("right_hand_pose", 15),
+        ],
         n => vec![("global_orient", 1), ("body_pose", n.saturating_sub(1))],
     }
 }
@@ -110,7 +115,10 @@ impl SmplxParams {
 
     /// Converts to per-joint parameters for `model`; a wrong-length array is an error naming it.
     pub fn to_body_params(&self, model: &BodyModel) -> Result<BodyParams, BodyError> {
-        let err = |field: &str, message: String| BodyError::Params { field: field.into(), message };
+        let err = |field: &str, message: String| BodyError::Params {
+            field: field.into(),
+            message,
+        };
         let all = [
             ("betas", &self.betas),
             ("expression", &self.expression),
@@ -134,7 +142,10 @@ impl SmplxParams {
         let blocks = pose_blocks(model);
         if !self.full_pose.is_empty() {
             if self.full_pose.len() != 3 * nj {
-                return Err(err("full_pose", format!("has {} values, expected 3 × {nj} joints", self.full_pose.len())));
+                return Err(err(
+                    "full_pose",
+                    format!("has {} values, expected 3 × {nj} joints", self.full_pose.len()),
+                ));
             }
             if let Some((name, _)) = blocks.iter().find(|(name, _)| !self.block(name).is_empty()) {
                 return Err(err(name, "given together with full_pose".into()));
@@ -148,7 +159,10 @@ impl SmplxParams {
                 let v = self.block(name);
                 if !v.is_empty() {
                     if v.len() != 3 * count {
-                        return Err(err(name, format!("has {} values, expected {} (3 × {count} joints)", v.len(), 3 * count)));
+                        return Err(err(
+                            name,
+                            format!("has {} values, expected {} (3 × {count} joints)", v.len(), 3 * count),
+                        ));
                     }
                     for (k, c) in v.chunks_exact(3).enumerate() {
                         pose[joint + k] = Vector3::new(c[0], c[1], c[2]);
@@ -163,10 +177,20 @@ impl SmplxParams {
             }
         }
         if self.betas.len() > model.num_betas() {
-            return Err(err("betas", format!("has {} values, the model has {} betas", self.betas.len(), model.num_betas())));
+            return Err(err(
+                "betas",
+                format!("has {} values, the model has {} betas", self.betas.len(), model.num_betas()),
+            ));
         }
         if self.expression.len() > model.num_expression() {
-            return Err(err("expression", format!("has {} values, the model has {} expression coefficients", self.expression.len(), model.num_expression())));
+            return Err(err(
+                "expression",
+                format!(
+                    "has {} values, the model has {} expression coefficients",
+                    self.expression.len(),
+                    model.num_expression()
+                ),
+            ));
         }
         let mut betas = self.betas.clone();
         if !self.expression.is_empty() {
@@ -186,13 +210,26 @@ impl SmplxParams {
         let nb = model.num_betas();
         let mut out = SmplxParams {
             betas: (0..nb).map(|b| params.betas.get(b).copied().unwrap_or(0.0)).collect(),
-            expression: (0..model.num_expression()).map(|e| params.betas.get(nb + e).copied().unwrap_or(0.0)).collect(),
+            expression: (0..model.num_expression())
+                .map(|e| params.betas.get(nb + e).copied().unwrap_or(0.0))
+                .collect(),
             transl: params.transl.iter().copied().collect(),
             ..Default::default()
         };
         let mut joint = 0;
         for (name, count) in pose_blocks(model) {
-            let values: Vec<f64> = (joint..joint + count).flat_map(|j| params.pose.get(j).copied().unwrap_or_else(Vector3::zeros).iter().copied().collect::<Vec<_>>()).collect();
+            let values: Vec<f64> = (joint..joint + count)
+                .flat_map(|j| {
+                    params
+                        .pose
+                        .get(j)
+                        .copied()
+                        .unwrap_or_else(Vector3::zeros)
+                        .iter()
+                        .copied()
+                        .collect::<Vec<_>>()
+                })
+                .collect();
             if let Some(b) = out.block_mut(name) {
                 *b = values;
             }

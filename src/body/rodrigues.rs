@@ -18,7 +18,11 @@ pub fn skew(v: &Vector3) -> Matrix3 {
 /// The vector of a skew-symmetric matrix (`vee(skew(v)) = v`); the symmetric part is dropped.
 #[inline]
 pub fn vee(m: &Matrix3) -> Vector3 {
-    Vector3::new(0.5 * (m[(2, 1)] - m[(1, 2)]), 0.5 * (m[(0, 2)] - m[(2, 0)]), 0.5 * (m[(1, 0)] - m[(0, 1)]))
+    Vector3::new(
+        0.5 * (m[(2, 1)] - m[(1, 2)]),
+        0.5 * (m[(0, 2)] - m[(2, 0)]),
+        0.5 * (m[(1, 0)] - m[(0, 1)]),
+    )
 }
 
 /// `(a, b, a'/φ, b'/φ)` for `φ² = theta2`.

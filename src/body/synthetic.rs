@@ -27,11 +27,27 @@ pub struct SyntheticSpec {
 impl SyntheticSpec {
     /// SMPL-X sizes: 10475 vertices, 55 joints, 10 betas + 10 expression, 486 pose features.
     pub fn smplx_size(seed: u64) -> SyntheticSpec {
-        SyntheticSpec { num_vertices: 10475, num_joints: 55, num_betas: 10, num_expression: 10, pose_correctives: true, max_weights_per_vertex: 4, seed }
+        SyntheticSpec {
+            num_vertices: 10475,
+            num_joints: 55,
+            num_betas: 10,
+            num_expression: 10,
+            pose_correctives: true,
+            max_weights_per_vertex: 4,
+            seed,
+        }
     }
     /// A small model for tests.
     pub fn small(seed: u64) -> SyntheticSpec {
-        SyntheticSpec { num_vertices: 200, num_joints: 12, num_betas: 5, num_expression: 3, pose_correctives: true, max_weights_per_vertex: 4, seed }
+        SyntheticSpec {
+            num_vertices: 200,
+            num_joints: 12,
+            num_betas: 5,
+            num_expression: 3,
+            pose_correctives: true,
+            max_weights_per_vertex: 4,
+            seed,
+        }
     }
 }
 
@@ -53,9 +69,13 @@ pub fn random_arrays(spec: &SyntheticSpec) -> ModelArrays {
     let mut vals = Vec::new();
     for _ in 0..nv {
         let home = rng.random_range(0..nj);
-        let v: Vec<f64> = (0..3).map(|c| joints[home][c] + 0.05 * rng.sample::<f64, _>(StandardNormal)).collect();
+        let v: Vec<f64> = (0..3)
+            .map(|c| joints[home][c] + 0.05 * rng.sample::<f64, _>(StandardNormal))
+            .collect();
         v_template.extend_from_slice(&v);
-        let mut by_dist: Vec<(f64, usize)> = (0..nj).map(|j| ((0..3).map(|c| (joints[j][c] - v[c]).powi(2)).sum::<f64>(), j)).collect();
+        let mut by_dist: Vec<(f64, usize)> = (0..nj)
+            .map(|j| ((0..3).map(|c| (joints[j][c] - v[c]).powi(2)).sum::<f64>(), j))
+            .collect();
         by_dist.sort_by(|a, b| a.0.total_cmp(&b.0));
         let k = rng.random_range(1..=spec.max_weights_per_vertex.clamp(1, nj));
         let raw: Vec<f64> = (0..k).map(|_| rng.random_range(0.05..1.0)).collect();
@@ -69,9 +89,13 @@ pub fn random_arrays(spec: &SyntheticSpec) -> ModelArrays {
         indptr.push(cols.len());
     }
     let s = spec.num_betas + spec.num_expression;
-    let shapedirs: Vec<f32> = (0..3 * nv * s).map(|_| (0.01 * rng.sample::<f64, _>(StandardNormal)) as f32).collect();
+    let shapedirs: Vec<f32> = (0..3 * nv * s)
+        .map(|_| (0.01 * rng.sample::<f64, _>(StandardNormal)) as f32)
+        .collect();
     let p = if spec.pose_correctives { 9 * (nj - 1) } else { 0 };
-    let posedirs: Vec<f32> = (0..3 * nv * p).map(|_| (0.002 * rng.sample::<f64, _>(StandardNormal)) as f32).collect();
+    let posedirs: Vec<f32> = (0..3 * nv * p)
+        .map(|_| (0.002 * rng.sample::<f64, _>(StandardNormal)) as f32)
+        .collect();
     // Affine joint regressor: each joint averages a few random vertices.
     let mut r_indptr = vec![0usize];
     let mut r_cols = Vec::new();
@@ -89,7 +113,15 @@ pub fn random_arrays(spec: &SyntheticSpec) -> ModelArrays {
         r_indptr.push(r_cols.len());
     }
     let nf = (2 * nv).min(20_000);
-    let faces = (0..nf).map(|_| [rng.random_range(0..nv) as u32, rng.random_range(0..nv) as u32, rng.random_range(0..nv) as u32]).collect();
+    let faces = (0..nf)
+        .map(|_| {
+            [
+                rng.random_range(0..nv) as u32,
+                rng.random_range(0..nv) as u32,
+                rng.random_range(0..nv) as u32,
+            ]
+        })
+        .collect();
     ModelArrays {
         v_template,
         faces,
@@ -99,8 +131,18 @@ pub fn random_arrays(spec: &SyntheticSpec) -> ModelArrays {
         posedirs,
         num_pose_features: p,
         parents,
-        weights: SparseRows { num_cols: nj, indptr, cols, vals },
-        joint_regressor: Some(SparseRows { num_cols: nv, indptr: r_indptr, cols: r_cols, vals: r_vals }),
+        weights: SparseRows {
+            num_cols: nj,
+            indptr,
+            cols,
+            vals,
+        },
+        joint_regressor: Some(SparseRows {
+            num_cols: nv,
+            indptr: r_indptr,
+            cols: r_cols,
+            vals: r_vals,
+        }),
         joint_names: Some(default_joint_names(nj)),
         ..Default::default()
     }

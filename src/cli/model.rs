@@ -86,7 +86,13 @@ fn info(m: &BodyModel) -> anyhow::Result<()> {
     }
     for p in Part::ALL {
         if counts[p as usize] > 0 {
-            println!("  {:2} {:16} {:6}  (pascal: {})", p.id(), p.name(), counts[p as usize], p.pascal().name());
+            println!(
+                "  {:2} {:16} {:6}  (pascal: {})",
+                p.id(),
+                p.name(),
+                counts[p as usize],
+                p.pascal().name()
+            );
         }
     }
     Ok(())
@@ -97,15 +103,20 @@ fn forward(m: &BodyModel, params_path: &Path, out: &Path) -> anyhow::Result<()> 
     let smplx: SmplxParams = serde_json::from_str(&text).with_context(|| format!("parsing {}", params_path.display()))?;
     let params = smplx.to_body_params(m).with_context(|| format!("{}", params_path.display()))?;
     let body = m.forward(&params);
-    let to_array = |pts: &[crate::geom::Point3]| {
-        ndarray::Array2::from_shape_fn((pts.len(), 3), |(i, c)| pts[i][c])
-    };
+    let to_array = |pts: &[crate::geom::Point3]| ndarray::Array2::from_shape_fn((pts.len(), 3), |(i, c)| pts[i][c]);
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
     let mut npz = ndarray_npy::NpzWriter::new(std::io::BufWriter::new(file));
-    npz.add_array("vertices", &to_array(&body.vertices)).with_context(|| format!("writing {}", out.display()))?;
-    npz.add_array("joints", &to_array(&body.joints)).with_context(|| format!("writing {}", out.display()))?;
+    npz.add_array("vertices", &to_array(&body.vertices))
+        .with_context(|| format!("writing {}", out.display()))?;
+    npz.add_array("joints", &to_array(&body.joints))
+        .with_context(|| format!("writing {}", out.display()))?;
     npz.finish().with_context(|| format!("writing {}", out.display()))?;
-    println!("wrote {} ({} vertices, {} joints)", out.display(), body.vertices.len(), body.joints.len());
+    println!(
+        "wrote {} ({} vertices, {} joints)",
+        out.display(),
+        body.vertices.len(),
+        body.joints.len()
+    );
     Ok(())
 }
 
@@ -137,7 +148,13 @@ fn median_ms(iters: usize, mut f: impl FnMut()) -> f64 {
 
 fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
     let params = bench_params(m);
-    println!("model: {} vertices, {} joints, {} betas, {} pose features", m.num_vertices(), m.num_joints(), m.num_betas(), m.num_pose_features());
+    println!(
+        "model: {} vertices, {} joints, {} betas, {} pose features",
+        m.num_vertices(),
+        m.num_joints(),
+        m.num_betas(),
+        m.num_pose_features()
+    );
     // Warm-up.
     std::hint::black_box(m.forward(&params));
     let fwd = median_ms(iters, || {
@@ -148,10 +165,19 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
         std::hint::black_box(m.forward_joints(std::hint::black_box(&params)));
     });
     println!("forward (joints only): median {joints:.4} ms");
-    let n = if subset == 0 { m.num_vertices() } else { subset.min(m.num_vertices()) };
+    let n = if subset == 0 {
+        m.num_vertices()
+    } else {
+        subset.min(m.num_vertices())
+    };
     let step = m.num_vertices() as f64 / n as f64;
     let vertices: Vec<usize> = (0..n).map(|k| ((k as f64 * step) as usize).min(m.num_vertices() - 1)).collect();
-    let request = JacobianRequest { vertices: Some(vertices), free_joints: (0..m.num_joints()).collect(), betas: true, transl: true };
+    let request = JacobianRequest {
+        vertices: Some(vertices),
+        free_joints: (0..m.num_joints()).collect(),
+        betas: true,
+        transl: true,
+    };
     let sub = median_ms(iters, || {
         std::hint::black_box(m.forward_with_jacobian(&params, &request));
     });

@@ -323,8 +323,8 @@ impl Default for DepthNoiseConfig {
             edge_relative_jump: 0.04,
             flying_pixel_prob: 0.35,
             edge_dropout_prob: 0.3,
-            min_signal: 0.006,
-            full_signal: 0.02,
+            min_signal: 0.004,
+            full_signal: 0.012,
             random_dropout_prob: 0.001,
         }
     }
@@ -345,6 +345,44 @@ impl Default for ColorNoiseConfig {
         ColorNoiseConfig {
             sigma: 1.5,
             vignetting: 0.15,
+        }
+    }
+}
+
+/// Colour image file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ColorFormat {
+    Png,
+    /// JPEG (OpenCV's default quality 95): a tenth of the PNG size with sensor noise.
+    Jpg,
+}
+
+impl ColorFormat {
+    pub fn extension(self) -> &'static str {
+        match self {
+            ColorFormat::Png => "png",
+            ColorFormat::Jpg => "jpg",
+        }
+    }
+}
+
+/// What is written (and how big it gets).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    /// Colour images as png or jpg.
+    pub color_format: ColorFormat,
+    /// Ground-truth point files keep every k-th depth pixel in u and v (1 = every measured
+    /// point; the per-pixel truth is always complete in `depth_parts`/`depth_instances`).
+    pub points_stride: u32,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig {
+            color_format: ColorFormat::Png,
+            points_stride: 1,
         }
     }
 }
@@ -370,6 +408,7 @@ pub struct SimConfig {
     pub clutter: ClutterConfig,
     pub depth_noise: DepthNoiseConfig,
     pub color_noise: ColorNoiseConfig,
+    pub output: OutputConfig,
 }
 
 impl Default for SimConfig {
@@ -386,6 +425,7 @@ impl Default for SimConfig {
             clutter: ClutterConfig::default(),
             depth_noise: DepthNoiseConfig::default(),
             color_noise: ColorNoiseConfig::default(),
+            output: OutputConfig::default(),
         }
     }
 }
@@ -545,6 +585,12 @@ impl SimConfig {
         check_value("depth_noise.random_dropout_prob", n.random_dropout_prob, 0.0, 0.5)?;
         check_value("color_noise.sigma", self.color_noise.sigma, 0.0, 50.0)?;
         check_value("color_noise.vignetting", self.color_noise.vignetting, 0.0, 0.9)?;
+        if !(1..=64).contains(&self.output.points_stride) {
+            return Err(bad(
+                "output.points_stride",
+                format!("must be 1 to 64, got {}", self.output.points_stride),
+            ));
+        }
         Ok(())
     }
 }

@@ -146,13 +146,15 @@ pub fn render_view(
 
 /// The labelled world points one depth image measured (label = what the pixel saw; colour from
 /// the colour image at the point's projection, without occlusion test).
-pub fn measured_points(camera: &RgbdCamera, camera_index: u8, view: &SimView, rays: &[[f64; 2]]) -> Vec<LabelledPoint> {
+/// `stride` keeps every k-th pixel in u and v.
+pub fn measured_points(camera: &RgbdCamera, camera_index: u8, view: &SimView, rays: &[[f64; 2]], stride: u32) -> Vec<LabelledPoint> {
     let world_from_depth = camera.world_from_depth();
     let color_from_depth = camera.color_from_depth;
     let w = view.depth.width as usize;
     let mut out = Vec::new();
+    let stride = stride.max(1) as usize;
     for (i, &d) in view.depth.data.iter().enumerate() {
-        if d == 0 {
+        if d == 0 || (i % w) % stride != 0 || (i / w) % stride != 0 {
             continue;
         }
         let z = d as f64 / camera.depth_units_per_m;
@@ -351,7 +353,13 @@ impl Simulator {
                 depth: shade::image_seed(self.config.seed, i, c, 2),
             };
             let view = render_view(&scene, camera, rays, &self.config, &self.lighting, seeds);
-            points.points.extend(measured_points(camera, c as u8, &view, &rays.depth));
+            points.points.extend(measured_points(
+                camera,
+                c as u8,
+                &view,
+                &rays.depth,
+                self.config.output.points_stride,
+            ));
             views.push(view);
         }
         SimFrame {

@@ -401,14 +401,16 @@ pub fn sample_people(model: &BodyModel, skel: &Skeleton, cfg: &PeopleConfig, cou
             Part::UpperLegLeft,
             Part::LowerLegLeft,
         ] {
-            let g = if cfg.girth_scale[1] > cfg.girth_scale[0] {
-                rng.random_range(cfg.girth_scale[0]..=cfg.girth_scale[1])
+            let [lo, hi] = cfg.girth_scale;
+            let (g, g_other) = if hi > lo {
+                let g = rng.random_range(lo..=hi);
+                // Left and right differ a little, as real bodies do.
+                (g, (g + rng.random_range(-0.01..0.01)).clamp(lo, hi))
             } else {
-                cfg.girth_scale[0]
+                (lo, lo)
             };
-            // Left and right differ a little, as real bodies do.
+            girth[part.mirrored().id() as usize] = g_other;
             girth[part.id() as usize] = g;
-            girth[part.mirrored().id() as usize] = (g + rng.random_range(-0.01..0.01)).max(0.5);
         }
         people.push(PersonPlan {
             id,

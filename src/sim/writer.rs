@@ -67,16 +67,10 @@ pub fn write_timestamps(out: &Path, sim: &Simulator) -> Result<(), SimError> {
     Ok(())
 }
 
-/// The SMPL-X-named parameter arrays of one body (`global_orient`, `body_pose` for joints 1..J,
-/// `betas`, `transl`).
-pub fn params_json(params: &crate::body::BodyParams) -> serde_json::Value {
-    let v3 = |v: &crate::geom::Vector3| vec![v.x, v.y, v.z];
-    serde_json::json!({
-        "betas": params.betas,
-        "global_orient": params.pose.first().map(v3).unwrap_or_else(|| vec![0.0; 3]),
-        "body_pose": params.pose.iter().skip(1).map(v3).collect::<Vec<_>>(),
-        "transl": v3(&params.transl),
-    })
+/// The SMPL-X-named parameter arrays of one body (`betas`, `global_orient`, `body_pose`, ...,
+/// `transl`; the body module's [`crate::body::SmplxParams`] layout).
+pub fn params_json(model: &crate::body::BodyModel, params: &crate::body::BodyParams) -> serde_json::Value {
+    serde_json::to_value(crate::body::SmplxParams::from_body_params(model, params)).unwrap_or(serde_json::Value::Null)
 }
 
 fn frame_name(i: usize, ext: &str) -> String {
@@ -89,7 +83,9 @@ pub fn write_frame(out: &Path, sim: &Simulator, frame: &SimFrame) -> Result<(), 
     for (camera, view) in sim.rig.cameras.iter().zip(&frame.views) {
         let cam_dir = out.join(&camera.id);
         let gt_dir = out.join("ground_truth").join(&camera.id);
-        let p = cam_dir.join("color").join(frame_name(i, "png"));
+        let p = cam_dir
+            .join("color")
+            .join(frame_name(i, sim.config.output.color_format.extension()));
         cv::write_rgb(&p, &view.color).map_err(|e| img_err(&p, e))?;
         let p = cam_dir.join("depth").join(frame_name(i, "png"));
         cv::write_depth(&p, &view.depth).map_err(|e| img_err(&p, e))?;
@@ -111,7 +107,7 @@ pub fn write_frame(out: &Path, sim: &Simulator, frame: &SimFrame) -> Result<(), 
             serde_json::json!({
                 "id": p.id,
                 "model": sim.model_name(),
-                "params": params_json(&p.params),
+                "params": params_json(sim.model(), &p.params),
                 "joints": p.joints.iter().map(|j| [j.x, j.y, j.z]).collect::<Vec<_>>(),
                 // The naked ground-truth body is forward(params) with this girth scaling applied
                 // (shape detail outside the model's linear space): per canonical part name.
