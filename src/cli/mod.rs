@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod calib;
 pub mod model;
 pub mod sim;
 
@@ -15,6 +16,8 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Camera rigs: import other calibration formats, check a rig file.
+    Calib(calib::CalibArgs),
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
     /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
@@ -23,6 +26,7 @@ pub enum Command {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Calib(a) => calib::run(a),
         Command::Model(args) => model::run(&args),
         Command::Simulate(a) => sim::run(a),
     }
