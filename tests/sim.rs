@@ -480,3 +480,49 @@ fn clothing_is_rendered_outside_the_naked_body() {
         base += nv;
     }
 }
+
+#[test]
+fn simulated_recording_round_trips_through_the_reader() {
+    let cfg = small_config(21);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let summary = sim::simulate(&cfg, &out).unwrap();
+    assert_eq!((summary.frames, summary.cameras, summary.persons), (2, 2, 2));
+    let rec = bodyfuse::recording::Recording::open(&out).unwrap();
+    assert_eq!(rec.num_frames(), 2);
+    let sim = Simulator::new(&cfg, anny()).unwrap();
+    assert_eq!(rec.rig().cameras.len(), sim.rig.cameras.len());
+    for (a, b) in rec.rig().cameras.iter().zip(&sim.rig.cameras) {
+        assert_eq!(a.id, b.id);
+        assert_relative_eq!(a.color.fx, b.color.fx, epsilon = 1e-9);
+        assert_relative_eq!(a.depth.cx, b.depth.cx, epsilon = 1e-9);
+        assert!(!a.registered);
+        assert!((a.world_from_depth().translation.vector - b.world_from_depth().translation.vector).norm() < 1e-9);
+    }
+    assert!(rec.rig().world_frame.as_deref().unwrap_or("").contains("z up"));
+    let frame = sim.render_frame(1);
+    let set = rec.frame(1).unwrap();
+    assert!(set.problems().is_empty(), "{:?}", set.problems());
+    for (c, (view, v)) in set.views.iter().zip(&frame.views).enumerate() {
+        assert_eq!(view.color.as_ref().unwrap(), &v.color, "camera {c} colour");
+        assert_eq!(view.depth.as_ref().unwrap(), &v.depth, "camera {c} depth");
+        assert_eq!(rec.gt_parts(c, 1).unwrap(), v.parts);
+        assert_eq!(rec.gt_instances(c, 1).unwrap(), v.instances);
+        assert_eq!(rec.gt_depth_parts(c, 1).unwrap(), v.depth_parts);
+        assert_eq!(rec.gt_depth_instances(c, 1).unwrap(), v.depth_instances);
+    }
+    assert_eq!(rec.gt_points(1).unwrap(), frame.points);
+    let bodies = rec.gt_bodies(1).unwrap();
+    assert_eq!(bodies.persons.len(), 2);
+    for (g, p) in bodies.persons.iter().zip(&frame.persons) {
+        assert_eq!(g.model, "anny");
+        assert_eq!(g.vertices.as_ref().unwrap(), &p.vertices);
+        assert_eq!(g.joints.len(), p.joints.len());
+        let betas = g.param_flat("betas").unwrap();
+        assert_eq!(betas.len(), p.params.betas.len());
+        for (a, b) in betas.iter().zip(&p.params.betas) {
+            assert_relative_eq!(*a, *b, epsilon = 1e-12);
+        }
+    }
+    assert!(rec.timestamps(0).is_some());
+}
