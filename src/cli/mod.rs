@@ -1,5 +1,7 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
+pub mod parse;
+
 use clap::{Parser, Subcommand};
 
 pub mod calib;
@@ -20,6 +22,8 @@ pub enum Command {
     Calib(calib::CalibArgs),
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
+    /// Parse and detect people in photos: label masks, overlays, boxes.
+    Parse(parse::ParseArgs),
     /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
     Simulate(sim::SimulateArgs),
 }
@@ -28,6 +32,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calib(a) => calib::run(a),
         Command::Model(args) => model::run(&args),
+        Command::Parse(a) => parse::run(a),
         Command::Simulate(a) => sim::run(a),
     }
 }
