@@ -709,3 +709,28 @@ fn fast_logit_upsampling_matches_the_naive_reference() {
         }
     }
 }
+
+#[test]
+fn cli_names_outputs_uniquely_when_stems_repeat() {
+    let dir = tempfile::tempdir().unwrap();
+    for cam in ["cam0", "cam1"] {
+        std::fs::create_dir_all(dir.path().join(cam).join("color")).unwrap();
+        std::fs::copy(
+            data("pexels-karolina-grabowska-4378882.jpg"),
+            dir.path().join(cam).join("color/000000.jpg"),
+        )
+        .unwrap();
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .current_dir(root())
+        .args(["parse", "--no-detector", "--out"])
+        .arg(dir.path().join("out"))
+        .arg(dir.path().join("cam0/color/000000.jpg"))
+        .arg(dir.path().join("cam1/color/000000.jpg"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for cam in ["cam0", "cam1"] {
+        assert!(dir.path().join(format!("out/{cam}_color_000000_labels.png")).is_file(), "{cam}");
+    }
+}

@@ -69,6 +69,7 @@ pub fn run(args: ParseArgs) -> anyhow::Result<()> {
         Some(parse::open_detector(args.detector_spec.as_deref(), &runtime)?)
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let names = output_names(&args.images);
     let mut failed = 0;
     for (i, path) in args.images.iter().enumerate() {
         let result = (|| -> anyhow::Result<()> {
@@ -85,7 +86,7 @@ pub fn run(args: ParseArgs) -> anyhow::Result<()> {
                 None => Vec::new(),
             };
             let t2 = Instant::now();
-            let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("image");
+            let stem = &names[i];
             cv::write_labels(&args.out.join(format!("{stem}_labels.png")), &labels)?;
             cv::write_rgb(
                 &args.out.join(format!("{stem}_overlay.png")),
@@ -116,4 +117,28 @@ pub fn run(args: ParseArgs) -> anyhow::Result<()> {
         bail!("{failed} of {} image(s) failed", args.images.len());
     }
     Ok(())
+}
+
+/// Output name per image: the file stem, or — when stems repeat (e.g. `<rec>/cam0/color/000000.png`
+/// and `<rec>/cam1/color/000000.png`) — the last folders and the stem joined by `_` (`cam0_color_000000`).
+fn output_names(images: &[PathBuf]) -> Vec<String> {
+    let name = |p: &PathBuf, k: usize| -> String {
+        let mut parts: Vec<String> = p
+            .with_extension("")
+            .components()
+            .rev()
+            .take(k)
+            .map(|c| c.as_os_str().to_string_lossy().into_owned())
+            .collect();
+        parts.reverse();
+        parts.join("_")
+    };
+    for k in 1..=4 {
+        let names: Vec<String> = images.iter().map(|p| name(p, k)).collect();
+        let unique: std::collections::HashSet<&String> = names.iter().collect();
+        if unique.len() == names.len() {
+            return names;
+        }
+    }
+    images.iter().enumerate().map(|(i, p)| format!("{i:03}_{}", name(p, 1))).collect()
 }
