@@ -223,6 +223,7 @@ fn spec_validation_errors_name_the_field() {
         (good.replace("threshold: 0.5", "threshold: 1.5"), "output.person.threshold"),
         (good.replace("layout: nhwc            # [1, H, W, 3]", "layout: hwc"), "hwc"),
         (good.replace("part: foot_right", "part: tail"), "tail"),
+        (good.replace("offset: 1 }", "offset: 1, pad: 2 }"), "InputSize"),
         (
             good.replace("  person: { name: segments, channel: 0, threshold: 0.5 }", ""),
             "background",
@@ -582,6 +583,14 @@ fn cameras_in_parallel_match_one_by_one() {
     ];
     let r = parse::parse_views(parser, None, &views);
     assert!(r[0].is_ok() && matches!(r[1], Err(ParseError::BadImage { .. })));
+    let short = RgbImage {
+        width: 4,
+        height: 4,
+        channels: 3,
+        data: vec![0; 10],
+    };
+    assert!(matches!(parser.parse(&short, None), Err(ParseError::BadImage { .. })));
+    assert!(matches!(det.detect(&short), Err(ParseError::BadImage { .. })));
 }
 
 #[test]
@@ -698,5 +707,30 @@ fn fast_logit_upsampling_matches_the_naive_reference() {
             assert_eq!(diff, 0, "{align:?}: {diff} of {} pixels differ", slow.len());
             assert!(fast.data.iter().collect::<std::collections::HashSet<_>>().len() >= 4);
         }
+    }
+}
+
+#[test]
+fn cli_names_outputs_uniquely_when_stems_repeat() {
+    let dir = tempfile::tempdir().unwrap();
+    for cam in ["cam0", "cam1"] {
+        std::fs::create_dir_all(dir.path().join(cam).join("color")).unwrap();
+        std::fs::copy(
+            data("pexels-karolina-grabowska-4378882.jpg"),
+            dir.path().join(cam).join("color/000000.jpg"),
+        )
+        .unwrap();
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .current_dir(root())
+        .args(["parse", "--no-detector", "--out"])
+        .arg(dir.path().join("out"))
+        .arg(dir.path().join("cam0/color/000000.jpg"))
+        .arg(dir.path().join("cam1/color/000000.jpg"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for cam in ["cam0", "cam1"] {
+        assert!(dir.path().join(format!("out/{cam}_color_000000_labels.png")).is_file(), "{cam}");
     }
 }
