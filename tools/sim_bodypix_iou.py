@@ -63,8 +63,10 @@ def main():
     ap.add_argument("recording")
     ap.add_argument("--model", default="/work/shared/models/MobileNetV1-x050-stride16.onnx")
     ap.add_argument("--save", help="write predicted label PNGs under this folder")
+    ap.add_argument("--pred", help="instead of running ONNX here, read <pred>/<cam>/<frame>_labels.png "
+                    "(canonical part ids, e.g. from `bodyfuse parse <rec>/<cam>/color/* --out <pred>/<cam>`)")
     args = ap.parse_args()
-    sess = ort.InferenceSession(args.model, providers=["CPUExecutionProvider"])
+    sess = None if args.pred else ort.InferenceSession(args.model, providers=["CPUExecutionProvider"])
     inter = np.zeros(15)
     union = np.zeros(15)
     pinter = np.zeros(7)
@@ -79,7 +81,10 @@ def main():
             continue
         rgb = np.asarray(Image.open(cpath).convert("RGB"))
         gt = np.asarray(Image.open(gpath))
-        pred = parse(sess, rgb)
+        if args.pred:
+            pred = np.asarray(Image.open(os.path.join(args.pred, cam, frame + "_labels.png")))
+        else:
+            pred = parse(sess, rgb)
         if args.save:
             os.makedirs(args.save, exist_ok=True)
             Image.fromarray(pred * 15).save(os.path.join(args.save, f"{cam}_{frame}.png"))
