@@ -91,8 +91,12 @@ fn bench_steps(c: &mut Criterion, name: &str, model: &BodyModel) {
     let v_shaped = lbs::shape_blend(model, &coeffs, VertexSet::All);
     let chain = lbs::rigid_chain(model, &rotations, &joints);
     let mut g = c.benchmark_group(format!("body_steps/{name}"));
-    g.bench_function("1_shape_blend", |b| b.iter(|| black_box(lbs::shape_blend(model, black_box(&coeffs), VertexSet::All))));
-    g.bench_function("2_joints_from_shape", |b| b.iter(|| black_box(lbs::joints_from_shape(model, black_box(&coeffs)))));
+    g.bench_function("1_shape_blend", |b| {
+        b.iter(|| black_box(lbs::shape_blend(model, black_box(&coeffs), VertexSet::All)))
+    });
+    g.bench_function("2_joints_from_shape", |b| {
+        b.iter(|| black_box(lbs::joints_from_shape(model, black_box(&coeffs))))
+    });
     g.bench_function("3_pose_blend", |b| {
         b.iter(|| {
             let mut v = v_shaped.clone();
@@ -100,8 +104,12 @@ fn bench_steps(c: &mut Criterion, name: &str, model: &BodyModel) {
             black_box(v)
         })
     });
-    g.bench_function("4_rigid_chain", |b| b.iter(|| black_box(lbs::rigid_chain(model, black_box(&rotations), &joints))));
-    g.bench_function("5_skin", |b| b.iter(|| black_box(lbs::skin(model, black_box(&chain), VertexSet::All, &v_shaped, &params.transl))));
+    g.bench_function("4_rigid_chain", |b| {
+        b.iter(|| black_box(lbs::rigid_chain(model, black_box(&rotations), &joints)))
+    });
+    g.bench_function("5_skin", |b| {
+        b.iter(|| black_box(lbs::skin(model, black_box(&chain), VertexSet::All, &v_shaped, &params.transl)))
+    });
     g.finish();
 }
 

@@ -26,12 +26,23 @@ fn max_dist(a: &[Point3], b: &[Point3]) -> f64 {
 
 fn random_params(model: &BodyModel, rng: &mut ChaCha8Rng, max_angle: f64) -> BodyParams {
     let mut p = BodyParams::zeros(model);
-    p.betas = (0..model.num_betas() + model.num_expression()).map(|_| rng.random_range(-2.0..2.0)).collect();
+    p.betas = (0..model.num_betas() + model.num_expression())
+        .map(|_| rng.random_range(-2.0..2.0))
+        .collect();
     for r in p.pose.iter_mut() {
-        let axis = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize();
+        let axis = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        )
+        .normalize();
         *r = axis * rng.random_range(0.0..max_angle);
     }
-    p.transl = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+    p.transl = Vector3::new(
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+    );
     p
 }
 
@@ -85,7 +96,16 @@ struct GoldenCase {
 #[test]
 fn golden_parity_with_smplx_package() {
     let model = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
-    assert_eq!((model.num_vertices(), model.num_joints(), model.num_betas(), model.num_expression(), model.num_pose_features()), (300, 55, 10, 10, 486));
+    assert_eq!(
+        (
+            model.num_vertices(),
+            model.num_joints(),
+            model.num_betas(),
+            model.num_expression(),
+            model.num_pose_features()
+        ),
+        (300, 55, 10, 10, 486)
+    );
     let cases: Vec<GoldenCase> = serde_json::from_str(&std::fs::read_to_string(data("golden_params.json")).unwrap()).unwrap();
     assert!(cases.len() >= 6);
     let mut worst = 0.0f64;
@@ -96,7 +116,10 @@ fn golden_parity_with_smplx_package() {
         let want_j = read_npz_f64(&data("golden_outputs.npz"), &format!("joints_{k}"));
         let ev = max_dist(&out.vertices, &want_v);
         let ej = max_dist(&out.joints, &want_j);
-        println!("golden case {k} ({}): max vertex error {ev:.3e} m, max joint error {ej:.3e} m", case.name);
+        println!(
+            "golden case {k} ({}): max vertex error {ev:.3e} m, max joint error {ej:.3e} m",
+            case.name
+        );
         assert!(ev <= 1e-5 && ej <= 1e-5, "case {}: vertex {ev:e} joint {ej:e}", case.name);
         worst = worst.max(ev).max(ej);
         // The per-joint frames agree with the joints.
@@ -156,7 +179,11 @@ fn check_jacobian(model: &BodyModel, params: &BodyParams, request: &JacobianRequ
                 let fd = (vp[k][c] - vm[k][c]) / (2.0 * h);
                 let an = jac.vertex_row(k, c)[p];
                 worst = worst.max((fd - an).abs());
-                assert!((fd - an).abs() < tol, "vertex {} coord {c} param {p}: analytic {an} fd {fd}", set[k]);
+                assert!(
+                    (fd - an).abs() < tol,
+                    "vertex {} coord {c} param {p}: analytic {an} fd {fd}",
+                    set[k]
+                );
             }
         }
         for j in 0..model.num_joints() {
@@ -177,12 +204,22 @@ fn jacobian_matches_finite_differences_on_synthetic_model() {
     for trial in 0..3 {
         let params = random_params(&model, &mut rng, if trial == 2 { 3.1 } else { 1.5 });
         let vertices: Vec<usize> = (0..40).map(|_| rng.random_range(0..model.num_vertices())).collect();
-        let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 3, 5, 1, 11, 8], betas: true, transl: true };
+        let request = JacobianRequest {
+            vertices: Some(vertices),
+            free_joints: vec![0, 3, 5, 1, 11, 8],
+            betas: true,
+            transl: true,
+        };
         check_jacobian(&model, &params, &request, 1e-3, 1e-5);
     }
     // All vertices, all joints, no betas / transl.
     let params = random_params(&model, &mut rng, 2.0);
-    let request = JacobianRequest { vertices: None, free_joints: (0..model.num_joints()).rev().collect(), betas: false, transl: false };
+    let request = JacobianRequest {
+        vertices: None,
+        free_joints: (0..model.num_joints()).rev().collect(),
+        betas: false,
+        transl: false,
+    };
     check_jacobian(&model, &params, &request, 1e-3, 1e-5);
 }
 
@@ -190,7 +227,12 @@ fn jacobian_matches_finite_differences_on_synthetic_model() {
 fn jacobian_matches_finite_differences_at_zero_and_tiny_rotations() {
     let model = BodyModel::synthetic(&SyntheticSpec::small(9));
     let mut params = BodyParams::zeros(&model);
-    let request = JacobianRequest { vertices: Some((0..60).collect()), free_joints: (0..model.num_joints()).collect(), betas: true, transl: true };
+    let request = JacobianRequest {
+        vertices: Some((0..60).collect()),
+        free_joints: (0..model.num_joints()).collect(),
+        betas: true,
+        transl: true,
+    };
     check_jacobian(&model, &params, &request, 1e-6, 1e-7);
     for (j, r) in params.pose.iter_mut().enumerate() {
         *r = Vector3::new(1e-7, -2e-7, 3e-8) * (j as f64 + 1.0);
@@ -204,7 +246,12 @@ fn jacobian_matches_finite_differences_on_smplx_layout_file() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let params = random_params(&model, &mut rng, 2.5);
     let vertices: Vec<usize> = (0..30).map(|_| rng.random_range(0..model.num_vertices())).collect();
-    let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 1, 4, 7, 12, 20, 30, 54], betas: true, transl: true };
+    let request = JacobianRequest {
+        vertices: Some(vertices),
+        free_joints: vec![0, 1, 4, 7, 12, 20, 30, 54],
+        betas: true,
+        transl: true,
+    };
     check_jacobian(&model, &params, &request, 2e-3, 2e-5);
 }
 
@@ -212,12 +259,30 @@ fn jacobian_matches_finite_differences_on_smplx_layout_file() {
 fn jacobian_rejects_bad_requests() {
     let model = BodyModel::synthetic(&SyntheticSpec::small(1));
     let p = BodyParams::zeros(&model);
-    let bad_vertex = JacobianRequest { vertices: Some(vec![model.num_vertices()]), ..Default::default() };
-    assert!(matches!(model.try_forward_with_jacobian(&p, &bad_vertex), Err(BodyError::Request { .. })));
-    let twice = JacobianRequest { free_joints: vec![2, 2], ..Default::default() };
-    assert!(matches!(model.try_forward_with_jacobian(&p, &twice), Err(BodyError::Request { .. })));
-    let bad_joint = JacobianRequest { free_joints: vec![model.num_joints()], ..Default::default() };
-    assert!(matches!(model.try_forward_with_jacobian(&p, &bad_joint), Err(BodyError::Request { .. })));
+    let bad_vertex = JacobianRequest {
+        vertices: Some(vec![model.num_vertices()]),
+        ..Default::default()
+    };
+    assert!(matches!(
+        model.try_forward_with_jacobian(&p, &bad_vertex),
+        Err(BodyError::Request { .. })
+    ));
+    let twice = JacobianRequest {
+        free_joints: vec![2, 2],
+        ..Default::default()
+    };
+    assert!(matches!(
+        model.try_forward_with_jacobian(&p, &twice),
+        Err(BodyError::Request { .. })
+    ));
+    let bad_joint = JacobianRequest {
+        free_joints: vec![model.num_joints()],
+        ..Default::default()
+    };
+    assert!(matches!(
+        model.try_forward_with_jacobian(&p, &bad_joint),
+        Err(BodyError::Request { .. })
+    ));
 }
 
 // ---------------------------------------------------------------- forward-pass properties
@@ -299,13 +364,22 @@ fn smplx_params_round_trip_and_name_bad_fields() {
     assert!(matches!(&err, BodyError::Params { field, .. } if field == "body_pose"), "{err}");
     let bad: Result<SmplxParams, _> = serde_json::from_str(r#"{"bodypose": [0.0]}"#);
     assert!(bad.is_err());
-    let too_many = SmplxParams { betas: vec![0.0; 11], ..Default::default() };
+    let too_many = SmplxParams {
+        betas: vec![0.0; 11],
+        ..Default::default()
+    };
     assert!(matches!(too_many.to_body_params(&model), Err(BodyError::Params { field, .. }) if field == "betas"));
     // Generic models take global_orient + body_pose (J − 1 joints) or full_pose.
     let anny = BodyModel::load_npz(&anny_path()).unwrap();
-    let full = SmplxParams { full_pose: vec![0.1; 3 * anny.num_joints()], ..Default::default() };
+    let full = SmplxParams {
+        full_pose: vec![0.1; 3 * anny.num_joints()],
+        ..Default::default()
+    };
     assert_eq!(full.to_body_params(&anny).unwrap().pose[103], Vector3::new(0.1, 0.1, 0.1));
-    let jaw = SmplxParams { jaw_pose: vec![0.0; 3], ..Default::default() };
+    let jaw = SmplxParams {
+        jaw_pose: vec![0.0; 3],
+        ..Default::default()
+    };
     assert!(matches!(jaw.to_body_params(&anny), Err(BodyError::Params { field, .. }) if field == "jaw_pose"));
 }
 
@@ -329,7 +403,15 @@ struct Dense {
 
 /// A small valid model as dense SMPL-X-layout arrays.
 fn dense_model() -> Dense {
-    let a = random_arrays(&SyntheticSpec { num_vertices: 20, num_joints: 4, num_betas: 2, num_expression: 0, pose_correctives: true, max_weights_per_vertex: 2, seed: 3 });
+    let a = random_arrays(&SyntheticSpec {
+        num_vertices: 20,
+        num_joints: 4,
+        num_betas: 2,
+        num_expression: 0,
+        pose_correctives: true,
+        max_weights_per_vertex: 2,
+        seed: 3,
+    });
     let (nv, nj) = (20, 4);
     let arr = |shape: &[usize], v: Vec<f64>| ndarray::ArrayD::from_shape_vec(shape.to_vec(), v).unwrap();
     let mut w = vec![0.0; nv * nj];
@@ -368,7 +450,11 @@ fn load_dense(d: &Dense) -> Result<BodyModel, BodyError> {
 
 fn key_of(e: &BodyError) -> String {
     match e {
-        BodyError::MissingKey { key } | BodyError::Shape { key, .. } | BodyError::NotFinite { key, .. } | BodyError::Invalid { key, .. } | BodyError::Read { key, .. } => key.clone(),
+        BodyError::MissingKey { key }
+        | BodyError::Shape { key, .. }
+        | BodyError::NotFinite { key, .. }
+        | BodyError::Invalid { key, .. }
+        | BodyError::Read { key, .. } => key.clone(),
         other => panic!("unexpected error {other}"),
     }
 }
@@ -377,7 +463,15 @@ fn key_of(e: &BodyError) -> String {
 fn loader_accepts_a_dense_smplx_layout_file_and_matches_the_arrays() {
     let d = dense_model();
     let model = load_dense(&d).unwrap();
-    assert_eq!((model.num_vertices(), model.num_joints(), model.num_betas(), model.num_pose_features()), (20, 4, 2, 27));
+    assert_eq!(
+        (
+            model.num_vertices(),
+            model.num_joints(),
+            model.num_betas(),
+            model.num_pose_features()
+        ),
+        (20, 4, 2, 27)
+    );
     // Rest pose at zero parameters is the template.
     let out = model.forward(&BodyParams::zeros(&model));
     assert!(max_dist(&out.vertices, &model.template_vertices()) < 1e-12);
@@ -385,7 +479,15 @@ fn loader_accepts_a_dense_smplx_layout_file_and_matches_the_arrays() {
 
 #[test]
 fn loader_errors_name_the_key() {
-    for key in ["v_template", "f", "shapedirs", "posedirs", "weights", "kintree_table", "J_regressor"] {
+    for key in [
+        "v_template",
+        "f",
+        "shapedirs",
+        "posedirs",
+        "weights",
+        "kintree_table",
+        "J_regressor",
+    ] {
         let mut d = dense_model();
         d.floats.retain(|(k, _)| *k != key);
         d.ints.retain(|(k, _)| *k != key);
@@ -404,7 +506,10 @@ fn loader_errors_name_the_key() {
     let mut d = dense_model();
     d.floats[1].1[[5, 1, 0].as_slice()] = f64::NAN;
     let e = load_dense(&d).unwrap_err();
-    assert!(matches!(&e, BodyError::NotFinite { key, index } if key == "shapedirs" && *index == 5 * 6 + 2), "{e}");
+    assert!(
+        matches!(&e, BodyError::NotFinite { key, index } if key == "shapedirs" && *index == 5 * 6 + 2),
+        "{e}"
+    );
     // Kintree with a cycle (1 -> 2 -> 1), and with two roots.
     let mut d = dense_model();
     d.ints[1].1 = ndarray::ArrayD::from_shape_vec(vec![2, 4], vec![-1, 2, 1, 0, 0, 1, 2, 3]).unwrap();
@@ -419,7 +524,10 @@ fn loader_errors_name_the_key() {
     d.ints[0].1 = ndarray::ArrayD::from_shape_vec(vec![1, 3], vec![0, 1, 20]).unwrap();
     assert_eq!(key_of(&load_dense(&d).unwrap_err()), "f");
     // Not an npz at all.
-    assert!(matches!(BodyModel::from_npz_reader(std::io::Cursor::new(b"hello".to_vec())), Err(BodyError::Archive { .. })));
+    assert!(matches!(
+        BodyModel::from_npz_reader(std::io::Cursor::new(b"hello".to_vec())),
+        Err(BodyError::Archive { .. })
+    ));
     // A missing file names the path.
     let e = BodyModel::load_npz(std::path::Path::new("/nonexistent/model.npz")).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/model.npz"));
@@ -453,10 +561,15 @@ fn smplx_parts_come_from_weights_and_joint_names() {
         let (j, _) = w.row(v).max_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
         let mut mass = std::collections::HashMap::new();
         for (j, x) in w.row(v) {
-            *mass.entry(bodyfuse::body::labels::part_from_joint_name(&names[j]).unwrap()).or_insert(0.0) += x;
+            *mass
+                .entry(bodyfuse::body::labels::part_from_joint_name(&names[j]).unwrap())
+                .or_insert(0.0) += x;
         }
         if mass.len() == 1 {
-            assert_eq!(model.vertex_parts()[v], bodyfuse::body::labels::part_from_joint_name(&names[j]).unwrap());
+            assert_eq!(
+                model.vertex_parts()[v],
+                bodyfuse::body::labels::part_from_joint_name(&names[j]).unwrap()
+            );
         }
     }
     use bodyfuse::body::labels::part_from_joint_name as p;
@@ -477,7 +590,15 @@ fn smplx_parts_come_from_weights_and_joint_names() {
 #[test]
 fn shipped_anny_model_loads_with_parts_and_joints_from_shape() {
     let model = BodyModel::load_npz(&anny_path()).unwrap();
-    assert_eq!((model.num_vertices(), model.num_joints(), model.num_betas(), model.num_pose_features()), (13718, 104, 16, 0));
+    assert_eq!(
+        (
+            model.num_vertices(),
+            model.num_joints(),
+            model.num_betas(),
+            model.num_pose_features()
+        ),
+        (13718, 104, 16, 0)
+    );
     assert_eq!(model.faces().len(), 27420);
     assert_eq!(model.vertex_parts_source(), "file (vertex_part_fine)");
     assert_eq!(model.joint_names()[0], "root");
@@ -491,7 +612,12 @@ fn shipped_anny_model_loads_with_parts_and_joints_from_shape() {
     // Left is the person's left: +X for a body facing −Y with Z up.
     let v = model.template_vertices();
     let mean_x = |part: Part| {
-        let xs: Vec<f64> = v.iter().zip(model.vertex_parts()).filter(|(_, p)| **p == part).map(|(v, _)| v.x).collect();
+        let xs: Vec<f64> = v
+            .iter()
+            .zip(model.vertex_parts())
+            .filter(|(_, p)| **p == part)
+            .map(|(v, _)| v.x)
+            .collect();
         xs.iter().sum::<f64>() / xs.len() as f64
     };
     assert!(mean_x(Part::HandLeft) > 0.2 && mean_x(Part::HandRight) < -0.2);
@@ -515,7 +641,12 @@ fn anny_jacobian_matches_finite_differences() {
     let params = random_params(&model, &mut rng, 0.8);
     let vertices: Vec<usize> = (0..25).map(|_| rng.random_range(0..model.num_vertices())).collect();
     let hand = model.joint_index("finger2-2.L").unwrap();
-    let request = JacobianRequest { vertices: Some(vertices), free_joints: vec![0, 45, 50, hand, 3], betas: true, transl: true };
+    let request = JacobianRequest {
+        vertices: Some(vertices),
+        free_joints: vec![0, 45, 50, hand, 3],
+        betas: true,
+        transl: true,
+    };
     // No pose correctives: the forward pass is all f64, so a small step and a tight tolerance.
     check_jacobian(&model, &params, &request, 1e-6, 1e-7);
 }
@@ -562,7 +693,11 @@ fn cli_model_forward_writes_float64_vertices_and_joints() {
 
 #[test]
 fn cli_model_info_lists_counts_joints_and_parts() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse")).args(["model", "info"]).arg(anny_path()).output().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(["model", "info"])
+        .arg(anny_path())
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("vertices: 13718"), "{text}");

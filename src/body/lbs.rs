@@ -137,7 +137,10 @@ pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; W];
     let blocks = n / W;
     for k in 0..blocks {
-        let (Ok(x), Ok(y)) = (<&[f32; W]>::try_from(&a[k * W..k * W + W]), <&[f32; W]>::try_from(&b[k * W..k * W + W])) else {
+        let (Ok(x), Ok(y)) = (
+            <&[f32; W]>::try_from(&a[k * W..k * W + W]),
+            <&[f32; W]>::try_from(&b[k * W..k * W + W]),
+        ) else {
             unreachable!("slices of length W")
         };
         for l in 0..W {
