@@ -1,11 +1,11 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
-pub mod parse;
-
 use clap::{Parser, Subcommand};
 
 pub mod calib;
 pub mod model;
+pub mod parse;
+pub mod sim;
 
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
@@ -23,6 +23,8 @@ pub enum Command {
     Model(model::ModelArgs),
     /// Parse and detect people in photos: label masks, overlays, boxes.
     Parse(parse::ParseArgs),
+    /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
+    Simulate(sim::SimulateArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -30,5 +32,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calib(a) => calib::run(a),
         Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
+        Command::Simulate(a) => sim::run(a),
     }
 }
