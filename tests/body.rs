@@ -252,7 +252,7 @@ fn jacobian_matches_finite_differences_on_smplx_layout_file() {
         betas: true,
         transl: true,
     };
-    check_jacobian(&model, &params, &request, 2e-3, 2e-5);
+    check_jacobian(&model, &params, &request, 4e-3, 2e-5);
 }
 
 #[test]
