@@ -11,6 +11,13 @@
 //! Joints come from shape directly (`J_template + J_shapedirs · β`, precomputed from
 //! `J_regressor` at load when the file does not carry them), never by regressing all vertices.
 //!
+//! Cost: an SMPL-X-size forward pass with every joint rotated streams the 61 MB of f32 pose
+//! correctives once (memory-bound: ~3 ms on one core of the 2-core dev machine when idle, the same
+//! as numpy's single-threaded GEMV); without correctives (Anny) it is ~0.6 ms. For fitting, pose
+//! only the vertices you use ([`VertexSet::Subset`] / `JacobianRequest::vertices`), free only the
+//! joints you optimise ([`labels::is_body_joint`]), and reuse the jacobian buffers
+//! ([`BodyModel::forward_with_jacobian_into`]): the dense jacobian's size is most of its cost.
+//!
 //! Conventions: metres, radians; the model's own frame (SMPL-X: Y up, Anny: Z up);
 //! `global_orient`/`transl` place the model in the world. Vertex `i`'s posed position is
 //! `Σ_j w_ij · world_from_rest_j · (v_posed_i)` + `transl`.
