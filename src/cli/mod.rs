@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod fit;
+
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
 pub struct Cli {
@@ -12,8 +14,12 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Fit the body model to a labelled cloud (or to synthetic clouds, with metrics).
+    Fit(fit::FitArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Fit(a) => fit::run(a),
+    }
 }

@@ -1,1 +1,267 @@
-//! (in progress)
+//! SegFit-style body fitting (seed 000 §3.4–3.6), faster and more accurate than the paper.
+//!
+//! Per person: part-centroid initialisation (global rotation + translation by weighted Kabsch
+//! on part centroids, then a rough pose from the centroids alone), a full robust per-part fit
+//! (one-sided point-to-plane distance from every subsampled cloud point to the same part's model
+//! surface, Huber/Geman-McClure via IRLS, pose regularisation to the initial pose, a weak shape
+//! prior, joint-angle limits, optional bidirectional term) solved with Levenberg-Marquardt on the
+//! body model's analytic jacobian, then label refinement (nearest fitted vertex's part) and a
+//! completed cloud sampled uniformly on the fitted surface. Several persons of a frame are fitted
+//! in parallel, then re-fitted with a penetration penalty where their bodies interpenetrate.
+//!
+//! Entry points: [`fit_person`], [`fit_frame`], and [`Fitter`] (the precomputed per-model state
+//! that both use; build it once per model and configuration when fitting many clouds).
+
+mod multi;
+pub mod robust;
+pub mod sample;
+pub mod sides;
+pub mod synth;
+mod solver;
+
+pub use multi::{fit_frame, split_by_person, FrameFit, PersonInput};
+pub use robust::RobustKernel;
+pub use solver::{refine_labels, Fitter, OtherBody};
+
+use crate::body::{BodyModel, BodyOutput, BodyParams};
+use crate::cloud::LabelledPoint;
+use serde::{Deserialize, Serialize};
+
+/// The optimiser of both stages.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Optimiser {
+    /// Levenberg-Marquardt on the analytic jacobian (default).
+    LevenbergMarquardt,
+    /// Adam on the same objective's gradient (SegFit's optimiser; for comparison).
+    Adam,
+}
+
+/// Which data residual each cloud point contributes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResidualKind {
+    /// Distance along the corresponding vertex's normal (point-to-plane; default).
+    PointToPlane,
+    /// Full 3D distance to the corresponding vertex (SegFit's point-to-vertex Chamfer).
+    PointToVertex,
+}
+
+/// Ablations of seed 000 Table 2.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ablation {
+    /// Centroid initialisation + full per-part fit (the method).
+    Full,
+    /// No body parts: every point may match any vertex; four orientation starts about the
+    /// vertical axis, the best final cost wins.
+    NoParts,
+    /// Body parts but no centroid initialisation (rest pose, identity orientation, centroid
+    /// translation).
+    NoCentroidInit,
+    /// Only the centroid initialisation (no full fit).
+    CentroidOnly,
+}
+
+/// How limb sides are obtained.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SideMode {
+    /// Resolve sides when the cloud has limb labels but no right-side label (default).
+    Auto,
+    /// Trust the labels' sides.
+    AsLabelled,
+    /// Always re-derive sides from the geometry (two hypotheses, the better fit wins).
+    Resolve,
+}
+
+/// Fitter configuration. All weights refer to a data term that is the mean over points of the
+/// squared (robust) distance in m², so a weight reads as "m² per unit of the prior".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FitConfig {
+    /// Cloud points kept per part for the data term (random, seeded).
+    pub max_points_per_part: usize,
+    /// Voxel size (m) for decimating each part's model vertices into correspondence candidates.
+    pub anchor_voxel_m: f64,
+    pub residual: ResidualKind,
+    pub kernel: RobustKernel,
+    /// Robust kernel scale δ (m) (Huber's δ, Geman-McClure's σ).
+    pub robust_scale_m: f64,
+    /// Weight of ‖θ − θ₀‖² over the body joints (θ₀ = the initialisation / warm start).
+    pub pose_reg_weight: f64,
+    /// Weight of ‖β‖² (weak: a strong shape prior shrinks the body, see FINDINGS).
+    pub shape_reg_weight: f64,
+    /// Weight of the joint-limit hinge (‖θ_j‖ beyond its limit, squared).
+    pub joint_limit_weight: f64,
+    /// Weight of the model-to-cloud direction (seed 001 eq. 9); 0 = one-sided (default).
+    pub bidirectional_weight: f64,
+    /// A model anchor only counts in the bidirectional term when its nearest same-part cloud
+    /// point is closer than this (m): the cloud is partial, unseen model surface must not pull.
+    pub bidirectional_max_m: f64,
+    /// Weight of the penetration penalty between persons (hinge on inside distance).
+    pub penetration_weight: f64,
+    /// Correspondence updates (ICP rounds) of the full fit.
+    pub outer_iterations: usize,
+    /// Optimiser iterations per correspondence update.
+    pub inner_iterations: usize,
+    /// Optimiser iterations of the centroid stage.
+    pub centroid_iterations: usize,
+    /// Weight of the rest-pose prior in the centroid stage.
+    pub centroid_pose_reg_weight: f64,
+    pub optimiser: Optimiser,
+    /// Adam's learning rate (Adam only).
+    pub adam_lr: f64,
+    pub ablation: Ablation,
+    pub sides: SideMode,
+    /// Fit the shape coefficients (else they stay at the warm start / zero).
+    pub fit_betas: bool,
+    /// Free joints by name (global orient is always the root); `None` = the model's body joints.
+    pub free_joints: Option<Vec<String>>,
+    /// Stop when a step changes the cost by less than this fraction.
+    pub rel_tolerance: f64,
+    /// Seed of the point subsampling.
+    pub seed: u64,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        FitConfig {
+            max_points_per_part: 64,
+            anchor_voxel_m: 0.015,
+            residual: ResidualKind::PointToPlane,
+            kernel: RobustKernel::Huber,
+            robust_scale_m: 0.02,
+            pose_reg_weight: 2e-5,
+            shape_reg_weight: 1e-6,
+            joint_limit_weight: 1e-2,
+            bidirectional_weight: 0.0,
+            bidirectional_max_m: 0.05,
+            penetration_weight: 1.0,
+            outer_iterations: 6,
+            inner_iterations: 2,
+            centroid_iterations: 6,
+            centroid_pose_reg_weight: 1e-3,
+            optimiser: Optimiser::LevenbergMarquardt,
+            adam_lr: 0.02,
+            ablation: Ablation::Full,
+            sides: SideMode::Auto,
+            fit_betas: true,
+            free_joints: None,
+            rel_tolerance: 1e-4,
+            seed: 7,
+        }
+    }
+}
+
+impl FitConfig {
+    /// Checks every field once; the error names the field.
+    pub fn validate(&self) -> Result<(), FitError> {
+        let bad = |field: &'static str, message: &str| Err(FitError::Config { field, message: message.to_string() });
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        let nonneg = |x: f64| x.is_finite() && x >= 0.0;
+        if self.max_points_per_part == 0 {
+            return bad("max_points_per_part", "must be at least 1");
+        }
+        if !pos(self.anchor_voxel_m) {
+            return bad("anchor_voxel_m", "must be a positive length");
+        }
+        if !pos(self.robust_scale_m) {
+            return bad("robust_scale_m", "must be a positive length");
+        }
+        for (f, v) in [
+            ("pose_reg_weight", self.pose_reg_weight),
+            ("shape_reg_weight", self.shape_reg_weight),
+            ("joint_limit_weight", self.joint_limit_weight),
+            ("bidirectional_weight", self.bidirectional_weight),
+            ("penetration_weight", self.penetration_weight),
+            ("centroid_pose_reg_weight", self.centroid_pose_reg_weight),
+            ("rel_tolerance", self.rel_tolerance),
+        ] {
+            if !nonneg(v) {
+                return bad(f, "must be finite and non-negative");
+            }
+        }
+        if !pos(self.bidirectional_max_m) {
+            return bad("bidirectional_max_m", "must be a positive length");
+        }
+        if self.optimiser == Optimiser::Adam && !pos(self.adam_lr) {
+            return bad("adam_lr", "must be positive");
+        }
+        if self.inner_iterations == 0 {
+            return bad("inner_iterations", "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// What one person's fit did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitReport {
+    /// RMS of the data residuals (point-to-surface, m) at the end, over the points used.
+    pub residual_rms_m: f64,
+    /// Median of the same residuals (m).
+    pub residual_median_m: f64,
+    /// Final value of the full objective.
+    pub final_cost: f64,
+    /// Optimiser iterations of the full stage (all hypotheses).
+    pub iterations: usize,
+    /// Optimiser iterations of the centroid stage (all hypotheses).
+    pub centroid_iterations: usize,
+    /// Wall time of the whole fit (ms).
+    pub time_ms: f64,
+    /// Wall time of the initialisation (ms).
+    pub init_ms: f64,
+    /// Points of the person / points used in the data term.
+    pub points_total: usize,
+    pub points_used: usize,
+    /// Number of initial hypotheses tried (side hypotheses or orientation starts).
+    pub hypotheses: usize,
+    /// Index of the hypothesis that won.
+    pub chosen_hypothesis: usize,
+    /// Whether the sides were re-derived from the geometry.
+    pub sides_resolved: bool,
+    /// Whether the warm start was used.
+    pub warm_started: bool,
+    /// Fraction of the person's points whose label the refinement changed.
+    pub relabelled_fraction: f64,
+    /// Vertices of this body inside another person's body at the end (multi-person only).
+    pub penetrating_vertices: usize,
+}
+
+/// One fitted person.
+#[derive(Clone, Debug)]
+pub struct FitResult {
+    pub params: BodyParams,
+    pub output: BodyOutput,
+    /// The refined canonical part id of every input point (same order as the input).
+    pub refined_labels: Vec<u8>,
+    pub report: FitReport,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    #[error("fit config: field `{field}`: {message}")]
+    Config { field: &'static str, message: String },
+    #[error("person {person}: only {have} usable labelled points (need at least {need})")]
+    TooFewPoints { person: usize, have: usize, need: usize },
+    #[error("person {person}: only {have} body parts have points (need at least {need} for the initialisation)")]
+    TooFewParts { person: usize, have: usize, need: usize },
+    #[error("body model: {message}")]
+    Model { message: String },
+    #[error("person {person}: the fit diverged (non-finite parameters)")]
+    Diverged { person: usize },
+}
+
+/// Fits the body model to one person's labelled points (world frame). `warm_start` (e.g. the
+/// previous frame's fit) replaces the centroid initialisation.
+pub fn fit_person(model: &BodyModel, points: &[LabelledPoint], config: &FitConfig, warm_start: Option<&BodyParams>) -> Result<FitResult, FitError> {
+    let fitter = Fitter::new(model, config.clone())?;
+    fitter.fit(points, warm_start, &[], 0)
+}
+
+/// The model joint indices the fitter treats as "body joints" (the free ones, root included) —
+/// also the natural set for J2J (fingers, toes, eyes and jaw are held at rest).
+pub fn body_joint_indices(model: &BodyModel) -> Vec<usize> {
+    solver::default_free_joints(model)
+}

@@ -1,0 +1,329 @@
+//! `bodyfuse fit`: fit the body model to a labelled cloud (the SegFit-on-a-scan use case), or —
+//! with `--synthetic N` — to N ground-truth-first synthetic clouds, reporting V2V/J2J/PA-MPJPE,
+//! completed-cloud distances, segmentation before/after refinement and fit times.
+
+use crate::body::{BodyModel, BodyParams};
+use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
+use crate::eval::body as metrics;
+use crate::fit::{self, synth, Ablation, FitConfig, FitResult, Optimiser, PersonInput};
+use crate::geom::Point3;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum AblationArg {
+    Full,
+    NoParts,
+    NoCentroidInit,
+    CentroidOnly,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum OptimiserArg {
+    Lm,
+    Adam,
+}
+
+#[derive(Args, Debug)]
+pub struct FitArgs {
+    /// Labelled cloud (PLY with a `part` property, optionally `person`).
+    pub cloud: Option<PathBuf>,
+    /// Body model npz (SMPL-X key layout).
+    #[arg(long, default_value = "models/anny/anny.npz")]
+    pub model: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Fit configuration (YAML, fields of `FitConfig`; unknown fields are refused).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Ablation (seed 000 Table 2).
+    #[arg(long, value_enum)]
+    pub ablation: Option<AblationArg>,
+    /// Optimiser.
+    #[arg(long, value_enum)]
+    pub optimiser: Option<OptimiserArg>,
+    /// Instead of a cloud: fit N synthetic persons and write `metrics.json`.
+    #[arg(long)]
+    pub synthetic: Option<usize>,
+    /// Seed of the synthetic persons.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Synthetic clouds without left/right labels (as from a Pascal-Person-Part parser).
+    #[arg(long)]
+    pub drop_sides: bool,
+    /// Completed-cloud samples per person.
+    #[arg(long, default_value_t = 10000)]
+    pub completed_samples: usize,
+}
+
+fn load_config(args: &FitArgs) -> Result<FitConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            serde_norway::from_str::<FitConfig>(&text).with_context(|| format!("{}: not a fit configuration", p.display()))?
+        }
+        None => FitConfig::default(),
+    };
+    if let Some(a) = args.ablation {
+        cfg.ablation = match a {
+            AblationArg::Full => Ablation::Full,
+            AblationArg::NoParts => Ablation::NoParts,
+            AblationArg::NoCentroidInit => Ablation::NoCentroidInit,
+            AblationArg::CentroidOnly => Ablation::CentroidOnly,
+        };
+    }
+    if let Some(o) = args.optimiser {
+        cfg.optimiser = match o {
+            OptimiserArg::Lm => Optimiser::LevenbergMarquardt,
+            OptimiserArg::Adam => Optimiser::Adam,
+        };
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+pub fn run(args: FitArgs) -> Result<()> {
+    let cfg = load_config(&args)?;
+    let model = BodyModel::load_npz(&args.model).with_context(|| format!("loading body model {}", args.model.display()))?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    match (&args.cloud, args.synthetic) {
+        (Some(cloud), None) => fit_cloud(&model, cloud, &cfg, &args),
+        (None, Some(n)) => fit_synthetic(&model, n, &cfg, &args),
+        _ => bail!("give either a cloud file or --synthetic N (not both)"),
+    }
+}
+
+fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) -> Result<()> {
+    let cloud = LabelledCloud::read_ply(path)?;
+    if cloud.points.iter().all(|p| p.part == 0) {
+        bail!("{}: no point has a body-part label (property `part` or `label`)", path.display());
+    }
+    let mut groups = fit::split_by_person(&cloud.points);
+    if groups.is_empty() {
+        // No person ids: the whole cloud is one person.
+        groups.insert(0, cloud.points.iter().map(|p| LabelledPoint { person: 0, ..*p }).collect());
+    }
+    let inputs: Vec<PersonInput> = groups.into_iter().map(|(person, points)| PersonInput { person, points, warm_start: None }).collect();
+    let frame = fit::fit_frame(model, &inputs, cfg)?;
+    let mut refined = LabelledCloud::default();
+    let mut summary = Vec::new();
+    for (input, (person, res)) in inputs.iter().zip(&frame.persons) {
+        match res {
+            Ok(r) => {
+                write_person(model, &args.out, *person, r, args.completed_samples)?;
+                for (p, &l) in input.points.iter().zip(&r.refined_labels) {
+                    refined.points.push(LabelledPoint { part: l, ..*p });
+                }
+                summary.push(json!({"person": person, "ok": true, "report": r.report}));
+                println!(
+                    "person {person}: {} points, residual rms {:.1} mm, {} iterations, {:.1} ms",
+                    r.report.points_total,
+                    r.report.residual_rms_m * 1e3,
+                    r.report.iterations,
+                    r.report.time_ms
+                );
+            }
+            Err(e) => {
+                eprintln!("person {person}: not fitted: {e}");
+                summary.push(json!({"person": person, "ok": false, "error": e.to_string()}));
+            }
+        }
+    }
+    refined.write_ply(&args.out.join("refined_labels.ply"))?;
+    let report = json!({"cloud": path.display().to_string(), "config": cfg, "frame_time_ms": frame.time_ms, "persons": summary});
+    write_json(&args.out.join("report.json"), &report)?;
+    if frame.persons.iter().all(|(_, r)| r.is_err()) {
+        bail!("no person could be fitted");
+    }
+    Ok(())
+}
+
+/// The SMPL-X-named parameter arrays: `global_orient` (3), `body_pose` ((J−1)×3, every
+/// non-root joint in model order), `betas` (B), `transl` (3).
+fn smplx_arrays(p: &BodyParams) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+    let go = p.pose.first().map(|v| vec![v.x, v.y, v.z]).unwrap_or_else(|| vec![0.0; 3]);
+    let bp = p.pose.iter().skip(1).flat_map(|v| [v.x, v.y, v.z]).collect();
+    (go, bp, p.betas.clone(), vec![p.transl.x, p.transl.y, p.transl.z])
+}
+
+fn write_person(model: &BodyModel, out: &Path, person: u16, r: &FitResult, completed_samples: usize) -> Result<()> {
+    let stem = out.join(format!("person_{person}"));
+    let (go, bp, betas, transl) = smplx_arrays(&r.params);
+    let nj = r.params.pose.len();
+    let params_json = json!({
+        "model": "bodyfuse-fit",
+        "global_orient": go,
+        "body_pose": bp.chunks(3).collect::<Vec<_>>(),
+        "betas": betas,
+        "transl": transl,
+        "joint_names": model.joint_names(),
+    });
+    write_json(&stem.with_extension("params.json"), &params_json)?;
+    {
+        let path = stem.with_extension("params.npz");
+        let f = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let mut z = ndarray_npy::NpzWriter::new(f);
+        z.add_array("global_orient", &ndarray::Array2::from_shape_vec((1, 3), go)?)?;
+        z.add_array("body_pose", &ndarray::Array2::from_shape_vec((nj.saturating_sub(1), 3), bp)?)?;
+        z.add_array("betas", &ndarray::Array2::from_shape_vec((1, betas.len()), betas)?)?;
+        z.add_array("transl", &ndarray::Array2::from_shape_vec((1, 3), transl)?)?;
+        z.finish()?;
+    }
+    write_mesh_ply(&stem.with_extension("mesh.ply"), &r.output.vertices, model.faces())?;
+    write_mesh_obj(&stem.with_extension("mesh.obj"), &r.output.vertices, model.faces())?;
+    let samples = fit::sample::sample_surface(&r.output.vertices, model.faces(), model.vertex_parts(), completed_samples, person as u64);
+    let completed = LabelledCloud {
+        points: samples
+            .iter()
+            .map(|s| LabelledPoint { p_world: [s.p.x as f32, s.p.y as f32, s.p.z as f32], rgb: s.part.colour(), part: s.part as u8, person, camera: 0 })
+            .collect(),
+    };
+    completed.write_ply(&stem.with_extension("completed.ply"))?;
+    write_json(&stem.with_extension("report.json"), &json!(r.report))?;
+    Ok(())
+}
+
+fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(v)?;
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Binary PLY mesh (float x y z, uchar-count int vertex_indices faces).
+pub fn write_mesh_ply(path: &Path, vertices: &[Point3], faces: &[[u32; 3]]) -> Result<()> {
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    write!(
+        w,
+        "ply\nformat binary_little_endian 1.0\ncomment bodyfuse fitted body, world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        vertices.len(),
+        faces.len()
+    )?;
+    let mut buf = Vec::with_capacity(vertices.len() * 12 + faces.len() * 13);
+    for v in vertices {
+        for c in [v.x as f32, v.y as f32, v.z as f32] {
+            buf.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    for f in faces {
+        buf.push(3);
+        for &i in f {
+            buf.extend_from_slice(&(i as i32).to_le_bytes());
+        }
+    }
+    w.write_all(&buf)?;
+    w.flush()?;
+    Ok(())
+}
+
+pub fn write_mesh_obj(path: &Path, vertices: &[Point3], faces: &[[u32; 3]]) -> Result<()> {
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    writeln!(w, "# bodyfuse fitted body, world frame, metres")?;
+    for v in vertices {
+        writeln!(w, "v {:.6} {:.6} {:.6}", v.x, v.y, v.z)?;
+    }
+    for f in faces {
+        writeln!(w, "f {} {} {}", f[0] + 1, f[1] + 1, f[2] + 1)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Metrics of one synthetic person's fit.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SynthEval {
+    pub v2v_mm: f64,
+    pub j2j_mm: f64,
+    pub pa_mpjpe_mm: f64,
+    pub v2v_segfit_rms_mm: f64,
+    pub j2j_segfit_rms_mm: f64,
+    pub fit_ms: f64,
+    pub iterations: usize,
+    pub miou_before: f64,
+    pub miou_refined: f64,
+    pub accuracy_before: f64,
+    pub accuracy_refined: f64,
+    pub completed: metrics::CloudDistances,
+}
+
+/// Fits `n` synthetic persons one at a time and evaluates each against its ground truth.
+pub fn evaluate_synthetic(model: &BodyModel, cfg: &FitConfig, scfg: &synth::SynthConfig, n: usize, seed: u64) -> Result<Vec<Result<SynthEval, String>>> {
+    let fitter = fit::Fitter::new(model, cfg.clone())?;
+    let joints = fit::body_joint_indices(model);
+    let persons = synth::persons(model, &joints, scfg, n, seed);
+    let mut out = Vec::new();
+    for (i, sp) in persons.iter().enumerate() {
+        let r = match fitter.fit(&sp.points, None, &[], i) {
+            Ok(r) => r,
+            Err(e) => {
+                out.push(Err(e.to_string()));
+                continue;
+            }
+        };
+        let before_pred: Vec<u8> = sp.points.iter().map(|p| p.part).collect();
+        let seg_before = metrics::point_segmentation(&before_pred, &sp.gt_labels)?;
+        let seg_after = metrics::point_segmentation(&r.refined_labels, &sp.gt_labels)?;
+        let gj: Vec<Point3> = joints.iter().map(|&j| sp.gt.joints[j]).collect();
+        let ej: Vec<Point3> = joints.iter().map(|&j| r.output.joints[j]).collect();
+        let samples: Vec<Point3> = fit::sample::sample_surface(&r.output.vertices, model.faces(), model.vertex_parts(), 10000, 3).iter().map(|s| s.p).collect();
+        out.push(Ok(SynthEval {
+            v2v_mm: metrics::v2v_mm(&r.output.vertices, &sp.gt.vertices)?,
+            j2j_mm: metrics::mean_distance_mm(&ej, &gj)?,
+            pa_mpjpe_mm: metrics::pa_mpjpe_mm(&ej, &gj)?,
+            v2v_segfit_rms_mm: metrics::segfit_rms_per_coordinate_mm(&r.output.vertices, &sp.gt.vertices)?,
+            j2j_segfit_rms_mm: metrics::segfit_rms_per_coordinate_mm(&ej, &gj)?,
+            fit_ms: r.report.time_ms,
+            iterations: r.report.iterations,
+            miou_before: seg_before.miou,
+            miou_refined: seg_after.miou,
+            accuracy_before: seg_before.accuracy,
+            accuracy_refined: seg_after.accuracy,
+            completed: metrics::cloud_distances(&samples, &sp.gt.vertices)?,
+        }));
+    }
+    Ok(out)
+}
+
+/// Summary statistics (median, mean, max) of a list of evaluations.
+pub fn summarise(evals: &[Result<SynthEval, String>]) -> serde_json::Value {
+    let ok: Vec<&SynthEval> = evals.iter().filter_map(|e| e.as_ref().ok()).collect();
+    let stat = |f: &dyn Fn(&SynthEval) -> f64| {
+        let v: Vec<f64> = ok.iter().map(|e| f(e)).collect();
+        let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        json!({"median": metrics::median(&v), "mean": mean, "max": v.iter().cloned().fold(f64::NEG_INFINITY, f64::max)})
+    };
+    json!({
+        "persons": evals.len(),
+        "persons_fitted": ok.len(),
+        "v2v_mm": stat(&|e| e.v2v_mm),
+        "j2j_mm": stat(&|e| e.j2j_mm),
+        "pa_mpjpe_mm": stat(&|e| e.pa_mpjpe_mm),
+        "v2v_segfit_rms_per_coordinate_mm": stat(&|e| e.v2v_segfit_rms_mm),
+        "j2j_segfit_rms_per_coordinate_mm": stat(&|e| e.j2j_segfit_rms_mm),
+        "fit_ms": stat(&|e| e.fit_ms),
+        "iterations": stat(&|e| e.iterations as f64),
+        "miou_before": stat(&|e| e.miou_before),
+        "miou_refined": stat(&|e| e.miou_refined),
+        "completed_p2v_mean_mm": stat(&|e| e.completed.p2v_mean_mm),
+        "completed_v2p_mean_mm": stat(&|e| e.completed.v2p_mean_mm),
+        "completed_chamfer_m2": stat(&|e| e.completed.chamfer_m2),
+    })
+}
+
+fn fit_synthetic(model: &BodyModel, n: usize, cfg: &FitConfig, args: &FitArgs) -> Result<()> {
+    let scfg = synth::SynthConfig { drop_sides: args.drop_sides, ..Default::default() };
+    let evals = evaluate_synthetic(model, cfg, &scfg, n, args.seed)?;
+    let summary = summarise(&evals);
+    let per_person: Vec<serde_json::Value> = evals.iter().map(|e| match e {
+        Ok(e) => json!(e),
+        Err(m) => json!({"error": m}),
+    }).collect();
+    write_json(&args.out.join("metrics.json"), &json!({"config": cfg, "synth": scfg, "summary": summary, "persons": per_person}))?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    let _ = NO_PERSON;
+    Ok(())
+}

@@ -1,0 +1,936 @@
+//! The per-person fitter: precomputed model state, the centroid stage, the full robust stage
+//! (Levenberg-Marquardt or Adam) and label refinement.
+
+use super::sides::{needs_side_resolution, side_hypotheses};
+use super::{Ablation, FitConfig, FitError, FitReport, FitResult, Optimiser, ResidualKind, SideMode};
+use crate::body::{BodyModel, BodyOutput, BodyParams, JacobianRequest};
+use crate::cloud::LabelledPoint;
+use crate::eval::body::umeyama;
+use crate::fit::sample::vertex_normals;
+use crate::geom::{Matrix3, Point3, Rotation3, Vector3};
+use crate::parts::{Part, NUM_PARTS};
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
+use kiddo::SquaredEuclidean;
+use nalgebra::{DMatrix, DVector};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use std::time::Instant;
+
+type Tree = ImmutableKdTree<f64, u64, 3, 32>;
+
+fn tree_of(points: &[Vector3]) -> Tree {
+    let pts: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+    ImmutableKdTree::new_from_slice(&pts)
+}
+
+/// Anny body joints (root first), then SMPL-X's; names missing from the model are skipped.
+const ANNY_BODY: [&str; 26] = [
+    "root",
+    "spine05",
+    "spine04",
+    "spine03",
+    "spine02",
+    "spine01",
+    "neck01",
+    "head",
+    "clavicle.L",
+    "shoulder01.L",
+    "upperarm01.L",
+    "lowerarm01.L",
+    "wrist.L",
+    "clavicle.R",
+    "shoulder01.R",
+    "upperarm01.R",
+    "lowerarm01.R",
+    "wrist.R",
+    "upperleg01.L",
+    "lowerleg01.L",
+    "foot.L",
+    "upperleg01.R",
+    "lowerleg01.R",
+    "foot.R",
+    "neck02",
+    "neck03",
+];
+const SMPLX_BODY: [&str; 22] = [
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+];
+
+fn joints_by_name(model: &BodyModel, names: &[&str]) -> Vec<usize> {
+    let jn = model.joint_names();
+    names.iter().filter_map(|n| jn.iter().position(|m| m == n)).collect()
+}
+
+/// The free joints when the configuration names none: the model's body joints, root first.
+pub(crate) fn default_free_joints(model: &BodyModel) -> Vec<usize> {
+    let mut v = joints_by_name(model, &ANNY_BODY[..24]);
+    if v.len() < 10 {
+        v = joints_by_name(model, &SMPLX_BODY);
+    }
+    if v.len() < 10 {
+        v = (0..model.num_joints().min(22)).collect();
+    }
+    if let Some(k) = v.iter().position(|&j| j == 0) {
+        v.remove(k);
+    }
+    v.insert(0, 0);
+    v
+}
+
+/// Joint-angle magnitude limit (rad) by joint name: a frame-independent pose prior.
+fn joint_limit(name: &str) -> f64 {
+    let n = name.to_ascii_lowercase();
+    if n == "root" || n == "pelvis" {
+        f64::INFINITY
+    } else if n.starts_with("spine") {
+        0.5
+    } else if n.starts_with("neck") || n == "head" {
+        0.7
+    } else if n.starts_with("clavicle") || n.contains("collar") {
+        0.4
+    } else if n.starts_with("shoulder01") {
+        0.5
+    } else if n.starts_with("upperarm") || n.contains("shoulder") {
+        2.6
+    } else if n.starts_with("lowerarm") || n.contains("elbow") {
+        2.6
+    } else if n.starts_with("wrist") {
+        1.2
+    } else if n.starts_with("upperleg") || n.contains("hip") {
+        2.2
+    } else if n.starts_with("lowerleg") || n.contains("knee") {
+        2.6
+    } else if n.starts_with("foot") || n.contains("ankle") {
+        1.0
+    } else {
+        1.5
+    }
+}
+
+/// Another person's fitted body, fixed while this one is re-fitted with the penetration penalty.
+#[derive(Clone, Debug)]
+pub struct OtherBody {
+    pub vertices: Vec<Point3>,
+    pub normals: Vec<Vector3>,
+}
+
+/// Precomputed per-model state.
+pub struct Fitter<'m> {
+    model: &'m BodyModel,
+    cfg: FitConfig,
+    free_joints: Vec<usize>,
+    limits: Vec<f64>,
+    /// Correspondence candidates per canonical part id (index 0: every part, for NoParts).
+    anchors: Vec<Vec<usize>>,
+    /// Vertices whose mean stands for a part's centroid.
+    centroid_vertices: Vec<Vec<usize>>,
+    rest: BodyOutput,
+    n_params: usize,
+    n_betas: usize,
+}
+
+/// One data/penalty row: model vertex `vertex` against `target`.
+#[derive(Clone, Copy, Debug)]
+struct Corr {
+    vertex: usize,
+    target: Vector3,
+    normal: Vector3,
+    /// Term weight (already divided by the term's count).
+    weight: f64,
+    /// Hinge (penetration): only counts while (x - target)·normal < 0; not robustified.
+    hinge: bool,
+    /// Data row (counted in the residual report).
+    data: bool,
+}
+
+struct Prepared {
+    /// Subsampled points: position and part id used for matching (0 = any part).
+    pts: Vec<(Vector3, usize)>,
+}
+
+impl<'m> Fitter<'m> {
+    pub fn new(model: &'m BodyModel, cfg: FitConfig) -> Result<Fitter<'m>, FitError> {
+        cfg.validate()?;
+        if model.num_vertices() == 0 || model.num_joints() == 0 {
+            return Err(FitError::Model { message: "the model has no vertices or joints".into() });
+        }
+        let free_joints = match &cfg.free_joints {
+            None => default_free_joints(model),
+            Some(names) => {
+                let mut v = vec![0];
+                for n in names {
+                    match model.joint_names().iter().position(|m| m == n) {
+                        Some(0) => {}
+                        Some(j) => v.push(j),
+                        None => return Err(FitError::Config { field: "free_joints", message: format!("the model has no joint named '{n}'") }),
+                    }
+                }
+                v
+            }
+        };
+        let limits = free_joints.iter().map(|&j| joint_limit(&model.joint_names()[j])).collect();
+        let rest = model.forward(&BodyParams::zeros(model));
+        let parts = model.vertex_parts();
+        // Voxel-decimated anchors per part at rest.
+        let mut anchors = vec![Vec::new(); NUM_PARTS];
+        let mut seen = std::collections::HashSet::new();
+        for (i, v) in rest.vertices.iter().enumerate() {
+            let p = parts.get(i).copied().unwrap_or(Part::Background) as usize;
+            if p == 0 {
+                continue;
+            }
+            let key = (p, (v.x / cfg.anchor_voxel_m).floor() as i64, (v.y / cfg.anchor_voxel_m).floor() as i64, (v.z / cfg.anchor_voxel_m).floor() as i64);
+            if seen.insert(key) {
+                anchors[p].push(i);
+            }
+        }
+        let all: Vec<usize> = anchors[1..].iter().flatten().copied().collect();
+        anchors[0] = all;
+        let centroid_vertices = (0..NUM_PARTS)
+            .map(|p| {
+                let a = &anchors[p];
+                let step = (a.len() / 48).max(1);
+                a.iter().step_by(step).copied().collect()
+            })
+            .collect();
+        let n_betas = if cfg.fit_betas { model.num_betas() } else { 0 };
+        let n_params = 3 * free_joints.len() + n_betas + 3;
+        Ok(Fitter { model, cfg, free_joints, limits, anchors, centroid_vertices, rest, n_params, n_betas })
+    }
+
+    pub fn config(&self) -> &FitConfig {
+        &self.cfg
+    }
+    pub fn free_joints(&self) -> &[usize] {
+        &self.free_joints
+    }
+    pub fn model(&self) -> &BodyModel {
+        self.model
+    }
+
+    fn request(&self, vertices: Vec<usize>, with_betas: bool) -> JacobianRequest {
+        JacobianRequest { vertices: Some(vertices), free_joints: self.free_joints.clone(), betas: with_betas && self.n_betas > 0, transl: true }
+    }
+
+    fn apply_step(&self, p: &BodyParams, dx: &DVector<f64>, with_betas: bool) -> BodyParams {
+        let mut q = p.clone();
+        let nf = self.free_joints.len();
+        for (k, &j) in self.free_joints.iter().enumerate() {
+            q.pose[j] += Vector3::new(dx[3 * k], dx[3 * k + 1], dx[3 * k + 2]);
+        }
+        let nb = if with_betas { self.n_betas } else { 0 };
+        for b in 0..nb {
+            q.betas[b] += dx[3 * nf + b];
+        }
+        let o = 3 * nf + nb;
+        q.transl += Vector3::new(dx[o], dx[o + 1], dx[o + 2]);
+        q
+    }
+
+    /// Parameters with the model rotated by `rotation` about the root joint and moved so that
+    /// R·(x − J₀) + J₀ + transl maps the rest model's x onto `rotation·x + t`.
+    fn global_params(&self, base: &BodyParams, rotation: &Matrix3, t: &Vector3) -> BodyParams {
+        let mut p = base.clone();
+        let j0 = self.rest.joints[0].coords;
+        p.pose[0] = Rotation3::from_matrix_unchecked(*rotation).scaled_axis();
+        p.transl = t + rotation * j0 - j0;
+        p
+    }
+
+    fn prepare(&self, pts: &[Vector3], parts: &[Part], use_parts: bool) -> Prepared {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.cfg.seed);
+        let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_PARTS];
+        for (i, p) in parts.iter().enumerate() {
+            let k = *p as usize;
+            if use_parts && (k == 0 || self.anchors[k].is_empty()) {
+                continue;
+            }
+            by_part[if use_parts { k } else { 0 }].push(i);
+        }
+        let mut out = Vec::new();
+        for (k, ix) in by_part.iter_mut().enumerate() {
+            ix.shuffle(&mut rng);
+            let n = if use_parts { self.cfg.max_points_per_part } else { self.cfg.max_points_per_part * 14 };
+            for &i in ix.iter().take(n) {
+                out.push((pts[i], k));
+            }
+        }
+        Prepared { pts: out }
+    }
+
+    /// Fits one person. `others` are fixed bodies for the penetration penalty; `person` only
+    /// names the person in errors.
+    pub fn fit(&self, points: &[LabelledPoint], warm: Option<&BodyParams>, others: &[OtherBody], person: usize) -> Result<FitResult, FitError> {
+        let t0 = Instant::now();
+        let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
+        let labels: Vec<Part> = points.iter().map(|p| Part::from_u8(p.part).unwrap_or(Part::Background)).collect();
+        let use_parts = self.cfg.ablation != Ablation::NoParts;
+        let labelled = labels.iter().filter(|p| **p != Part::Background).count();
+        let usable = if use_parts { labelled } else { points.len() };
+        if usable < 30 {
+            return Err(FitError::TooFewPoints { person, have: usable, need: 30 });
+        }
+        let warm = warm.filter(|w| w.pose.len() == self.model.num_joints() && w.betas.len() == self.model.num_betas());
+        // Label hypotheses.
+        let resolve = use_parts
+            && warm.is_none()
+            && match self.cfg.sides {
+                SideMode::Auto => needs_side_resolution(&labels),
+                SideMode::Resolve => true,
+                SideMode::AsLabelled => false,
+            };
+        let label_sets: Vec<Vec<Part>> = if resolve {
+            let pts3: Vec<Point3> = pts.iter().map(|v| Point3::from(*v)).collect();
+            side_hypotheses(&pts3, &labels).into()
+        } else {
+            vec![labels.clone()]
+        };
+        let mut best: Option<(f64, usize, BodyParams, Vec<Corr>)> = None;
+        let mut iterations = 0;
+        let mut centroid_iterations = 0;
+        let mut init_ms = 0.0;
+        let mut hyp_count = 0;
+        for (h, lab) in label_sets.iter().enumerate() {
+            let prep = self.prepare(&pts, lab, use_parts);
+            let ti = Instant::now();
+            let inits: Vec<BodyParams> = if let Some(w) = warm {
+                vec![w.clone()]
+            } else {
+                match self.cfg.ablation {
+                    Ablation::NoParts => self.orientation_starts(&prep),
+                    Ablation::NoCentroidInit => vec![self.centroid_translation_only(&prep)],
+                    Ablation::Full | Ablation::CentroidOnly => {
+                        let (p, it) = self.centroid_init(&pts, lab, person)?;
+                        centroid_iterations += it;
+                        vec![p]
+                    }
+                }
+            };
+            init_ms += ti.elapsed().as_secs_f64() * 1e3;
+            for init in inits {
+                hyp_count += 1;
+                let (params, cost, it, corr) = if self.cfg.ablation == Ablation::CentroidOnly && warm.is_none() {
+                    let corr = self.correspondences(&init, &prep, &[], &self.model.forward(&init));
+                    let cost = self.cost_only(&init, &init, &corr);
+                    (init, cost, 0, corr)
+                } else {
+                    self.full_fit(&init, &prep, others)
+                };
+                iterations += it;
+                if !params.pose.iter().all(|v| v.iter().all(|x| x.is_finite())) || !params.transl.iter().all(|x| x.is_finite()) {
+                    continue;
+                }
+                let data_cost = self.data_cost(&params, &corr);
+                if best.as_ref().is_none_or(|b| data_cost < b.0) {
+                    best = Some((data_cost, hyp_count - 1, params, corr));
+                }
+                let _ = cost;
+                let _ = h;
+            }
+        }
+        let (_, chosen, params, corr) = best.ok_or(FitError::Diverged { person })?;
+        let output = self.model.forward(&params);
+        // Residual report over the data rows.
+        let mut res: Vec<f64> = corr
+            .iter()
+            .filter(|c| c.data)
+            .map(|c| {
+                let d = output.vertices[c.vertex].coords - c.target;
+                match self.cfg.residual {
+                    ResidualKind::PointToPlane => c.normal.dot(&d).abs(),
+                    ResidualKind::PointToVertex => d.norm(),
+                }
+            })
+            .collect();
+        let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len().max(1) as f64).sqrt();
+        res.sort_by(|a, b| a.total_cmp(b));
+        let med = res.get(res.len() / 2).copied().unwrap_or(0.0);
+        let refined_labels = refine_labels(&output.vertices, self.model.vertex_parts(), &pts);
+        let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
+        let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
+        let final_cost = self.cost_only(&params, &params, &corr);
+        let report = FitReport {
+            residual_rms_m: rms,
+            residual_median_m: med,
+            final_cost,
+            iterations,
+            centroid_iterations,
+            time_ms: t0.elapsed().as_secs_f64() * 1e3,
+            init_ms,
+            points_total: points.len(),
+            points_used: corr.iter().filter(|c| c.data).count(),
+            hypotheses: hyp_count,
+            chosen_hypothesis: chosen,
+            sides_resolved: resolve,
+            warm_started: warm.is_some(),
+            relabelled_fraction: changed as f64 / points.len().max(1) as f64,
+            penetrating_vertices: penetrating,
+        };
+        Ok(FitResult { params, output, refined_labels, report })
+    }
+
+    fn part_centroids(pts: &[Vector3], labels: &[Part]) -> Vec<Option<(Vector3, usize)>> {
+        let mut sum = vec![(Vector3::zeros(), 0usize); NUM_PARTS];
+        for (p, l) in pts.iter().zip(labels) {
+            let k = *l as usize;
+            sum[k].0 += p;
+            sum[k].1 += 1;
+        }
+        sum.into_iter().enumerate().map(|(k, (s, n))| if k > 0 && n >= 5 { Some((s / n as f64, n)) } else { None }).collect()
+    }
+
+    fn part_weight(k: usize) -> f64 {
+        match Part::from_u8(k as u8).unwrap_or(Part::Background) {
+            Part::Torso => 3.0,
+            Part::Head => 2.0,
+            Part::UpperLegLeft | Part::UpperLegRight => 1.5,
+            Part::LowerLegLeft | Part::LowerLegRight | Part::UpperArmLeft | Part::UpperArmRight => 1.0,
+            _ => 0.5,
+        }
+    }
+
+    /// §3.4: Kabsch on part centroids for R₀, t₀, then LM on the centroid residuals alone for a
+    /// rough pose (shape held).
+    fn centroid_init(&self, pts: &[Vector3], labels: &[Part], person: usize) -> Result<(BodyParams, usize), FitError> {
+        let cents = Self::part_centroids(pts, labels);
+        let present: Vec<usize> = (1..NUM_PARTS).filter(|&k| cents[k].is_some() && !self.centroid_vertices[k].is_empty()).collect();
+        if present.len() < 3 {
+            return Err(FitError::TooFewParts { person, have: present.len(), need: 3 });
+        }
+        let model_c = |out: &[Point3], k: usize| -> Vector3 {
+            let cv = &self.centroid_vertices[k];
+            cv.iter().map(|&i| out[i].coords).sum::<Vector3>() / cv.len() as f64
+        };
+        let src: Vec<Point3> = present.iter().map(|&k| Point3::from(model_c(&self.rest.vertices, k))).collect();
+        let dst: Vec<Point3> = present.iter().map(|&k| Point3::from(cents[k].map(|c| c.0).unwrap_or_default())).collect();
+        let w: Vec<f64> = present.iter().map(|&k| Self::part_weight(k)).collect();
+        let base = BodyParams::zeros(self.model);
+        let mut params = match umeyama(&src, &dst, Some(&w), false) {
+            Some(s) => self.global_params(&base, &s.rotation, &s.translation),
+            None => self.centroid_translation_only_from(pts),
+        };
+        // Rough pose from the centroids.
+        let mut verts = Vec::new();
+        let mut spans = Vec::new();
+        for &k in &present {
+            let s = verts.len();
+            verts.extend_from_slice(&self.centroid_vertices[k]);
+            spans.push((k, s, verts.len()));
+        }
+        let wsum: f64 = present.iter().map(|&k| Self::part_weight(k)).sum();
+        let lin = |p: &BodyParams| -> (f64, DMatrix<f64>, DVector<f64>) {
+            let (out, jac) = self.model.forward_with_jacobian(p, &self.request(verts.clone(), false));
+            let np = jac.n_params;
+            let sub = |r: usize| -> Vector3 { if out.vertices.len() == verts.len() { out.vertices[r].coords } else { out.vertices[verts[r]].coords } };
+            let mut h = DMatrix::<f64>::zeros(np, np);
+            let mut g = DVector::<f64>::zeros(np);
+            let mut cost = 0.0;
+            for &(k, s, e) in &spans {
+                let n = (e - s) as f64;
+                let wk = Self::part_weight(k) / wsum;
+                let mut c = Vector3::zeros();
+                let mut jrow = DMatrix::<f64>::zeros(3, np);
+                for r in s..e {
+                    c += sub(r);
+                    for a in 0..3 {
+                        for q in 0..np {
+                            jrow[(a, q)] += jac.d_vertices[(r * 3 + a) * np + q];
+                        }
+                    }
+                }
+                c /= n;
+                jrow /= n;
+                let resid = c - cents[k].map(|x| x.0).unwrap_or_default();
+                cost += wk * resid.norm_squared();
+                h += wk * jrow.transpose() * &jrow;
+                g += wk * jrow.transpose() * DVector::from_column_slice(resid.as_slice());
+            }
+            for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
+                let th = p.pose[j];
+                cost += self.cfg.centroid_pose_reg_weight * th.norm_squared();
+                for a in 0..3 {
+                    h[(3 * q + a, 3 * q + a)] += self.cfg.centroid_pose_reg_weight;
+                    g[3 * q + a] += self.cfg.centroid_pose_reg_weight * th[a];
+                }
+            }
+            self.add_limits(p, &mut h, &mut g, &mut cost);
+            (cost, h, g)
+        };
+        let (mut cost, mut h, mut g) = lin(&params);
+        let mut mu = 1e-3;
+        let mut its = 0;
+        for _ in 0..self.cfg.centroid_iterations {
+            its += 1;
+            let mut accepted = false;
+            let before = cost;
+            for _try in 0..6 {
+                let Some(dx) = solve_damped(&h, &g, mu) else {
+                    mu *= 10.0;
+                    continue;
+                };
+                let q = self.apply_step(&params, &dx, false);
+                let (c2, h2, g2) = lin(&q);
+                if c2 <= cost {
+                    params = q;
+                    cost = c2;
+                    h = h2;
+                    g = g2;
+                    mu = (mu * 0.3).max(1e-8);
+                    accepted = true;
+                    break;
+                }
+                mu *= 10.0;
+            }
+            if !accepted || before - cost < self.cfg.rel_tolerance * before {
+                break;
+            }
+        }
+        Ok((params, its))
+    }
+
+    fn centroid_translation_only_from(&self, pts: &[Vector3]) -> BodyParams {
+        let c = pts.iter().sum::<Vector3>() / pts.len().max(1) as f64;
+        let mc = self.rest.vertices.iter().map(|v| v.coords).sum::<Vector3>() / self.rest.vertices.len() as f64;
+        let mut p = BodyParams::zeros(self.model);
+        p.transl = c - mc;
+        p
+    }
+
+    fn centroid_translation_only(&self, prep: &Prepared) -> BodyParams {
+        let pts: Vec<Vector3> = prep.pts.iter().map(|p| p.0).collect();
+        self.centroid_translation_only_from(&pts)
+    }
+
+    /// Four starts rotated about the vertical axis (the model's up axis = the rest body's longest
+    /// extent), each centred on the cloud.
+    fn orientation_starts(&self, prep: &Prepared) -> Vec<BodyParams> {
+        let pts: Vec<Vector3> = prep.pts.iter().map(|p| p.0).collect();
+        let c = pts.iter().sum::<Vector3>() / pts.len().max(1) as f64;
+        let mc = self.rest.vertices.iter().map(|v| v.coords).sum::<Vector3>() / self.rest.vertices.len() as f64;
+        let up = self.model_up();
+        let base = BodyParams::zeros(self.model);
+        (0..4)
+            .map(|k| {
+                let r = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(up), k as f64 * std::f64::consts::FRAC_PI_2).into_inner();
+                self.global_params(&base, &r, &(c - r * mc))
+            })
+            .collect()
+    }
+
+    fn model_up(&self) -> Vector3 {
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for v in &self.rest.vertices {
+            lo = lo.inf(&v.coords);
+            hi = hi.sup(&v.coords);
+        }
+        let e = hi - lo;
+        let k = e.imax();
+        let mut up = Vector3::zeros();
+        up[k] = 1.0;
+        up
+    }
+
+    /// Correspondences for the data term (each point → nearest same-part anchor), the optional
+    /// bidirectional term and the penetration hinge against `others`.
+    fn correspondences(&self, _p: &BodyParams, prep: &Prepared, others: &[OtherBody], out: &BodyOutput) -> Vec<Corr> {
+        let normals = vertex_normals(&out.vertices, self.model.faces());
+        let mut corr = Vec::with_capacity(prep.pts.len());
+        let n_data = prep.pts.len().max(1) as f64;
+        let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_PARTS];
+        for (i, (_, k)) in prep.pts.iter().enumerate() {
+            by_part[*k].push(i);
+        }
+        for (k, ix) in by_part.iter().enumerate() {
+            if ix.is_empty() || self.anchors[k].is_empty() {
+                continue;
+            }
+            let anchor_pos: Vec<Vector3> = self.anchors[k].iter().map(|&a| out.vertices[a].coords).collect();
+            let tree = tree_of(&anchor_pos);
+            for &i in ix {
+                let q = prep.pts[i].0;
+                let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
+                let v = self.anchors[k][nn.item as usize];
+                corr.push(Corr { vertex: v, target: q, normal: normals[v], weight: 1.0 / n_data, hinge: false, data: true });
+            }
+            if self.cfg.bidirectional_weight > 0.0 {
+                let cloud: Vec<Vector3> = ix.iter().map(|&i| prep.pts[i].0).collect();
+                let ctree = tree_of(&cloud);
+                let max2 = self.cfg.bidirectional_max_m * self.cfg.bidirectional_max_m;
+                let mut rows = Vec::new();
+                for (ai, &a) in self.anchors[k].iter().enumerate() {
+                    let x = anchor_pos[ai];
+                    let nn = ctree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]);
+                    if nn.distance < max2 {
+                        rows.push(Corr { vertex: a, target: cloud[nn.item as usize], normal: normals[a], weight: 0.0, hinge: false, data: false });
+                    }
+                }
+                let nb = rows.len().max(1) as f64;
+                for mut r in rows {
+                    r.weight = self.cfg.bidirectional_weight / nb;
+                    corr.push(r);
+                }
+            }
+        }
+        if self.cfg.penetration_weight > 0.0 {
+            for o in others {
+                if o.vertices.is_empty() {
+                    continue;
+                }
+                let opos: Vec<Vector3> = o.vertices.iter().map(|v| v.coords).collect();
+                let tree = tree_of(&opos);
+                let mut rows = Vec::new();
+                for &a in &self.anchors[0] {
+                    let x = out.vertices[a].coords;
+                    let nn = tree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]);
+                    let b = nn.item as usize;
+                    let n = o.normals.get(b).copied().unwrap_or_default();
+                    if nn.distance < 0.01 && (x - opos[b]).dot(&n) < 0.0 {
+                        rows.push(Corr { vertex: a, target: opos[b], normal: n, weight: 0.0, hinge: true, data: false });
+                    }
+                }
+                let nr = rows.len().max(1) as f64;
+                for mut r in rows {
+                    r.weight = self.cfg.penetration_weight / nr.max(50.0);
+                    corr.push(r);
+                }
+            }
+        }
+        corr
+    }
+
+    fn row_residual(&self, c: &Corr, x: &Vector3) -> (f64, Vector3) {
+        let d = x - c.target;
+        (c.normal.dot(&d), d)
+    }
+
+    /// Robust data + bidirectional + hinge cost at given vertex positions.
+    fn rows_cost(&self, corr: &[Corr], pos: &dyn Fn(usize) -> Vector3) -> f64 {
+        let s = self.cfg.robust_scale_m;
+        let mut cost = 0.0;
+        for (r, c) in corr.iter().enumerate() {
+            let (e_plane, d) = self.row_residual(c, &pos(r));
+            if c.hinge {
+                if e_plane < 0.0 {
+                    cost += c.weight * e_plane * e_plane;
+                }
+                continue;
+            }
+            let e = match self.cfg.residual {
+                ResidualKind::PointToPlane => e_plane.abs(),
+                ResidualKind::PointToVertex => d.norm(),
+            };
+            cost += c.weight * 2.0 * self.cfg.kernel.rho(e, s);
+        }
+        cost
+    }
+
+    fn prior_cost(&self, p: &BodyParams, p0: &BodyParams) -> f64 {
+        let mut cost = 0.0;
+        for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
+            cost += self.cfg.pose_reg_weight * (p.pose[j] - p0.pose[j]).norm_squared();
+            let n = p.pose[j].norm();
+            if n > self.limits[q] {
+                cost += self.cfg.joint_limit_weight * (n - self.limits[q]).powi(2);
+            }
+        }
+        for b in 0..self.n_betas {
+            cost += self.cfg.shape_reg_weight * p.betas[b] * p.betas[b];
+        }
+        cost
+    }
+
+    fn add_limits(&self, p: &BodyParams, h: &mut DMatrix<f64>, g: &mut DVector<f64>, cost: &mut f64) {
+        for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
+            let th = p.pose[j];
+            let n = th.norm();
+            if n > self.limits[q] && n > 0.0 {
+                let r = n - self.limits[q];
+                let u = th / n;
+                let w = self.cfg.joint_limit_weight;
+                *cost += w * r * r;
+                for a in 0..3 {
+                    g[3 * q + a] += w * r * u[a];
+                    for b in 0..3 {
+                        h[(3 * q + a, 3 * q + b)] += w * u[a] * u[b];
+                    }
+                }
+            }
+        }
+    }
+
+    fn unique_vertices(corr: &[Corr]) -> (Vec<usize>, Vec<usize>) {
+        let mut map = std::collections::HashMap::new();
+        let mut verts = Vec::new();
+        let rows = corr
+            .iter()
+            .map(|c| {
+                *map.entry(c.vertex).or_insert_with(|| {
+                    verts.push(c.vertex);
+                    verts.len() - 1
+                })
+            })
+            .collect();
+        (verts, rows)
+    }
+
+    fn subset_positions(&self, p: &BodyParams, verts: &[usize]) -> Vec<Vector3> {
+        let (out, _) = self.model.forward_with_jacobian(p, &JacobianRequest { vertices: Some(verts.to_vec()), free_joints: vec![], betas: false, transl: false });
+        if out.vertices.len() == verts.len() {
+            out.vertices.iter().map(|v| v.coords).collect()
+        } else {
+            verts.iter().map(|&v| out.vertices[v].coords).collect()
+        }
+    }
+
+    fn cost_only(&self, p: &BodyParams, p0: &BodyParams, corr: &[Corr]) -> f64 {
+        let (verts, rows) = Self::unique_vertices(corr);
+        let pos = self.subset_positions(p, &verts);
+        self.rows_cost(corr, &|r| pos[rows[r]]) + self.prior_cost(p, p0)
+    }
+
+    fn data_cost(&self, p: &BodyParams, corr: &[Corr]) -> f64 {
+        let data: Vec<Corr> = corr.iter().filter(|c| c.data).copied().collect();
+        let (verts, rows) = Self::unique_vertices(&data);
+        let pos = self.subset_positions(p, &verts);
+        self.rows_cost(&data, &|r| pos[rows[r]])
+    }
+
+    /// Linearises the objective at `p`: (cost, H, g) with H = JᵀWJ + priors, g = JᵀWr + priors.
+    fn linearise(&self, p: &BodyParams, p0: &BodyParams, corr: &[Corr]) -> (f64, DMatrix<f64>, DVector<f64>) {
+        let (verts, rows) = Self::unique_vertices(corr);
+        let (out, jac) = self.model.forward_with_jacobian(p, &self.request(verts.clone(), true));
+        let np = self.n_params;
+        debug_assert_eq!(jac.n_params, np);
+        let pos = |r: usize| -> Vector3 {
+            let i = rows[r];
+            if out.vertices.len() == verts.len() {
+                out.vertices[i].coords
+            } else {
+                out.vertices[verts[i]].coords
+            }
+        };
+        let s = self.cfg.robust_scale_m;
+        let plane = self.cfg.residual == ResidualKind::PointToPlane;
+        let n_rows: usize = corr.iter().map(|c| if plane || c.hinge { 1 } else { 3 }).sum();
+        let mut a = DMatrix::<f64>::zeros(n_rows, np);
+        let mut b = DVector::<f64>::zeros(n_rows);
+        let mut cost = 0.0;
+        let mut row = 0;
+        for (r, c) in corr.iter().enumerate() {
+            let x = pos(r);
+            let (e_plane, d) = self.row_residual(c, &x);
+            let jv = &jac.d_vertices[rows[r] * 3 * np..(rows[r] + 1) * 3 * np];
+            if c.hinge || plane {
+                let (w, e) = if c.hinge {
+                    if e_plane >= 0.0 {
+                        row += 1;
+                        continue;
+                    }
+                    cost += c.weight * e_plane * e_plane;
+                    (c.weight, e_plane)
+                } else {
+                    let w = self.cfg.kernel.weight(e_plane, s);
+                    cost += c.weight * 2.0 * self.cfg.kernel.rho(e_plane, s);
+                    (c.weight * w, e_plane)
+                };
+                let sw = w.sqrt();
+                for q in 0..np {
+                    a[(row, q)] = sw * (c.normal.x * jv[q] + c.normal.y * jv[np + q] + c.normal.z * jv[2 * np + q]);
+                }
+                b[row] = sw * e;
+                row += 1;
+            } else {
+                let dn = d.norm();
+                let w = c.weight * self.cfg.kernel.weight(dn, s);
+                cost += c.weight * 2.0 * self.cfg.kernel.rho(dn, s);
+                let sw = w.sqrt();
+                for k in 0..3 {
+                    for q in 0..np {
+                        a[(row, q)] = sw * jv[k * np + q];
+                    }
+                    b[row] = sw * d[k];
+                    row += 1;
+                }
+            }
+        }
+        let mut h = a.tr_mul(&a);
+        let mut g = a.tr_mul(&b);
+        cost += self.prior_cost(p, p0);
+        // Priors (the limit hinge adds its own cost in add_limits, so subtract it from prior_cost's).
+        let nf = self.free_joints.len();
+        for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
+            let dth = p.pose[j] - p0.pose[j];
+            for k in 0..3 {
+                h[(3 * q + k, 3 * q + k)] += self.cfg.pose_reg_weight;
+                g[3 * q + k] += self.cfg.pose_reg_weight * dth[k];
+            }
+        }
+        for bi in 0..self.n_betas {
+            h[(3 * nf + bi, 3 * nf + bi)] += self.cfg.shape_reg_weight;
+            g[3 * nf + bi] += self.cfg.shape_reg_weight * p.betas[bi];
+        }
+        let mut dummy = 0.0;
+        self.add_limits(p, &mut h, &mut g, &mut dummy);
+        (cost, h, g)
+    }
+
+    /// §3.5: the full robust fit. Returns (params, cost, iterations, last correspondences).
+    fn full_fit(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody]) -> (BodyParams, f64, usize, Vec<Corr>) {
+        match self.cfg.optimiser {
+            Optimiser::LevenbergMarquardt => self.full_fit_lm(init, prep, others),
+            Optimiser::Adam => self.full_fit_adam(init, prep, others),
+        }
+    }
+
+    fn full_fit_lm(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody]) -> (BodyParams, f64, usize, Vec<Corr>) {
+        let p0 = init.clone();
+        let mut p = init.clone();
+        let mut corr = Vec::new();
+        let mut its = 0;
+        let mut mu = 1e-4;
+        let mut cost = f64::INFINITY;
+        for outer in 0..self.cfg.outer_iterations.max(1) {
+            let out = self.model.forward(&p);
+            corr = self.correspondences(&p, prep, others, &out);
+            if corr.is_empty() {
+                break;
+            }
+            let (c, mut h, mut g) = self.linearise(&p, &p0, &corr);
+            cost = c;
+            let cost_at_round_start = c;
+            for _ in 0..self.cfg.inner_iterations {
+                its += 1;
+                let mut accepted = false;
+                for _try in 0..6 {
+                    let Some(dx) = solve_damped(&h, &g, mu) else {
+                        mu *= 10.0;
+                        continue;
+                    };
+                    let q = self.apply_step(&p, &dx, true);
+                    let (c2, h2, g2) = self.linearise(&q, &p0, &corr);
+                    if c2 <= cost {
+                        p = q;
+                        cost = c2;
+                        h = h2;
+                        g = g2;
+                        mu = (mu * 0.3).max(1e-8);
+                        accepted = true;
+                        break;
+                    }
+                    mu *= 10.0;
+                }
+                if !accepted {
+                    break;
+                }
+            }
+            let _ = outer;
+            if (cost_at_round_start - cost).abs() < self.cfg.rel_tolerance * cost_at_round_start {
+                break;
+            }
+        }
+        (p, cost, its, corr)
+    }
+
+    fn full_fit_adam(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody]) -> (BodyParams, f64, usize, Vec<Corr>) {
+        let p0 = init.clone();
+        let mut p = init.clone();
+        let np = self.n_params;
+        let (mut m, mut v) = (DVector::<f64>::zeros(np), DVector::<f64>::zeros(np));
+        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+        let mut corr = Vec::new();
+        let mut cost = f64::INFINITY;
+        let mut t = 0;
+        for _ in 0..self.cfg.outer_iterations.max(1) {
+            let out = self.model.forward(&p);
+            corr = self.correspondences(&p, prep, others, &out);
+            for _ in 0..self.cfg.inner_iterations {
+                t += 1;
+                let (c, _h, g) = self.linearise(&p, &p0, &corr);
+                cost = c;
+                // The objective is Σ w r²; its gradient is 2g.
+                let grad = 2.0 * g;
+                m = b1 * &m + (1.0 - b1) * &grad;
+                v = b2 * &v + (1.0 - b2) * grad.component_mul(&grad);
+                let mh = &m / (1.0 - b1.powi(t as i32));
+                let vh = &v / (1.0 - b2.powi(t as i32));
+                let dx = -self.cfg.adam_lr * mh.component_div(&vh.map(|x| x.sqrt() + eps));
+                p = self.apply_step(&p, &dx, true);
+            }
+        }
+        (p, cost, t, corr)
+    }
+}
+
+fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f64>> {
+    let n = h.nrows();
+    let mut a = h.clone();
+    for i in 0..n {
+        a[(i, i)] += mu * (h[(i, i)].abs() + 1e-9) + 1e-12;
+    }
+    let chol = a.cholesky()?;
+    let dx = -chol.solve(g);
+    if dx.iter().all(|x| x.is_finite()) {
+        Some(dx)
+    } else {
+        None
+    }
+}
+
+/// §3.6: the part of the nearest fitted vertex for every point.
+pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]) -> Vec<u8> {
+    if vertices.is_empty() {
+        return vec![0; pts.len()];
+    }
+    let vpos: Vec<Vector3> = vertices.iter().map(|v| v.coords).collect();
+    let tree = tree_of(&vpos);
+    pts.iter()
+        .map(|q| {
+            let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
+            vertex_parts.get(nn.item as usize).copied().unwrap_or(Part::Background) as u8
+        })
+        .collect()
+}
+
+/// Vertices (of the anchor subset) lying inside another body: nearest other vertex within 1 cm
+/// behind its surface normal.
+fn count_penetrating(vertices: &[Point3], anchors: &[usize], others: &[OtherBody]) -> usize {
+    let mut n = 0;
+    for o in others {
+        if o.vertices.is_empty() {
+            continue;
+        }
+        let opos: Vec<Vector3> = o.vertices.iter().map(|v| v.coords).collect();
+        let tree = tree_of(&opos);
+        for &a in anchors {
+            let x = vertices[a].coords;
+            let nn = tree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]);
+            let b = nn.item as usize;
+            if nn.distance < 0.01 && (x - opos[b]).dot(&o.normals.get(b).copied().unwrap_or_default()) < 0.0 {
+                n += 1;
+            }
+        }
+    }
+    n
+}

@@ -1,0 +1,316 @@
+//! Fitter tests: pure pieces (kernels, Umeyama, metrics, sampling, side resolution) as property
+//! tests, then ground-truth-first fits on synthetic clouds of the shipped body model.
+
+use approx::assert_relative_eq;
+use bodyfuse::body::{BodyModel, BodyParams, JacobianRequest};
+use bodyfuse::cloud::{LabelledCloud, LabelledPoint};
+use bodyfuse::eval::body as metrics;
+use bodyfuse::fit::{self, synth, Ablation, FitConfig, FitError, RobustKernel};
+use bodyfuse::geom::{Point3, Rotation3, Vector3};
+use bodyfuse::parts::Part;
+use proptest::prelude::*;
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+fn model() -> &'static BodyModel {
+    static M: OnceLock<BodyModel> = OnceLock::new();
+    M.get_or_init(|| {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/anny/anny.npz");
+        BodyModel::load_npz(&p).unwrap_or_else(|e| panic!("the shipped model {} must load: {e}", p.display()))
+    })
+}
+
+proptest! {
+    #[test]
+    fn kernels_are_weights_in_unit_interval(r in 0.0f64..2.0, s in 0.001f64..0.5) {
+        for k in [RobustKernel::L2, RobustKernel::Huber, RobustKernel::GemanMcClure] {
+            let w = k.weight(r, s);
+            prop_assert!(w > 0.0 && w <= 1.0 + 1e-12);
+            prop_assert!(k.rho(r, s) >= 0.0);
+            prop_assert!(k.rho(r, s) <= 0.5 * r * r + 1e-12);
+        }
+        // Huber is L2 below δ and linear above, continuous at δ.
+        if r <= s { prop_assert!((RobustKernel::Huber.rho(r, s) - 0.5 * r * r).abs() < 1e-15); }
+        prop_assert!((RobustKernel::Huber.rho(s * (1.0 + 1e-9), s) - RobustKernel::Huber.rho(s, s)).abs() < 1e-9);
+        // IRLS weight is ρ'(r)/r: check against a finite difference.
+        let h = 1e-6;
+        for k in [RobustKernel::Huber, RobustKernel::GemanMcClure] {
+            let rr = r + 0.01;
+            let d = (k.rho(rr + h, s) - k.rho(rr - h, s)) / (2.0 * h);
+            prop_assert!((d / rr - k.weight(rr, s)).abs() < 1e-4 * (1.0 + k.weight(rr, s)));
+        }
+    }
+
+    #[test]
+    fn umeyama_recovers_a_similarity(ax in -3.0f64..3.0, ay in -3.0f64..3.0, az in -3.0f64..3.0,
+                                      tx in -2.0f64..2.0, s in 0.5f64..2.0, seed in 0u64..1000) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let r = Rotation3::new(Vector3::new(ax, ay, az)).into_inner();
+        let t = Vector3::new(tx, -tx * 0.5, 0.3);
+        let src: Vec<Point3> = (0..12).map(|_| Point3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))).collect();
+        let dst: Vec<Point3> = src.iter().map(|p| Point3::from(s * (r * p.coords) + t)).collect();
+        let sim = metrics::umeyama(&src, &dst, None, true).unwrap();
+        prop_assert!((sim.scale - s).abs() < 1e-8);
+        prop_assert!((sim.rotation - r).abs().max() < 1e-8);
+        prop_assert!((sim.translation - t).norm() < 1e-8);
+        let rigid = metrics::umeyama(&src, &src.iter().map(|p| Point3::from(r * p.coords + t)).collect::<Vec<_>>(), None, false).unwrap();
+        prop_assert!((rigid.rotation - r).abs().max() < 1e-8);
+        // PA-MPJPE is invariant to a similarity of the estimate.
+        prop_assert!(metrics::pa_mpjpe_mm(&dst, &src).unwrap() < 1e-6);
+    }
+}
+
+#[test]
+fn metric_values() {
+    let a = vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0)];
+    let b = vec![Point3::new(0.003, 0.004, 0.0), Point3::new(1.0, 0.0, 0.010)];
+    assert_relative_eq!(metrics::v2v_mm(&a, &b).unwrap(), 7.5, epsilon = 1e-9);
+    // RMS distance = sqrt((25+100)/2) mm; SegFit's figure divides by √3.
+    assert_relative_eq!(metrics::segfit_rms_per_coordinate_mm(&a, &b).unwrap(), (62.5f64).sqrt() / 3f64.sqrt(), epsilon = 1e-9);
+    assert_relative_eq!(metrics::j2j_mm(&a, &b, Some(&[1])).unwrap(), 10.0, epsilon = 1e-9);
+    assert!(metrics::v2v_mm(&a, &b[..1]).is_err());
+    let shifted: Vec<Point3> = a.iter().map(|p| p + Vector3::new(0.0, 0.0, 0.002)).collect();
+    let d = metrics::cloud_distances(&shifted, &a).unwrap();
+    assert_relative_eq!(d.d_p2v_m2, 4e-6, epsilon = 1e-12);
+    assert_relative_eq!(d.chamfer_m2, 8e-6, epsilon = 1e-12);
+    assert_relative_eq!(d.p2v_mean_mm, 2.0, epsilon = 1e-6);
+    let seg = metrics::point_segmentation(&[1, 1, 2, 2], &[1, 2, 2, 2]).unwrap();
+    // class 1: I=1, U=2; class 2: I=2, U=3.
+    assert_relative_eq!(seg.miou, (0.5 + 2.0 / 3.0) / 2.0, epsilon = 1e-12);
+    assert_relative_eq!(seg.accuracy, 0.75, epsilon = 1e-12);
+}
+
+#[test]
+fn surface_sampling_is_uniform_by_area() {
+    // Two triangles, areas 0.5 and 1.5 (ratio 1:3).
+    let v = vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0), Point3::new(3.0, 0.0, 1.0), Point3::new(3.0, 1.0, 1.0), Point3::new(3.0, 0.0, 4.0)];
+    let f = vec![[0, 1, 2], [3, 4, 5]];
+    let parts = vec![Part::Head, Part::Head, Part::Head, Part::Torso, Part::Torso, Part::Torso];
+    let s = fit::sample::sample_surface(&v, &f, &parts, 20000, 5);
+    assert_eq!(s.len(), 20000);
+    let second = s.iter().filter(|x| x.part == Part::Torso).count() as f64 / s.len() as f64;
+    assert!((second - 0.75).abs() < 0.015, "share on the 3x larger triangle: {second}");
+    for x in &s {
+        if x.part == Part::Head {
+            assert!(x.p.z.abs() < 1e-12 && x.p.x >= -1e-12 && x.p.y >= -1e-12 && x.p.x + x.p.y <= 1.0 + 1e-12);
+        } else {
+            assert!((x.p.x - 3.0).abs() < 1e-12);
+        }
+    }
+    // Uniform inside a triangle: the mean is the centroid.
+    let head: Vec<&fit::sample::SurfaceSample> = s.iter().filter(|x| x.part == Part::Head).collect();
+    let mx = head.iter().map(|x| x.p.x).sum::<f64>() / head.len() as f64;
+    assert!((mx - 1.0 / 3.0).abs() < 0.01, "{mx}");
+}
+
+#[test]
+fn two_means_splits_two_blobs() {
+    let mut pts = Vec::new();
+    for i in 0..50 {
+        let e = (i as f64 * 0.37).sin() * 0.02;
+        pts.push(Point3::new(-0.3 + e, e, 0.0));
+        pts.push(Point3::new(0.3 - e, e, 0.01));
+    }
+    let idx: Vec<usize> = (0..pts.len()).collect();
+    let (a, b) = fit::sides::two_means(&pts, &idx);
+    assert_eq!(a.len(), 50);
+    assert_eq!(b.len(), 50);
+    let sa = pts[a[0]].x.signum();
+    assert!(a.iter().all(|&i| pts[i].x.signum() == sa) && b.iter().all(|&i| pts[i].x.signum() == -sa));
+}
+
+#[test]
+fn model_jacobian_matches_finite_differences() {
+    let m = model();
+    let free = fit::body_joint_indices(m);
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+    let p = synth::sample_params(m, &free, &synth::SynthConfig::default(), &mut rng);
+    let verts = vec![10, 5000, 9000, m.num_vertices() - 1];
+    let req = JacobianRequest { vertices: Some(verts.clone()), free_joints: free.clone(), betas: true, transl: true };
+    let (_, jac) = m.forward_with_jacobian(&p, &req);
+    let pos = |q: &BodyParams| -> Vec<Point3> {
+        let out = m.forward(q);
+        verts.iter().map(|&v| out.vertices[v]).collect()
+    };
+    let h = 1e-6;
+    let nf = free.len();
+    // Check a few parameters of each kind: joint axis-angle components, betas, transl.
+    let checks: Vec<usize> = vec![0, 1, 5, 3 * (nf / 2), 3 * nf - 1, 3 * nf, 3 * nf + 3, jac.n_params - 1];
+    for &c in &checks {
+        let mut a = p.clone();
+        let mut b = p.clone();
+        if c < 3 * nf {
+            a.pose[free[c / 3]][c % 3] += h;
+            b.pose[free[c / 3]][c % 3] -= h;
+        } else if c < 3 * nf + m.num_betas() {
+            a.betas[c - 3 * nf] += h;
+            b.betas[c - 3 * nf] -= h;
+        } else {
+            a.transl[c - 3 * nf - m.num_betas()] += h;
+            b.transl[c - 3 * nf - m.num_betas()] -= h;
+        }
+        let (pa, pb) = (pos(&a), pos(&b));
+        for r in 0..verts.len() {
+            for k in 0..3 {
+                let fd = (pa[r][k] - pb[r][k]) / (2.0 * h);
+                let an = jac.d_vertices[(r * 3 + k) * jac.n_params + c];
+                assert!((fd - an).abs() < 1e-5, "param {c} vertex {} axis {k}: fd {fd} vs jacobian {an}", verts[r]);
+            }
+        }
+    }
+}
+
+fn fit_synth(cfg: &FitConfig, scfg: &synth::SynthConfig, n: usize, seed: u64) -> Vec<(f64, f64, f64, f64, fit::FitReport)> {
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let fitter = fit::Fitter::new(m, cfg.clone()).unwrap();
+    synth::persons(m, &joints, scfg, n, seed)
+        .iter()
+        .map(|sp| {
+            let r = fitter.fit(&sp.points, None, &[], 0).unwrap();
+            let v2v = metrics::v2v_mm(&r.output.vertices, &sp.gt.vertices).unwrap();
+            let j2j = metrics::j2j_mm(&r.output.joints, &sp.gt.joints, Some(&joints)).unwrap();
+            let before: Vec<u8> = sp.points.iter().map(|p| p.part).collect();
+            let mb = metrics::point_segmentation(&before, &sp.gt_labels).unwrap().miou;
+            let ma = metrics::point_segmentation(&r.refined_labels, &sp.gt_labels).unwrap().miou;
+            (v2v, j2j, mb, ma, r.report)
+        })
+        .collect()
+}
+
+#[test]
+fn fits_synthetic_persons_accurately() {
+    let res = fit_synth(&FitConfig::default(), &synth::SynthConfig::default(), 4, 11);
+    let mut v2v: Vec<f64> = res.iter().map(|r| r.0).collect();
+    let mut j2j: Vec<f64> = res.iter().map(|r| r.1).collect();
+    v2v.sort_by(f64::total_cmp);
+    j2j.sort_by(f64::total_cmp);
+    eprintln!("v2v {v2v:?} j2j {j2j:?}");
+    assert!(metrics::median(&v2v).unwrap() < 25.0, "median V2V {v2v:?}");
+    assert!(metrics::median(&j2j).unwrap() < 20.0, "median J2J {j2j:?}");
+    for (_, _, before, after, rep) in &res {
+        assert!(after > before, "refined mIoU {after} not above {before}");
+        assert!(rep.residual_rms_m < 0.02 && rep.iterations > 0 && rep.points_used > 300);
+    }
+}
+
+#[test]
+fn resolves_sides_for_a_parser_without_sides() {
+    let scfg = synth::SynthConfig { drop_sides: true, ..Default::default() };
+    let res = fit_synth(&FitConfig::default(), &scfg, 3, 21);
+    let v2v: Vec<f64> = res.iter().map(|r| r.0).collect();
+    eprintln!("v2v without sides {v2v:?}");
+    assert!(res.iter().all(|r| r.4.sides_resolved && r.4.hypotheses == 2));
+    assert!(metrics::median(&v2v).unwrap() < 35.0, "{v2v:?}");
+}
+
+#[test]
+fn centroid_only_is_worse_than_the_full_fit_and_no_parts_runs() {
+    let scfg = synth::SynthConfig::default();
+    let full = fit_synth(&FitConfig::default(), &scfg, 2, 31);
+    let only = fit_synth(&FitConfig { ablation: Ablation::CentroidOnly, ..Default::default() }, &scfg, 2, 31);
+    for (f, o) in full.iter().zip(&only) {
+        assert!(o.0 > f.0, "centroid-only V2V {} should exceed full {}", o.0, f.0);
+        assert_eq!(o.4.iterations, 0);
+    }
+    let np = fit_synth(&FitConfig { ablation: Ablation::NoParts, ..Default::default() }, &scfg, 1, 31);
+    assert_eq!(np[0].4.hypotheses, 4);
+}
+
+#[test]
+fn warm_start_from_the_truth_stays_at_the_truth() {
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let sp = &synth::persons(m, &joints, &synth::SynthConfig::default(), 1, 41)[0];
+    let r = fit::fit_person(m, &sp.points, &FitConfig::default(), Some(&sp.gt_params)).unwrap();
+    assert!(r.report.warm_started);
+    let v2v = metrics::v2v_mm(&r.output.vertices, &sp.gt.vertices).unwrap();
+    assert!(v2v < 15.0, "{v2v}");
+}
+
+#[test]
+fn fits_two_persons_of_a_frame() {
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let scfg = synth::SynthConfig::default();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(51);
+    let mut inputs = Vec::new();
+    let mut gts = Vec::new();
+    for k in 0..2u16 {
+        let mut p = synth::sample_params(m, &joints, &scfg, &mut rng);
+        p.transl = Vector3::new(0.45 * k as f64, 0.0, 0.0);
+        let sp = synth::render(m, &p, &scfg, &mut rng, k);
+        inputs.push(fit::PersonInput { person: k, points: sp.points.clone(), warm_start: None });
+        gts.push(sp);
+    }
+    let frame = fit::fit_frame(m, &inputs, &FitConfig::default()).unwrap();
+    assert_eq!(frame.persons.len(), 2);
+    for ((id, r), gt) in frame.persons.iter().zip(&gts) {
+        let r = r.as_ref().unwrap();
+        let v2v = metrics::v2v_mm(&r.output.vertices, &gt.gt.vertices).unwrap();
+        assert!(v2v < 40.0, "person {id}: {v2v}");
+    }
+}
+
+#[test]
+fn errors_name_the_problem() {
+    let m = model();
+    let few: Vec<LabelledPoint> =
+        (0..10).map(|i| LabelledPoint { p_world: [i as f32 * 0.01, 0.0, 0.0], rgb: [0; 3], part: 2, person: 0, camera: 0 }).collect();
+    match fit::fit_person(m, &few, &FitConfig::default(), None) {
+        Err(FitError::TooFewPoints { have: 10, .. }) => {}
+        other => panic!("expected TooFewPoints, got {other:?}"),
+    }
+    let bad = FitConfig { robust_scale_m: -1.0, ..Default::default() };
+    let e = fit::fit_person(m, &few, &bad, None).unwrap_err();
+    assert!(e.to_string().contains("robust_scale_m"), "{e}");
+    let one_part: Vec<LabelledPoint> = (0..100)
+        .map(|i| LabelledPoint { p_world: [(i % 10) as f32 * 0.01, (i / 10) as f32 * 0.01, 0.0], rgb: [0; 3], part: 2, person: 0, camera: 0 })
+        .collect();
+    assert!(matches!(fit::fit_person(m, &one_part, &FitConfig::default(), None), Err(FitError::TooFewParts { have: 1, .. })));
+    let cfg: Result<FitConfig, _> = serde_norway::from_str("max_points_per_part: 10\nno_such_field: 1\n");
+    assert!(cfg.is_err());
+}
+
+#[test]
+fn cli_fits_a_cloud_and_writes_everything() {
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let sp = &synth::persons(m, &joints, &synth::SynthConfig::default(), 1, 61)[0];
+    let dir = tempfile::tempdir().unwrap();
+    let cloud = dir.path().join("cloud.ply");
+    LabelledCloud { points: sp.points.clone() }.write_ply(&cloud).unwrap();
+    let out = dir.path().join("out");
+    let args = bodyfuse::cli::fit::FitArgs {
+        cloud: Some(cloud),
+        model: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/anny/anny.npz"),
+        out: out.clone(),
+        config: None,
+        ablation: None,
+        optimiser: None,
+        synthetic: None,
+        seed: 1,
+        drop_sides: false,
+        completed_samples: 2000,
+    };
+    bodyfuse::cli::fit::run(args).unwrap();
+    let params: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("person_0.params.json")).unwrap()).unwrap();
+    for k in ["global_orient", "body_pose", "betas", "transl"] {
+        assert!(params.get(k).is_some(), "{k}");
+    }
+    assert_eq!(params["body_pose"].as_array().unwrap().len(), m.num_joints() - 1);
+    let refined = LabelledCloud::read_ply(&out.join("refined_labels.ply")).unwrap();
+    assert_eq!(refined.len(), sp.points.len());
+    let completed = LabelledCloud::read_ply(&out.join("person_0.completed.ply")).unwrap();
+    assert_eq!(completed.len(), 2000);
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("person_0.report.json")).unwrap()).unwrap();
+    assert!(report["iterations"].as_u64().unwrap() > 0 && report["time_ms"].as_f64().unwrap() > 0.0);
+    for f in ["person_0.mesh.ply", "person_0.mesh.obj", "person_0.params.npz", "report.json"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    // The fitted transl is near the truth's.
+    let t = params["transl"].as_array().unwrap();
+    let d = (0..3).map(|k| (t[k].as_f64().unwrap() - sp.gt_params.transl[k]).powi(2)).sum::<f64>().sqrt();
+    assert!(d < 0.1, "transl off by {d} m");
+}
