@@ -191,7 +191,7 @@ fn fits_synthetic_persons_accurately() {
     assert!(metrics::median(&j2j).unwrap() < 20.0, "median J2J {j2j:?}");
     for (_, _, before, after, rep) in &res {
         assert!(after > before, "refined mIoU {after} not above {before}");
-        assert!(rep.residual_rms_m < 0.02 && rep.iterations > 0 && rep.points_used > 300);
+        assert!(rep.residual_median_m < 0.01 && rep.iterations > 0 && rep.points_used > 300, "{rep:?}");
     }
 }
 
@@ -201,7 +201,7 @@ fn resolves_sides_for_a_parser_without_sides() {
     let res = fit_synth(&FitConfig::default(), &scfg, 3, 21);
     let v2v: Vec<f64> = res.iter().map(|r| r.0).collect();
     eprintln!("v2v without sides {v2v:?}");
-    assert!(res.iter().all(|r| r.4.sides_resolved && r.4.hypotheses == 2));
+    assert!(res.iter().all(|r| r.4.sides_resolved && r.4.hypotheses == 4));
     assert!(metrics::median(&v2v).unwrap() < 35.0, "{v2v:?}");
 }
 
@@ -249,6 +249,7 @@ fn fits_two_persons_of_a_frame() {
     for ((id, r), gt) in frame.persons.iter().zip(&gts) {
         let r = r.as_ref().unwrap();
         let v2v = metrics::v2v_mm(&r.output.vertices, &gt.gt.vertices).unwrap();
+        eprintln!("person {id}: v2v {v2v:.1} mm, refitted {}, report {:?}", frame.refitted_for_contact, r.report);
         assert!(v2v < 40.0, "person {id}: {v2v}");
     }
 }
@@ -314,3 +315,4 @@ fn cli_fits_a_cloud_and_writes_everything() {
     let d = (0..3).map(|k| (t[k].as_f64().unwrap() - sp.gt_params.transl[k]).powi(2)).sum::<f64>().sqrt();
     assert!(d < 0.1, "transl off by {d} m");
 }
+

@@ -118,6 +118,11 @@ pub struct FitConfig {
     pub fit_betas: bool,
     /// Free joints by name (global orient is always the root); `None` = the model's body joints.
     pub free_joints: Option<Vec<String>>,
+    /// Label refinement: a point keeps its input label when a fitted vertex of that part lies
+    /// within this radius (m); 0 = SegFit's plain nearest-vertex relabelling.
+    pub refine_keep_radius_m: f64,
+    /// Label refinement: points farther than this from the fitted body are relabelled 0 (m).
+    pub refine_max_distance_m: f64,
     /// Stop when a step changes the cost by less than this fraction.
     pub rel_tolerance: f64,
     /// Seed of the point subsampling.
@@ -148,6 +153,8 @@ impl Default for FitConfig {
             sides: SideMode::Auto,
             fit_betas: true,
             free_joints: None,
+            refine_keep_radius_m: 0.03,
+            refine_max_distance_m: 0.10,
             rel_tolerance: 1e-4,
             seed: 7,
         }
@@ -181,6 +188,12 @@ impl FitConfig {
             if !nonneg(v) {
                 return bad(f, "must be finite and non-negative");
             }
+        }
+        if !nonneg(self.refine_keep_radius_m) {
+            return bad("refine_keep_radius_m", "must be a non-negative length");
+        }
+        if !(self.refine_max_distance_m > 0.0) {
+            return bad("refine_max_distance_m", "must be a positive length (may be infinite)");
         }
         if !pos(self.bidirectional_max_m) {
             return bad("bidirectional_max_m", "must be a positive length");

@@ -1,9 +1,11 @@
-//! Left/right resolution for parsers without sides (Pascal-Person-Part models): each limb class
-//! is split into two spatial clusters, the clusters are linked along each limb chain (upper →
-//! lower → hand/foot by proximity), the arm strands are matched to the leg strands on the same
-//! side, and the two remaining global assignments (which strand is the person's left) are
-//! returned as hypotheses for the fitter to test — which one is right depends on whether the
-//! person faces one way or the other, and only the full surface fit can tell.
+//! Left/right for parsers without sides (Pascal-Person-Part models).
+//!
+//! The fitter does not split limb classes into sides up front: measured on synthetic clouds,
+//! 2-means per limb class splits parallel legs top/bottom instead of left/right (side agreement
+//! ≈ 0.5). Instead, a limb point without a side matches the vertices of both sides of its Pascal
+//! group, the initialisation tries four facing directions (the better short fit wins), and the
+//! sides come out of the fit: label refinement gives every point its sided part.
+//! [`two_means`] remains as a building block (tested).
 
 use crate::geom::{Point3, Vector3};
 use crate::parts::{Part, Side};
@@ -65,87 +67,3 @@ pub fn two_means(pts: &[Point3], idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
     (a, b)
 }
 
-fn min_set_distance(pts: &[Point3], a: &[usize], b: &[usize]) -> f64 {
-    // Sub-sampled minimum distance between two point sets (the joint between linked segments).
-    let step_a = (a.len() / 64).max(1);
-    let step_b = (b.len() / 64).max(1);
-    let mut best = f64::INFINITY;
-    for &i in a.iter().step_by(step_a) {
-        for &j in b.iter().step_by(step_b) {
-            best = best.min((pts[i] - pts[j]).norm_squared());
-        }
-    }
-    best.sqrt()
-}
-
-fn centroid(pts: &[Point3], ix: &[usize]) -> Option<Point3> {
-    if ix.is_empty() {
-        return None;
-    }
-    let mut s = Vector3::zeros();
-    for &i in ix {
-        s += pts[i].coords;
-    }
-    Some(Point3::from(s / ix.len() as f64))
-}
-
-/// Two strands (a, b) of a limb chain: per stage, the point indices on each strand.
-fn chain_strands(pts: &[Point3], parts: &[Part], chain: &[Part]) -> [Vec<Vec<usize>>; 2] {
-    let mut strands: [Vec<Vec<usize>>; 2] = [Vec::new(), Vec::new()];
-    for (s, &class) in chain.iter().enumerate() {
-        let idx: Vec<usize> = (0..pts.len()).filter(|&i| parts[i] == class || parts[i] == class.mirrored()).collect();
-        let (c0, c1) = two_means(pts, &idx);
-        let swap = if s == 0 {
-            false
-        } else {
-            // Link to the previous non-empty stage on each strand.
-            let prev = |k: usize| strands[k].iter().rev().find(|v| !v.is_empty()).cloned().unwrap_or_default();
-            let (p0, p1) = (prev(0), prev(1));
-            let d = |x: &[usize], y: &[usize]| if x.is_empty() || y.is_empty() { 0.0 } else { min_set_distance(pts, x, y) };
-            d(&p0, &c0) + d(&p1, &c1) > d(&p0, &c1) + d(&p1, &c0)
-        };
-        if swap {
-            strands[0].push(c1);
-            strands[1].push(c0);
-        } else {
-            strands[0].push(c0);
-            strands[1].push(c1);
-        }
-    }
-    strands
-}
-
-/// The two side hypotheses for a cloud whose limbs have no reliable sides: per point, the part
-/// label under hypothesis 0 and under hypothesis 1 (sides swapped). Centre parts and
-/// background are kept.
-pub fn side_hypotheses(pts: &[Point3], parts: &[Part]) -> [Vec<Part>; 2] {
-    use Part::*;
-    let arms = chain_strands(pts, parts, &[UpperArmLeft, LowerArmLeft, HandLeft]);
-    let legs = chain_strands(pts, parts, &[UpperLegLeft, LowerLegLeft, FootLeft]);
-    let strand_centroid = |s: &Vec<Vec<usize>>| -> Option<Point3> { s.iter().find(|v| !v.is_empty()).and_then(|v| centroid(pts, v)) };
-    // Left-right axis from the legs (or the arms), arms matched to legs by their projection.
-    let axis_from = |s: &[Vec<Vec<usize>>; 2]| -> Option<Vector3> { Some(strand_centroid(&s[0])? - strand_centroid(&s[1])?) };
-    let leg_axis = axis_from(&legs);
-    let arm_axis = axis_from(&arms);
-    // arm strand k goes with leg strand 0 when it lies on leg strand 0's side.
-    let arm_swap = match (leg_axis, arm_axis) {
-        (Some(l), Some(a)) => a.dot(&l) < 0.0,
-        _ => false,
-    };
-    let mut hyp0 = parts.to_vec();
-    let assign = |out: &mut Vec<Part>, strands: &[Vec<Vec<usize>>; 2], left_strand: usize| {
-        for (k, strand) in strands.iter().enumerate() {
-            for stage in strand {
-                for &i in stage {
-                    let p = parts[i];
-                    let left = if p.side() == Side::Right { p.mirrored() } else { p };
-                    out[i] = if k == left_strand { left } else { left.mirrored() };
-                }
-            }
-        }
-    };
-    assign(&mut hyp0, &legs, 0);
-    assign(&mut hyp0, &arms, if arm_swap { 1 } else { 0 });
-    let hyp1: Vec<Part> = hyp0.iter().map(|p| p.mirrored()).collect();
-    [hyp0, hyp1]
-}

@@ -1,14 +1,22 @@
 //! The per-person fitter: precomputed model state, the centroid stage, the full robust stage
 //! (Levenberg-Marquardt or Adam) and label refinement.
 
-use super::sides::{needs_side_resolution, side_hypotheses};
+use super::sides::needs_side_resolution;
 use super::{Ablation, FitConfig, FitError, FitReport, FitResult, Optimiser, ResidualKind, SideMode};
 use crate::body::{BodyModel, BodyOutput, BodyParams, JacobianRequest};
 use crate::cloud::LabelledPoint;
 use crate::eval::body::umeyama;
 use crate::fit::sample::vertex_normals;
 use crate::geom::{Matrix3, Point3, Rotation3, Vector3};
-use crate::parts::{Part, NUM_PARTS};
+use crate::parts::{PascalPart, Part, NUM_PARTS, NUM_PASCAL_PARTS};
+
+/// Match classes: canonical part ids 0..15 (0 = every part), then 15 + Pascal group id (both
+/// sides of a limb, for clouds without sides).
+const NUM_CLASSES: usize = NUM_PARTS + NUM_PASCAL_PARTS;
+
+fn pascal_class(p: Part) -> usize {
+    NUM_PARTS + p.pascal() as usize
+}
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use nalgebra::{DMatrix, DVector};
@@ -207,7 +215,12 @@ impl<'m> Fitter<'m> {
         }
         let all: Vec<usize> = anchors[1..].iter().flatten().copied().collect();
         anchors[0] = all;
-        let centroid_vertices = (0..NUM_PARTS)
+        anchors.resize(NUM_CLASSES, Vec::new());
+        for p in Part::body() {
+            let a = anchors[*p as usize].clone();
+            anchors[pascal_class(*p)].extend(a);
+        }
+        let centroid_vertices = (0..NUM_CLASSES)
             .map(|p| {
                 let a = &anchors[p];
                 let step = (a.len() / 48).max(1);
@@ -258,11 +271,10 @@ impl<'m> Fitter<'m> {
         p
     }
 
-    fn prepare(&self, pts: &[Vector3], parts: &[Part], use_parts: bool) -> Prepared {
+    fn prepare(&self, pts: &[Vector3], classes: &[usize], use_parts: bool) -> Prepared {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.cfg.seed);
-        let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_PARTS];
-        for (i, p) in parts.iter().enumerate() {
-            let k = *p as usize;
+        let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_CLASSES];
+        for (i, &k) in classes.iter().enumerate() {
             if use_parts && (k == 0 || self.anchors[k].is_empty()) {
                 continue;
             }
@@ -271,7 +283,13 @@ impl<'m> Fitter<'m> {
         let mut out = Vec::new();
         for (k, ix) in by_part.iter_mut().enumerate() {
             ix.shuffle(&mut rng);
-            let n = if use_parts { self.cfg.max_points_per_part } else { self.cfg.max_points_per_part * 14 };
+            let n = if !use_parts {
+                self.cfg.max_points_per_part * 14
+            } else if k >= NUM_PARTS {
+                self.cfg.max_points_per_part * 2
+            } else {
+                self.cfg.max_points_per_part
+            };
             for &i in ix.iter().take(n) {
                 out.push((pts[i], k));
             }
@@ -292,64 +310,82 @@ impl<'m> Fitter<'m> {
             return Err(FitError::TooFewPoints { person, have: usable, need: 30 });
         }
         let warm = warm.filter(|w| w.pose.len() == self.model.num_joints() && w.betas.len() == self.model.num_betas());
-        // Label hypotheses.
-        let resolve = use_parts
-            && warm.is_none()
+        // Without sides, limb points match either side's vertices of their Pascal group.
+        let unsided = use_parts
             && match self.cfg.sides {
                 SideMode::Auto => needs_side_resolution(&labels),
                 SideMode::Resolve => true,
                 SideMode::AsLabelled => false,
             };
-        let label_sets: Vec<Vec<Part>> = if resolve {
-            let pts3: Vec<Point3> = pts.iter().map(|v| Point3::from(*v)).collect();
-            side_hypotheses(&pts3, &labels).into()
-        } else {
-            vec![labels.clone()]
-        };
-        let mut best: Option<(f64, usize, BodyParams, Vec<Corr>)> = None;
-        let mut iterations = 0;
-        let mut centroid_iterations = 0;
-        let mut init_ms = 0.0;
-        let mut hyp_count = 0;
-        for (h, lab) in label_sets.iter().enumerate() {
-            let prep = self.prepare(&pts, lab, use_parts);
-            let ti = Instant::now();
-            let inits: Vec<BodyParams> = if let Some(w) = warm {
-                vec![w.clone()]
-            } else {
-                match self.cfg.ablation {
-                    Ablation::NoParts => self.orientation_starts(&prep),
-                    Ablation::NoCentroidInit => vec![self.centroid_translation_only(&prep)],
-                    Ablation::Full | Ablation::CentroidOnly => {
-                        let (p, it) = self.centroid_init(&pts, lab, person)?;
-                        centroid_iterations += it;
-                        vec![p]
-                    }
-                }
-            };
-            init_ms += ti.elapsed().as_secs_f64() * 1e3;
-            for init in inits {
-                hyp_count += 1;
-                let (params, cost, it, corr) = if self.cfg.ablation == Ablation::CentroidOnly && warm.is_none() {
-                    let corr = self.correspondences(&init, &prep, &[], &self.model.forward(&init));
-                    let cost = self.cost_only(&init, &init, &corr);
-                    (init, cost, 0, corr)
+        let classes: Vec<usize> = labels
+            .iter()
+            .map(|&p| {
+                if p == Part::Background {
+                    0
+                } else if unsided {
+                    pascal_class(p)
                 } else {
-                    self.full_fit(&init, &prep, others)
-                };
-                iterations += it;
-                if !params.pose.iter().all(|v| v.iter().all(|x| x.is_finite())) || !params.transl.iter().all(|x| x.is_finite()) {
-                    continue;
+                    p as usize
                 }
-                let data_cost = self.data_cost(&params, &corr);
-                if best.as_ref().is_none_or(|b| data_cost < b.0) {
-                    best = Some((data_cost, hyp_count - 1, params, corr));
+            })
+            .collect();
+        let prep = self.prepare(&pts, &classes, use_parts);
+        let ti = Instant::now();
+        let mut centroid_iterations = 0;
+        let mut inits: Vec<BodyParams> = if let Some(w) = warm {
+            vec![w.clone()]
+        } else {
+            match self.cfg.ablation {
+                Ablation::NoParts => self.orientation_starts(&prep),
+                Ablation::NoCentroidInit => vec![self.centroid_translation_only(&prep)],
+                Ablation::Full | Ablation::CentroidOnly => {
+                    let (p, it) = self.centroid_init(&pts, &classes, person)?;
+                    centroid_iterations += it;
+                    vec![p]
                 }
-                let _ = cost;
-                let _ = h;
             }
+        };
+        if unsided && warm.is_none() && inits.len() == 1 {
+            // Centroids of both-sided groups leave the facing direction open: four yaw starts.
+            let c = prep.pts.iter().map(|p| p.0).sum::<Vector3>() / prep.pts.len().max(1) as f64;
+            let base = inits[0].clone();
+            let up = crate::geom::rotation_from_axis_angle(&base.pose[0]) * self.model_up();
+            inits = (0..4).map(|k| self.rotate_about(&base, &up, k as f64 * std::f64::consts::FRAC_PI_2, &c)).collect();
         }
-        let (_, chosen, params, corr) = best.ok_or(FitError::Diverged { person })?;
+        let init_ms = ti.elapsed().as_secs_f64() * 1e3;
+        let mut iterations = 0;
+        let hypotheses = inits.len();
+        let centroid_only = self.cfg.ablation == Ablation::CentroidOnly && warm.is_none();
+        // Screen several starts with a short fit; the best one continues.
+        let mut chosen = 0;
+        let start = if inits.len() > 1 {
+            let mut best: Option<(f64, usize, BodyParams)> = None;
+            for (h, init) in inits.iter().enumerate() {
+                let (p, _, it, corr) = if centroid_only { (init.clone(), 0.0, 0, Vec::new()) } else { self.full_fit(init, &prep, others, 2.min(self.cfg.outer_iterations)) };
+                iterations += it;
+                let corr = if corr.is_empty() { self.correspondences(&p, &prep, &[], &self.model.forward(&p)) } else { corr };
+                let dc = self.data_cost(&p, &corr);
+                if finite_params(&p) && best.as_ref().is_none_or(|b| dc < b.0) {
+                    best = Some((dc, h, p));
+                }
+            }
+            let (_, h, p) = best.ok_or(FitError::Diverged { person })?;
+            chosen = h;
+            p
+        } else {
+            inits.swap_remove(0)
+        };
+        let (params, corr) = if centroid_only {
+            let corr = self.correspondences(&start, &prep, &[], &self.model.forward(&start));
+            (start, corr)
+        } else {
+            let (p, _, it, corr) = self.full_fit(&start, &prep, others, self.cfg.outer_iterations);
+            iterations += it;
+            (p, corr)
+        };
+        if !finite_params(&params) {
+            return Err(FitError::Diverged { person });
+        }
         let output = self.model.forward(&params);
         // Residual report over the data rows.
         let mut res: Vec<f64> = corr
@@ -366,10 +402,12 @@ impl<'m> Fitter<'m> {
         let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len().max(1) as f64).sqrt();
         res.sort_by(|a, b| a.total_cmp(b));
         let med = res.get(res.len() / 2).copied().unwrap_or(0.0);
-        let refined_labels = refine_labels(&output.vertices, self.model.vertex_parts(), &pts);
+        let input: Vec<u8> = points.iter().map(|p| p.part).collect();
+        let refined_labels =
+            refine_labels(&output.vertices, self.model.vertex_parts(), &pts, &input, self.cfg.refine_keep_radius_m, self.cfg.refine_max_distance_m, unsided);
         let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
-        let final_cost = self.cost_only(&params, &params, &corr);
+        let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &corr);
         let report = FitReport {
             residual_rms_m: rms,
             residual_median_m: med,
@@ -380,9 +418,9 @@ impl<'m> Fitter<'m> {
             init_ms,
             points_total: points.len(),
             points_used: corr.iter().filter(|c| c.data).count(),
-            hypotheses: hyp_count,
+            hypotheses,
             chosen_hypothesis: chosen,
-            sides_resolved: resolve,
+            sides_resolved: unsided,
             warm_started: warm.is_some(),
             relabelled_fraction: changed as f64 / points.len().max(1) as f64,
             penetrating_vertices: penetrating,
@@ -390,10 +428,21 @@ impl<'m> Fitter<'m> {
         Ok(FitResult { params, output, refined_labels, report })
     }
 
-    fn part_centroids(pts: &[Vector3], labels: &[Part]) -> Vec<Option<(Vector3, usize)>> {
-        let mut sum = vec![(Vector3::zeros(), 0usize); NUM_PARTS];
-        for (p, l) in pts.iter().zip(labels) {
-            let k = *l as usize;
+    /// The same body rotated by `angle` about the world axis `up` through `c`.
+    fn rotate_about(&self, p: &BodyParams, up: &Vector3, angle: f64, c: &Vector3) -> BodyParams {
+        let ry = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(*up), angle).into_inner();
+        let out = self.model.forward(p);
+        let j0 = out.joints[0].coords - p.transl;
+        let rg = crate::geom::rotation_from_axis_angle(&p.pose[0]);
+        let mut q = p.clone();
+        q.pose[0] = Rotation3::from_matrix_unchecked(ry * rg).scaled_axis();
+        q.transl = ry * (j0 + p.transl - c) + c - j0;
+        q
+    }
+
+    fn part_centroids(pts: &[Vector3], classes: &[usize]) -> Vec<Option<(Vector3, usize)>> {
+        let mut sum = vec![(Vector3::zeros(), 0usize); NUM_CLASSES];
+        for (p, &k) in pts.iter().zip(classes) {
             sum[k].0 += p;
             sum[k].1 += 1;
         }
@@ -401,6 +450,7 @@ impl<'m> Fitter<'m> {
     }
 
     fn part_weight(k: usize) -> f64 {
+        let k = if k >= NUM_PARTS { PascalPart::from_u8((k - NUM_PARTS) as u8).map_or(0, |g| g.canonical_left() as usize) } else { k };
         match Part::from_u8(k as u8).unwrap_or(Part::Background) {
             Part::Torso => 3.0,
             Part::Head => 2.0,
@@ -412,9 +462,9 @@ impl<'m> Fitter<'m> {
 
     /// §3.4: Kabsch on part centroids for R₀, t₀, then LM on the centroid residuals alone for a
     /// rough pose (shape held).
-    fn centroid_init(&self, pts: &[Vector3], labels: &[Part], person: usize) -> Result<(BodyParams, usize), FitError> {
-        let cents = Self::part_centroids(pts, labels);
-        let present: Vec<usize> = (1..NUM_PARTS).filter(|&k| cents[k].is_some() && !self.centroid_vertices[k].is_empty()).collect();
+    fn centroid_init(&self, pts: &[Vector3], classes: &[usize], person: usize) -> Result<(BodyParams, usize), FitError> {
+        let cents = Self::part_centroids(pts, classes);
+        let present: Vec<usize> = (1..NUM_CLASSES).filter(|&k| cents[k].is_some() && !self.centroid_vertices[k].is_empty()).collect();
         if present.len() < 3 {
             return Err(FitError::TooFewParts { person, have: present.len(), need: 3 });
         }
@@ -558,7 +608,7 @@ impl<'m> Fitter<'m> {
         let normals = vertex_normals(&out.vertices, self.model.faces());
         let mut corr = Vec::with_capacity(prep.pts.len());
         let n_data = prep.pts.len().max(1) as f64;
-        let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_PARTS];
+        let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_CLASSES];
         for (i, (_, k)) in prep.pts.iter().enumerate() {
             by_part[*k].push(i);
         }
@@ -797,21 +847,21 @@ impl<'m> Fitter<'m> {
     }
 
     /// §3.5: the full robust fit. Returns (params, cost, iterations, last correspondences).
-    fn full_fit(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody]) -> (BodyParams, f64, usize, Vec<Corr>) {
+    fn full_fit(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody], outer: usize) -> (BodyParams, f64, usize, Vec<Corr>) {
         match self.cfg.optimiser {
-            Optimiser::LevenbergMarquardt => self.full_fit_lm(init, prep, others),
-            Optimiser::Adam => self.full_fit_adam(init, prep, others),
+            Optimiser::LevenbergMarquardt => self.full_fit_lm(init, prep, others, outer),
+            Optimiser::Adam => self.full_fit_adam(init, prep, others, outer),
         }
     }
 
-    fn full_fit_lm(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody]) -> (BodyParams, f64, usize, Vec<Corr>) {
+    fn full_fit_lm(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody], outer: usize) -> (BodyParams, f64, usize, Vec<Corr>) {
         let p0 = init.clone();
         let mut p = init.clone();
         let mut corr = Vec::new();
         let mut its = 0;
         let mut mu = 1e-4;
         let mut cost = f64::INFINITY;
-        for outer in 0..self.cfg.outer_iterations.max(1) {
+        for _ in 0..outer.max(1) {
             let out = self.model.forward(&p);
             corr = self.correspondences(&p, prep, others, &out);
             if corr.is_empty() {
@@ -845,7 +895,6 @@ impl<'m> Fitter<'m> {
                     break;
                 }
             }
-            let _ = outer;
             if (cost_at_round_start - cost).abs() < self.cfg.rel_tolerance * cost_at_round_start {
                 break;
             }
@@ -853,7 +902,7 @@ impl<'m> Fitter<'m> {
         (p, cost, its, corr)
     }
 
-    fn full_fit_adam(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody]) -> (BodyParams, f64, usize, Vec<Corr>) {
+    fn full_fit_adam(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody], outer: usize) -> (BodyParams, f64, usize, Vec<Corr>) {
         let p0 = init.clone();
         let mut p = init.clone();
         let np = self.n_params;
@@ -862,7 +911,7 @@ impl<'m> Fitter<'m> {
         let mut corr = Vec::new();
         let mut cost = f64::INFINITY;
         let mut t = 0;
-        for _ in 0..self.cfg.outer_iterations.max(1) {
+        for _ in 0..outer.max(1) {
             let out = self.model.forward(&p);
             corr = self.correspondences(&p, prep, others, &out);
             for _ in 0..self.cfg.inner_iterations {
@@ -883,6 +932,10 @@ impl<'m> Fitter<'m> {
     }
 }
 
+fn finite_params(p: &BodyParams) -> bool {
+    p.pose.iter().all(|v| v.iter().all(|x| x.is_finite())) && p.transl.iter().all(|x| x.is_finite()) && p.betas.iter().all(|x| x.is_finite())
+}
+
 fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f64>> {
     let n = h.nrows();
     let mut a = h.clone();
@@ -898,17 +951,38 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f
     }
 }
 
-/// §3.6: the part of the nearest fitted vertex for every point.
-pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]) -> Vec<u8> {
+/// §3.6, made label-aware: every point takes the part of its nearest fitted vertex, except
+/// that a point whose input label occurs among the fitted vertices within `keep_radius_m`
+/// keeps it (with the side of the nearest such vertex when the input had no sides), and a
+/// point farther than `max_distance_m` from the body becomes 0 (not the body). With
+/// `keep_radius_m = 0` and an infinite `max_distance_m` this is SegFit's plain nearest-vertex rule.
+pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3], input: &[u8], keep_radius_m: f64, max_distance_m: f64, unsided: bool) -> Vec<u8> {
     if vertices.is_empty() {
         return vec![0; pts.len()];
     }
     let vpos: Vec<Vector3> = vertices.iter().map(|v| v.coords).collect();
     let tree = tree_of(&vpos);
+    let part_of = |i: u64| vertex_parts.get(i as usize).copied().unwrap_or(Part::Background);
     pts.iter()
-        .map(|q| {
-            let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
-            vertex_parts.get(nn.item as usize).copied().unwrap_or(Part::Background) as u8
+        .enumerate()
+        .map(|(k, q)| {
+            let qa = [q.x, q.y, q.z];
+            let nn = tree.nearest_one::<SquaredEuclidean>(&qa);
+            if nn.distance > max_distance_m * max_distance_m {
+                return 0;
+            }
+            let want = input.get(k).and_then(|&l| Part::from_u8(l)).unwrap_or(Part::Background);
+            if want != Part::Background && keep_radius_m > 0.0 {
+                let matches = |p: Part| if unsided { p.pascal() == want.pascal() } else { p == want };
+                if matches(part_of(nn.item)) {
+                    return part_of(nn.item) as u8;
+                }
+                let near = tree.within_unsorted::<SquaredEuclidean>(&qa, keep_radius_m * keep_radius_m);
+                if let Some(b) = near.iter().filter(|n| matches(part_of(n.item))).min_by(|a, b| a.distance.total_cmp(&b.distance)) {
+                    return part_of(b.item) as u8;
+                }
+            }
+            part_of(nn.item) as u8
         })
         .collect()
 }
