@@ -1,142 +1,224 @@
-//! TEMPORARY stand-in written on the `fit` branch, to the HELPERS.md contract, so the fitter can
-//! be developed before the `body` branch lands. On merge, the `body` branch's version replaces
-//! this file entirely (take theirs). Dense-weight LBS without pose correctives (Anny has none).
+//! Body models in the SMPL-X key layout and their exact linear-blend-skinning forward pass.
+//!
+//! The core is I/O free: [`BodyModel`] holds plain arrays, [`BodyModel::forward`] maps
+//! [`BodyParams`] (shape coefficients, one axis-angle per joint, translation) to posed vertices,
+//! joints and per-joint world transforms, and [`BodyModel::forward_with_jacobian`] adds the
+//! analytic derivatives the fitter needs. Loading (`.npz`, SMPL / SMPL+H / SMPL-X / the Anny
+//! export shipped in `models/anny/`) lives in [`npz`](self::npz).
+//!
+//! The forward pass is the five steps of smplx's `lbs.py`, one function each in [`lbs`]:
+//! shape blend → joints from shape → pose-corrective blend → rigid kinematic chain → skinning.
+//! Joints come from shape directly (`J_template + J_shapedirs · β`, precomputed from
+//! `J_regressor` at load when the file does not carry them), never by regressing all vertices.
+//!
+//! Conventions: metres, radians; the model's own frame (SMPL-X: Y up, Anny: Z up);
+//! `global_orient`/`transl` place the model in the world. Vertex `i`'s posed position is
+//! `Σ_j w_ij · world_from_rest_j · (v_posed_i)` + `transl`.
 
-use crate::geom::{Isometry3, Matrix3, Point3, Vector3};
+pub mod arrays;
+pub mod jacobian;
+pub mod labels;
+pub mod lbs;
+pub mod npz;
+pub mod params;
+pub mod rodrigues;
+pub mod synthetic;
+
+pub use arrays::ModelArrays;
+pub use jacobian::{BodyJacobian, JacobianRequest};
+pub use lbs::VertexSet;
+pub use params::SmplxParams;
+
+use crate::geom::{Isometry3, Point3, Vector3};
 use crate::parts::Part;
-use ndarray::{Array1, Array2, Array3};
-use std::io::{Read, Seek};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
+/// Errors of the body-model module: every variant names the key / field it is about.
 #[derive(Debug, thiserror::Error)]
 pub enum BodyError {
-    #[error("{path}: cannot read body model: {message}")]
-    Read { path: PathBuf, message: String },
-    #[error("body model: {message}")]
-    Format { message: String },
+    #[error("{path}: cannot open body model: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {source}")]
+    InFile { path: PathBuf, source: Box<BodyError> },
+    #[error("body model is not a readable npz archive: {message}")]
+    Archive { message: String },
+    #[error("body model key `{key}` is missing")]
+    MissingKey { key: String },
+    #[error("body model key `{key}` cannot be read: {message}")]
+    Read { key: String, message: String },
+    #[error("body model key `{key}` has shape {found:?}, expected {expected}")]
+    Shape { key: String, found: Vec<usize>, expected: String },
+    #[error("body model key `{key}` has a non-finite value at flat index {index}")]
+    NotFinite { key: String, index: usize },
+    #[error("body model key `{key}`: {message}")]
+    Invalid { key: String, message: String },
+    #[error("body parameters: `{field}` {message}")]
+    Params { field: String, message: String },
+    #[error("jacobian request: {message}")]
+    Request { message: String },
 }
 
+/// A sparse row-major matrix (CSR): row `r` holds `(cols[k], vals[k])` for `k in indptr[r]..indptr[r+1]`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SparseRows {
+    pub num_cols: usize,
+    pub indptr: Vec<usize>,
+    pub cols: Vec<u32>,
+    pub vals: Vec<f64>,
+}
+
+impl SparseRows {
+    pub fn num_rows(&self) -> usize {
+        self.indptr.len().saturating_sub(1)
+    }
+    pub fn nnz(&self) -> usize {
+        self.cols.len()
+    }
+    /// `(column, value)` pairs of row `r`.
+    #[inline]
+    pub fn row(&self, r: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+        let span = self.indptr[r]..self.indptr[r + 1];
+        self.cols[span.clone()].iter().map(|&c| c as usize).zip(self.vals[span].iter().copied())
+    }
+    /// Keeps the exact non-zeros of a dense row-major `rows × cols` matrix.
+    pub fn from_dense(dense: &[f64], rows: usize, cols: usize) -> SparseRows {
+        let mut out = SparseRows { num_cols: cols, indptr: Vec::with_capacity(rows + 1), ..Default::default() };
+        out.indptr.push(0);
+        for r in 0..rows {
+            for (c, &v) in dense[r * cols..(r + 1) * cols].iter().enumerate() {
+                if v != 0.0 {
+                    out.cols.push(c as u32);
+                    out.vals.push(v);
+                }
+            }
+            out.indptr.push(out.cols.len());
+        }
+        out
+    }
+    /// Largest number of non-zeros in one row.
+    pub fn max_row_nnz(&self) -> usize {
+        self.indptr.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0)
+    }
+}
+
+/// SMPL+H / SMPL-X hand-pose PCA (`hands_components{l,r}`, `hands_mean{l,r}`), read when present.
+/// bodyfuse's hand poses are full axis-angle with a flat mean (smplx `use_pca=False,
+/// flat_hand_mean=True`); this lets callers convert PCA coefficients themselves.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HandPca {
+    /// `[k][45]` row-major, left hand.
+    pub components_left: Vec<f64>,
+    pub components_right: Vec<f64>,
+    pub mean_left: Vec<f64>,
+    pub mean_right: Vec<f64>,
+    pub num_components: usize,
+}
+
+/// Face landmarks on the mesh (`lmk_faces_idx`, `lmk_bary_coords`), read when present.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Landmarks {
+    pub face_index: Vec<u32>,
+    pub barycentric: Vec<[f64; 3]>,
+}
+
+/// Keypoints regressed linearly from vertices (e.g. the Anny export's `coco_regressor`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeypointRegressor {
+    pub names: Vec<String>,
+    /// `K × V`.
+    pub regressor: SparseRows,
+}
+
+/// A body model in the SMPL-X layout, converted once into the layout the forward pass wants.
+#[derive(Clone, Debug)]
+pub struct BodyModel {
+    pub(crate) num_vertices: usize,
+    pub(crate) num_joints: usize,
+    /// Identity (shape) coefficients: the first columns of the shape space.
+    pub(crate) num_betas: usize,
+    /// Expression coefficients (SMPL-X): the columns after the betas.
+    pub(crate) num_expression: usize,
+    /// Rest vertices, `[3V]`.
+    pub(crate) v_template: Vec<f64>,
+    /// Shape + expression directions, vertex-major `[3V][num_betas + num_expression]`.
+    pub(crate) shapedirs: Vec<f32>,
+    /// Rest joints, `[3J]`.
+    pub(crate) j_template: Vec<f64>,
+    /// Joint shape directions, `[3J][num_betas + num_expression]`.
+    pub(crate) j_shapedirs: Vec<f64>,
+    /// Pose correctives, vertex-major `[3V][num_pose_features]` (smplx's layout before its transpose).
+    pub(crate) posedirs: Vec<f32>,
+    /// `9 (J − 1)` (features `vec(R_j − I)` of joints 1..J) or 0 (no correctives, e.g. Anny).
+    pub(crate) num_pose_features: usize,
+    /// Skinning weights, `V × J`, exact non-zeros only.
+    pub(crate) weights: SparseRows,
+    pub(crate) parents: Vec<Option<usize>>,
+    /// Joints in an order where every parent comes before its children (root first).
+    pub(crate) order: Vec<usize>,
+    /// `is_ancestor[k * J + j]`: joint `k` is `j` or one of its ancestors.
+    pub(crate) is_ancestor: Vec<bool>,
+    pub(crate) faces: Vec<[u32; 3]>,
+    pub(crate) joint_names: Vec<String>,
+    pub(crate) vertex_parts: Vec<Part>,
+    /// How the vertex labels were obtained ("file", "skinning weights + joint names").
+    pub(crate) vertex_parts_source: String,
+    pub(crate) joint_regressor: Option<SparseRows>,
+    pub(crate) hand_pca: Option<HandPca>,
+    pub(crate) landmarks: Option<Landmarks>,
+    pub(crate) keypoints: Option<KeypointRegressor>,
+}
+
+/// Parameters of one body. Missing entries count as zero; entries past the model's sizes are ignored
+/// (use [`BodyModel::check_params`] to reject them instead).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BodyParams {
+    /// Shape coefficients: `betas[..num_betas()]` are identity betas; for models with expression
+    /// directions (SMPL-X), `betas[num_betas()..num_betas() + num_expression()]` are the
+    /// expression coefficients.
     pub betas: Vec<f64>,
+    /// Axis-angle (radians) per joint, in the model's joint order; `[0]` is the global orientation.
     pub pose: Vec<Vector3>,
+    /// Translation added to every vertex and joint (metres).
     pub transl: Vector3,
 }
 
 impl BodyParams {
+    /// The rest body: zero shape, zero pose, zero translation.
     pub fn zeros(model: &BodyModel) -> BodyParams {
         BodyParams { betas: vec![0.0; model.num_betas()], pose: vec![Vector3::zeros(); model.num_joints()], transl: Vector3::zeros() }
     }
 }
 
-#[derive(Clone, Debug)]
+/// A posed body.
+#[derive(Clone, Debug, PartialEq)]
 pub struct BodyOutput {
+    /// Posed vertices (all of them, or the requested subset in request order for
+    /// [`BodyModel::forward_with_jacobian`] with a vertex subset).
     pub vertices: Vec<Point3>,
+    /// Posed joints (all joints).
     pub joints: Vec<Point3>,
+    /// Per joint: the joint's frame in the world (rest orientation rotated by the chain; origin at the joint).
     pub world_from_joint: Vec<Isometry3>,
 }
 
-#[derive(Clone, Debug, Default)]
-pub struct JacobianRequest {
-    pub vertices: Option<Vec<usize>>,
-    pub free_joints: Vec<usize>,
-    pub betas: bool,
-    pub transl: bool,
-}
-
-#[derive(Clone, Debug)]
-pub struct BodyJacobian {
-    pub n_params: usize,
-    pub d_vertices: Vec<f64>,
-    pub d_joints: Vec<f64>,
-}
-
-#[derive(Clone, Debug)]
-pub struct BodyModel {
-    v_template: Vec<Vector3>,
-    /// [V][3][B]
-    shapedirs: Vec<f64>,
-    j_template: Vec<Vector3>,
-    /// [J][3][B]
-    j_shapedirs: Vec<f64>,
-    /// Sparse skinning weights per vertex.
-    weights: Vec<Vec<(usize, f64)>>,
-    parents: Vec<Option<usize>>,
-    faces: Vec<[u32; 3]>,
-    vertex_parts: Vec<Part>,
-    joint_names: Vec<String>,
-    num_betas: usize,
-}
-
-fn skew(v: &Vector3) -> Matrix3 {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
-}
-
-/// Right Jacobian of SO(3) at axis-angle `r`: R(r + d) ≈ R(r) exp([J_r d]×).
-pub fn so3_right_jacobian(r: &Vector3) -> Matrix3 {
-    let phi = r.norm();
-    let k = skew(r);
-    if phi < 1e-6 {
-        return Matrix3::identity() - 0.5 * k;
-    }
-    let a = (1.0 - phi.cos()) / (phi * phi);
-    let b = (phi - phi.sin()) / (phi * phi * phi);
-    Matrix3::identity() - a * k + b * k * k
-}
-
-const ANNY_NAMES: &str = "root pelvis.L upperleg01.L upperleg02.L lowerleg01.L lowerleg02.L foot.L toe1-1.L toe1-2.L toe2-1.L toe2-2.L toe2-3.L toe3-1.L toe3-2.L toe3-3.L toe4-1.L toe4-2.L toe4-3.L toe5-1.L toe5-2.L toe5-3.L pelvis.R upperleg01.R upperleg02.R lowerleg01.R lowerleg02.R foot.R toe1-1.R toe1-2.R toe2-1.R toe2-2.R toe2-3.R toe3-1.R toe3-2.R toe3-3.R toe4-1.R toe4-2.R toe4-3.R toe5-1.R toe5-2.R toe5-3.R spine05 spine04 spine03 spine02 spine01 clavicle.L shoulder01.L upperarm01.L upperarm02.L lowerarm01.L lowerarm02.L wrist.L finger1-1.L finger1-2.L finger1-3.L metacarpal1.L finger2-1.L finger2-2.L finger2-3.L metacarpal2.L finger3-1.L finger3-2.L finger3-3.L metacarpal3.L finger4-1.L finger4-2.L finger4-3.L metacarpal4.L finger5-1.L finger5-2.L finger5-3.L clavicle.R shoulder01.R upperarm01.R upperarm02.R lowerarm01.R lowerarm02.R wrist.R finger1-1.R finger1-2.R finger1-3.R metacarpal1.R finger2-1.R finger2-2.R finger2-3.R metacarpal2.R finger3-1.R finger3-2.R finger3-3.R metacarpal3.R finger4-1.R finger4-2.R finger4-3.R metacarpal4.R finger5-1.R finger5-2.R finger5-3.R neck01 neck02 neck03 head eye.L eye.R";
-
 impl BodyModel {
-    pub fn load_npz(path: &Path) -> Result<BodyModel, BodyError> {
-        let f = std::fs::File::open(path).map_err(|e| BodyError::Read { path: path.to_owned(), message: e.to_string() })?;
-        Self::from_npz_reader(std::io::BufReader::new(f)).map_err(|e| BodyError::Read { path: path.to_owned(), message: e.to_string() })
-    }
-
-    pub fn from_npz_reader<R: Read + Seek>(r: R) -> Result<BodyModel, BodyError> {
-        let fe = |m: String| BodyError::Format { message: m };
-        let mut z = ndarray_npy::NpzReader::new(r).map_err(|e| fe(e.to_string()))?;
-        macro_rules! get {
-            ($name:expr, $arr:ty) => {{
-                let a: Result<$arr, _> = z.by_name($name);
-                match a {
-                    Ok(a) => a.mapv(|x: f32| x as f64),
-                    Err(e) => return Err(fe(format!("{}: {e}", $name))),
-                }
-            }};
-        }
-        let vt: Array2<f64> = get!("v_template", Array2<f32>);
-        let sd: Array3<f64> = get!("shapedirs", Array3<f32>);
-        let jt: Array2<f64> = get!("J_template", Array2<f32>);
-        let jsd: Array3<f64> = get!("J_shapedirs", Array3<f32>);
-        let w: Array2<f64> = get!("weights", Array2<f32>);
-        let f: Array2<i32> = z.by_name("f").map_err(|e| fe(format!("f: {e}")))?;
-        let kt: Array2<i64> = z.by_name("kintree_table").map_err(|e| fe(format!("kintree_table: {e}")))?;
-        let vp: Array1<u8> = z.by_name("vertex_part_fine").map_err(|e| fe(format!("vertex_part_fine: {e}")))?;
-        let nv = vt.nrows();
-        let nj = jt.nrows();
-        let nb = sd.shape()[2];
-        let v_template = (0..nv).map(|i| Vector3::new(vt[[i, 0]], vt[[i, 1]], vt[[i, 2]])).collect();
-        let j_template = (0..nj).map(|i| Vector3::new(jt[[i, 0]], jt[[i, 1]], jt[[i, 2]])).collect();
-        let shapedirs = sd.iter().copied().collect();
-        let j_shapedirs = jsd.iter().copied().collect();
-        let weights = (0..nv).map(|i| (0..nj).filter(|&j| w[[i, j]].abs() > 1e-8).map(|j| (j, w[[i, j]])).collect()).collect();
-        let parents = (0..nj).map(|j| if kt[[0, j]] < 0 || kt[[0, j]] as usize >= nj { None } else { Some(kt[[0, j]] as usize) }).collect();
-        let faces = (0..f.nrows()).map(|i| [f[[i, 0]] as u32, f[[i, 1]] as u32, f[[i, 2]] as u32]).collect();
-        // npz fine order: head neck torso upper_arm_L ... foot_R; neck folds into head.
-        let vertex_parts = vp.iter().map(|&p| if p <= 1 { Part::Head } else { Part::from_u8(p).unwrap_or(Part::Torso) }).collect();
-        let names: Vec<String> = ANNY_NAMES.split(' ').map(String::from).collect();
-        let joint_names = if names.len() == nj { names } else { (0..nj).map(|j| format!("joint{j}")).collect() };
-        Ok(BodyModel { v_template, shapedirs, j_template, j_shapedirs, weights, parents, faces, vertex_parts, joint_names, num_betas: nb })
-    }
-
     pub fn num_vertices(&self) -> usize {
-        self.v_template.len()
+        self.num_vertices
     }
     pub fn num_joints(&self) -> usize {
-        self.j_template.len()
+        self.num_joints
     }
+    /// Identity shape coefficients (the jacobian's "betas" block has this many columns).
     pub fn num_betas(&self) -> usize {
         self.num_betas
+    }
+    /// Expression coefficients (SMPL-X; 0 for other models).
+    pub fn num_expression(&self) -> usize {
+        self.num_expression
+    }
+    /// Number of pose-corrective features (`9 (J − 1)`, or 0 when the model has none).
+    pub fn num_pose_features(&self) -> usize {
+        self.num_pose_features
     }
     pub fn faces(&self) -> &[[u32; 3]] {
         &self.faces
@@ -147,220 +229,84 @@ impl BodyModel {
     pub fn joint_names(&self) -> &[String] {
         &self.joint_names
     }
+    /// Index of a joint by name.
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joint_names.iter().position(|n| n == name)
+    }
+    /// Canonical part label of every vertex.
     pub fn vertex_parts(&self) -> &[Part] {
         &self.vertex_parts
     }
-
-    fn shaped_vertex(&self, i: usize, betas: &[f64]) -> Vector3 {
-        let nb = self.num_betas;
-        let mut v = self.v_template[i];
-        for (b, &beta) in betas.iter().enumerate().take(nb) {
-            for c in 0..3 {
-                v[c] += self.shapedirs[(i * 3 + c) * nb + b] * beta;
-            }
-        }
-        v
+    /// Where the vertex labels came from.
+    pub fn vertex_parts_source(&self) -> &str {
+        &self.vertex_parts_source
+    }
+    /// Rest-pose template vertices (zero shape).
+    pub fn template_vertices(&self) -> Vec<Point3> {
+        self.v_template.chunks_exact(3).map(|c| Point3::new(c[0], c[1], c[2])).collect()
+    }
+    /// Skinning weights (`V × J`, exact non-zeros).
+    pub fn skinning_weights(&self) -> &SparseRows {
+        &self.weights
+    }
+    /// The file's `J_regressor` (`J × V`), when it had one.
+    pub fn joint_regressor(&self) -> Option<&SparseRows> {
+        self.joint_regressor.as_ref()
+    }
+    pub fn hand_pca(&self) -> Option<&HandPca> {
+        self.hand_pca.as_ref()
+    }
+    pub fn landmarks(&self) -> Option<&Landmarks> {
+        self.landmarks.as_ref()
+    }
+    /// Extra keypoints regressed from vertices (Anny export: 23 COCO-WholeBody-style points).
+    pub fn keypoint_regressor(&self) -> Option<&KeypointRegressor> {
+        self.keypoints.as_ref()
+    }
+    /// `true` when joint `ancestor` is `joint` itself or one of its ancestors.
+    pub fn is_ancestor_or_self(&self, ancestor: usize, joint: usize) -> bool {
+        self.is_ancestor[ancestor * self.num_joints + joint]
     }
 
-    fn rest_joints(&self, betas: &[f64]) -> Vec<Vector3> {
-        let nb = self.num_betas;
-        (0..self.num_joints())
-            .map(|j| {
-                let mut v = self.j_template[j];
-                for (b, &beta) in betas.iter().enumerate().take(nb) {
-                    for c in 0..3 {
-                        v[c] += self.j_shapedirs[(j * 3 + c) * nb + b] * beta;
-                    }
-                }
-                v
-            })
-            .collect()
+    /// Keeps only the first `n` identity betas (like smplx's `num_betas`); expression directions stay.
+    /// A smaller shape space makes the shape blend and the jacobian's betas block cheaper.
+    pub fn with_num_betas(mut self, n: usize) -> BodyModel {
+        let n = n.min(self.num_betas);
+        let old = self.num_betas + self.num_expression;
+        let keep: Vec<usize> = (0..n).chain(self.num_betas..old).collect();
+        let new = keep.len();
+        let pick_f32 = |src: &[f32]| -> Vec<f32> { src.chunks_exact(old.max(1)).flat_map(|row| keep.iter().map(move |&c| row[c])).collect() };
+        let pick_f64 = |src: &[f64]| -> Vec<f64> { src.chunks_exact(old.max(1)).flat_map(|row| keep.iter().map(move |&c| row[c])).collect() };
+        if old > 0 {
+            self.shapedirs = pick_f32(&self.shapedirs);
+            self.j_shapedirs = pick_f64(&self.j_shapedirs);
+        }
+        debug_assert_eq!(self.shapedirs.len(), 3 * self.num_vertices * new);
+        self.num_betas = n;
+        self
     }
 
-    /// World rotations and positions of every joint (positions include transl).
-    fn chain(&self, p: &BodyParams, rest: &[Vector3]) -> (Vec<Matrix3>, Vec<Vector3>, Vec<Matrix3>) {
-        let nj = self.num_joints();
-        let mut rw = vec![Matrix3::identity(); nj];
-        let mut pw = vec![Vector3::zeros(); nj];
-        let mut rl = vec![Matrix3::identity(); nj];
-        for j in 0..nj {
-            rl[j] = crate::geom::rotation_from_axis_angle(&p.pose.get(j).copied().unwrap_or_else(Vector3::zeros));
-            match self.parents[j] {
-                None => {
-                    rw[j] = rl[j];
-                    pw[j] = rest[j] + p.transl;
-                }
-                Some(pa) => {
-                    rw[j] = rw[pa] * rl[j];
-                    pw[j] = pw[pa] + rw[pa] * (rest[j] - rest[pa]);
-                }
-            }
+    /// Rejects parameters whose lengths do not fit the model.
+    pub fn check_params(&self, params: &BodyParams) -> Result<(), BodyError> {
+        let max_betas = self.num_betas + self.num_expression;
+        if params.betas.len() > max_betas {
+            return Err(BodyError::Params {
+                field: "betas".into(),
+                message: format!("has {} entries, the model has {} betas + {} expression", params.betas.len(), self.num_betas, self.num_expression),
+            });
         }
-        (rw, pw, rl)
-    }
-
-    pub fn forward(&self, p: &BodyParams) -> BodyOutput {
-        let rest = self.rest_joints(&p.betas);
-        let (rw, pw, _) = self.chain(p, &rest);
-        let vertices = (0..self.num_vertices())
-            .map(|i| {
-                let vs = self.shaped_vertex(i, &p.betas);
-                let mut x = Vector3::zeros();
-                for &(j, w) in &self.weights[i] {
-                    x += w * (rw[j] * (vs - rest[j]) + pw[j]);
-                }
-                Point3::from(x)
-            })
-            .collect();
-        let world_from_joint = (0..self.num_joints()).map(|j| crate::geom::isometry_from_rt(&rw[j], &pw[j])).collect();
-        BodyOutput { vertices, joints: pw.iter().map(|v| Point3::from(*v)).collect(), world_from_joint }
-    }
-
-    pub fn forward_with_jacobian(&self, p: &BodyParams, req: &JacobianRequest) -> (BodyOutput, BodyJacobian) {
-        let nj = self.num_joints();
-        let nb = if req.betas { self.num_betas } else { 0 };
-        let nf = req.free_joints.len();
-        let n_params = 3 * nf + nb + if req.transl { 3 } else { 0 };
-        let rest = self.rest_joints(&p.betas);
-        let (rw, pw, _) = self.chain(p, &rest);
-        let mut free_index = vec![usize::MAX; nj];
-        for (k, &j) in req.free_joints.iter().enumerate() {
-            if j < nj {
-                free_index[j] = k;
-            }
+        if params.pose.len() > self.num_joints {
+            return Err(BodyError::Params {
+                field: "pose".into(),
+                message: format!("has {} joints, the model has {}", params.pose.len(), self.num_joints),
+            });
         }
-        // Angular-velocity maps per free joint: ω = rw[k] J_r(θ_k) δ.
-        let omega: Vec<Matrix3> = req
-            .free_joints
-            .iter()
-            .map(|&j| rw[j] * so3_right_jacobian(&p.pose.get(j).copied().unwrap_or_else(Vector3::zeros)))
-            .collect();
-        // Shape derivatives of joint rest and world positions: [J][3][nb].
-        let mut d_rest = vec![0.0; nj * 3 * nb];
-        let mut d_pw = vec![0.0; nj * 3 * nb];
-        if nb > 0 {
-            for j in 0..nj {
-                for c in 0..3 {
-                    for b in 0..nb {
-                        d_rest[(j * 3 + c) * nb + b] = self.j_shapedirs[(j * 3 + c) * self.num_betas + b];
-                    }
-                }
-                match self.parents[j] {
-                    None => {
-                        for k in 0..3 * nb {
-                            d_pw[j * 3 * nb + k] = d_rest[j * 3 * nb + k];
-                        }
-                    }
-                    Some(pa) => {
-                        for b in 0..nb {
-                            let dj = Vector3::new(
-                                d_rest[(j * 3) * nb + b] - d_rest[(pa * 3) * nb + b],
-                                d_rest[(j * 3 + 1) * nb + b] - d_rest[(pa * 3 + 1) * nb + b],
-                                d_rest[(j * 3 + 2) * nb + b] - d_rest[(pa * 3 + 2) * nb + b],
-                            );
-                            let r = rw[pa] * dj;
-                            for c in 0..3 {
-                                d_pw[(j * 3 + c) * nb + b] = d_pw[(pa * 3 + c) * nb + b] + r[c];
-                            }
-                        }
-                    }
-                }
-            }
+        let finite = params.betas.iter().all(|b| b.is_finite())
+            && params.pose.iter().all(|p| p.iter().all(|x| x.is_finite()))
+            && params.transl.iter().all(|x| x.is_finite());
+        if !finite {
+            return Err(BodyError::Params { field: "betas/pose/transl".into(), message: "contains a non-finite value".into() });
         }
-        let idx: Vec<usize> = match &req.vertices {
-            Some(v) => v.iter().copied().filter(|&i| i < self.num_vertices()).collect(),
-            None => (0..self.num_vertices()).collect(),
-        };
-        // Vertices of the request only (in request order), joints all.
-        let vertices = idx
-            .iter()
-            .map(|&i| {
-                let vs = self.shaped_vertex(i, &p.betas);
-                let mut x = Vector3::zeros();
-                for &(j, w) in &self.weights[i] {
-                    x += w * (rw[j] * (vs - rest[j]) + pw[j]);
-                }
-                Point3::from(x)
-            })
-            .collect();
-        let world_from_joint = (0..nj).map(|j| crate::geom::isometry_from_rt(&rw[j], &pw[j])).collect();
-        let out = BodyOutput { vertices, joints: pw.iter().map(|v| Point3::from(*v)).collect(), world_from_joint };
-        let mut d_vertices = vec![0.0; idx.len() * 3 * n_params];
-        let mut acc_w = vec![0.0; nf];
-        let mut acc_x = vec![Vector3::zeros(); nf];
-        for (r, &i) in idx.iter().enumerate() {
-            let vs = self.shaped_vertex(i, &p.betas);
-            acc_w.iter_mut().for_each(|x| *x = 0.0);
-            acc_x.iter_mut().for_each(|x| *x = Vector3::zeros());
-            let row = &mut d_vertices[r * 3 * n_params..(r + 1) * 3 * n_params];
-            for &(j, w) in &self.weights[i] {
-                let xj = rw[j] * (vs - rest[j]) + pw[j];
-                let mut a = Some(j);
-                while let Some(k) = a {
-                    if free_index[k] != usize::MAX {
-                        acc_w[free_index[k]] += w;
-                        acc_x[free_index[k]] += w * xj;
-                    }
-                    a = self.parents[k];
-                }
-                if nb > 0 {
-                    for b in 0..nb {
-                        let s = Vector3::new(
-                            self.shapedirs[(i * 3) * self.num_betas + b] - d_rest[(j * 3) * nb + b],
-                            self.shapedirs[(i * 3 + 1) * self.num_betas + b] - d_rest[(j * 3 + 1) * nb + b],
-                            self.shapedirs[(i * 3 + 2) * self.num_betas + b] - d_rest[(j * 3 + 2) * nb + b],
-                        );
-                        let d = rw[j] * s;
-                        for c in 0..3 {
-                            row[c * n_params + 3 * nf + b] += w * (d[c] + d_pw[(j * 3 + c) * nb + b]);
-                        }
-                    }
-                }
-            }
-            for (k, &jk) in req.free_joints.iter().enumerate() {
-                if acc_w[k] == 0.0 {
-                    continue;
-                }
-                let lever = acc_x[k] - acc_w[k] * pw[jk];
-                let m = -skew(&lever) * omega[k];
-                for c in 0..3 {
-                    for d in 0..3 {
-                        row[c * n_params + 3 * k + d] = m[(c, d)];
-                    }
-                }
-            }
-            if req.transl {
-                for c in 0..3 {
-                    row[c * n_params + 3 * nf + nb + c] = 1.0;
-                }
-            }
-        }
-        let mut d_joints = vec![0.0; nj * 3 * n_params];
-        for j in 0..nj {
-            let row = &mut d_joints[j * 3 * n_params..(j + 1) * 3 * n_params];
-            let mut a = self.parents[j];
-            while let Some(k) = a {
-                if free_index[k] != usize::MAX {
-                    let m = -skew(&(pw[j] - pw[k])) * omega[free_index[k]];
-                    for c in 0..3 {
-                        for d in 0..3 {
-                            row[c * n_params + 3 * free_index[k] + d] = m[(c, d)];
-                        }
-                    }
-                }
-                a = self.parents[k];
-            }
-            for b in 0..nb {
-                for c in 0..3 {
-                    row[c * n_params + 3 * nf + b] = d_pw[(j * 3 + c) * nb + b];
-                }
-            }
-            if req.transl {
-                for c in 0..3 {
-                    row[c * n_params + 3 * nf + nb + c] = 1.0;
-                }
-            }
-        }
-        (out, BodyJacobian { n_params, d_vertices, d_joints })
+        Ok(())
     }
 }

@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
-pub mod fit;
+pub mod model;
 
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
@@ -14,12 +14,12 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
-    /// Fit the body model to a labelled cloud (or to synthetic clouds, with metrics).
-    Fit(fit::FitArgs),
+    /// Body models: info, forward pass, bench.
+    Model(model::ModelArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Fit(a) => fit::run(a),
+        Command::Model(args) => model::run(&args),
     }
 }
