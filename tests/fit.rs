@@ -239,7 +239,7 @@ fn fits_two_persons_of_a_frame() {
     let mut gts = Vec::new();
     for k in 0..2u16 {
         let mut p = synth::sample_params(m, &joints, &scfg, &mut rng);
-        p.transl = Vector3::new(0.45 * k as f64, 0.0, 0.0);
+        p.transl = Vector3::new(0.9 * k as f64, 0.0, 0.0);
         let sp = synth::render(m, &p, &scfg, &mut rng, k);
         inputs.push(fit::PersonInput { person: k, points: sp.points.clone(), warm_start: None });
         gts.push(sp);

@@ -242,6 +242,7 @@ pub struct SynthEval {
     pub v2v_segfit_rms_mm: f64,
     pub j2j_segfit_rms_mm: f64,
     pub fit_ms: f64,
+    pub fit_cpu_ms: f64,
     pub iterations: usize,
     pub miou_before: f64,
     pub miou_refined: f64,
@@ -277,6 +278,7 @@ pub fn evaluate_synthetic(model: &BodyModel, cfg: &FitConfig, scfg: &synth::Synt
             v2v_segfit_rms_mm: metrics::segfit_rms_per_coordinate_mm(&r.output.vertices, &sp.gt.vertices)?,
             j2j_segfit_rms_mm: metrics::segfit_rms_per_coordinate_mm(&ej, &gj)?,
             fit_ms: r.report.time_ms,
+            fit_cpu_ms: r.report.cpu_ms.unwrap_or(f64::NAN),
             iterations: r.report.iterations,
             miou_before: seg_before.miou,
             miou_refined: seg_after.miou,
@@ -290,6 +292,7 @@ pub fn evaluate_synthetic(model: &BodyModel, cfg: &FitConfig, scfg: &synth::Synt
 
 /// Summary statistics (median, mean, max) of a list of evaluations.
 pub fn summarise(evals: &[Result<SynthEval, String>]) -> serde_json::Value {
+    let prof = fit::take_profile();
     let ok: Vec<&SynthEval> = evals.iter().filter_map(|e| e.as_ref().ok()).collect();
     let stat = |f: &dyn Fn(&SynthEval) -> f64| {
         let v: Vec<f64> = ok.iter().map(|e| f(e)).collect();
@@ -305,6 +308,8 @@ pub fn summarise(evals: &[Result<SynthEval, String>]) -> serde_json::Value {
         "v2v_segfit_rms_per_coordinate_mm": stat(&|e| e.v2v_segfit_rms_mm),
         "j2j_segfit_rms_per_coordinate_mm": stat(&|e| e.j2j_segfit_rms_mm),
         "fit_ms": stat(&|e| e.fit_ms),
+        "fit_cpu_ms": stat(&|e| e.fit_cpu_ms),
+        "profile_ms_total": {"full_forward": prof[0], "correspondences": prof[1], "jacobian": prof[2], "assembly_solve": prof[3]},
         "iterations": stat(&|e| e.iterations as f64),
         "miou_before": stat(&|e| e.miou_before),
         "miou_refined": stat(&|e| e.miou_refined),

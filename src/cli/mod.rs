@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod fit;
 pub mod model;
 
 #[derive(Parser, Debug)]
@@ -16,10 +17,13 @@ pub enum Command {
     // Areas are added here as they land.
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
+    /// Fit the body model to a labelled cloud (or to synthetic clouds, with metrics).
+    Fit(fit::FitArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Model(args) => model::run(&args),
+        Command::Fit(a) => fit::run(a),
     }
 }

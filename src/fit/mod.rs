@@ -21,7 +21,7 @@ mod solver;
 
 pub use multi::{fit_frame, split_by_person, FrameFit, PersonInput};
 pub use robust::RobustKernel;
-pub use solver::{refine_labels, Fitter, OtherBody};
+pub use solver::{refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody};
 
 use crate::body::{BodyModel, BodyOutput, BodyParams};
 use crate::cloud::LabelledPoint;
@@ -223,6 +223,8 @@ pub struct FitReport {
     pub centroid_iterations: usize,
     /// Wall time of the whole fit (ms).
     pub time_ms: f64,
+    /// CPU time of the fit's thread (ms; Linux), the figure that does not depend on the machine's load.
+    pub cpu_ms: Option<f64>,
     /// Wall time of the initialisation (ms).
     pub init_ms: f64,
     /// Points of the person / points used in the data term.

@@ -301,6 +301,7 @@ impl<'m> Fitter<'m> {
     /// names the person in errors.
     pub fn fit(&self, points: &[LabelledPoint], warm: Option<&BodyParams>, others: &[OtherBody], person: usize) -> Result<FitResult, FitError> {
         let t0 = Instant::now();
+        let cpu0 = thread_cpu_ns();
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
         let labels: Vec<Part> = points.iter().map(|p| Part::from_u8(p.part).unwrap_or(Part::Background)).collect();
         let use_parts = self.cfg.ablation != Ablation::NoParts;
@@ -415,6 +416,10 @@ impl<'m> Fitter<'m> {
             iterations,
             centroid_iterations,
             time_ms: t0.elapsed().as_secs_f64() * 1e3,
+            cpu_ms: match (cpu0, thread_cpu_ns()) {
+                (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e6),
+                _ => None,
+            },
             init_ms,
             points_total: points.len(),
             points_used: corr.iter().filter(|c| c.data).count(),
@@ -746,7 +751,7 @@ impl<'m> Fitter<'m> {
     }
 
     fn subset_positions(&self, p: &BodyParams, verts: &[usize]) -> Vec<Vector3> {
-        let (out, _) = self.model.forward_with_jacobian(p, &JacobianRequest { vertices: Some(verts.to_vec()), free_joints: vec![], betas: false, transl: false });
+        let out = self.model.forward_vertices(p, crate::body::VertexSet::Subset(verts));
         if out.vertices.len() == verts.len() {
             out.vertices.iter().map(|v| v.coords).collect()
         } else {
@@ -770,7 +775,10 @@ impl<'m> Fitter<'m> {
     /// Linearises the objective at `p`: (cost, H, g) with H = JᵀWJ + priors, g = JᵀWr + priors.
     fn linearise(&self, p: &BodyParams, p0: &BodyParams, corr: &[Corr]) -> (f64, DMatrix<f64>, DVector<f64>) {
         let (verts, rows) = Self::unique_vertices(corr);
+        let tj = mark();
         let (out, jac) = self.model.forward_with_jacobian(p, &self.request(verts.clone(), true));
+        prof(2, tj);
+        let ta = mark();
         let np = self.n_params;
         debug_assert_eq!(jac.n_params, np);
         let pos = |r: usize| -> Vector3 {
@@ -825,8 +833,10 @@ impl<'m> Fitter<'m> {
                 }
             }
         }
-        let mut h = a.tr_mul(&a);
-        let mut g = a.tr_mul(&b);
+        // Aᵀ through an explicit transpose: the dense product goes to matrixmultiply's gemm.
+        let at = a.transpose();
+        let mut h = &at * &a;
+        let mut g = &at * &b;
         cost += self.prior_cost(p, p0);
         // Priors (the limit hinge adds its own cost in add_limits, so subtract it from prior_cost's).
         let nf = self.free_joints.len();
@@ -843,6 +853,7 @@ impl<'m> Fitter<'m> {
         }
         let mut dummy = 0.0;
         self.add_limits(p, &mut h, &mut g, &mut dummy);
+        prof(3, ta);
         (cost, h, g)
     }
 
@@ -862,8 +873,12 @@ impl<'m> Fitter<'m> {
         let mut mu = 1e-4;
         let mut cost = f64::INFINITY;
         for _ in 0..outer.max(1) {
+            let tf = mark();
             let out = self.model.forward(&p);
+            prof(0, tf);
+            let tc = mark();
             corr = self.correspondences(&p, prep, others, &out);
+            prof(1, tc);
             if corr.is_empty() {
                 break;
             }
@@ -930,6 +945,38 @@ impl<'m> Fitter<'m> {
         }
         (p, cost, t, corr)
     }
+}
+
+/// CPU time of the calling thread (ns), from /proc/thread-self/schedstat (Linux); `None`
+/// elsewhere. Fit times on a loaded machine are reported both as wall and as CPU time.
+pub fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+thread_local! {
+    static PROFILE: std::cell::RefCell<[f64; 4]> = const { std::cell::RefCell::new([0.0; 4]) };
+}
+
+/// A profiling mark: thread CPU ns when available, else wall.
+#[derive(Clone, Copy)]
+struct Mark(Option<u64>, Instant);
+
+fn mark() -> Mark {
+    Mark(thread_cpu_ns(), Instant::now())
+}
+
+fn prof(slot: usize, since: Mark) {
+    let ms = match (since.0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => b.saturating_sub(a) as f64 / 1e6,
+        _ => since.1.elapsed().as_secs_f64() * 1e3,
+    };
+    PROFILE.with(|p| p.borrow_mut()[slot] += ms);
+}
+
+/// Accumulated CPU ms of this thread's fits: [full forward, correspondences, jacobian, assembly+solve]; reset on read.
+pub fn take_profile() -> [f64; 4] {
+    PROFILE.with(|p| std::mem::take(&mut *p.borrow_mut()))
 }
 
 fn finite_params(p: &BodyParams) -> bool {
