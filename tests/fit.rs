@@ -67,7 +67,11 @@ fn metric_values() {
     let b = vec![Point3::new(0.003, 0.004, 0.0), Point3::new(1.0, 0.0, 0.010)];
     assert_relative_eq!(metrics::v2v_mm(&a, &b).unwrap(), 7.5, epsilon = 1e-9);
     // RMS distance = sqrt((25+100)/2) mm; SegFit's figure divides by √3.
-    assert_relative_eq!(metrics::segfit_rms_per_coordinate_mm(&a, &b).unwrap(), (62.5f64).sqrt() / 3f64.sqrt(), epsilon = 1e-9);
+    assert_relative_eq!(
+        metrics::segfit_rms_per_coordinate_mm(&a, &b).unwrap(),
+        (62.5f64).sqrt() / 3f64.sqrt(),
+        epsilon = 1e-9
+    );
     assert_relative_eq!(metrics::j2j_mm(&a, &b, Some(&[1])).unwrap(), 10.0, epsilon = 1e-9);
     assert!(metrics::v2v_mm(&a, &b[..1]).is_err());
     let shifted: Vec<Point3> = a.iter().map(|p| p + Vector3::new(0.0, 0.0, 0.002)).collect();
@@ -84,7 +88,14 @@ fn metric_values() {
 #[test]
 fn surface_sampling_is_uniform_by_area() {
     // Two triangles, areas 0.5 and 1.5 (ratio 1:3).
-    let v = vec![Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0), Point3::new(3.0, 0.0, 1.0), Point3::new(3.0, 1.0, 1.0), Point3::new(3.0, 0.0, 4.0)];
+    let v = vec![
+        Point3::new(0.0, 0.0, 0.0),
+        Point3::new(1.0, 0.0, 0.0),
+        Point3::new(0.0, 1.0, 0.0),
+        Point3::new(3.0, 0.0, 1.0),
+        Point3::new(3.0, 1.0, 1.0),
+        Point3::new(3.0, 0.0, 4.0),
+    ];
     let f = vec![[0, 1, 2], [3, 4, 5]];
     let parts = vec![Part::Head, Part::Head, Part::Head, Part::Torso, Part::Torso, Part::Torso];
     let s = fit::sample::sample_surface(&v, &f, &parts, 20000, 5);
@@ -127,7 +138,12 @@ fn model_jacobian_matches_finite_differences() {
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
     let p = synth::sample_params(m, &free, &synth::SynthConfig::default(), &mut rng);
     let verts = vec![10, 5000, 9000, m.num_vertices() - 1];
-    let req = JacobianRequest { vertices: Some(verts.clone()), free_joints: free.clone(), betas: true, transl: true };
+    let req = JacobianRequest {
+        vertices: Some(verts.clone()),
+        free_joints: free.clone(),
+        betas: true,
+        transl: true,
+    };
     let (_, jac) = m.forward_with_jacobian(&p, &req);
     let pos = |q: &BodyParams| -> Vec<Point3> {
         let out = m.forward(q);
@@ -155,7 +171,11 @@ fn model_jacobian_matches_finite_differences() {
             for k in 0..3 {
                 let fd = (pa[r][k] - pb[r][k]) / (2.0 * h);
                 let an = jac.d_vertices[(r * 3 + k) * jac.n_params + c];
-                assert!((fd - an).abs() < 1e-5, "param {c} vertex {} axis {k}: fd {fd} vs jacobian {an}", verts[r]);
+                assert!(
+                    (fd - an).abs() < 1e-5,
+                    "param {c} vertex {} axis {k}: fd {fd} vs jacobian {an}",
+                    verts[r]
+                );
             }
         }
     }
@@ -191,13 +211,19 @@ fn fits_synthetic_persons_accurately() {
     assert!(metrics::median(&j2j).unwrap() < 20.0, "median J2J {j2j:?}");
     for (_, _, before, after, rep) in &res {
         assert!(after > before, "refined mIoU {after} not above {before}");
-        assert!(rep.residual_median_m < 0.01 && rep.iterations > 0 && rep.points_used > 300, "{rep:?}");
+        assert!(
+            rep.residual_median_m < 0.01 && rep.iterations > 0 && rep.points_used > 300,
+            "{rep:?}"
+        );
     }
 }
 
 #[test]
 fn resolves_sides_for_a_parser_without_sides() {
-    let scfg = synth::SynthConfig { drop_sides: true, ..Default::default() };
+    let scfg = synth::SynthConfig {
+        drop_sides: true,
+        ..Default::default()
+    };
     let res = fit_synth(&FitConfig::default(), &scfg, 3, 21);
     let v2v: Vec<f64> = res.iter().map(|r| r.0).collect();
     eprintln!("v2v without sides {v2v:?}");
@@ -209,12 +235,28 @@ fn resolves_sides_for_a_parser_without_sides() {
 fn centroid_only_is_worse_than_the_full_fit_and_no_parts_runs() {
     let scfg = synth::SynthConfig::default();
     let full = fit_synth(&FitConfig::default(), &scfg, 2, 31);
-    let only = fit_synth(&FitConfig { ablation: Ablation::CentroidOnly, ..Default::default() }, &scfg, 2, 31);
+    let only = fit_synth(
+        &FitConfig {
+            ablation: Ablation::CentroidOnly,
+            ..Default::default()
+        },
+        &scfg,
+        2,
+        31,
+    );
     for (f, o) in full.iter().zip(&only) {
         assert!(o.0 > f.0, "centroid-only V2V {} should exceed full {}", o.0, f.0);
         assert_eq!(o.4.iterations, 0);
     }
-    let np = fit_synth(&FitConfig { ablation: Ablation::NoParts, ..Default::default() }, &scfg, 1, 31);
+    let np = fit_synth(
+        &FitConfig {
+            ablation: Ablation::NoParts,
+            ..Default::default()
+        },
+        &scfg,
+        1,
+        31,
+    );
     assert_eq!(np[0].4.hypotheses, 4);
 }
 
@@ -241,7 +283,11 @@ fn fits_two_persons_of_a_frame() {
         let mut p = synth::sample_params(m, &joints, &scfg, &mut rng);
         p.transl = Vector3::new(0.9 * k as f64, 0.0, 0.0);
         let sp = synth::render(m, &p, &scfg, &mut rng, k);
-        inputs.push(fit::PersonInput { person: k, points: sp.points.clone(), warm_start: None });
+        inputs.push(fit::PersonInput {
+            person: k,
+            points: sp.points.clone(),
+            warm_start: None,
+        });
         gts.push(sp);
     }
     let frame = fit::fit_frame(m, &inputs, &FitConfig::default()).unwrap();
@@ -249,7 +295,10 @@ fn fits_two_persons_of_a_frame() {
     for ((id, r), gt) in frame.persons.iter().zip(&gts) {
         let r = r.as_ref().unwrap();
         let v2v = metrics::v2v_mm(&r.output.vertices, &gt.gt.vertices).unwrap();
-        eprintln!("person {id}: v2v {v2v:.1} mm, refitted {}, report {:?}", frame.refitted_for_contact, r.report);
+        eprintln!(
+            "person {id}: v2v {v2v:.1} mm, refitted {}, report {:?}",
+            frame.refitted_for_contact, r.report
+        );
         assert!(v2v < 40.0, "person {id}: {v2v}");
     }
 }
@@ -257,19 +306,38 @@ fn fits_two_persons_of_a_frame() {
 #[test]
 fn errors_name_the_problem() {
     let m = model();
-    let few: Vec<LabelledPoint> =
-        (0..10).map(|i| LabelledPoint { p_world: [i as f32 * 0.01, 0.0, 0.0], rgb: [0; 3], part: 2, person: 0, camera: 0 }).collect();
+    let few: Vec<LabelledPoint> = (0..10)
+        .map(|i| LabelledPoint {
+            p_world: [i as f32 * 0.01, 0.0, 0.0],
+            rgb: [0; 3],
+            part: 2,
+            person: 0,
+            camera: 0,
+        })
+        .collect();
     match fit::fit_person(m, &few, &FitConfig::default(), None) {
         Err(FitError::TooFewPoints { have: 10, .. }) => {}
         other => panic!("expected TooFewPoints, got {other:?}"),
     }
-    let bad = FitConfig { robust_scale_m: -1.0, ..Default::default() };
+    let bad = FitConfig {
+        robust_scale_m: -1.0,
+        ..Default::default()
+    };
     let e = fit::fit_person(m, &few, &bad, None).unwrap_err();
     assert!(e.to_string().contains("robust_scale_m"), "{e}");
     let one_part: Vec<LabelledPoint> = (0..100)
-        .map(|i| LabelledPoint { p_world: [(i % 10) as f32 * 0.01, (i / 10) as f32 * 0.01, 0.0], rgb: [0; 3], part: 2, person: 0, camera: 0 })
+        .map(|i| LabelledPoint {
+            p_world: [(i % 10) as f32 * 0.01, (i / 10) as f32 * 0.01, 0.0],
+            rgb: [0; 3],
+            part: 2,
+            person: 0,
+            camera: 0,
+        })
         .collect();
-    assert!(matches!(fit::fit_person(m, &one_part, &FitConfig::default(), None), Err(FitError::TooFewParts { have: 1, .. })));
+    assert!(matches!(
+        fit::fit_person(m, &one_part, &FitConfig::default(), None),
+        Err(FitError::TooFewParts { have: 1, .. })
+    ));
     let cfg: Result<FitConfig, _> = serde_norway::from_str("max_points_per_part: 10\nno_such_field: 1\n");
     assert!(cfg.is_err());
 }
@@ -312,7 +380,9 @@ fn cli_fits_a_cloud_and_writes_everything() {
     }
     // The fitted transl is near the truth's.
     let t = params["transl"].as_array().unwrap();
-    let d = (0..3).map(|k| (t[k].as_f64().unwrap() - sp.gt_params.transl[k]).powi(2)).sum::<f64>().sqrt();
+    let d = (0..3)
+        .map(|k| (t[k].as_f64().unwrap() - sp.gt_params.transl[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
     assert!(d < 0.1, "transl off by {d} m");
 }
-

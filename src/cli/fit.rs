@@ -107,7 +107,14 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
         // No person ids: the whole cloud is one person.
         groups.insert(0, cloud.points.iter().map(|p| LabelledPoint { person: 0, ..*p }).collect());
     }
-    let inputs: Vec<PersonInput> = groups.into_iter().map(|(person, points)| PersonInput { person, points, warm_start: None }).collect();
+    let inputs: Vec<PersonInput> = groups
+        .into_iter()
+        .map(|(person, points)| PersonInput {
+            person,
+            points,
+            warm_start: None,
+        })
+        .collect();
     let frame = fit::fit_frame(model, &inputs, cfg)?;
     let mut refined = LabelledCloud::default();
     let mut summary = Vec::new();
@@ -175,11 +182,23 @@ fn write_person(model: &BodyModel, out: &Path, person: u16, r: &FitResult, compl
     }
     write_mesh_ply(&stem.with_extension("mesh.ply"), &r.output.vertices, model.faces())?;
     write_mesh_obj(&stem.with_extension("mesh.obj"), &r.output.vertices, model.faces())?;
-    let samples = fit::sample::sample_surface(&r.output.vertices, model.faces(), model.vertex_parts(), completed_samples, person as u64);
+    let samples = fit::sample::sample_surface(
+        &r.output.vertices,
+        model.faces(),
+        model.vertex_parts(),
+        completed_samples,
+        person as u64,
+    );
     let completed = LabelledCloud {
         points: samples
             .iter()
-            .map(|s| LabelledPoint { p_world: [s.p.x as f32, s.p.y as f32, s.p.z as f32], rgb: s.part.colour(), part: s.part as u8, person, camera: 0 })
+            .map(|s| LabelledPoint {
+                p_world: [s.p.x as f32, s.p.y as f32, s.p.z as f32],
+                rgb: s.part.colour(),
+                part: s.part as u8,
+                person,
+                camera: 0,
+            })
             .collect(),
     };
     completed.write_ply(&stem.with_extension("completed.ply"))?;
@@ -252,7 +271,13 @@ pub struct SynthEval {
 }
 
 /// Fits `n` synthetic persons one at a time and evaluates each against its ground truth.
-pub fn evaluate_synthetic(model: &BodyModel, cfg: &FitConfig, scfg: &synth::SynthConfig, n: usize, seed: u64) -> Result<Vec<Result<SynthEval, String>>> {
+pub fn evaluate_synthetic(
+    model: &BodyModel,
+    cfg: &FitConfig,
+    scfg: &synth::SynthConfig,
+    n: usize,
+    seed: u64,
+) -> Result<Vec<Result<SynthEval, String>>> {
     let fitter = fit::Fitter::new(model, cfg.clone())?;
     let joints = fit::body_joint_indices(model);
     let persons = synth::persons(model, &joints, scfg, n, seed);
@@ -270,7 +295,10 @@ pub fn evaluate_synthetic(model: &BodyModel, cfg: &FitConfig, scfg: &synth::Synt
         let seg_after = metrics::point_segmentation(&r.refined_labels, &sp.gt_labels)?;
         let gj: Vec<Point3> = joints.iter().map(|&j| sp.gt.joints[j]).collect();
         let ej: Vec<Point3> = joints.iter().map(|&j| r.output.joints[j]).collect();
-        let samples: Vec<Point3> = fit::sample::sample_surface(&r.output.vertices, model.faces(), model.vertex_parts(), 10000, 3).iter().map(|s| s.p).collect();
+        let samples: Vec<Point3> = fit::sample::sample_surface(&r.output.vertices, model.faces(), model.vertex_parts(), 10000, 3)
+            .iter()
+            .map(|s| s.p)
+            .collect();
         out.push(Ok(SynthEval {
             v2v_mm: metrics::v2v_mm(&r.output.vertices, &sp.gt.vertices)?,
             j2j_mm: metrics::mean_distance_mm(&ej, &gj)?,
@@ -320,14 +348,23 @@ pub fn summarise(evals: &[Result<SynthEval, String>]) -> serde_json::Value {
 }
 
 fn fit_synthetic(model: &BodyModel, n: usize, cfg: &FitConfig, args: &FitArgs) -> Result<()> {
-    let scfg = synth::SynthConfig { drop_sides: args.drop_sides, ..Default::default() };
+    let scfg = synth::SynthConfig {
+        drop_sides: args.drop_sides,
+        ..Default::default()
+    };
     let evals = evaluate_synthetic(model, cfg, &scfg, n, args.seed)?;
     let summary = summarise(&evals);
-    let per_person: Vec<serde_json::Value> = evals.iter().map(|e| match e {
-        Ok(e) => json!(e),
-        Err(m) => json!({"error": m}),
-    }).collect();
-    write_json(&args.out.join("metrics.json"), &json!({"config": cfg, "synth": scfg, "summary": summary, "persons": per_person}))?;
+    let per_person: Vec<serde_json::Value> = evals
+        .iter()
+        .map(|e| match e {
+            Ok(e) => json!(e),
+            Err(m) => json!({"error": m}),
+        })
+        .collect();
+    write_json(
+        &args.out.join("metrics.json"),
+        &json!({"config": cfg, "synth": scfg, "summary": summary, "persons": per_person}),
+    )?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     let _ = NO_PERSON;
     Ok(())

@@ -114,7 +114,11 @@ pub fn umeyama(src: &[Point3], dst: &[Point3], weights: Option<&[f64]>, with_sca
         return None;
     }
     let translation = md - scale * (rotation * ms);
-    Some(Similarity { scale, rotation, translation })
+    Some(Similarity {
+        scale,
+        rotation,
+        translation,
+    })
 }
 
 /// PA-MPJPE: mean joint error (mm) after aligning the estimate to the ground truth with a
@@ -150,13 +154,20 @@ pub struct CloudDistances {
 fn nn_sq_dists(queries: &[Point3], targets: &[Point3]) -> Vec<f64> {
     let pts: Vec<[f64; 3]> = targets.iter().map(|p| [p.x, p.y, p.z]).collect();
     let tree: ImmutableKdTree<f64, u64, 3, 32> = ImmutableKdTree::new_from_slice(&pts);
-    queries.iter().map(|q| tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]).distance).collect()
+    queries
+        .iter()
+        .map(|q| tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]).distance)
+        .collect()
 }
 
 /// d_p2v, d_v2p and Chamfer between two clouds (both non-empty).
 pub fn cloud_distances(est: &[Point3], gt: &[Point3]) -> Result<CloudDistances, BodyMetricError> {
     if est.is_empty() || gt.is_empty() {
-        return Err(BodyMetricError::LengthMismatch { what: "clouds", a: est.len(), b: gt.len() });
+        return Err(BodyMetricError::LengthMismatch {
+            what: "clouds",
+            a: est.len(),
+            b: gt.len(),
+        });
     }
     let a = nn_sq_dists(est, gt);
     let b = nn_sq_dists(gt, est);
@@ -225,6 +236,14 @@ pub fn point_segmentation(pred: &[u8], gt: &[u8]) -> Result<PointSegmentation, B
         }
     }
     let classes: Vec<usize> = (1..n).filter(|&k| union[k] > 0).collect();
-    let miou = if classes.is_empty() { 0.0 } else { classes.iter().map(|&k| inter[k] as f64 / union[k] as f64).sum::<f64>() / classes.len() as f64 };
-    Ok(PointSegmentation { miou, accuracy: if counted == 0 { 0.0 } else { correct as f64 / counted as f64 }, points: pred.len() })
+    let miou = if classes.is_empty() {
+        0.0
+    } else {
+        classes.iter().map(|&k| inter[k] as f64 / union[k] as f64).sum::<f64>() / classes.len() as f64
+    };
+    Ok(PointSegmentation {
+        miou,
+        accuracy: if counted == 0 { 0.0 } else { correct as f64 / counted as f64 },
+        points: pred.len(),
+    })
 }

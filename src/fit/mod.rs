@@ -16,8 +16,8 @@ mod multi;
 pub mod robust;
 pub mod sample;
 pub mod sides;
-pub mod synth;
 mod solver;
+pub mod synth;
 
 pub use multi::{fit_frame, split_by_person, FrameFit, PersonInput};
 pub use robust::RobustKernel;
@@ -103,6 +103,9 @@ pub struct FitConfig {
     pub penetration_weight: f64,
     /// Correspondence updates (ICP rounds) of the full fit.
     pub outer_iterations: usize,
+    /// Correspondence updates of the short fit that screens several starts (four facing
+    /// directions without sides, four orientations without parts); the best start continues.
+    pub screen_outer_iterations: usize,
     /// Optimiser iterations per correspondence update.
     pub inner_iterations: usize,
     /// Optimiser iterations of the centroid stage.
@@ -144,6 +147,7 @@ impl Default for FitConfig {
             bidirectional_max_m: 0.05,
             penetration_weight: 1.0,
             outer_iterations: 6,
+            screen_outer_iterations: 6,
             inner_iterations: 2,
             centroid_iterations: 6,
             centroid_pose_reg_weight: 1e-3,
@@ -164,7 +168,12 @@ impl Default for FitConfig {
 impl FitConfig {
     /// Checks every field once; the error names the field.
     pub fn validate(&self) -> Result<(), FitError> {
-        let bad = |field: &'static str, message: &str| Err(FitError::Config { field, message: message.to_string() });
+        let bad = |field: &'static str, message: &str| {
+            Err(FitError::Config {
+                field,
+                message: message.to_string(),
+            })
+        };
         let pos = |x: f64| x.is_finite() && x > 0.0;
         let nonneg = |x: f64| x.is_finite() && x >= 0.0;
         if self.max_points_per_part == 0 {
@@ -270,7 +279,12 @@ pub enum FitError {
 
 /// Fits the body model to one person's labelled points (world frame). `warm_start` (e.g. the
 /// previous frame's fit) replaces the centroid initialisation.
-pub fn fit_person(model: &BodyModel, points: &[LabelledPoint], config: &FitConfig, warm_start: Option<&BodyParams>) -> Result<FitResult, FitError> {
+pub fn fit_person(
+    model: &BodyModel,
+    points: &[LabelledPoint],
+    config: &FitConfig,
+    warm_start: Option<&BodyParams>,
+) -> Result<FitResult, FitError> {
     let fitter = Fitter::new(model, config.clone())?;
     fitter.fit(points, warm_start, &[], 0)
 }

@@ -61,17 +61,27 @@ fn overlap(a: &(Vector3, Vector3), b: &(Vector3, Vector3), margin: f64) -> bool 
 pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig) -> Result<FrameFit, FitError> {
     let t0 = Instant::now();
     let fitter = Fitter::new(model, config.clone())?;
-    let first: Vec<Result<FitResult, FitError>> =
-        persons.par_iter().enumerate().map(|(i, p)| fitter.fit(&p.points, p.warm_start.as_ref(), &[], i)).collect();
+    let first: Vec<Result<FitResult, FitError>> = persons
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| fitter.fit(&p.points, p.warm_start.as_ref(), &[], i))
+        .collect();
     let boxes: Vec<Option<(Vector3, Vector3)>> = first.iter().map(|r| r.as_ref().ok().map(|f| aabb(&f.output.vertices))).collect();
     let bodies: Vec<Option<OtherBody>> = first
         .iter()
-        .map(|r| r.as_ref().ok().map(|f| OtherBody { vertices: f.output.vertices.clone(), normals: vertex_normals(&f.output.vertices, model.faces()) }))
+        .map(|r| {
+            r.as_ref().ok().map(|f| OtherBody {
+                vertices: f.output.vertices.clone(),
+                normals: vertex_normals(&f.output.vertices, model.faces()),
+            })
+        })
         .collect();
     let contacts: Vec<Vec<usize>> = (0..persons.len())
         .map(|i| match &boxes[i] {
             None => Vec::new(),
-            Some(bi) => (0..persons.len()).filter(|&j| j != i && boxes[j].as_ref().is_some_and(|bj| overlap(bi, bj, 0.02))).collect(),
+            Some(bi) => (0..persons.len())
+                .filter(|&j| j != i && boxes[j].as_ref().is_some_and(|bj| overlap(bi, bj, 0.02)))
+                .collect(),
         })
         .collect();
     let mut refitted = 0;

@@ -38,7 +38,11 @@ pub fn two_means(pts: &[Point3], idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
         Point3::from(s / ix.len().max(1) as f64)
     };
     let c = mean(idx);
-    let far = |from: &Point3| *idx.iter().max_by(|&&a, &&b| (pts[a] - from).norm_squared().total_cmp(&(pts[b] - from).norm_squared())).unwrap_or(&idx[0]);
+    let far = |from: &Point3| {
+        *idx.iter()
+            .max_by(|&&a, &&b| (pts[a] - from).norm_squared().total_cmp(&(pts[b] - from).norm_squared()))
+            .unwrap_or(&idx[0])
+    };
     let i0 = far(&c);
     let i1 = far(&pts[i0]);
     let (mut ca, mut cb) = (pts[i0], pts[i1]);
@@ -66,4 +70,3 @@ pub fn two_means(pts: &[Point3], idx: &[usize]) -> (Vec<usize>, Vec<usize>) {
     }
     (a, b)
 }
-

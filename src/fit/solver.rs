@@ -8,7 +8,7 @@ use crate::cloud::LabelledPoint;
 use crate::eval::body::umeyama;
 use crate::fit::sample::vertex_normals;
 use crate::geom::{Matrix3, Point3, Rotation3, Vector3};
-use crate::parts::{PascalPart, Part, NUM_PARTS, NUM_PASCAL_PARTS};
+use crate::parts::{Part, PascalPart, NUM_PARTS, NUM_PASCAL_PARTS};
 
 /// Match classes: canonical part ids 0..15 (0 = every part), then 15 + Pascal group id (both
 /// sides of a limb, for clouds without sides).
@@ -181,7 +181,9 @@ impl<'m> Fitter<'m> {
     pub fn new(model: &'m BodyModel, cfg: FitConfig) -> Result<Fitter<'m>, FitError> {
         cfg.validate()?;
         if model.num_vertices() == 0 || model.num_joints() == 0 {
-            return Err(FitError::Model { message: "the model has no vertices or joints".into() });
+            return Err(FitError::Model {
+                message: "the model has no vertices or joints".into(),
+            });
         }
         let free_joints = match &cfg.free_joints {
             None => default_free_joints(model),
@@ -191,7 +193,12 @@ impl<'m> Fitter<'m> {
                     match model.joint_names().iter().position(|m| m == n) {
                         Some(0) => {}
                         Some(j) => v.push(j),
-                        None => return Err(FitError::Config { field: "free_joints", message: format!("the model has no joint named '{n}'") }),
+                        None => {
+                            return Err(FitError::Config {
+                                field: "free_joints",
+                                message: format!("the model has no joint named '{n}'"),
+                            })
+                        }
                     }
                 }
                 v
@@ -208,7 +215,12 @@ impl<'m> Fitter<'m> {
             if p == 0 {
                 continue;
             }
-            let key = (p, (v.x / cfg.anchor_voxel_m).floor() as i64, (v.y / cfg.anchor_voxel_m).floor() as i64, (v.z / cfg.anchor_voxel_m).floor() as i64);
+            let key = (
+                p,
+                (v.x / cfg.anchor_voxel_m).floor() as i64,
+                (v.y / cfg.anchor_voxel_m).floor() as i64,
+                (v.z / cfg.anchor_voxel_m).floor() as i64,
+            );
             if seen.insert(key) {
                 anchors[p].push(i);
             }
@@ -229,7 +241,17 @@ impl<'m> Fitter<'m> {
             .collect();
         let n_betas = if cfg.fit_betas { model.num_betas() } else { 0 };
         let n_params = 3 * free_joints.len() + n_betas + 3;
-        Ok(Fitter { model, cfg, free_joints, limits, anchors, centroid_vertices, rest, n_params, n_betas })
+        Ok(Fitter {
+            model,
+            cfg,
+            free_joints,
+            limits,
+            anchors,
+            centroid_vertices,
+            rest,
+            n_params,
+            n_betas,
+        })
     }
 
     pub fn config(&self) -> &FitConfig {
@@ -243,7 +265,12 @@ impl<'m> Fitter<'m> {
     }
 
     fn request(&self, vertices: Vec<usize>, with_betas: bool) -> JacobianRequest {
-        JacobianRequest { vertices: Some(vertices), free_joints: self.free_joints.clone(), betas: with_betas && self.n_betas > 0, transl: true }
+        JacobianRequest {
+            vertices: Some(vertices),
+            free_joints: self.free_joints.clone(),
+            betas: with_betas && self.n_betas > 0,
+            transl: true,
+        }
     }
 
     fn apply_step(&self, p: &BodyParams, dx: &DVector<f64>, with_betas: bool) -> BodyParams {
@@ -299,7 +326,13 @@ impl<'m> Fitter<'m> {
 
     /// Fits one person. `others` are fixed bodies for the penetration penalty; `person` only
     /// names the person in errors.
-    pub fn fit(&self, points: &[LabelledPoint], warm: Option<&BodyParams>, others: &[OtherBody], person: usize) -> Result<FitResult, FitError> {
+    pub fn fit(
+        &self,
+        points: &[LabelledPoint],
+        warm: Option<&BodyParams>,
+        others: &[OtherBody],
+        person: usize,
+    ) -> Result<FitResult, FitError> {
         let t0 = Instant::now();
         let cpu0 = thread_cpu_ns();
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
@@ -308,7 +341,11 @@ impl<'m> Fitter<'m> {
         let labelled = labels.iter().filter(|p| **p != Part::Background).count();
         let usable = if use_parts { labelled } else { points.len() };
         if usable < 30 {
-            return Err(FitError::TooFewPoints { person, have: usable, need: 30 });
+            return Err(FitError::TooFewPoints {
+                person,
+                have: usable,
+                need: 30,
+            });
         }
         let warm = warm.filter(|w| w.pose.len() == self.model.num_joints() && w.betas.len() == self.model.num_betas());
         // Without sides, limb points match either side's vertices of their Pascal group.
@@ -351,7 +388,9 @@ impl<'m> Fitter<'m> {
             let c = prep.pts.iter().map(|p| p.0).sum::<Vector3>() / prep.pts.len().max(1) as f64;
             let base = inits[0].clone();
             let up = crate::geom::rotation_from_axis_angle(&base.pose[0]) * self.model_up();
-            inits = (0..4).map(|k| self.rotate_about(&base, &up, k as f64 * std::f64::consts::FRAC_PI_2, &c)).collect();
+            inits = (0..4)
+                .map(|k| self.rotate_about(&base, &up, k as f64 * std::f64::consts::FRAC_PI_2, &c))
+                .collect();
         }
         let init_ms = ti.elapsed().as_secs_f64() * 1e3;
         let mut iterations = 0;
@@ -362,9 +401,17 @@ impl<'m> Fitter<'m> {
         let start = if inits.len() > 1 {
             let mut best: Option<(f64, usize, BodyParams)> = None;
             for (h, init) in inits.iter().enumerate() {
-                let (p, _, it, corr) = if centroid_only { (init.clone(), 0.0, 0, Vec::new()) } else { self.full_fit(init, &prep, others, 2.min(self.cfg.outer_iterations)) };
+                let (p, _, it, corr) = if centroid_only {
+                    (init.clone(), 0.0, 0, Vec::new())
+                } else {
+                    self.full_fit(init, &prep, others, self.cfg.screen_outer_iterations.min(self.cfg.outer_iterations))
+                };
                 iterations += it;
-                let corr = if corr.is_empty() { self.correspondences(&p, &prep, &[], &self.model.forward(&p)) } else { corr };
+                let corr = if corr.is_empty() {
+                    self.correspondences(&p, &prep, &[], &self.model.forward(&p))
+                } else {
+                    corr
+                };
                 let dc = self.data_cost(&p, &corr);
                 if finite_params(&p) && best.as_ref().is_none_or(|b| dc < b.0) {
                     best = Some((dc, h, p));
@@ -404,8 +451,15 @@ impl<'m> Fitter<'m> {
         res.sort_by(|a, b| a.total_cmp(b));
         let med = res.get(res.len() / 2).copied().unwrap_or(0.0);
         let input: Vec<u8> = points.iter().map(|p| p.part).collect();
-        let refined_labels =
-            refine_labels(&output.vertices, self.model.vertex_parts(), &pts, &input, self.cfg.refine_keep_radius_m, self.cfg.refine_max_distance_m, unsided);
+        let refined_labels = refine_labels(
+            &output.vertices,
+            self.model.vertex_parts(),
+            &pts,
+            &input,
+            self.cfg.refine_keep_radius_m,
+            self.cfg.refine_max_distance_m,
+            unsided,
+        );
         let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
         let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &corr);
@@ -430,7 +484,12 @@ impl<'m> Fitter<'m> {
             relabelled_fraction: changed as f64 / points.len().max(1) as f64,
             penetrating_vertices: penetrating,
         };
-        Ok(FitResult { params, output, refined_labels, report })
+        Ok(FitResult {
+            params,
+            output,
+            refined_labels,
+            report,
+        })
     }
 
     /// The same body rotated by `angle` about the world axis `up` through `c`.
@@ -451,11 +510,18 @@ impl<'m> Fitter<'m> {
             sum[k].0 += p;
             sum[k].1 += 1;
         }
-        sum.into_iter().enumerate().map(|(k, (s, n))| if k > 0 && n >= 5 { Some((s / n as f64, n)) } else { None }).collect()
+        sum.into_iter()
+            .enumerate()
+            .map(|(k, (s, n))| if k > 0 && n >= 5 { Some((s / n as f64, n)) } else { None })
+            .collect()
     }
 
     fn part_weight(k: usize) -> f64 {
-        let k = if k >= NUM_PARTS { PascalPart::from_u8((k - NUM_PARTS) as u8).map_or(0, |g| g.canonical_left() as usize) } else { k };
+        let k = if k >= NUM_PARTS {
+            PascalPart::from_u8((k - NUM_PARTS) as u8).map_or(0, |g| g.canonical_left() as usize)
+        } else {
+            k
+        };
         match Part::from_u8(k as u8).unwrap_or(Part::Background) {
             Part::Torso => 3.0,
             Part::Head => 2.0,
@@ -469,16 +535,25 @@ impl<'m> Fitter<'m> {
     /// rough pose (shape held).
     fn centroid_init(&self, pts: &[Vector3], classes: &[usize], person: usize) -> Result<(BodyParams, usize), FitError> {
         let cents = Self::part_centroids(pts, classes);
-        let present: Vec<usize> = (1..NUM_CLASSES).filter(|&k| cents[k].is_some() && !self.centroid_vertices[k].is_empty()).collect();
+        let present: Vec<usize> = (1..NUM_CLASSES)
+            .filter(|&k| cents[k].is_some() && !self.centroid_vertices[k].is_empty())
+            .collect();
         if present.len() < 3 {
-            return Err(FitError::TooFewParts { person, have: present.len(), need: 3 });
+            return Err(FitError::TooFewParts {
+                person,
+                have: present.len(),
+                need: 3,
+            });
         }
         let model_c = |out: &[Point3], k: usize| -> Vector3 {
             let cv = &self.centroid_vertices[k];
             cv.iter().map(|&i| out[i].coords).sum::<Vector3>() / cv.len() as f64
         };
         let src: Vec<Point3> = present.iter().map(|&k| Point3::from(model_c(&self.rest.vertices, k))).collect();
-        let dst: Vec<Point3> = present.iter().map(|&k| Point3::from(cents[k].map(|c| c.0).unwrap_or_default())).collect();
+        let dst: Vec<Point3> = present
+            .iter()
+            .map(|&k| Point3::from(cents[k].map(|c| c.0).unwrap_or_default()))
+            .collect();
         let w: Vec<f64> = present.iter().map(|&k| Self::part_weight(k)).collect();
         let base = BodyParams::zeros(self.model);
         let mut params = match umeyama(&src, &dst, Some(&w), false) {
@@ -497,7 +572,13 @@ impl<'m> Fitter<'m> {
         let lin = |p: &BodyParams| -> (f64, DMatrix<f64>, DVector<f64>) {
             let (out, jac) = self.model.forward_with_jacobian(p, &self.request(verts.clone(), false));
             let np = jac.n_params;
-            let sub = |r: usize| -> Vector3 { if out.vertices.len() == verts.len() { out.vertices[r].coords } else { out.vertices[verts[r]].coords } };
+            let sub = |r: usize| -> Vector3 {
+                if out.vertices.len() == verts.len() {
+                    out.vertices[r].coords
+                } else {
+                    out.vertices[verts[r]].coords
+                }
+            };
             let mut h = DMatrix::<f64>::zeros(np, np);
             let mut g = DVector::<f64>::zeros(np);
             let mut cost = 0.0;
@@ -627,7 +708,14 @@ impl<'m> Fitter<'m> {
                 let q = prep.pts[i].0;
                 let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
                 let v = self.anchors[k][nn.item as usize];
-                corr.push(Corr { vertex: v, target: q, normal: normals[v], weight: 1.0 / n_data, hinge: false, data: true });
+                corr.push(Corr {
+                    vertex: v,
+                    target: q,
+                    normal: normals[v],
+                    weight: 1.0 / n_data,
+                    hinge: false,
+                    data: true,
+                });
             }
             if self.cfg.bidirectional_weight > 0.0 {
                 let cloud: Vec<Vector3> = ix.iter().map(|&i| prep.pts[i].0).collect();
@@ -638,7 +726,14 @@ impl<'m> Fitter<'m> {
                     let x = anchor_pos[ai];
                     let nn = ctree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]);
                     if nn.distance < max2 {
-                        rows.push(Corr { vertex: a, target: cloud[nn.item as usize], normal: normals[a], weight: 0.0, hinge: false, data: false });
+                        rows.push(Corr {
+                            vertex: a,
+                            target: cloud[nn.item as usize],
+                            normal: normals[a],
+                            weight: 0.0,
+                            hinge: false,
+                            data: false,
+                        });
                     }
                 }
                 let nb = rows.len().max(1) as f64;
@@ -662,7 +757,14 @@ impl<'m> Fitter<'m> {
                     let b = nn.item as usize;
                     let n = o.normals.get(b).copied().unwrap_or_default();
                     if nn.distance < 0.01 && (x - opos[b]).dot(&n) < 0.0 {
-                        rows.push(Corr { vertex: a, target: opos[b], normal: n, weight: 0.0, hinge: true, data: false });
+                        rows.push(Corr {
+                            vertex: a,
+                            target: opos[b],
+                            normal: n,
+                            weight: 0.0,
+                            hinge: true,
+                            data: false,
+                        });
                     }
                 }
                 let nr = rows.len().max(1) as f64;
@@ -792,7 +894,8 @@ impl<'m> Fitter<'m> {
         let s = self.cfg.robust_scale_m;
         let plane = self.cfg.residual == ResidualKind::PointToPlane;
         let n_rows: usize = corr.iter().map(|c| if plane || c.hinge { 1 } else { 3 }).sum();
-        let mut a = DMatrix::<f64>::zeros(n_rows, np);
+        // Aᵀ (np × rows, column-major): each residual row is one contiguous column.
+        let mut at = DMatrix::<f64>::zeros(np, n_rows);
         let mut b = DVector::<f64>::zeros(n_rows);
         let mut cost = 0.0;
         let mut row = 0;
@@ -814,8 +917,9 @@ impl<'m> Fitter<'m> {
                     (c.weight * w, e_plane)
                 };
                 let sw = w.sqrt();
-                for q in 0..np {
-                    a[(row, q)] = sw * (c.normal.x * jv[q] + c.normal.y * jv[np + q] + c.normal.z * jv[2 * np + q]);
+                let col = at.column_mut(row);
+                for (q, out) in col.into_iter().enumerate() {
+                    *out = sw * (c.normal.x * jv[q] + c.normal.y * jv[np + q] + c.normal.z * jv[2 * np + q]);
                 }
                 b[row] = sw * e;
                 row += 1;
@@ -825,16 +929,17 @@ impl<'m> Fitter<'m> {
                 cost += c.weight * 2.0 * self.cfg.kernel.rho(dn, s);
                 let sw = w.sqrt();
                 for k in 0..3 {
-                    for q in 0..np {
-                        a[(row, q)] = sw * jv[k * np + q];
+                    let col = at.column_mut(row);
+                    for (q, out) in col.into_iter().enumerate() {
+                        *out = sw * jv[k * np + q];
                     }
                     b[row] = sw * d[k];
                     row += 1;
                 }
             }
         }
-        // Aᵀ through an explicit transpose: the dense product goes to matrixmultiply's gemm.
-        let at = a.transpose();
+        // Dense products through matrixmultiply's gemm.
+        let a = at.transpose();
         let mut h = &at * &a;
         let mut g = &at * &b;
         cost += self.prior_cost(p, p0);
@@ -980,7 +1085,9 @@ pub fn take_profile() -> [f64; 4] {
 }
 
 fn finite_params(p: &BodyParams) -> bool {
-    p.pose.iter().all(|v| v.iter().all(|x| x.is_finite())) && p.transl.iter().all(|x| x.is_finite()) && p.betas.iter().all(|x| x.is_finite())
+    p.pose.iter().all(|v| v.iter().all(|x| x.is_finite()))
+        && p.transl.iter().all(|x| x.is_finite())
+        && p.betas.iter().all(|x| x.is_finite())
 }
 
 fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f64>> {
@@ -1003,7 +1110,15 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f
 /// keeps it (with the side of the nearest such vertex when the input had no sides), and a
 /// point farther than `max_distance_m` from the body becomes 0 (not the body). With
 /// `keep_radius_m = 0` and an infinite `max_distance_m` this is SegFit's plain nearest-vertex rule.
-pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3], input: &[u8], keep_radius_m: f64, max_distance_m: f64, unsided: bool) -> Vec<u8> {
+pub fn refine_labels(
+    vertices: &[Point3],
+    vertex_parts: &[Part],
+    pts: &[Vector3],
+    input: &[u8],
+    keep_radius_m: f64,
+    max_distance_m: f64,
+    unsided: bool,
+) -> Vec<u8> {
     if vertices.is_empty() {
         return vec![0; pts.len()];
     }
@@ -1025,7 +1140,11 @@ pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]
                     return part_of(nn.item) as u8;
                 }
                 let near = tree.within_unsorted::<SquaredEuclidean>(&qa, keep_radius_m * keep_radius_m);
-                if let Some(b) = near.iter().filter(|n| matches(part_of(n.item))).min_by(|a, b| a.distance.total_cmp(&b.distance)) {
+                if let Some(b) = near
+                    .iter()
+                    .filter(|n| matches(part_of(n.item)))
+                    .min_by(|a, b| a.distance.total_cmp(&b.distance))
+                {
                     return part_of(b.item) as u8;
                 }
             }

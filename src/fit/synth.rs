@@ -111,7 +111,9 @@ pub fn sample_params(model: &BodyModel, free_joints: &[usize], cfg: &SynthConfig
     let nb = p.betas.len();
     let mut best = (f64::INFINITY, vec![0.0; nb]);
     for _ in 0..30 {
-        let betas: Vec<f64> = (0..nb).map(|b| if b == 0 { n01.sample(rng) } else { 0.5 * n01.sample(rng) }).collect();
+        let betas: Vec<f64> = (0..nb)
+            .map(|b| if b == 0 { n01.sample(rng) } else { 0.5 * n01.sample(rng) })
+            .collect();
         let h = body_height_m(model, &betas);
         let miss = if h < cfg.min_height_m {
             cfg.min_height_m - h
@@ -131,11 +133,12 @@ pub fn sample_params(model: &BodyModel, free_joints: &[usize], cfg: &SynthConfig
     let names = model.joint_names();
     for &j in free_joints.iter().filter(|&&j| j != 0) {
         let n = names[j].to_ascii_lowercase();
-        let s = if n.starts_with("spine") || n.starts_with("neck") || n == "head" || n.starts_with("clavicle") || n.starts_with("shoulder01") {
-            cfg.pose_sigma_rad / 3.0
-        } else {
-            cfg.pose_sigma_rad
-        };
+        let s =
+            if n.starts_with("spine") || n.starts_with("neck") || n == "head" || n.starts_with("clavicle") || n.starts_with("shoulder01") {
+                cfg.pose_sigma_rad / 3.0
+            } else {
+                cfg.pose_sigma_rad
+            };
         p.pose[j] = Vector3::new(s * n01.sample(rng), s * n01.sample(rng), s * n01.sample(rng));
     }
     let up = up_axis(model);
@@ -152,7 +155,11 @@ pub fn render(model: &BodyModel, params: &BodyParams, cfg: &SynthConfig, rng: &m
     let up = up_axis(model);
     let centre = gt.vertices.iter().map(|v| v.coords).sum::<Vector3>() / gt.vertices.len().max(1) as f64;
     // A horizontal reference direction orthogonal to up.
-    let h0 = if up.x.abs() < 0.9 { up.cross(&Vector3::x()).normalize() } else { up.cross(&Vector3::y()).normalize() };
+    let h0 = if up.x.abs() < 0.9 {
+        up.cross(&Vector3::x()).normalize()
+    } else {
+        up.cross(&Vector3::y()).normalize()
+    };
     let phase = rng.random_range(0.0..std::f64::consts::TAU);
     let floor = gt.vertices.iter().map(|v| v.coords.dot(&up)).fold(f64::INFINITY, f64::min);
     let mut seen_by: Vec<Option<u8>> = vec![None; samples.len()];
@@ -180,7 +187,16 @@ pub fn render(model: &BodyModel, params: &BodyParams, cfg: &SynthConfig, rng: &m
             }
             Some((v as usize * w + u as usize, zc))
         };
-        let vis: Vec<Option<(usize, f64)>> = samples.iter().map(|s| if s.normal.dot(&(eye - s.p.coords)) > 0.0 { proj(&s.p) } else { None }).collect();
+        let vis: Vec<Option<(usize, f64)>> = samples
+            .iter()
+            .map(|s| {
+                if s.normal.dot(&(eye - s.p.coords)) > 0.0 {
+                    proj(&s.p)
+                } else {
+                    None
+                }
+            })
+            .collect();
         for (pix, zc) in vis.iter().flatten() {
             if *zc < zbuf[*pix] {
                 zbuf[*pix] = *zc;
@@ -199,7 +215,11 @@ pub fn render(model: &BodyModel, params: &BodyParams, cfg: &SynthConfig, rng: &m
     let mut points = Vec::new();
     let mut gt_labels = Vec::new();
     let relabel = |p: Part| -> u8 {
-        let p = if cfg.drop_sides && p.side() == crate::parts::Side::Right { p.mirrored() } else { p };
+        let p = if cfg.drop_sides && p.side() == crate::parts::Side::Right {
+            p.mirrored()
+        } else {
+            p
+        };
         p as u8
     };
     for (s, cam) in samples.iter().zip(&seen_by) {
@@ -210,7 +230,13 @@ pub fn render(model: &BodyModel, params: &BodyParams, cfg: &SynthConfig, rng: &m
             let k = rng.random_range(0..body_parts.len());
             part = body_parts[k];
         }
-        points.push(LabelledPoint { p_world: [q.x as f32, q.y as f32, q.z as f32], rgb: [128, 128, 128], part: relabel(part), person, camera: *cam });
+        points.push(LabelledPoint {
+            p_world: [q.x as f32, q.y as f32, q.z as f32],
+            rgb: [128, 128, 128],
+            part: relabel(part),
+            person,
+            camera: *cam,
+        });
         gt_labels.push(s.part as u8);
     }
     let mut lo = Vector3::repeat(f64::INFINITY);
@@ -227,10 +253,21 @@ pub fn render(model: &BodyModel, params: &BodyParams, cfg: &SynthConfig, rng: &m
             rng.random_range(lo.z - 0.2..hi.z + 0.2),
         );
         let part = body_parts[rng.random_range(0..body_parts.len())];
-        points.push(LabelledPoint { p_world: [q.x as f32, q.y as f32, q.z as f32], rgb: [255, 0, 0], part: relabel(part), person, camera: 0 });
+        points.push(LabelledPoint {
+            p_world: [q.x as f32, q.y as f32, q.z as f32],
+            rgb: [255, 0, 0],
+            part: relabel(part),
+            person,
+            camera: 0,
+        });
         gt_labels.push(0);
     }
-    SynthPerson { gt_params: params.clone(), gt, points, gt_labels }
+    SynthPerson {
+        gt_params: params.clone(),
+        gt,
+        points,
+        gt_labels,
+    }
 }
 
 /// `n` synthetic persons from one seed.
