@@ -2,8 +2,11 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod calib;
 pub mod fit;
 pub mod model;
+pub mod parse;
+pub mod sim;
 
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
@@ -15,15 +18,24 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Camera rigs: import other calibration formats, check a rig file.
+    Calib(calib::CalibArgs),
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
+    /// Parse and detect people in photos: label masks, overlays, boxes.
+    Parse(parse::ParseArgs),
+    /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
+    Simulate(sim::SimulateArgs),
     /// Fit the body model to a labelled cloud (or to synthetic clouds, with metrics).
     Fit(fit::FitArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Calib(a) => calib::run(a),
         Command::Model(args) => model::run(&args),
+        Command::Parse(a) => parse::run(a),
+        Command::Simulate(a) => sim::run(a),
         Command::Fit(a) => fit::run(a),
     }
 }
