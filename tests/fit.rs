@@ -361,6 +361,7 @@ fn cli_fits_a_cloud_and_writes_everything() {
         synthetic: None,
         seed: 1,
         drop_sides: false,
+        gt_bodies: None,
         completed_samples: 2000,
     };
     bodyfuse::cli::fit::run(args).unwrap();

@@ -55,6 +55,10 @@ pub struct FitArgs {
     /// Synthetic clouds without left/right labels (as from a Pascal-Person-Part parser).
     #[arg(long)]
     pub drop_sides: bool,
+    /// Ground-truth bodies for the cloud (`<frame>_bodies.npz` of a recording: `vertices_<k>`,
+    /// `joints_<k>` per person id k): each fit is compared with its person's truth.
+    #[arg(long)]
+    pub gt_bodies: Option<PathBuf>,
     /// Completed-cloud samples per person.
     #[arg(long, default_value_t = 10000)]
     pub completed_samples: usize,
@@ -125,7 +129,14 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
                 for (p, &l) in input.points.iter().zip(&r.refined_labels) {
                     refined.points.push(LabelledPoint { part: l, ..*p });
                 }
-                summary.push(json!({"person": person, "ok": true, "report": r.report}));
+                let gt = match &args.gt_bodies {
+                    Some(p) => Some(compare_with_truth(model, p, *person, r)?),
+                    None => None,
+                };
+                if let Some(g) = &gt {
+                    println!("person {person}: vs ground truth {g}");
+                }
+                summary.push(json!({"person": person, "ok": true, "report": r.report, "ground_truth": gt}));
                 println!(
                     "person {person}: {} points, residual rms {:.1} mm, {} iterations, {:.1} ms",
                     r.report.points_total,
@@ -147,6 +158,41 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
         bail!("no person could be fitted");
     }
     Ok(())
+}
+
+fn compare_with_truth(model: &BodyModel, path: &Path, person: u16, r: &FitResult) -> Result<serde_json::Value> {
+    let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut z = ndarray_npy::NpzReader::new(f).with_context(|| format!("{}: not an npz", path.display()))?;
+    let read = |z: &mut ndarray_npy::NpzReader<std::fs::File>, key: &str| -> Result<Vec<Point3>> {
+        let a: ndarray::Array2<f64> = z.by_name(key).with_context(|| format!("{}: array `{key}`", path.display()))?;
+        Ok(a.rows().into_iter().map(|r| Point3::new(r[0], r[1], r[2])).collect())
+    };
+    let gv = read(&mut z, &format!("vertices_{person}"))?;
+    let gj = read(&mut z, &format!("joints_{person}"))?;
+    if gv.len() != r.output.vertices.len() || gj.len() != r.output.joints.len() {
+        bail!(
+            "{}: person {person}'s truth has {} vertices / {} joints, the model {} / {}",
+            path.display(),
+            gv.len(),
+            gj.len(),
+            r.output.vertices.len(),
+            r.output.joints.len()
+        );
+    }
+    let joints = fit::body_joint_indices(model);
+    let ej: Vec<Point3> = joints.iter().map(|&j| r.output.joints[j]).collect();
+    let tj: Vec<Point3> = joints.iter().map(|&j| gj[j]).collect();
+    let samples: Vec<Point3> = fit::sample::sample_surface(&r.output.vertices, model.faces(), model.vertex_parts(), 10000, 3)
+        .iter()
+        .map(|s| s.p)
+        .collect();
+    Ok(json!({
+        "v2v_mm": metrics::v2v_mm(&r.output.vertices, &gv)?,
+        "j2j_mm": metrics::mean_distance_mm(&ej, &tj)?,
+        "pa_mpjpe_mm": metrics::pa_mpjpe_mm(&ej, &tj)?,
+        "v2v_segfit_rms_per_coordinate_mm": metrics::segfit_rms_per_coordinate_mm(&r.output.vertices, &gv)?,
+        "completed": metrics::cloud_distances(&samples, &gv)?,
+    }))
 }
 
 /// The SMPL-X-named parameter arrays: `global_orient` (3), `body_pose` ((J−1)×3, every
