@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod calib;
+pub mod fit;
 pub mod model;
 pub mod parse;
 pub mod sim;
@@ -25,6 +26,8 @@ pub enum Command {
     Parse(parse::ParseArgs),
     /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
     Simulate(sim::SimulateArgs),
+    /// Fit the body model to a labelled cloud (or to synthetic clouds, with metrics).
+    Fit(fit::FitArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -33,5 +36,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
         Command::Simulate(a) => sim::run(a),
+        Command::Fit(a) => fit::run(a),
     }
 }
