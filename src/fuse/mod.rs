@@ -1,1 +1,295 @@
-//! (in progress)
+//! Multi-view fusion (seed 003 §III-C): per-view part clouds + person detections → one
+//! body-part-labelled cloud per person, with part centroids and a PCA ellipsoid per part.
+//!
+//! The stages, each a plain function over plain types:
+//! 1. [`boxes::single_view_boxes`] — Algorithm 1: contours of each part region
+//!    ([`crate::cv::contour`]), centre of mass, [`boxes::iterate_to_center`] when it falls outside its
+//!    contour, [`boxes::mean_depth`] around it, the detection box that holds it
+//!    ([`boxes::find_nearest_detection`]), to world; per person the part centres far from the mean
+//!    are removed ([`boxes::remove_outliers`], relaxed for lower arms/legs, hands and feet) and a box
+//!    `[p_min, p_max, p_mean]` is made.
+//! 2. [`boxes::merge_boxes`] — boxes of all views merged by nearest means within a threshold
+//!    (one-to-one per view, so two people seen by the same camera are never merged) → one
+//!    [`PersonBox3`] per person.
+//! 3. [`label::label_points`] — every body-labelled point is given the person whose box holds it;
+//!    points in no box are outliers (relabelled background). Points inside several boxes
+//!    (people close together, seed 001's close interaction) go to the person whose centroid *of
+//!    the same part*, computed from the points that only one box holds, is nearest; when a
+//!    candidate has no such centroid, to the nearest box centre (the paper's rule). See
+//!    [`OverlapRule`].
+//! 4. per person: [`voxel::voxel_downsample`] and [`outlier::statistical_outlier_mask`]
+//!    (configurable), then [`person::part_centroids`] and [`person::part_ellipsoids`].
+//!
+//! [`fuse_views`] runs all of it. Without multi-view refinement (`mvr: false`) the fused cloud is
+//! the plain concatenation of the views (the seed's baseline) and no persons are separated.
+
+pub mod boxes;
+pub mod label;
+pub mod outlier;
+pub mod person;
+pub mod synthetic;
+pub mod voxel;
+
+use crate::calib::RgbdCamera;
+use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
+use crate::geom::{Point3, Vector3};
+use crate::image::LabelImage;
+use serde::{Deserialize, Serialize};
+
+pub use boxes::{PartCentre, PersonBox3, ViewBoxes};
+pub use label::{OverlapRule, PointAssignment};
+pub use person::{PartCentroid, PartEllipsoid, PersonOutput};
+
+/// Errors of the fusion stage (only configuration can be wrong: data problems are notes).
+#[derive(Debug, thiserror::Error)]
+pub enum FuseError {
+    #[error("fusion config field `{field}`: {message}")]
+    Config { field: &'static str, message: String },
+    #[error("view of camera {camera_index}: {message}")]
+    View { camera_index: u8, message: String },
+}
+
+/// Statistical outlier filter settings (PCL's `StatisticalOutlierRemoval`): a point is removed
+/// when its mean distance to its `k` nearest neighbours exceeds the mean of that statistic over
+/// the person's cloud by more than `std_ratio` standard deviations.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutlierConfig {
+    /// Run the filter.
+    pub enabled: bool,
+    /// Neighbours per point.
+    pub k: usize,
+    /// Threshold in standard deviations above the mean neighbour distance.
+    pub std_ratio: f64,
+}
+
+impl Default for OutlierConfig {
+    fn default() -> Self {
+        Self { enabled: true, k: 8, std_ratio: 2.0 }
+    }
+}
+
+/// Fusion settings. All distances in metres, areas in pixels².
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FuseConfig {
+    /// Multi-view box refinement (seed 003 MVR). Off: the views are only concatenated.
+    pub mvr: bool,
+    /// Part contours smaller than this are ignored by the box creator (segmentation specks).
+    pub min_contour_area_px: f64,
+    /// Half-size of the window `meanDepth` averages over (pixels); doubled up to 3 times when the
+    /// window holds no valid depth of the part.
+    pub mean_depth_radius_px: u32,
+    /// A part centre farther than this from its person's mean is an outlier (Algorithm 1).
+    pub max_part_distance_m: f64,
+    /// The relaxed bound for lower arms, hands, lower legs and feet.
+    pub max_lower_limb_distance_m: f64,
+    /// Growth of each 3D box beyond its part centres (centres lie inside the body's surface).
+    pub box_margin_m: f64,
+    /// Boxes of different views whose means are closer than this are the same person.
+    pub merge_distance_m: f64,
+    /// How points inside several persons' boxes are assigned.
+    pub overlap: OverlapRule,
+    /// Voxel edge for the per-person down-sampling; 0 disables it.
+    pub voxel_size_m: f64,
+    /// Statistical outlier filter on each person's (down-sampled) cloud.
+    pub outlier: OutlierConfig,
+    /// A person with fewer fused points than this is dropped (a spurious box).
+    pub min_person_points: usize,
+    /// A part needs this many points for a centroid and an ellipsoid.
+    pub min_part_points: usize,
+    /// Ellipsoid semi-axes are this many standard deviations along each principal axis.
+    pub ellipsoid_sigma: f64,
+}
+
+impl Default for FuseConfig {
+    fn default() -> Self {
+        Self {
+            mvr: true,
+            min_contour_area_px: 20.0,
+            mean_depth_radius_px: 3,
+            max_part_distance_m: 0.9,
+            max_lower_limb_distance_m: 1.3,
+            box_margin_m: 0.15,
+            merge_distance_m: 0.6,
+            overlap: OverlapRule::NearestPartCentroid,
+            voxel_size_m: 0.01,
+            outlier: OutlierConfig::default(),
+            min_person_points: 50,
+            min_part_points: 10,
+            ellipsoid_sigma: 2.0,
+        }
+    }
+}
+
+impl FuseConfig {
+    /// Checks every field once; the stages trust a validated config.
+    pub fn validate(&self) -> Result<(), FuseError> {
+        let pos = |field: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(FuseError::Config { field, message: format!("must be a positive finite number, got {v}") })
+            }
+        };
+        let nonneg = |field: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(FuseError::Config { field, message: format!("must be a finite number ≥ 0, got {v}") })
+            }
+        };
+        nonneg("min_contour_area_px", self.min_contour_area_px)?;
+        pos("max_part_distance_m", self.max_part_distance_m)?;
+        pos("max_lower_limb_distance_m", self.max_lower_limb_distance_m)?;
+        nonneg("box_margin_m", self.box_margin_m)?;
+        pos("merge_distance_m", self.merge_distance_m)?;
+        nonneg("voxel_size_m", self.voxel_size_m)?;
+        pos("ellipsoid_sigma", self.ellipsoid_sigma)?;
+        if self.max_lower_limb_distance_m < self.max_part_distance_m {
+            return Err(FuseError::Config {
+                field: "max_lower_limb_distance_m",
+                message: format!("is the relaxed bound: must be ≥ max_part_distance_m ({})", self.max_part_distance_m),
+            });
+        }
+        if self.mean_depth_radius_px == 0 || self.mean_depth_radius_px > 64 {
+            return Err(FuseError::Config { field: "mean_depth_radius_px", message: format!("must be 1..=64, got {}", self.mean_depth_radius_px) });
+        }
+        if self.outlier.enabled {
+            if self.outlier.k == 0 || self.outlier.k > 64 {
+                return Err(FuseError::Config { field: "outlier.k", message: format!("must be 1..=64, got {}", self.outlier.k) });
+            }
+            pos("outlier.std_ratio", self.outlier.std_ratio)?;
+        }
+        if self.min_part_points < 3 {
+            return Err(FuseError::Config { field: "min_part_points", message: format!("must be ≥ 3 (a PCA needs 3 points), got {}", self.min_part_points) });
+        }
+        Ok(())
+    }
+}
+
+/// One camera's input to fusion.
+#[derive(Clone, Copy, Debug)]
+pub struct ViewInput<'a> {
+    /// Index of the camera in the rig (the `camera` field of its points).
+    pub camera_index: u8,
+    pub camera: &'a RgbdCamera,
+    /// Part labels at colour-camera resolution (canonical part ids). `None`: the parser gave
+    /// nothing; the view's points still take part but make no boxes.
+    pub labels: Option<&'a LabelImage>,
+    /// Person detections in colour-image pixels: x0, y0, x1, y1.
+    pub detections: &'a [[f32; 4]],
+    /// This view's back-projected points in the world frame, labelled by the colour camera.
+    pub points: &'a [LabelledPoint],
+}
+
+/// Something about one view worth telling the user (not an error: fusion went on).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ViewNote {
+    pub camera_index: u8,
+    pub message: String,
+}
+
+/// Counts of what fusion did (for reports and tests).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FusionStats {
+    pub input_points: usize,
+    pub body_points_in: usize,
+    /// Body-labelled points in no box: relabelled background.
+    pub outside_boxes: usize,
+    /// Body-labelled points held by several boxes (resolved by the overlap rule).
+    pub ambiguous: usize,
+    /// Points removed by the statistical outlier filter (relabelled background).
+    pub outlier_filtered: usize,
+    /// Points of dropped persons (fewer than `min_person_points`).
+    pub dropped_person_points: usize,
+    pub body_points_out: usize,
+}
+
+/// Result of fusing one frame set.
+#[derive(Clone, Debug, Default)]
+pub struct FusionOutput {
+    /// Per view (same order as the input): the single-view boxes of Algorithm 1.
+    pub view_boxes: Vec<ViewBoxes>,
+    /// The merged 3D box of each person (index = person id).
+    pub boxes: Vec<PersonBox3>,
+    /// The final label of every input point whose label changed or that belongs to a person
+    /// (points not listed keep their input label and belong to nobody).
+    pub assignments: Vec<PointAssignment>,
+    /// One entry per person (id = index), in the same order as `boxes`.
+    pub persons: Vec<PersonOutput>,
+    pub notes: Vec<ViewNote>,
+    pub stats: FusionStats,
+}
+
+impl FusionOutput {
+    /// The fused full-resolution cloud: every view's points concatenated in input order, with the
+    /// fused part and person labels applied.
+    pub fn labelled_cloud(&self, views: &[ViewInput]) -> LabelledCloud {
+        let mut offsets = Vec::with_capacity(views.len());
+        let mut points = Vec::with_capacity(views.iter().map(|v| v.points.len()).sum());
+        for v in views {
+            offsets.push(points.len());
+            points.extend(v.points.iter().map(|p| LabelledPoint { person: NO_PERSON, ..*p }));
+        }
+        for a in &self.assignments {
+            if let Some(p) = offsets.get(a.view as usize).and_then(|o| points.get_mut(o + a.index as usize)) {
+                p.part = a.part;
+                p.person = a.person;
+            }
+        }
+        LabelledCloud { points }
+    }
+}
+
+/// Fuses one frame set of views (see the module docs). `views` may be empty, hold views without
+/// labels or points, or see nobody: the result is then empty with notes saying why.
+pub fn fuse_views(views: &[ViewInput], cfg: &FuseConfig) -> Result<FusionOutput, FuseError> {
+    cfg.validate()?;
+    let mut out = FusionOutput::default();
+    out.stats.input_points = views.iter().map(|v| v.points.len()).sum();
+    out.stats.body_points_in = views.iter().map(|v| v.points.iter().filter(|p| p.part != 0).count()).sum();
+    if !cfg.mvr {
+        out.stats.body_points_out = out.stats.body_points_in;
+        return Ok(out);
+    }
+    // 1. Algorithm 1 per view (in parallel).
+    use rayon::prelude::*;
+    let per_view: Vec<(ViewBoxes, Vec<ViewNote>)> = views.par_iter().enumerate().map(|(k, v)| boxes::single_view_boxes(k, v, cfg)).collect();
+    for (vb, notes) in per_view {
+        out.view_boxes.push(vb);
+        out.notes.extend(notes);
+    }
+    // 2. Merge across views.
+    out.boxes = boxes::merge_boxes(&out.view_boxes, cfg);
+    if out.boxes.is_empty() && out.stats.body_points_in > 0 {
+        out.notes.push(ViewNote {
+            camera_index: u8::MAX,
+            message: format!("no person box in any view: all {} body-labelled points are treated as outliers", out.stats.body_points_in),
+        });
+    }
+    // 3. Per-point person labels.
+    let labelled = label::label_points(views, &out.boxes, cfg);
+    out.stats.outside_boxes = labelled.outside;
+    out.stats.ambiguous = labelled.ambiguous;
+    // 4. Per person: down-sample, filter, centroids, ellipsoids.
+    let (persons, assignments, filtered, dropped) = person::build_persons(views, &out.boxes, labelled.assignments, cfg);
+    out.stats.outlier_filtered = filtered;
+    out.stats.dropped_person_points = dropped;
+    out.stats.body_points_out = assignments.iter().filter(|a| a.person != NO_PERSON).count();
+    out.boxes = persons.iter().map(|p| p.bbox.clone()).collect();
+    out.persons = persons;
+    out.assignments = assignments;
+    Ok(out)
+}
+
+/// Mean of points (None when empty).
+pub(crate) fn mean_point(points: impl Iterator<Item = Point3>) -> Option<Point3> {
+    let mut s = Vector3::zeros();
+    let mut n = 0usize;
+    for p in points {
+        s += p.coords;
+        n += 1;
+    }
+    (n > 0).then(|| Point3::from(s / n as f64))
+}

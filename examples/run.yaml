@@ -1,0 +1,48 @@
+# bodyfuse pipeline config: `bodyfuse run <recording> --config examples/run.yaml`
+# (and `bodyfuse eval`). Every field is optional; the values below are the defaults.
+# Units: metres, pixels. Unknown fields are an error.
+
+# Depth accepted by back-projection (along the depth camera's optical axis).
+depth_limits:
+  min_depth_m: 0.2
+  max_depth_m: 8.0
+
+# Person detections scoring below this are ignored.
+min_detection_score: 0.3
+
+# Voxel edge for the background of the written scene cloud (frames/<frame>.ply); 0 = all points.
+scene_voxel_size_m: 0.02
+
+# Multi-view fusion (seed 003 §III-C).
+fusion:
+  # Multi-view box refinement. false: the views are only concatenated (the seed's baseline).
+  mvr: true
+  # Algorithm 1: part regions (contours) smaller than this (pixels²) are ignored.
+  min_contour_area_px: 20.0
+  # meanDepth window half-size (pixels), doubled up to 3 times when it holds no depth of the part.
+  mean_depth_radius_px: 3
+  # A part centre farther than this from its person's mean is an outlier...
+  max_part_distance_m: 0.9
+  # ...relaxed for lower arms, hands, lower legs and feet.
+  max_lower_limb_distance_m: 1.3
+  # Growth of each 3D person box beyond its part centres.
+  box_margin_m: 0.15
+  # Boxes of different views whose means are closer than this are the same person.
+  merge_distance_m: 0.6
+  # Points inside several persons' boxes: nearest_part_centroid (the person whose centroid of
+  # the same part is nearest; falls back to the box centre) or nearest_box_centre (seed 003).
+  overlap: nearest_part_centroid
+  # Per-person voxel down-sampling edge; 0 disables it.
+  voxel_size_m: 0.01
+  # Statistical outlier filter on each person's cloud: drop points whose mean distance to their
+  # k nearest neighbours exceeds the cloud's mean of that by std_ratio standard deviations.
+  outlier:
+    enabled: true
+    k: 8
+    std_ratio: 2.0
+  # Persons with fewer fused points are dropped (spurious boxes).
+  min_person_points: 50
+  # Parts need this many points for a centroid and a PCA ellipsoid.
+  min_part_points: 10
+  # Ellipsoid semi-axes in standard deviations along each principal axis.
+  ellipsoid_sigma: 2.0

@@ -1,0 +1,438 @@
+//! `bodyfuse run` (the per-frame job on a recording: fused clouds, per-person outputs, a report,
+//! an .rrd) and `bodyfuse eval` (seed 003's metrics against a recording's ground truth, with and
+//! without the multi-view refinement).
+
+use crate::calib::RgbdCamera;
+use crate::cloud::NO_PERSON;
+use crate::eval::seg::{match_persons, seg_metrics, true_centroids, CentroidErrors, Confusion, MeanStd, PersonCentroids, SegMetrics};
+use crate::parse::{open_detector, open_parser, Parser as PartParser, ParserChoice, RuntimeConfig, SpecDetector};
+use crate::parts::{Part, NUM_PARTS};
+use crate::pipeline::{process_frame, DetectorSource, FrameReport, FrameResult, PipelineConfig};
+use crate::recording::Recording;
+use anyhow::{bail, Context};
+use clap::Args;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Options shared by `run` and `eval`.
+#[derive(Args, Debug, Clone)]
+pub struct JobArgs {
+    /// The recording folder (bodyfuse layout or a Panoptic Kinoptic extract).
+    pub recording: PathBuf,
+    /// Output folder (default: out/<recording name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Pipeline config YAML (see examples/run.yaml); defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Part parser: `bodypix` (default), `masks` (the recording's masks/ or ground-truth parts),
+    /// or a parser spec YAML.
+    #[arg(long, default_value = "bodypix")]
+    pub parser: String,
+    /// Person detector: `yolox` (default), `gt` (boxes of the ground-truth instance masks;
+    /// the default with `--parser masks` on a recording with ground truth), or a detector spec YAML.
+    #[arg(long)]
+    pub detector: Option<String>,
+    /// Frames: `all` (default), `N`, `A..B` (B excluded), `A..=B`, or a list `a,b,c`.
+    #[arg(long, default_value = "all")]
+    pub frames: String,
+    /// Path of libonnxruntime (else ORT_DYLIB_PATH, then the repository's .ort/).
+    #[arg(long)]
+    pub ort_library: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub job: JobArgs,
+    /// Do not write the .rrd recording.
+    #[arg(long)]
+    pub no_rrd: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    pub job: JobArgs,
+}
+
+/// Parses a frame selection against `n` frames.
+pub fn parse_frames(spec: &str, n: usize) -> anyhow::Result<Vec<usize>> {
+    let s = spec.trim();
+    let num = |t: &str| t.trim().parse::<usize>().with_context(|| format!("--frames: '{t}' is not a frame index"));
+    let v: Vec<usize> = if s == "all" {
+        (0..n).collect()
+    } else if let Some((a, b)) = s.split_once("..=") {
+        (num(a)?..=num(b)?).collect()
+    } else if let Some((a, b)) = s.split_once("..") {
+        let a = if a.trim().is_empty() { 0 } else { num(a)? };
+        let b = if b.trim().is_empty() { n } else { num(b)? };
+        (a..b).collect()
+    } else {
+        s.split(',').map(num).collect::<Result<_, _>>()?
+    };
+    if let Some(bad) = v.iter().find(|&&f| f >= n) {
+        bail!("--frames: frame {bad} is past the recording's last frame ({} frames)", n);
+    }
+    Ok(v)
+}
+
+struct Job {
+    rec: Recording,
+    cfg: PipelineConfig,
+    parser: Box<dyn PartParser>,
+    parser_name: String,
+    detector_model: Option<SpecDetector>,
+    detector_name: String,
+    frames: Vec<usize>,
+    out: PathBuf,
+}
+
+impl Job {
+    fn open(a: &JobArgs) -> anyhow::Result<Job> {
+        let rec = Recording::open(&a.recording).with_context(|| format!("opening recording {}", a.recording.display()))?;
+        let cfg = match &a.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("reading config {}", p.display()))?;
+                PipelineConfig::from_yaml_str(&text).with_context(|| format!("config {}", p.display()))?
+            }
+            None => PipelineConfig::default(),
+        };
+        cfg.validate()?;
+        let runtime = RuntimeConfig { ort_library: a.ort_library.clone(), ..Default::default() };
+        let choice: ParserChoice = a.parser.parse().unwrap_or(ParserChoice::BodyPix);
+        let parser = open_parser(&choice, &runtime).with_context(|| format!("opening parser '{}'", a.parser))?;
+        let det = a.detector.clone().unwrap_or_else(|| if choice == ParserChoice::Masks && rec.has_ground_truth() { "gt".into() } else { "yolox".into() });
+        let detector_model = match det.as_str() {
+            "gt" => {
+                if !rec.has_ground_truth() {
+                    bail!("--detector gt needs a recording with ground_truth/");
+                }
+                None
+            }
+            "yolox" => Some(open_detector(None, &runtime).context("opening the YOLOX detector")?),
+            p => Some(open_detector(Some(Path::new(p)), &runtime).with_context(|| format!("opening detector spec {p}"))?),
+        };
+        let frames = parse_frames(&a.frames, rec.num_frames())?;
+        let out = a.out.clone().unwrap_or_else(|| {
+            PathBuf::from("out").join(a.recording.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "recording".into()))
+        });
+        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        Ok(Job { rec, cfg, parser_name: a.parser.clone(), parser, detector_model, detector_name: det, frames, out })
+    }
+
+    fn detector(&self) -> DetectorSource<'_> {
+        match &self.detector_model {
+            Some(d) => DetectorSource::Model(d),
+            None => DetectorSource::GroundTruth,
+        }
+    }
+
+    fn frame(&self, i: usize) -> anyhow::Result<FrameResult> {
+        let fs = self.rec.frame(i).with_context(|| format!("reading frame {i}"))?;
+        Ok(process_frame(&self.rec, fs, self.parser.as_ref(), &self.detector(), &self.cfg, &[])?)
+    }
+
+    fn rig(&self) -> &[RgbdCamera] {
+        &self.rec.rig().cameras
+    }
+}
+
+fn print_report(r: &FrameReport) {
+    println!(
+        "frame {:>6}: {} person(s), {} body points → {} kept ({} outside boxes, {} in overlaps, {} filtered); parse {:.0} ms, back-project {:.1} ms, fuse {:.1} ms",
+        r.frame,
+        r.persons,
+        r.fusion.body_points_in,
+        r.fusion.body_points_out,
+        r.fusion.outside_boxes,
+        r.fusion.ambiguous,
+        r.fusion.outlier_filtered,
+        r.times.parse_ms,
+        r.times.backproject_ms,
+        r.times.fuse_ms
+    );
+    for c in &r.cameras {
+        for n in &c.notes {
+            println!("    camera {} ({}): {n}", c.camera_index, c.camera_id);
+        }
+    }
+    for n in &r.notes {
+        println!("    {n}");
+    }
+}
+
+#[derive(Serialize)]
+struct PersonsFile<'a> {
+    frame: usize,
+    persons: &'a [crate::fuse::PersonOutput],
+}
+
+/// `bodyfuse run`.
+pub fn run(a: RunArgs) -> anyhow::Result<()> {
+    let job = Job::open(&a.job)?;
+    let frames_dir = job.out.join("frames");
+    std::fs::create_dir_all(&frames_dir).with_context(|| format!("creating {}", frames_dir.display()))?;
+    println!(
+        "{}: {} camera(s), {} frame(s) selected; parser {}, detector {}; output {}",
+        job.rec.root().display(),
+        job.rig().len(),
+        job.frames.len(),
+        job.parser_name,
+        job.detector_name,
+        job.out.display()
+    );
+    let mut reports = Vec::new();
+    let mut viz_frames = Vec::new();
+    for &i in &job.frames {
+        let r = job.frame(i)?;
+        print_report(&r.report);
+        let cloud = r.scene_cloud(job.rig(), job.cfg.scene_voxel_size_m);
+        let ply = frames_dir.join(format!("{i:06}.ply"));
+        cloud.write_ply(&ply).with_context(|| format!("writing {}", ply.display()))?;
+        let pj = frames_dir.join(format!("{i:06}_persons.json"));
+        let text = serde_json::to_string_pretty(&PersonsFile { frame: i, persons: &r.fusion.persons })?;
+        std::fs::write(&pj, text).with_context(|| format!("writing {}", pj.display()))?;
+        reports.push(r.report.clone());
+        if !a.no_rrd {
+            viz_frames.push((i, cloud, r));
+        }
+    }
+    let rp = job.out.join("report.json");
+    std::fs::write(&rp, serde_json::to_string_pretty(&reports)?).with_context(|| format!("writing {}", rp.display()))?;
+    println!("wrote {} fused cloud(s) to {}, report {}", reports.len(), frames_dir.display(), rp.display());
+    if !a.no_rrd {
+        let rrd = job.out.join("bodyfuse.rrd");
+        write_rrd(&rrd, job.rig(), &viz_frames)?;
+    }
+    Ok(())
+}
+
+fn write_rrd(_path: &Path, _rig: &[RgbdCamera], _frames: &[(usize, crate::cloud::LabelledCloud, FrameResult)]) -> anyhow::Result<()> {
+    eprintln!("note: the .rrd writer (src/viz.rs) is not in this build; no .rrd written");
+    Ok(())
+}
+
+// ------------------------------------------------------------------------------------ eval
+
+/// Centroid error summary in metres.
+#[derive(Serialize, Default)]
+struct CentroidSummary {
+    body: MeanStd,
+    per_part: BTreeMap<String, MeanStd>,
+}
+
+#[derive(Serialize, Default)]
+struct PersonsSummary {
+    /// Persons in the ground truth, summed over the evaluated frames.
+    #[serde(rename = "true")]
+    true_: usize,
+    /// Persons fusion found, summed over the evaluated frames.
+    found: usize,
+    /// Found persons matched to a true one (body centroids within 0.5 m).
+    matched: usize,
+    /// Persons with visible points in the ground truth.
+    visible: usize,
+    /// Frames where found == true.
+    frames_exact: usize,
+    centroid_error_m: CentroidSummary,
+}
+
+#[derive(Serialize, Default)]
+struct Segmentation {
+    with_mvr: SegMetrics,
+    without_mvr: SegMetrics,
+}
+
+#[derive(Serialize, Default)]
+struct Timing {
+    fuse_ms_mean: f64,
+    fuse_ms_max: f64,
+    frame_ms_mean: f64,
+}
+
+#[derive(Serialize, Default)]
+struct Metrics {
+    recording: String,
+    parser: String,
+    detector: String,
+    frames: usize,
+    segmentation: Segmentation,
+    persons: PersonsSummary,
+    timing: Timing,
+    notes: Vec<String>,
+}
+
+/// Per-point ground truth (part, person) of one frame's views, in the frame result's point order.
+fn frame_truth(rec: &Recording, frame: usize, r: &FrameResult, notes: &mut Vec<String>) -> Vec<Option<(u8, u16)>> {
+    let mut out = Vec::with_capacity(r.views.iter().map(|v| v.points.len()).sum());
+    for v in &r.views {
+        let gt = rec.gt_depth_parts(v.camera_index, frame).and_then(|p| rec.gt_depth_instances(v.camera_index, frame).map(|i| (p, i)));
+        match gt {
+            Ok((parts, inst)) => {
+                for &px in &v.depth_pixels {
+                    let (part, k) = (parts.data.get(px as usize).copied(), inst.data.get(px as usize).copied());
+                    out.push(match (part, k) {
+                        (Some(p), Some(k)) => Some((if (p as usize) < NUM_PARTS { p } else { 0 }, if k == 0 { NO_PERSON } else { k as u16 - 1 })),
+                        _ => None,
+                    });
+                }
+            }
+            Err(e) => {
+                notes.push(format!("frame {frame} camera {}: no ground-truth depth labels ({e}); its points are not evaluated", v.camera_index));
+                out.extend(std::iter::repeat_n(None, v.points.len()));
+            }
+        }
+    }
+    out
+}
+
+fn table(m: &Metrics) -> String {
+    let mut s = String::new();
+    let f = |x: f64| format!("{x:6.2}");
+    s.push_str(&format!("# bodyfuse eval: {} — parser {}, detector {}, {} frame(s)\n\n", m.recording, m.parser, m.detector, m.frames));
+    s.push_str("Binary view (seed 003 Table II):\n\n| MVR | Body | Bkgd | GA | AP | F1 | mIoU |\n|---|---|---|---|---|---|---|\n");
+    for (name, x) in [("yes", &m.segmentation.with_mvr), ("no", &m.segmentation.without_mvr)] {
+        s.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {} | {} |\n",
+            f(x.body_iou),
+            f(x.background_iou),
+            f(x.binary.global_accuracy),
+            f(x.binary.average_precision),
+            f(x.binary.f1),
+            f(x.binary.miou)
+        ));
+    }
+    s.push_str("\nPascal-Person-Part classes (seed 003 Table III), IoU %:\n\n| MVR | head | torso | upper arms | lower arms | upper legs | lower legs | bkgd | GA | AP | F1 | mIoU |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for (name, x) in [("yes", &m.segmentation.with_mvr), ("no", &m.segmentation.without_mvr)] {
+        let g = |k: &str| x.pascal.per_class_iou.get(k).map(|v| f(*v)).unwrap_or_else(|| "   -  ".into());
+        s.push_str(&format!(
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            g("head"),
+            g("torso"),
+            g("upper_arms"),
+            g("lower_arms"),
+            g("upper_legs"),
+            g("lower_legs"),
+            g("background"),
+            f(x.pascal.global_accuracy),
+            f(x.pascal.average_precision),
+            f(x.pascal.f1),
+            f(x.pascal.miou)
+        ));
+    }
+    s.push_str("\nCanonical parts (with left/right), IoU % with MVR / without:\n\n| part | MVR | no MVR |\n|---|---|---|\n");
+    for p in Part::ALL {
+        let a = m.segmentation.with_mvr.per_class_iou.get(p.name());
+        let b = m.segmentation.without_mvr.per_class_iou.get(p.name());
+        if a.is_some() || b.is_some() {
+            s.push_str(&format!("| {} | {} | {} |\n", p.name(), a.map(|v| f(*v)).unwrap_or_default(), b.map(|v| f(*v)).unwrap_or_default()));
+        }
+    }
+    s.push_str(&format!(
+        "\ncanonical mIoU {:.2} (MVR) vs {:.2}; GA {:.2} vs {:.2}; AP {:.2} vs {:.2}; F1 {:.2} vs {:.2}\n",
+        m.segmentation.with_mvr.miou,
+        m.segmentation.without_mvr.miou,
+        m.segmentation.with_mvr.global_accuracy,
+        m.segmentation.without_mvr.global_accuracy,
+        m.segmentation.with_mvr.average_precision,
+        m.segmentation.without_mvr.average_precision,
+        m.segmentation.with_mvr.f1,
+        m.segmentation.without_mvr.f1
+    ));
+    let p = &m.persons;
+    s.push_str(&format!(
+        "\nPersons: {} found / {} true ({} visible), {} matched; frames with the right count: {}/{}\n",
+        p.found, p.true_, p.visible, p.matched, p.frames_exact, m.frames
+    ));
+    s.push_str("\nCentroid error (m), matched persons (seed 003 Table IV analogue; 3D distance to the centroid of the true visible points):\n\n| centroid | mean | std | n |\n|---|---|---|---|\n");
+    s.push_str(&format!("| body | {:.3} | {:.3} | {} |\n", p.centroid_error_m.body.mean, p.centroid_error_m.body.std, p.centroid_error_m.body.n));
+    for part in Part::body() {
+        if let Some(e) = p.centroid_error_m.per_part.get(part.name()) {
+            s.push_str(&format!("| {} | {:.3} | {:.3} | {} |\n", part.name(), e.mean, e.std, e.n));
+        }
+    }
+    s.push_str(&format!(
+        "\nFusion time per frame: mean {:.2} ms, max {:.2} ms (whole frame job {:.0} ms)\n",
+        m.timing.fuse_ms_mean, m.timing.fuse_ms_max, m.timing.frame_ms_mean
+    ));
+    s
+}
+
+/// `bodyfuse eval`.
+pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    let job = Job::open(&a.job)?;
+    if !job.rec.has_ground_truth() {
+        bail!("{}: no ground_truth/ folder: eval needs a recording with ground truth (e.g. from `bodyfuse simulate`)", job.rec.root().display());
+    }
+    let mut with = Confusion::new(NUM_PARTS);
+    let mut without = Confusion::new(NUM_PARTS);
+    let mut cerr = CentroidErrors::default();
+    let mut m = Metrics {
+        recording: job.rec.root().display().to_string(),
+        parser: job.parser_name.clone(),
+        detector: job.detector_name.clone(),
+        frames: job.frames.len(),
+        ..Default::default()
+    };
+    let (mut fuse_sum, mut frame_sum) = (0.0, 0.0);
+    for &i in &job.frames {
+        let r = job.frame(i)?;
+        print_report(&r.report);
+        fuse_sum += r.report.times.fuse_ms;
+        frame_sum += r.report.times.total_ms;
+        m.timing.fuse_ms_max = m.timing.fuse_ms_max.max(r.report.times.fuse_ms);
+        let truth = frame_truth(&job.rec, i, &r, &mut m.notes);
+        let fused = r.labelled_cloud(job.rig());
+        let raw = r.raw_cloud();
+        let mut pts = Vec::new();
+        let mut tl = Vec::new();
+        for ((f, w), t) in fused.points.iter().zip(&raw.points).zip(&truth) {
+            if let Some(t) = t {
+                with.add(t.0, f.part);
+                without.add(t.0, w.part);
+                pts.push(f.p_world);
+                tl.push(*t);
+            }
+        }
+        // Persons.
+        let tc = true_centroids(&pts, &tl, 20);
+        let n_true = match job.rec.gt_bodies(i) {
+            Ok(g) => g.persons.len(),
+            Err(_) => tc.len(),
+        };
+        m.persons.true_ += n_true;
+        m.persons.visible += tc.len();
+        m.persons.found += r.fusion.persons.len();
+        if r.fusion.persons.len() == n_true {
+            m.persons.frames_exact += 1;
+        }
+        let found: Vec<PersonCentroids> = r
+            .fusion
+            .persons
+            .iter()
+            .map(|p| PersonCentroids { body: p.centroid, parts: p.centroids.iter().map(|c| (c.part, c.p_world)).collect() })
+            .collect();
+        let matches = match_persons(&found.iter().map(|f| f.body).collect::<Vec<_>>(), &tc, 0.5);
+        m.persons.matched += matches.len();
+        for (fi, k) in matches {
+            cerr.add(&found[fi], &tc[&k]);
+        }
+    }
+    let n = job.frames.len().max(1) as f64;
+    m.timing.fuse_ms_mean = fuse_sum / n;
+    m.timing.frame_ms_mean = frame_sum / n;
+    m.segmentation.with_mvr = seg_metrics(&with);
+    m.segmentation.without_mvr = seg_metrics(&without);
+    let (per_part, body) = cerr.summary();
+    m.persons.centroid_error_m = CentroidSummary { body, per_part };
+    let mp = job.out.join("metrics.json");
+    std::fs::write(&mp, serde_json::to_string_pretty(&m)?).with_context(|| format!("writing {}", mp.display()))?;
+    let t = table(&m);
+    let tp = job.out.join("metrics.md");
+    std::fs::write(&tp, &t).with_context(|| format!("writing {}", tp.display()))?;
+    println!("\n{t}");
+    println!("wrote {} and {}", mp.display(), tp.display());
+    Ok(())
+}

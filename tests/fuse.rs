@@ -1,0 +1,464 @@
+//! Fusion tests: contours and Algorithm 1's pieces, voxel/outlier filters, PCA, metrics, and
+//! ground-truth-first synthetic scenes (box people ray-cast into three RGB-D cameras).
+
+use bodyfuse::cloud::{LabelledPoint, NO_PERSON};
+use bodyfuse::cv::contour::{find_label_contours, label_bounds, point_polygon_test};
+use bodyfuse::eval::seg::{confusion_of, match_persons, seg_metrics, true_centroids, Confusion};
+use bodyfuse::fuse::boxes::{find_nearest_detection, is_lower_limb, iterate_to_center, mean_depth, remove_outliers, PixelDepth};
+use bodyfuse::fuse::outlier::statistical_outlier_mask;
+use bodyfuse::fuse::person::{part_centroids, pca_ellipsoid};
+use bodyfuse::fuse::synthetic::{render, ring_cameras, BoxPerson, ParserFaults, Scene, SyntheticView};
+use bodyfuse::fuse::voxel::voxel_downsample;
+use bodyfuse::fuse::{fuse_views, FuseConfig, FusionOutput, OverlapRule, PartCentre, ViewInput};
+use bodyfuse::geom::{Point3, Vector3};
+use bodyfuse::image::{Image, LabelImage};
+use bodyfuse::parts::Part;
+use proptest::prelude::*;
+
+fn lp(p: [f32; 3], part: u8) -> LabelledPoint {
+    LabelledPoint { p_world: p, rgb: [0, 0, 0], part, person: NO_PERSON, camera: 0 }
+}
+
+// ---------------------------------------------------------------- contours (OpenCV adapter)
+
+fn rect(img: &mut LabelImage, x0: u32, y0: u32, x1: u32, y1: u32, l: u8) {
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            img.set(x, y, l);
+        }
+    }
+}
+
+#[test]
+fn contours_of_two_squares_have_their_centres_and_areas() {
+    let mut img: LabelImage = Image::new(64, 48, 1);
+    rect(&mut img, 5, 5, 14, 14, 2);
+    rect(&mut img, 30, 20, 49, 39, 2);
+    rect(&mut img, 52, 2, 60, 8, 1);
+    let b = label_bounds(&img);
+    assert_eq!(b[2], Some([5, 5, 49, 39]));
+    assert_eq!(b[1], Some([52, 2, 60, 8]));
+    assert_eq!(b[3], None);
+    let mut cs = find_label_contours(&img, 2, b[2]).unwrap();
+    assert_eq!(cs.len(), 2);
+    cs.sort_by(|a, b| a.area_px.total_cmp(&b.area_px));
+    // Contour polygons run through pixel centres: a 10×10 square has polygon area 9×9.
+    assert!((cs[0].area_px - 81.0).abs() < 1e-6, "{}", cs[0].area_px);
+    assert!((cs[1].area_px - 361.0).abs() < 1e-6);
+    assert!((cs[0].centre_of_mass[0] - 9.5).abs() < 1e-6 && (cs[0].centre_of_mass[1] - 9.5).abs() < 1e-6);
+    assert!((cs[1].centre_of_mass[0] - 39.5).abs() < 1e-6 && (cs[1].centre_of_mass[1] - 29.5).abs() < 1e-6);
+    // The same with no ROI.
+    assert_eq!(find_label_contours(&img, 2, None).unwrap().len(), 2);
+    assert!(point_polygon_test(&cs[0], 9.0, 9.0).unwrap() > 0.0);
+    assert!(point_polygon_test(&cs[0], 20.0, 9.0).unwrap() < 0.0);
+    assert_eq!(point_polygon_test(&cs[0], 5.0, 9.0).unwrap(), 0.0);
+    // A region touching the image border is closed too.
+    let mut edge: LabelImage = Image::new(16, 16, 1);
+    rect(&mut edge, 0, 0, 3, 15, 5);
+    let c = find_label_contours(&edge, 5, None).unwrap();
+    assert_eq!(c.len(), 1);
+    assert!((c[0].area_px - 45.0).abs() < 1e-6);
+    // An empty image has none.
+    assert!(find_label_contours(&Image::new(8, 8, 1), 1, None).unwrap().is_empty());
+}
+
+#[test]
+fn centre_outside_a_u_shape_walks_to_the_nearest_inside_pixel() {
+    // A "U" (crossed-arms-like): the centre of mass lies in the gap.
+    let mut img: LabelImage = Image::new(40, 40, 1);
+    rect(&mut img, 5, 5, 10, 34, 3);
+    rect(&mut img, 29, 5, 34, 34, 3);
+    rect(&mut img, 5, 29, 34, 34, 3);
+    let cs = find_label_contours(&img, 3, None).unwrap();
+    assert_eq!(cs.len(), 1);
+    let c = &cs[0];
+    let com = c.centre_of_mass;
+    assert!(point_polygon_test(c, com[0], com[1]).unwrap() < 0.0, "centre {com:?} should be outside");
+    let inside = |x: i32, y: i32| x >= 0 && y >= 0 && x < 40 && y < 40 && img.get(x as u32, y as u32) == 3;
+    let p = iterate_to_center(c, com, 40, inside).unwrap();
+    assert!(inside(p[0] as i32, p[1] as i32));
+    // Nearest along an axis: the gap is 18 px wide around x≈20, the bottom bar is below.
+    let d = ((p[0] - com[0]).powi(2) + (p[1] - com[1]).powi(2)).sqrt();
+    assert!(d <= 10.5, "walked {d} px to {p:?} from {com:?}");
+    // Nothing inside on the axes: the nearest contour vertex.
+    let never = |_: i32, _: i32| false;
+    let v = iterate_to_center(c, com, 3, never).unwrap();
+    assert!(c.points.iter().any(|q| q[0] as f64 == v[0] && q[1] as f64 == v[1]));
+}
+
+#[test]
+fn mean_depth_averages_the_window_and_widens_it_when_empty() {
+    let s = [PixelDepth { u: 10.0, v: 10.0, z_m: 2.0 }, PixelDepth { u: 11.0, v: 10.0, z_m: 2.2 }, PixelDepth { u: 30.0, v: 10.0, z_m: 5.0 }];
+    assert!((mean_depth(&s, [10.0, 10.0], 2).unwrap() - 2.1).abs() < 1e-6);
+    // 20 px away: found after widening 2 → 4 → 8 → 16.
+    assert!((mean_depth(&s[2..], [14.0, 10.0], 2).unwrap() - 5.0).abs() < 1e-6);
+    assert_eq!(mean_depth(&s[2..], [100.0, 10.0], 2), None);
+    assert_eq!(mean_depth(&[], [1.0, 1.0], 3), None);
+}
+
+#[test]
+fn nearest_detection_prefers_the_nearest_centre_of_overlapping_boxes() {
+    let d = [[0.0, 0.0, 100.0, 100.0], [60.0, 0.0, 160.0, 100.0]];
+    assert_eq!(find_nearest_detection(&d, [20.0, 50.0]), Some(0));
+    assert_eq!(find_nearest_detection(&d, [90.0, 50.0]), Some(1)); // in both, nearer to 1's centre
+    assert_eq!(find_nearest_detection(&d, [70.0, 50.0]), Some(0)); // in both, nearer to 0's centre
+    assert_eq!(find_nearest_detection(&d, [200.0, 50.0]), None);
+    assert_eq!(find_nearest_detection(&[], [1.0, 1.0]), None);
+}
+
+#[test]
+fn outlier_bound_is_relaxed_for_lower_limbs() {
+    let cfg = FuseConfig { max_part_distance_m: 0.5, max_lower_limb_distance_m: 1.0, ..Default::default() };
+    let c = |part: Part, z: f64| PartCentre { part: part.id(), p_world: Point3::new(0.0, 0.0, z), pixel: [0.0; 2], detection: 0, camera_index: 0 };
+    // Mean of z: (0 + 0 + 0 + 0.8 + 0.8) / 5 = 0.32 → torso at 0.8 is 0.48 away: kept,
+    let centres = vec![c(Part::Torso, 0.0), c(Part::Head, 0.0), c(Part::Torso, 0.0), c(Part::LowerLegLeft, 0.8), c(Part::Torso, 0.8)];
+    let (kept, removed) = remove_outliers(centres, &cfg);
+    assert_eq!((kept.len(), removed), (5, 0));
+    // A head 3 m away goes, a foot 0.9 m away stays.
+    let centres = vec![c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::FootLeft, 0.9), c(Part::Head, 3.0)];
+    let (kept, removed) = remove_outliers(centres, &cfg);
+    assert_eq!(removed, 1);
+    assert!(kept.iter().all(|k| k.part != Part::Head.id()));
+    assert!(is_lower_limb(Part::HandRight.id()) && !is_lower_limb(Part::UpperArmLeft.id()));
+}
+
+// ---------------------------------------------------------------- voxels, outliers, PCA
+
+#[test]
+fn voxel_downsample_averages_and_votes_per_voxel() {
+    let pts = vec![
+        lp([0.001, 0.001, 0.001], 2),
+        lp([0.003, 0.001, 0.001], 2),
+        lp([0.005, 0.009, 0.001], 1),
+        lp([0.015, 0.001, 0.001], 5),
+        lp([-0.001, 0.001, 0.001], 3),
+    ];
+    let d = voxel_downsample(&pts, 0.01);
+    assert_eq!(d.points.len(), 3);
+    assert_eq!(d.voxel_of_input, vec![0, 0, 0, 1, 2]);
+    assert_eq!(d.points[0].part, 2);
+    assert!((d.points[0].p_world[0] - 0.003).abs() < 1e-6);
+    assert_eq!(d.points[1].part, 5);
+    assert_eq!(voxel_downsample(&pts, 0.0).points.len(), 5);
+    assert!(voxel_downsample(&[], 0.01).points.is_empty());
+}
+
+proptest! {
+    #[test]
+    fn voxel_outputs_stay_in_their_voxel(raw in proptest::collection::vec((-2.0f32..2.0, -2.0f32..2.0, -2.0f32..2.0), 1..300), size in 0.005f64..0.3) {
+        let pts: Vec<LabelledPoint> = raw.iter().map(|&(x, y, z)| lp([x, y, z], 1)).collect();
+        let d = voxel_downsample(&pts, size);
+        prop_assert_eq!(d.voxel_of_input.len(), pts.len());
+        prop_assert!(d.points.len() <= pts.len());
+        for (i, &v) in d.voxel_of_input.iter().enumerate() {
+            let q = d.points[v as usize].p_world;
+            for k in 0..3 {
+                // Same voxel: the mean lies within one voxel edge of every member.
+                prop_assert!((q[k] - pts[i].p_world[k]).abs() as f64 <= size * (1.0 + 1e-4) + 1e-6);
+            }
+        }
+        // Distinct voxels: no two outputs share a voxel.
+        let mut keys: Vec<(i64, i64, i64)> = d.voxel_of_input.iter().enumerate().map(|(i, _)| {
+            let p = pts[i].p_world; ((p[0] as f64 / size).floor() as i64, (p[1] as f64 / size).floor() as i64, (p[2] as f64 / size).floor() as i64)
+        }).collect();
+        keys.sort(); keys.dedup();
+        prop_assert_eq!(keys.len(), d.points.len());
+    }
+}
+
+#[test]
+fn statistical_filter_removes_isolated_points_and_keeps_the_surface() {
+    let mut pts = Vec::new();
+    for i in 0..30 {
+        for j in 0..30 {
+            pts.push(lp([i as f32 * 0.01, j as f32 * 0.01, 0.0], 2));
+        }
+    }
+    let outliers = [[0.15f32, 0.15, 0.5], [1.0, 1.0, 1.0], [-0.4, 0.1, 0.0]];
+    for o in outliers {
+        pts.push(lp(o, 2));
+    }
+    let keep = statistical_outlier_mask(&pts, 8, 2.0);
+    assert!(keep[..900].iter().all(|k| *k), "surface points removed");
+    assert!(keep[900..].iter().all(|k| !*k), "outliers kept");
+    assert!(statistical_outlier_mask(&pts[..5], 8, 2.0).iter().all(|k| *k));
+}
+
+#[test]
+fn pca_ellipsoid_of_a_box_is_aligned_with_it() {
+    // A uniform grid in a 0.4 × 0.2 × 0.1 box centred at (1, 2, 3).
+    let mut pts = Vec::new();
+    for i in 0..40 {
+        for j in 0..20 {
+            for k in 0..10 {
+                pts.push(Point3::new(1.0 + (i as f64 + 0.5) / 100.0 - 0.2, 2.0 + (j as f64 + 0.5) / 100.0 - 0.1, 3.0 + (k as f64 + 0.5) / 100.0 - 0.05));
+            }
+        }
+    }
+    let e = pca_ellipsoid(2, pts.iter().copied(), 2.0).unwrap();
+    assert!((e.centre - Point3::new(1.0, 2.0, 3.0)).norm() < 1e-9);
+    for (axis, (half, dir)) in [(0.2, Vector3::x()), (0.1, Vector3::y()), (0.05, Vector3::z())].iter().enumerate() {
+        assert!(e.axes[axis].dot(dir).abs() > 0.999, "axis {axis}: {:?}", e.axes[axis]);
+        // σ of a uniform on [-h, h] is h/√3 (the grid's is a hair less).
+        let want = 2.0 * half / 3f64.sqrt();
+        assert!((e.semi_axes_m[axis] - want).abs() < 0.01 * want + 1e-3, "axis {axis}: {} vs {want}", e.semi_axes_m[axis]);
+    }
+    assert!(pca_ellipsoid(1, pts[..2].iter().copied(), 2.0).is_none());
+    let c = part_centroids(&[lp([0.0, 0.0, 0.0], 1), lp([2.0, 0.0, 0.0], 1), lp([5.0, 5.0, 5.0], 0), lp([1.0, 1.0, 1.0], 3)], 2);
+    assert_eq!(c.len(), 1);
+    assert_eq!(c[0].p_world, Point3::new(1.0, 0.0, 0.0));
+}
+
+// ---------------------------------------------------------------- metrics
+
+#[test]
+fn metrics_match_hand_computed_values() {
+    // truth:  0 0 0 0 1 1 2 2 ; pred: 0 0 0 1 1 1 2 0
+    let truth = [0u8, 0, 0, 0, 1, 1, 2, 2];
+    let pred = [0u8, 0, 0, 1, 1, 1, 2, 0];
+    let c = confusion_of(pred.iter().copied(), truth.iter().copied());
+    let m = seg_metrics(&c);
+    // IoU: bg 3/(4+4-3)=60 %, head 2/(2+3-2)=66.7 %, torso 1/(2+1-1)=50 %.
+    assert!((m.per_class_iou["background"] - 60.0).abs() < 1e-9);
+    assert!((m.per_class_iou["head"] - 200.0 / 3.0).abs() < 1e-9);
+    assert!((m.per_class_iou["torso"] - 50.0).abs() < 1e-9);
+    assert_eq!(m.per_class_iou.len(), 3);
+    assert!((m.miou - (60.0 + 200.0 / 3.0 + 50.0) / 3.0).abs() < 1e-9);
+    assert!((m.global_accuracy - 75.0).abs() < 1e-9);
+    // Precision: bg 3/4, head 2/3, torso 1/1; recall: 3/4, 1, 1/2.
+    assert!((m.average_precision - 100.0 * (0.75 + 2.0 / 3.0 + 1.0) / 3.0).abs() < 1e-9);
+    let f1 = |p: f64, r: f64| 2.0 * p * r / (p + r);
+    assert!((m.f1 - 100.0 * (f1(0.75, 0.75) + f1(2.0 / 3.0, 1.0) + f1(1.0, 0.5)) / 3.0).abs() < 1e-9);
+    // Binary: body = {1,2}: truth body 4 (idx 4..8), pred body 4 (3,4,5,6); TP 3 → 3/5.
+    assert!((m.body_iou - 60.0).abs() < 1e-9);
+    assert!((m.background_iou - 60.0).abs() < 1e-9);
+    assert!((m.binary.global_accuracy - 75.0).abs() < 1e-9);
+    // Pascal: head/torso are their own classes.
+    assert!((m.pascal.per_class_iou["torso"] - 50.0).abs() < 1e-9);
+    // Left and right upper arms fold into one Pascal class.
+    let c2 = confusion_of([3u8, 4].into_iter(), [4u8, 3].into_iter());
+    let m2 = seg_metrics(&c2);
+    assert_eq!(m2.per_class_iou["upper_arm_left"], 0.0);
+    assert_eq!(m2.pascal.per_class_iou["upper_arms"], 100.0);
+    assert_eq!(seg_metrics(&Confusion::new(15)).miou, 0.0);
+}
+
+// ---------------------------------------------------------------- synthetic scenes
+
+const W: u32 = 320;
+const H: u32 = 240;
+
+struct Fused {
+    views: Vec<SyntheticView>,
+    out: FusionOutput,
+    dets: Vec<Vec<[f32; 4]>>,
+}
+
+fn render_scene(scene: &Scene, faults: &ParserFaults) -> Vec<SyntheticView> {
+    ring_cameras(3, 3.5, W, H).iter().enumerate().map(|(i, c)| render(scene, c, i as u8, faults)).collect()
+}
+
+fn fuse(views: Vec<SyntheticView>, cfg: &FuseConfig) -> Fused {
+    let dets: Vec<Vec<[f32; 4]>> = views.iter().map(|v| v.detection_boxes()).collect();
+    let out = {
+        let inputs: Vec<ViewInput> = views
+            .iter()
+            .zip(&dets)
+            .map(|(v, d)| ViewInput { camera_index: v.points.first().map(|p| p.camera).unwrap_or(0), camera: &v.camera, labels: Some(&v.labels), detections: d, points: &v.points })
+            .collect();
+        fuse_views(&inputs, cfg).unwrap()
+    };
+    Fused { views, out, dets }
+}
+
+impl Fused {
+    fn inputs(&self) -> Vec<ViewInput<'_>> {
+        self.views
+            .iter()
+            .zip(&self.dets)
+            .enumerate()
+            .map(|(i, (v, d))| ViewInput { camera_index: i as u8, camera: &v.camera, labels: Some(&v.labels), detections: d, points: &v.points })
+            .collect()
+    }
+    fn truth(&self) -> Vec<(u8, u16)> {
+        self.views.iter().flat_map(|v| v.truth.iter().copied()).collect()
+    }
+    /// (with MVR, without MVR) Body IoU.
+    fn body_ious(&self) -> (f64, f64) {
+        let cloud = self.out.labelled_cloud(&self.inputs());
+        let truth = self.truth();
+        let with = seg_metrics(&confusion_of(cloud.points.iter().map(|p| p.part), truth.iter().map(|t| t.0)));
+        let raw: Vec<u8> = self.views.iter().flat_map(|v| v.points.iter().map(|p| p.part)).collect();
+        let without = seg_metrics(&confusion_of(raw.into_iter(), truth.iter().map(|t| t.0)));
+        (with.body_iou, without.body_iou)
+    }
+    /// Fraction of truly-body points given to the right person (after matching persons).
+    fn person_accuracy(&self) -> f64 {
+        let cloud = self.out.labelled_cloud(&self.inputs());
+        let truth = self.truth();
+        let pts: Vec<[f32; 3]> = cloud.points.iter().map(|p| p.p_world).collect();
+        let tc = true_centroids(&pts, &truth, 1);
+        let found: Vec<Point3> = self.out.persons.iter().map(|p| p.centroid).collect();
+        let m = match_persons(&found, &tc, 0.5);
+        let (mut ok, mut n) = (0usize, 0usize);
+        for (p, t) in cloud.points.iter().zip(&truth) {
+            if t.1 == NO_PERSON {
+                continue;
+            }
+            n += 1;
+            if m.iter().any(|&(f, k)| k == t.1 && p.person == f as u16) {
+                ok += 1;
+            }
+        }
+        ok as f64 / n.max(1) as f64
+    }
+}
+
+fn one_person() -> Scene {
+    Scene { persons: vec![BoxPerson::standing(0.1, -0.2, 0.4, 1.75)], clutter: vec![], room_half_m: 5.0 }
+}
+
+#[test]
+fn perfect_labels_give_one_person_and_true_centroids() {
+    let f = fuse(render_scene(&one_person(), &ParserFaults::default()), &FuseConfig::default());
+    assert_eq!(f.out.persons.len(), 1, "notes: {:?}", f.out.notes);
+    assert_eq!(f.out.view_boxes.iter().filter(|v| !v.boxes.is_empty()).count(), 3);
+    let (with, without) = f.body_ious();
+    assert!(without > 99.99, "perfect labels without MVR: {without}");
+    assert!(with >= 98.0, "MVR must not lose body points with perfect labels: {with}");
+    // Part centroids of the output vs the true (visible-surface) centroids.
+    let cloud = f.out.labelled_cloud(&f.inputs());
+    let pts: Vec<[f32; 3]> = cloud.points.iter().map(|p| p.p_world).collect();
+    let tc = true_centroids(&pts, &f.truth(), 10);
+    let t = &tc[&0];
+    let p = &f.out.persons[0];
+    assert!((p.centroid - t.body).norm() < 0.03, "body centroid off by {}", (p.centroid - t.body).norm());
+    for c in &p.centroids {
+        let e = (c.p_world - t.parts[&c.part]).norm();
+        assert!(e < 0.03, "part {} centroid off by {e}", c.part);
+    }
+    assert!(p.centroids.len() >= 12, "only {} part centroids", p.centroids.len());
+    // Ellipsoids: the torso's longest axis is vertical.
+    let torso = p.ellipsoids.iter().find(|e| e.part == Part::Torso.id()).unwrap();
+    assert!(torso.axes[0].z.abs() > 0.95, "{:?}", torso.axes[0]);
+    // Every output point lies in the person's box (grown by the margin).
+    assert!(p.cloud.points.iter().all(|q| p.bbox.contains(&q.p_world, 0.15 + 1e-6)));
+}
+
+#[test]
+fn mvr_removes_bled_labels_and_objects_taken_for_body_parts() {
+    let scene = Scene {
+        persons: vec![BoxPerson::standing(0.0, 0.0, 1.0, 1.75)],
+        clutter: vec![bodyfuse::fuse::synthetic::Block { centre: Point3::new(-1.2, 1.2, 0.5), half: Vector3::new(0.3, 0.3, 0.5), yaw: 0.3 }],
+        room_half_m: 4.0,
+    };
+    let faults = ParserFaults { bleed_px: 3, clutter_as: Some(Part::Torso), depth_noise_m: 0.005, seed: 3 };
+    let f = fuse(render_scene(&scene, &faults), &FuseConfig::default());
+    assert_eq!(f.out.persons.len(), 1, "{:?}", f.out.boxes);
+    let (with, without) = f.body_ious();
+    assert!(with > without + 10.0, "MVR body IoU {with} vs {without} without");
+    assert!(f.out.stats.outside_boxes > 0);
+    // Paper's rule variant gives the same persons here.
+    let f2 = fuse(f.views.clone(), &FuseConfig { overlap: OverlapRule::NearestBoxCentre, ..Default::default() });
+    assert_eq!(f2.out.persons.len(), 1);
+}
+
+#[test]
+fn people_close_together_are_separated() {
+    // Two people 0.45 m apart facing each other (their boxes overlap), and a third apart.
+    let scene = Scene {
+        persons: vec![
+            BoxPerson::standing(-0.22, 0.0, 0.0, 1.8),
+            BoxPerson::standing(0.23, 0.05, std::f64::consts::PI, 1.65),
+            BoxPerson::standing(1.2, -1.2, 2.0, 1.7),
+        ],
+        clutter: vec![],
+        room_half_m: 5.0,
+    };
+    let views = render_scene(&scene, &ParserFaults { depth_noise_m: 0.003, ..Default::default() });
+    let by_part = fuse(views.clone(), &FuseConfig::default());
+    let by_box = fuse(views, &FuseConfig { overlap: OverlapRule::NearestBoxCentre, ..Default::default() });
+    assert_eq!(by_part.out.persons.len(), 3, "{:?}", by_part.out.notes);
+    assert!(by_part.out.stats.ambiguous > 0, "the test needs overlapping boxes");
+    let (a_part, a_box) = (by_part.person_accuracy(), by_box.person_accuracy());
+    eprintln!("person assignment accuracy: nearest part centroid {a_part:.4}, nearest box centre {a_box:.4}");
+    assert!(a_part >= 0.95, "{a_part}");
+    assert!(a_part >= a_box, "part-centroid rule {a_part} worse than box-centre rule {a_box}");
+}
+
+// ---------------------------------------------------------------- robustness
+
+#[test]
+fn nobody_in_view_gives_an_empty_result_with_notes() {
+    let scene = Scene { persons: vec![], clutter: vec![], room_half_m: 4.0 };
+    let f = fuse(render_scene(&scene, &ParserFaults::default()), &FuseConfig::default());
+    assert!(f.out.persons.is_empty() && f.out.boxes.is_empty());
+    assert_eq!(f.out.notes.len(), 3);
+    assert!(f.out.notes.iter().all(|n| n.message.contains("nobody")), "{:?}", f.out.notes);
+    assert_eq!(f.out.labelled_cloud(&f.inputs()).points.iter().filter(|p| p.part != 0).count(), 0);
+}
+
+#[test]
+fn a_person_seen_by_one_camera_only_is_found() {
+    let scene = one_person();
+    let mut views = render_scene(&scene, &ParserFaults::default());
+    // Cameras 1 and 2 see nothing (labels wiped, detector empty): only camera 0 sees the person.
+    for v in views.iter_mut().skip(1) {
+        v.labels.data.iter_mut().for_each(|l| *l = 0);
+        v.points.iter_mut().for_each(|p| p.part = 0);
+        v.detections.iter_mut().for_each(|d| *d = None);
+    }
+    let f = fuse(views, &FuseConfig::default());
+    assert_eq!(f.out.persons.len(), 1);
+    assert_eq!(f.out.persons[0].bbox.cameras, vec![0]);
+    assert!(f.out.notes.iter().filter(|n| n.camera_index != 0).count() >= 2);
+    assert!(f.out.persons[0].num_points_full > 500);
+}
+
+#[test]
+fn a_camera_without_depth_or_labels_is_noted_and_the_others_go_on() {
+    let views = render_scene(&one_person(), &ParserFaults::default());
+    let dets: Vec<Vec<[f32; 4]>> = views.iter().map(|v| v.detection_boxes()).collect();
+    let none: Vec<LabelledPoint> = Vec::new();
+    let inputs = vec![
+        ViewInput { camera_index: 0, camera: &views[0].camera, labels: Some(&views[0].labels), detections: &dets[0], points: &none },
+        ViewInput { camera_index: 1, camera: &views[1].camera, labels: None, detections: &dets[1], points: &views[1].points },
+        ViewInput { camera_index: 2, camera: &views[2].camera, labels: Some(&views[2].labels), detections: &dets[2], points: &views[2].points },
+    ];
+    let out = fuse_views(&inputs, &FuseConfig::default()).unwrap();
+    assert_eq!(out.persons.len(), 1);
+    assert!(out.notes.iter().any(|n| n.camera_index == 0 && n.message.contains("no depth")), "{:?}", out.notes);
+    assert!(out.notes.iter().any(|n| n.camera_index == 1 && n.message.contains("no part labels")));
+    // Camera 1's body points are still labelled through camera 2's box.
+    assert!(out.assignments.iter().any(|a| a.view == 1 && a.person == 0));
+    // No views at all.
+    let empty = fuse_views(&[], &FuseConfig::default()).unwrap();
+    assert!(empty.persons.is_empty() && empty.assignments.is_empty());
+}
+
+#[test]
+fn a_detector_that_finds_nothing_leaves_no_person_and_says_so() {
+    let views = render_scene(&one_person(), &ParserFaults::default());
+    let inputs: Vec<ViewInput> =
+        views.iter().enumerate().map(|(i, v)| ViewInput { camera_index: i as u8, camera: &v.camera, labels: Some(&v.labels), detections: &[], points: &v.points }).collect();
+    let out = fuse_views(&inputs, &FuseConfig::default()).unwrap();
+    assert!(out.persons.is_empty());
+    assert!(out.notes.iter().filter(|n| n.message.contains("detector found no person")).count() == 3);
+    assert!(out.notes.iter().any(|n| n.message.contains("no person box in any view")));
+    assert!(out.labelled_cloud(&inputs).points.iter().all(|p| p.part == 0 && p.person == NO_PERSON));
+    // Without MVR the labels stay as parsed.
+    let raw = fuse_views(&inputs, &FuseConfig { mvr: false, ..Default::default() }).unwrap();
+    assert!(raw.labelled_cloud(&inputs).points.iter().any(|p| p.part != 0));
+}
+
+#[test]
+fn config_is_validated_and_rejects_unknown_fields() {
+    assert!(FuseConfig::default().validate().is_ok());
+    let bad = FuseConfig { max_lower_limb_distance_m: 0.1, ..Default::default() };
+    assert!(bad.validate().unwrap_err().to_string().contains("max_lower_limb_distance_m"));
+    assert!(FuseConfig { voxel_size_m: f64::NAN, ..Default::default() }.validate().is_err());
+    let y = "mvr: true\nvoxel_size_m: 0.02\noutlier:\n  k: 12\n";
+    let c: FuseConfig = serde_norway::from_str(y).unwrap();
+    assert_eq!((c.voxel_size_m, c.outlier.k, c.outlier.enabled), (0.02, 12, true));
+    assert!(serde_norway::from_str::<FuseConfig>("voxel_size: 0.02\n").is_err());
+}
