@@ -1,5 +1,7 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
+pub mod run;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
@@ -12,8 +14,15 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Run the per-frame job on a recording: fused labelled clouds (PLY), per-person outputs, a report, an .rrd.
+    Run(run::RunArgs),
+    /// Evaluate fusion against a recording's ground truth (seed 003 metrics, with and without MVR).
+    Eval(run::EvalArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {}
+    match cli.command {
+        Command::Run(a) => run::run(a),
+        Command::Eval(a) => run::eval(a),
+    }
 }

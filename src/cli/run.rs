@@ -9,6 +9,7 @@ use crate::parse::{open_detector, open_parser, Parser as PartParser, ParserChoic
 use crate::parts::{Part, NUM_PARTS};
 use crate::pipeline::{process_frame, DetectorSource, FrameReport, FrameResult, PipelineConfig};
 use crate::recording::Recording;
+use crate::viz::{person_colour, CloudColour, Viz, VizEllipsoid};
 use anyhow::{bail, Context};
 use clap::Args;
 use serde::Serialize;
@@ -183,8 +184,15 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         job.detector_name,
         job.out.display()
     );
+    let rrd = job.out.join("bodyfuse.rrd");
+    let viz = if a.no_rrd {
+        None
+    } else {
+        let v = Viz::to_file("bodyfuse", &rrd).with_context(|| format!("opening {}", rrd.display()))?;
+        v.log_rig(job.rec.rig())?;
+        Some(v)
+    };
     let mut reports = Vec::new();
-    let mut viz_frames = Vec::new();
     for &i in &job.frames {
         let r = job.frame(i)?;
         print_report(&r.report);
@@ -194,23 +202,68 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         let pj = frames_dir.join(format!("{i:06}_persons.json"));
         let text = serde_json::to_string_pretty(&PersonsFile { frame: i, persons: &r.fusion.persons })?;
         std::fs::write(&pj, text).with_context(|| format!("writing {}", pj.display()))?;
-        reports.push(r.report.clone());
-        if !a.no_rrd {
-            viz_frames.push((i, cloud, r));
+        if let Some(v) = &viz {
+            log_frame(v, job.rig(), &r, &cloud, job.cfg.fusion.box_margin_m)?;
         }
+        reports.push(r.report);
     }
     let rp = job.out.join("report.json");
     std::fs::write(&rp, serde_json::to_string_pretty(&reports)?).with_context(|| format!("writing {}", rp.display()))?;
     println!("wrote {} fused cloud(s) to {}, report {}", reports.len(), frames_dir.display(), rp.display());
-    if !a.no_rrd {
-        let rrd = job.out.join("bodyfuse.rrd");
-        write_rrd(&rrd, job.rig(), &viz_frames)?;
+    if let Some(v) = viz {
+        v.flush()?;
+        println!("wrote {}", rrd.display());
     }
     Ok(())
 }
 
-fn write_rrd(_path: &Path, _rig: &[RgbdCamera], _frames: &[(usize, crate::cloud::LabelledCloud, FrameResult)]) -> anyhow::Result<()> {
-    eprintln!("note: the .rrd writer (src/viz.rs) is not in this build; no .rrd written");
+/// A right-handed world_from_axes rotation for an ellipsoid's principal axes.
+fn ellipsoid_pose(e: &crate::fuse::PartEllipsoid) -> crate::geom::Isometry3 {
+    let mut r = crate::geom::Matrix3::from_columns(&e.axes);
+    if r.determinant() < 0.0 {
+        r.set_column(2, &(-e.axes[2]));
+    }
+    crate::geom::isometry_from_rt(&r, &e.centre.coords)
+}
+
+fn log_frame(v: &Viz, rig: &[RgbdCamera], r: &FrameResult, cloud: &crate::cloud::LabelledCloud, margin_m: f64) -> anyhow::Result<()> {
+    v.set_frame(r.report.frame, r.report.timestamp_s);
+    for view in &r.views {
+        if let Some(cam) = rig.get(view.camera_index) {
+            let boxes: Vec<[f32; 4]> = view.detections.iter().map(|d| d.box_px).collect();
+            v.log_camera_images(cam, view.color.as_ref(), None, view.labels.as_ref(), &boxes)?;
+        }
+    }
+    v.log_cloud("world/cloud", &cloud.points, CloudColour::Part, 0.008)?;
+    v.clear("world/persons")?;
+    for p in &r.fusion.persons {
+        let base = format!("world/persons/{}", p.id);
+        v.log_cloud(&format!("{base}/cloud"), &p.cloud.points, CloudColour::Person, 0.006)?;
+        let cs: Vec<(Part, crate::geom::Point3)> = p.centroids.iter().filter_map(|c| Part::from_u8(c.part).map(|q| (q, c.p_world))).collect();
+        v.log_centroids(&format!("{base}/centroids"), &cs)?;
+        let es: Vec<VizEllipsoid> = p
+            .ellipsoids
+            .iter()
+            .filter_map(|e| {
+                Part::from_u8(e.part).map(|part| VizEllipsoid { part, centre_world: e.centre, half_sizes_m: e.semi_axes_m, world_from_axes: ellipsoid_pose(e) })
+            })
+            .collect();
+        v.log_ellipsoids(&format!("{base}/ellipsoids"), &es)?;
+        let m = crate::geom::Vector3::repeat(margin_m);
+        v.log_box(&format!("{base}/box"), &(p.bbox.p_min - m), &(p.bbox.p_max + m), &format!("person {}", p.id), person_colour(p.id))?;
+    }
+    let mut text = format!("frame {}: {} person(s)", r.report.frame, r.report.persons);
+    let mut warn = false;
+    for c in &r.report.cameras {
+        for n in &c.notes {
+            text.push_str(&format!("\ncamera {}: {n}", c.camera_id));
+            warn = true;
+        }
+    }
+    for n in &r.report.notes {
+        text.push_str(&format!("\n{n}"));
+    }
+    v.log_text("report", &text, warn)?;
     Ok(())
 }
 
