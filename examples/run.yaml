@@ -29,9 +29,11 @@ fusion:
   box_margin_m: 0.15
   # Boxes of different views whose means are closer than this are the same person.
   merge_distance_m: 0.6
-  # Points inside several persons' boxes: nearest_part_centroid (the person whose centroid of
-  # the same part is nearest; falls back to the box centre) or nearest_box_centre (seed 003).
-  overlap: nearest_part_centroid
+  # Overlapping boxes of people close together. part_aware: a part centre inside several 2D
+  # detections goes to the one where that part usually sits (head at the top, feet at the
+  # bottom); a point inside several 3D person boxes goes to the person whose centroid of the
+  # same part is nearest. nearest_box_centre: seed 003's rule (nearest box centre) for both.
+  overlap: part_aware
   # Per-person voxel down-sampling edge; 0 disables it.
   voxel_size_m: 0.01
   # Statistical outlier filter on each person's cloud: drop points whose mean distance to their
@@ -40,6 +42,8 @@ fusion:
     enabled: true
     k: 8
     std_ratio: 2.0
+    # ...but points whose mean neighbour distance is below this (metres) are always kept.
+    min_threshold_m: 0.03
   # Persons with fewer fused points are dropped (spurious boxes).
   min_person_points: 50
   # Parts need this many points for a centroid and a PCA ellipsoid.

@@ -90,6 +90,9 @@ fn centre_outside_a_u_shape_walks_to_the_nearest_inside_pixel() {
 fn mean_depth_averages_the_window_and_widens_it_when_empty() {
     let s = [PixelDepth { u: 10.0, v: 10.0, z_m: 2.0 }, PixelDepth { u: 11.0, v: 10.0, z_m: 2.2 }, PixelDepth { u: 30.0, v: 10.0, z_m: 5.0 }];
     assert!((mean_depth(&s, [10.0, 10.0], 2).unwrap() - 2.1).abs() < 1e-6);
+    // The median: two samples on the part, one bled onto the wall behind.
+    let bled = [PixelDepth { u: 10.0, v: 10.0, z_m: 2.0 }, PixelDepth { u: 11.0, v: 10.0, z_m: 2.02 }, PixelDepth { u: 12.0, v: 10.0, z_m: 6.0 }];
+    assert!((mean_depth(&bled, [11.0, 10.0], 2).unwrap() - 2.02).abs() < 1e-6);
     // 20 px away: found after widening 2 → 4 → 8 → 16.
     assert!((mean_depth(&s[2..], [14.0, 10.0], 2).unwrap() - 5.0).abs() < 1e-6);
     assert_eq!(mean_depth(&s[2..], [100.0, 10.0], 2), None);
@@ -107,14 +110,33 @@ fn nearest_detection_prefers_the_nearest_centre_of_overlapping_boxes() {
 }
 
 #[test]
+fn part_aware_detection_follows_where_parts_sit_in_a_person_box() {
+    use bodyfuse::fuse::boxes::find_detection;
+    // A tall person behind (box 0) and a shorter one in front (box 1), overlapping.
+    let d = [[100.0, 0.0, 160.0, 200.0], [95.0, 30.0, 165.0, 230.0]];
+    // The front person's head sits at the top of box 1, which is 15 % down box 0: nearest centre
+    // gives it to box 0 (the centres are 15 px apart vertically), the layout to box 1.
+    let head = [130.0, 44.0];
+    assert_eq!(find_nearest_detection(&d, head), Some(0));
+    assert_eq!(find_detection(&d, head, Part::Head.id(), OverlapRule::PartAware), Some(1));
+    assert_eq!(find_detection(&d, head, Part::Head.id(), OverlapRule::NearestBoxCentre), Some(0));
+    // The back person's head, at the top of box 0 (outside box 1).
+    assert_eq!(find_detection(&d, [130.0, 15.0], Part::Head.id(), OverlapRule::PartAware), Some(0));
+    // The back person's feet at the bottom of box 0 (inside box 1 too).
+    assert_eq!(find_detection(&d, [130.0, 197.0], Part::FootLeft.id(), OverlapRule::PartAware), Some(0));
+    assert_eq!(find_detection(&d, [300.0, 195.0], Part::FootLeft.id(), OverlapRule::PartAware), None);
+}
+
+#[test]
 fn outlier_bound_is_relaxed_for_lower_limbs() {
     let cfg = FuseConfig { max_part_distance_m: 0.5, max_lower_limb_distance_m: 1.0, ..Default::default() };
     let c = |part: Part, z: f64| PartCentre { part: part.id(), p_world: Point3::new(0.0, 0.0, z), pixel: [0.0; 2], detection: 0, camera_index: 0 };
-    // Mean of z: (0 + 0 + 0 + 0.8 + 0.8) / 5 = 0.32 → torso at 0.8 is 0.48 away: kept,
+    // Median z = 0: the lower leg 0.8 m away stays (relaxed bound), the torso 0.8 m away goes.
     let centres = vec![c(Part::Torso, 0.0), c(Part::Head, 0.0), c(Part::Torso, 0.0), c(Part::LowerLegLeft, 0.8), c(Part::Torso, 0.8)];
     let (kept, removed) = remove_outliers(centres, &cfg);
-    assert_eq!((kept.len(), removed), (5, 0));
-    // A head 3 m away goes, a foot 0.9 m away stays.
+    assert_eq!((kept.len(), removed), (4, 1));
+    assert!(kept.iter().any(|k| k.part == Part::LowerLegLeft.id()));
+    // A head 3 m away goes and does not drag the reference: all torsos and the foot stay.
     let centres = vec![c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::FootLeft, 0.9), c(Part::Head, 3.0)];
     let (kept, removed) = remove_outliers(centres, &cfg);
     assert_eq!(removed, 1);
@@ -178,10 +200,14 @@ fn statistical_filter_removes_isolated_points_and_keeps_the_surface() {
     for o in outliers {
         pts.push(lp(o, 2));
     }
-    let keep = statistical_outlier_mask(&pts, 8, 2.0);
+    let keep = statistical_outlier_mask(&pts, 8, 2.0, 0.0);
+    // Without the floor a clean grid loses its sparser border; with it, none.
+    let plain = statistical_outlier_mask(&pts[..900], 8, 2.0, 0.0);
+    let floored = statistical_outlier_mask(&pts[..900], 8, 2.0, 0.03);
+    assert!(plain.iter().filter(|k| !**k).count() > 0 && floored.iter().all(|k| *k));
     assert!(keep[..900].iter().all(|k| *k), "surface points removed");
     assert!(keep[900..].iter().all(|k| !*k), "outliers kept");
-    assert!(statistical_outlier_mask(&pts[..5], 8, 2.0).iter().all(|k| *k));
+    assert!(statistical_outlier_mask(&pts[..5], 8, 2.0, 0.0).iter().all(|k| *k));
 }
 
 #[test]
@@ -324,6 +350,7 @@ fn perfect_labels_give_one_person_and_true_centroids() {
     assert_eq!(f.out.persons.len(), 1, "notes: {:?}", f.out.notes);
     assert_eq!(f.out.view_boxes.iter().filter(|v| !v.boxes.is_empty()).count(), 3);
     let (with, without) = f.body_ious();
+    eprintln!("perfect labels: {:?}; body IoU {with:.2} (MVR) vs {without:.2}", f.out.stats);
     assert!(without > 99.99, "perfect labels without MVR: {without}");
     assert!(with >= 98.0, "MVR must not lose body points with perfect labels: {with}");
     // Part centroids of the output vs the true (visible-surface) centroids.
@@ -356,6 +383,7 @@ fn mvr_removes_bled_labels_and_objects_taken_for_body_parts() {
     let f = fuse(render_scene(&scene, &faults), &FuseConfig::default());
     assert_eq!(f.out.persons.len(), 1, "{:?}", f.out.boxes);
     let (with, without) = f.body_ious();
+    eprintln!("bleed + clutter: {:?}; body IoU {with:.2} (MVR) vs {without:.2}", f.out.stats);
     assert!(with > without + 10.0, "MVR body IoU {with} vs {without} without");
     assert!(f.out.stats.outside_boxes > 0);
     // Paper's rule variant gives the same persons here.
@@ -378,6 +406,14 @@ fn people_close_together_are_separated() {
     let views = render_scene(&scene, &ParserFaults { depth_noise_m: 0.003, ..Default::default() });
     let by_part = fuse(views.clone(), &FuseConfig::default());
     let by_box = fuse(views, &FuseConfig { overlap: OverlapRule::NearestBoxCentre, ..Default::default() });
+    for vb in &by_part.out.view_boxes {
+        for b in &vb.boxes {
+            eprintln!("view {} box mean {:?} centres {:?}", vb.camera_index, b.p_mean, b.centres.iter().map(|c| (c.part, c.detection, [c.p_world.x as f32, c.p_world.y as f32, c.p_world.z as f32])).collect::<Vec<_>>());
+        }
+    }
+    for b in &by_part.out.boxes {
+        eprintln!("merged box mean {:?} min {:?} max {:?} cams {:?}", b.p_mean, b.p_min, b.p_max, b.cameras);
+    }
     assert_eq!(by_part.out.persons.len(), 3, "{:?}", by_part.out.notes);
     assert!(by_part.out.stats.ambiguous > 0, "the test needs overlapping boxes");
     let (a_part, a_box) = (by_part.person_accuracy(), by_box.person_accuracy());
@@ -461,4 +497,94 @@ fn config_is_validated_and_rejects_unknown_fields() {
     let c: FuseConfig = serde_norway::from_str(y).unwrap();
     assert_eq!((c.voxel_size_m, c.outlier.k, c.outlier.enabled), (0.02, 12, true));
     assert!(serde_norway::from_str::<FuseConfig>("voxel_size: 0.02\n").is_err());
+}
+
+// ---------------------------------------------------------------- the frame job on a recording on disk
+
+mod pipeline {
+    use super::*;
+    use bodyfuse::calib::Rig;
+    use bodyfuse::cv::{write_depth, write_labels, write_rgb};
+    use bodyfuse::image::RgbImage;
+    use bodyfuse::parse::MaskParser;
+    use bodyfuse::pipeline::{boxes_from_instances, process_frame, DetectorSource, PipelineConfig};
+    use bodyfuse::recording::Recording;
+    use std::path::Path;
+
+    /// Writes a one-frame recording of `scene` (3 cameras, masks = the simulated parser output).
+    fn write_recording(dir: &Path, scene: &Scene, faults: &ParserFaults) -> Vec<SyntheticView> {
+        let views = render_scene(scene, faults);
+        let rig = Rig { world_frame: None, cameras: views.iter().map(|v| v.camera.clone()).collect() };
+        rig.save(&dir.join("rig.yaml")).unwrap();
+        for v in &views {
+            let c = dir.join(&v.camera.id);
+            for sub in ["color", "depth", "masks"] {
+                std::fs::create_dir_all(c.join(sub)).unwrap();
+            }
+            let grey: RgbImage = Image::filled(W, H, 3, 128);
+            write_rgb(&c.join("color/000000.png"), &grey).unwrap();
+            write_depth(&c.join("depth/000000.png"), &v.depth).unwrap();
+            write_labels(&c.join("masks/000000.png"), &v.labels).unwrap();
+            let g = dir.join("ground_truth").join(&v.camera.id);
+            for (sub, img) in [("parts", &v.gt_parts), ("instances", &v.gt_instances), ("depth_parts", &v.gt_parts), ("depth_instances", &v.gt_instances)] {
+                std::fs::create_dir_all(g.join(sub)).unwrap();
+                write_labels(&g.join(sub).join("000000.png"), img).unwrap();
+            }
+        }
+        views
+    }
+
+    #[test]
+    fn frame_job_fuses_a_recording_and_reports_a_camera_without_depth() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = Scene { persons: vec![BoxPerson::standing(0.0, 0.0, 0.5, 1.75)], clutter: vec![], room_half_m: 4.0 };
+        write_recording(dir.path(), &scene, &ParserFaults { bleed_px: 2, ..Default::default() });
+        let rec = Recording::open(dir.path()).unwrap();
+        let parser = MaskParser::new();
+        let cfg = PipelineConfig::default();
+        let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
+        assert_eq!(r.report.persons, 1, "{:#?}", r.report);
+        assert!(r.report.cameras.iter().all(|c| c.points > 1000 && c.detections == 1 && c.boxes == 1), "{:#?}", r.report.cameras);
+        let cloud = r.labelled_cloud(&rec.rig().cameras);
+        assert_eq!(cloud.len(), r.raw_cloud().len());
+        assert!(cloud.points.iter().any(|p| p.person == 0));
+        // The scene cloud: background down-sampled, the person's points kept.
+        let scene_cloud = r.scene_cloud(&rec.rig().cameras, 0.05);
+        assert!(scene_cloud.len() < cloud.len());
+        assert_eq!(scene_cloud.points.iter().filter(|p| p.person == 0).count(), r.fusion.persons[0].cloud.len());
+        // Remove camera 1's depth: reported, the others go on.
+        std::fs::remove_file(dir.path().join("cam1/depth/000000.png")).unwrap();
+        let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
+        assert_eq!(r.report.persons, 1);
+        let c1 = &r.report.cameras[1];
+        assert_eq!(c1.points, 0);
+        assert!(c1.notes.iter().any(|n| n.contains("depth")), "{:?}", c1.notes);
+        // Remove camera 2's masks and ground truth: no labels, a note, still one person.
+        std::fs::remove_file(dir.path().join("cam2/masks/000000.png")).unwrap();
+        std::fs::remove_file(dir.path().join("ground_truth/cam2/parts/000000.png")).unwrap();
+        let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
+        assert_eq!(r.report.persons, 1);
+        assert!(r.report.cameras[2].notes.iter().any(|n| n.contains("labels") || n.contains("masks")), "{:?}", r.report.cameras[2].notes);
+    }
+
+    #[test]
+    fn boxes_from_instances_bound_each_person() {
+        let mut m: LabelImage = Image::new(20, 10, 1);
+        rect(&mut m, 2, 3, 5, 8, 1);
+        rect(&mut m, 10, 0, 12, 2, 3);
+        let b = boxes_from_instances(&m);
+        assert_eq!(b.len(), 2);
+        assert_eq!(b[0].box_px, [2.0, 3.0, 6.0, 9.0]);
+        assert_eq!(b[1].box_px, [10.0, 0.0, 13.0, 3.0]);
+    }
+
+    #[test]
+    fn example_config_parses_and_bad_configs_are_refused() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/run.yaml")).unwrap();
+        let cfg = PipelineConfig::from_yaml_str(&text).unwrap();
+        assert_eq!(cfg, PipelineConfig::default(), "examples/run.yaml documents the defaults");
+        assert!(PipelineConfig::from_yaml_str("fusion:\n  voxel_size_m: -1\n").unwrap_err().to_string().contains("voxel_size_m"));
+        assert!(PipelineConfig::from_yaml_str("depth_limits:\n  min_depth_m: 3.0\n  max_depth_m: 1.0\n").is_err());
+        assert!(PipelineConfig::from_yaml_str("fusoin: {}\n").is_err());
+    }
 }

@@ -1,6 +1,6 @@
 //! Seed 003 Algorithm 1 (single-view box creator) and the merging of boxes across views.
 
-use super::{FuseConfig, ViewInput, ViewNote};
+use super::{FuseConfig, OverlapRule, ViewInput, ViewNote};
 use crate::cv::contour::{self, Contour};
 use crate::geom::{Point2, Point3};
 use crate::parts::{Part, NUM_PARTS};
@@ -121,25 +121,97 @@ pub struct PixelDepth {
     pub z_m: f32,
 }
 
-/// `meanDepth`: mean colour-camera depth of the samples (of the part) within `radius_px` of
-/// `centre` (a square window), the window doubled up to three times when it holds none.
+/// `meanDepth`: the depth of the part around `centre` from the samples (of that part) within
+/// `radius_px` of it (a square window), the window doubled up to three times when it holds none.
+/// Seed 003 takes the mean of the neighbouring depths; this takes their median, because a
+/// parser's labels bleed past the silhouette onto whatever is behind, and a mean mixes the
+/// person's depth with the wall's (the median does not while most of the window is on the part).
 pub fn mean_depth(samples: &[PixelDepth], centre: [f64; 2], radius_px: u32) -> Option<f64> {
     let (cx, cy) = (centre[0] as f32, centre[1] as f32);
     let mut r = radius_px.max(1) as f32;
+    let mut zs: Vec<f32> = Vec::new();
     for _ in 0..4 {
-        let (mut s, mut n) = (0.0f64, 0usize);
-        for p in samples {
-            if (p.u - cx).abs() <= r && (p.v - cy).abs() <= r {
-                s += p.z_m as f64;
-                n += 1;
-            }
-        }
-        if n > 0 {
-            return Some(s / n as f64);
+        zs.clear();
+        zs.extend(samples.iter().filter(|p| (p.u - cx).abs() <= r && (p.v - cy).abs() <= r).map(|p| p.z_m));
+        if !zs.is_empty() {
+            return Some(median_f32(&mut zs) as f64);
         }
         r *= 2.0;
     }
     None
+}
+
+fn median_f32(v: &mut [f32]) -> f32 {
+    let n = v.len();
+    let (_, m, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
+    let hi = *m;
+    if n % 2 == 1 {
+        hi
+    } else {
+        let lo = v[..n / 2].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        0.5 * (lo + hi)
+    }
+}
+
+/// Component-wise median of points (None when empty).
+pub fn median_point(points: impl Iterator<Item = Point3>) -> Option<Point3> {
+    let mut c: [Vec<f32>; 3] = [Vec::new(), Vec::new(), Vec::new()];
+    for p in points {
+        for k in 0..3 {
+            c[k].push(p[k] as f32);
+        }
+    }
+    if c[0].is_empty() {
+        return None;
+    }
+    let [mut x, mut y, mut z] = c;
+    Some(Point3::new(median_f32(&mut x) as f64, median_f32(&mut y) as f64, median_f32(&mut z) as f64))
+}
+
+/// Where a part's centre typically sits in a standing person's detection box, as a fraction of
+/// the box height from its top.
+pub fn part_layout_v(part: u8) -> f32 {
+    use Part::*;
+    match Part::from_u8(part) {
+        Some(Head) => 0.07,
+        Some(Torso) => 0.3,
+        Some(UpperArmLeft | UpperArmRight) => 0.28,
+        Some(LowerArmLeft | LowerArmRight) => 0.43,
+        Some(HandLeft | HandRight) => 0.5,
+        Some(UpperLegLeft | UpperLegRight) => 0.6,
+        Some(LowerLegLeft | LowerLegRight) => 0.8,
+        Some(FootLeft | FootRight) => 0.95,
+        _ => 0.5,
+    }
+}
+
+/// The detection holding a part centre, by `rule`: [`OverlapRule::NearestBoxCentre`] is
+/// [`find_nearest_detection`]; [`OverlapRule::PartAware`] picks, of the boxes that contain the
+/// point, the one minimising `(u_rel − ½)² + (v_rel − part_layout_v(part))²` in box-normalised
+/// coordinates. `None` when no box contains the point.
+pub fn find_detection(detections: &[[f32; 4]], point: [f64; 2], part: u8, rule: OverlapRule) -> Option<usize> {
+    if rule == OverlapRule::NearestBoxCentre {
+        return find_nearest_detection(detections, point);
+    }
+    let (x, y) = (point[0] as f32, point[1] as f32);
+    let ev = part_layout_v(part);
+    detections
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+        .min_by(|(_, a), (_, b)| {
+            let score = |b: &[f32; 4]| {
+                let (w, h) = ((b[2] - b[0]).max(1.0), (b[3] - b[1]).max(1.0));
+                ((x - b[0]) / w - 0.5).powi(2) + ((y - b[1]) / h - ev).powi(2)
+            };
+            score(a).total_cmp(&score(b))
+        })
+        .map(|(i, _)| i)
+}
+
+fn box_holds(b: &[f32; 4], p: [f64; 2]) -> bool {
+    let (x, y) = (p[0] as f32, p[1] as f32);
+    x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3]
 }
 
 /// `findNearestDetectionIndex`: the detection box (x0, y0, x1, y1) that contains the point;
@@ -157,10 +229,13 @@ pub fn find_nearest_detection(detections: &[[f32; 4]], point: [f64; 2]) -> Optio
         .map(|(i, _)| i)
 }
 
-/// `removeOutliers`: drops the centres farther from their mean than `max_part_distance_m`
-/// (`max_lower_limb_distance_m` for lower arms/legs, hands, feet). Returns (kept, removed count).
+/// `removeOutliers`: drops the centres farther than `max_part_distance_m`
+/// (`max_lower_limb_distance_m` for lower arms/legs, hands, feet) from the person's centre.
+/// Seed 003 measures from the mean of the centres; this measures from their component-wise
+/// median, which a few wrong centres cannot drag away (with the mean, one centre 3 m off moves
+/// the reference by 3/n m and good centres start failing the test). Returns (kept, removed count).
 pub fn remove_outliers(centres: Vec<PartCentre>, cfg: &FuseConfig) -> (Vec<PartCentre>, usize) {
-    let Some(mean) = super::mean_point(centres.iter().map(|c| c.p_world)) else {
+    let Some(centre) = median_point(centres.iter().map(|c| c.p_world)) else {
         return (centres, 0);
     };
     let n = centres.len();
@@ -168,7 +243,7 @@ pub fn remove_outliers(centres: Vec<PartCentre>, cfg: &FuseConfig) -> (Vec<PartC
         .into_iter()
         .filter(|c| {
             let bound = if is_lower_limb(c.part) { cfg.max_lower_limb_distance_m } else { cfg.max_part_distance_m };
-            (c.p_world - mean).norm() <= bound
+            (c.p_world - centre).norm() <= bound
         })
         .collect();
     let removed = n - kept.len();
@@ -213,6 +288,8 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
     }
     let world_from_color = view.camera.world_from_color;
     let mut per_detection: Vec<Vec<PartCentre>> = vec![Vec::new(); view.detections.len()];
+    let mut depths: Vec<Vec<f32>> = vec![Vec::new(); view.detections.len()];
+    let mut ambiguous: Vec<(PartCentre, f64, Vec<usize>)> = Vec::new();
     let (w, h) = (labels.width as i32, labels.height as i32);
     for part in 1..NUM_PARTS as u8 {
         let Some(roi) = bounds[part as usize] else { continue };
@@ -247,12 +324,58 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
                 out.without_depth += 1;
                 continue;
             };
-            let Some(det) = find_nearest_detection(view.detections, centre) else {
-                out.without_detection += 1;
-                continue;
-            };
             let p_cam = view.camera.color.unproject(&Point2::new(centre[0], centre[1]), z);
-            per_detection[det].push(PartCentre { part, p_world: world_from_color * p_cam, pixel: centre, detection: det, camera_index: cam });
+            let pc = PartCentre { part, p_world: world_from_color * p_cam, pixel: centre, detection: 0, camera_index: cam };
+            let holders: Vec<usize> = view.detections.iter().enumerate().filter(|(_, b)| box_holds(b, centre)).map(|(i, _)| i).collect();
+            let det = match (cfg.overlap, holders.len()) {
+                (_, 0) => {
+                    out.without_detection += 1;
+                    continue;
+                }
+                (_, 1) => holders[0],
+                (OverlapRule::NearestBoxCentre, _) => match find_nearest_detection(view.detections, centre) {
+                    Some(d) => d,
+                    None => continue,
+                },
+                (OverlapRule::PartAware, _) => {
+                    ambiguous.push((pc, z, holders));
+                    continue;
+                }
+            };
+            per_detection[det].push(PartCentre { detection: det, ..pc });
+            depths[det].push(z as f32);
+        }
+    }
+    // Part centres inside several detections (PartAware): scored by the part-layout term of
+    // `find_detection` (which decides between people side by side) plus a depth term — who is in
+    // front is plain in depth, not in 2D: the centre's depth against the median depth of each
+    // detection's centres. The medians start from the unambiguous centres (or, for a detection
+    // with none, the layout-only assignment) and the assignment is refined three times.
+    if !ambiguous.is_empty() {
+        let layout = |d: usize, pc: &PartCentre| {
+            let b = &view.detections[d];
+            let (bw, bh) = ((b[2] - b[0]).max(1.0), (b[3] - b[1]).max(1.0));
+            let (x, y) = (pc.pixel[0] as f32, pc.pixel[1] as f32);
+            ((x - b[0]) / bw - 0.5).powi(2) + ((y - b[1]) / bh - part_layout_v(pc.part)).powi(2)
+        };
+        let pick = |pc: &PartCentre, z: f64, holders: &[usize], med: &[Option<f32>]| -> usize {
+            let score = |d: usize| layout(d, pc) + med[d].map(|m| ((z as f32 - m) / 0.3).powi(2)).unwrap_or(0.0);
+            holders.iter().copied().min_by(|&a, &b| score(a).total_cmp(&score(b))).unwrap_or(holders[0])
+        };
+        let fixed: Vec<Option<f32>> = depths.iter_mut().map(|d| (!d.is_empty()).then(|| median_f32(d))).collect();
+        let none = vec![None; view.detections.len()];
+        let mut choice: Vec<usize> = ambiguous.iter().map(|(pc, z, h)| pick(pc, *z, h, &none)).collect();
+        for _ in 0..3 {
+            let mut all: Vec<Vec<f32>> = depths.clone();
+            for ((_, z, _), &c) in ambiguous.iter().zip(&choice) {
+                all[c].push(*z as f32);
+            }
+            let med: Vec<Option<f32>> =
+                all.iter_mut().zip(&fixed).map(|(d, f)| f.or_else(|| (!d.is_empty()).then(|| median_f32(d)))).collect();
+            choice = ambiguous.iter().map(|(pc, z, h)| pick(pc, *z, h, &med)).collect();
+        }
+        for ((pc, _, _), det) in ambiguous.into_iter().zip(choice) {
+            per_detection[det].push(PartCentre { detection: det, ..pc });
         }
     }
     for centres in per_detection.into_iter().filter(|c| !c.is_empty()) {
@@ -276,49 +399,71 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
     (out, notes)
 }
 
-/// Merges the single-view boxes of all views: views in order, each box joins the cluster whose
-/// mean is nearest if closer than `merge_distance_m` (one-to-one within a view, nearest pairs
-/// first), else starts a new person. Each person's box is then rebuilt from the union of its
-/// part centres with the outlier removal applied again.
+/// Distance from `p` to the box `[lo, hi]` grown by `margin_m` (0 inside).
+fn distance_to_box(p: &Point3, lo: &Point3, hi: &Point3, margin_m: f64) -> f64 {
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let e = (lo[k] - margin_m - p[k]).max(p[k] - hi[k] - margin_m).max(0.0);
+        d2 += e * e;
+    }
+    d2.sqrt()
+}
+
+/// Merges the single-view boxes of all views into one box per person. Seed 003 associates each
+/// box's mean with the nearest mean closer than a threshold; that merges two people standing
+/// closer than the threshold and splits a person whose view saw only part of them (a head above
+/// someone's shoulder has a mean far from the body's). Here the boxes are taken largest first
+/// (most part centres), so whole-body boxes found the persons, and a box joins
+/// - the cluster with the nearest mean closer than `merge_distance_m` that holds at least half of
+///   the box's part centres (in its box grown by `box_margin_m`) and no box of the same view; or
+/// - else the cluster that holds at least 80 % of its centres (a partial or duplicate detection
+///   of someone already found, even from the same view);
+/// - else it is a new person.
+///
+/// Each person's box is then rebuilt from the union of its part centres with the outlier removal
+/// applied again.
 pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
-    let mut clusters: Vec<PersonBox3> = Vec::new();
-    for vb in views {
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-        for (i, b) in vb.boxes.iter().enumerate() {
-            for (j, c) in clusters.iter().enumerate() {
-                let d = (b.p_mean - c.p_mean).norm();
-                if d < cfg.merge_distance_m {
-                    pairs.push((d, i, j));
+    let mut order: Vec<(usize, usize)> = views.iter().enumerate().flat_map(|(v, vb)| (0..vb.boxes.len()).map(move |b| (v, b))).collect();
+    order.sort_by(|a, b| views[b.0].boxes[b.1].centres.len().cmp(&views[a.0].boxes[a.1].centres.len()));
+    let mut clusters: Vec<(PersonBox3, Vec<usize>)> = Vec::new();
+    let m = cfg.box_margin_m;
+    for (v, bi) in order {
+        let b = &views[v].boxes[bi];
+        let held = |c: &PersonBox3| {
+            let n = b.centres.iter().filter(|pc| distance_to_box(&pc.p_world, &c.p_min, &c.p_max, m) == 0.0).count();
+            n as f64 / b.centres.len().max(1) as f64
+        };
+        let dist = |c: &PersonBox3| (b.p_mean - c.p_mean).norm();
+        let first = clusters
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| !c.1.contains(&v) && dist(&c.0) < cfg.merge_distance_m && held(&c.0) >= 0.5)
+            .min_by(|x, y| dist(&x.1 .0).total_cmp(&dist(&y.1 .0)))
+            .map(|(j, _)| j);
+        let target = first.or_else(|| {
+            clusters
+                .iter()
+                .enumerate()
+                .map(|(j, c)| (j, held(&c.0), dist(&c.0)))
+                .filter(|x| x.1 >= 0.8)
+                .min_by(|x, y| y.1.total_cmp(&x.1).then(x.2.total_cmp(&y.2)))
+                .map(|x| x.0)
+        });
+        match target {
+            Some(j) => {
+                let mut centres = std::mem::take(&mut clusters[j].0.centres);
+                centres.extend(b.centres.iter().copied());
+                if let Some(nb) = PersonBox3::from_centres(centres) {
+                    clusters[j].0 = nb;
                 }
+                clusters[j].1.push(v);
             }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut box_used = vec![false; vb.boxes.len()];
-        let mut cluster_used = vec![false; clusters.len()];
-        let mut joins: Vec<(usize, usize)> = Vec::new();
-        for (_, i, j) in pairs {
-            if !box_used[i] && !cluster_used[j] {
-                box_used[i] = true;
-                cluster_used[j] = true;
-                joins.push((i, j));
-            }
-        }
-        for (i, j) in joins {
-            let mut centres = std::mem::take(&mut clusters[j].centres);
-            centres.extend(vb.boxes[i].centres.iter().copied());
-            if let Some(b) = PersonBox3::from_centres(centres) {
-                clusters[j] = b;
-            }
-        }
-        for (i, b) in vb.boxes.iter().enumerate() {
-            if !box_used[i] {
-                clusters.push(b.clone());
-            }
+            None => clusters.push((b.clone(), vec![v])),
         }
     }
     clusters
         .into_iter()
-        .filter_map(|c| {
+        .filter_map(|(c, _)| {
             let (kept, _) = remove_outliers(c.centres, cfg);
             PersonBox3::from_centres(kept)
         })

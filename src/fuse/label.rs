@@ -6,18 +6,22 @@ use crate::parts::NUM_PARTS;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// How a body point inside several persons' boxes (people close together) is assigned.
+/// How overlapping boxes (people close together) are resolved, in 2D (a part centre inside
+/// several detection boxes, Algorithm 1) and in 3D (a point inside several persons' boxes).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OverlapRule {
-    /// Seed 003's rule: the box whose centre (`p_mean`) is nearest.
+    /// Seed 003's rule, in 2D and 3D: the box whose centre is nearest.
     NearestBoxCentre,
-    /// The person whose centroid of the *same part* is nearest, that centroid computed from the
-    /// person's points that no other box holds (a skeleton-like prior in the spirit of seed 001:
-    /// "the label of the closest individual"). Falls back to the nearest box centre when a
-    /// candidate has no such points of that part.
+    /// Uses which part the point is. 2D: the detection where the part centre sits where that
+    /// part sits in a person's box (head near the top, feet at the bottom: see
+    /// [`super::boxes::part_layout_v`]), so an occluded person's parts are not split between two
+    /// boxes by distance to their centres. 3D: the person whose centroid of the *same part* is
+    /// nearest, that centroid computed from the person's points that no other box holds (a
+    /// skeleton-like prior in the spirit of seed 001: "the label of the closest individual"),
+    /// falling back to the nearest box centre when a candidate has no such points.
     #[default]
-    NearestPartCentroid,
+    PartAware,
 }
 
 /// The fused label of one input point: view (position in the frame set), index of the point in
@@ -108,7 +112,7 @@ pub fn label_points(views: &[ViewInput], boxes: &[PersonBox3], cfg: &FuseConfig)
         ambiguous += 1;
         let p = &views[a.view as usize].points[a.index as usize];
         let candidates: Vec<usize> = (0..nb).filter(|&b| boxes[b].contains(&p.p_world, margin)).collect();
-        let by_part = cfg.overlap == OverlapRule::NearestPartCentroid && candidates.iter().all(|&b| centroid(b, p.part).is_some());
+        let by_part = cfg.overlap == OverlapRule::PartAware && candidates.iter().all(|&b| centroid(b, p.part).is_some());
         let best = candidates.iter().copied().min_by(|&x, &y| {
             let key = |b: usize| match (by_part, centroid(b, p.part)) {
                 (true, Some(c)) => d2(&p.p_world, c),

@@ -61,11 +61,13 @@ pub struct OutlierConfig {
     pub k: usize,
     /// Threshold in standard deviations above the mean neighbour distance.
     pub std_ratio: f64,
+    /// Points whose mean neighbour distance is below this are always kept (metres).
+    pub min_threshold_m: f64,
 }
 
 impl Default for OutlierConfig {
     fn default() -> Self {
-        Self { enabled: true, k: 8, std_ratio: 2.0 }
+        Self { enabled: true, k: 8, std_ratio: 2.0, min_threshold_m: 0.03 }
     }
 }
 
@@ -112,7 +114,7 @@ impl Default for FuseConfig {
             max_lower_limb_distance_m: 1.3,
             box_margin_m: 0.15,
             merge_distance_m: 0.6,
-            overlap: OverlapRule::NearestPartCentroid,
+            overlap: OverlapRule::PartAware,
             voxel_size_m: 0.01,
             outlier: OutlierConfig::default(),
             min_person_points: 50,
@@ -160,6 +162,7 @@ impl FuseConfig {
                 return Err(FuseError::Config { field: "outlier.k", message: format!("must be 1..=64, got {}", self.outlier.k) });
             }
             pos("outlier.std_ratio", self.outlier.std_ratio)?;
+            nonneg("outlier.min_threshold_m", self.outlier.min_threshold_m)?;
         }
         if self.min_part_points < 3 {
             return Err(FuseError::Config { field: "min_part_points", message: format!("must be ≥ 3 (a PCA needs 3 points), got {}", self.min_part_points) });

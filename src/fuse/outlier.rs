@@ -6,9 +6,11 @@ use rayon::prelude::*;
 use std::num::NonZero;
 
 /// For each point, true when it is kept: its mean distance to its `k` nearest neighbours is at
-/// most `mean + std_ratio · std` of that statistic over the cloud. Clouds of at most `k` points
-/// are kept whole (too few to judge).
-pub fn statistical_outlier_mask(points: &[LabelledPoint], k: usize, std_ratio: f64) -> Vec<bool> {
+/// most `max(mean + std_ratio · std, min_threshold_m)` of that statistic over the cloud. The
+/// floor keeps PCL's rule from trimming the sparser edge of a clean surface (on a uniform surface
+/// the statistic is near-Gaussian, so a pure 2σ cut always removes ~2–3 % of good points).
+/// Clouds of at most `k` points are kept whole (too few to judge).
+pub fn statistical_outlier_mask(points: &[LabelledPoint], k: usize, std_ratio: f64, min_threshold_m: f64) -> Vec<bool> {
     let n = points.len();
     if n <= k || k == 0 {
         return vec![true; n];
@@ -44,6 +46,6 @@ pub fn statistical_outlier_mask(points: &[LabelledPoint], k: usize, std_ratio: f
         .collect();
     let mean = mean_d.iter().sum::<f64>() / n as f64;
     let var = mean_d.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n as f64 - 1.0).max(1.0);
-    let thr = mean + std_ratio * var.sqrt();
+    let thr = (mean + std_ratio * var.sqrt()).max(min_threshold_m);
     mean_d.iter().map(|d| *d <= thr).collect()
 }

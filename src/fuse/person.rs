@@ -142,7 +142,7 @@ pub(crate) fn build_persons(
                 })
                 .collect();
             let ds = voxel_downsample(&pts, cfg.voxel_size_m);
-            let keep = if cfg.outlier.enabled { statistical_outlier_mask(&ds.points, cfg.outlier.k, cfg.outlier.std_ratio) } else { vec![true; ds.points.len()] };
+            let keep = if cfg.outlier.enabled { statistical_outlier_mask(&ds.points, cfg.outlier.k, cfg.outlier.std_ratio, cfg.outlier.min_threshold_m) } else { vec![true; ds.points.len()] };
             let removed: Vec<usize> = ds.voxel_of_input.iter().enumerate().filter(|(_, &v)| !keep[v as usize]).map(|(j, _)| idx[j]).collect();
             let cloud_pts: Vec<LabelledPoint> = ds.points.iter().zip(&keep).filter(|(_, k)| **k).map(|(p, _)| *p).collect();
             let centroid = super::mean_point(cloud_pts.iter().map(|p| p.point())).unwrap_or(boxes[pid].p_mean);
