@@ -4,6 +4,8 @@ pub mod run;
 
 use clap::{Parser, Subcommand};
 
+pub mod calib;
+
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
 pub struct Cli {
@@ -14,6 +16,8 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
+    /// Camera rigs: import other calibration formats, check a rig file.
+    Calib(calib::CalibArgs),
     /// Run the per-frame job on a recording: fused labelled clouds (PLY), per-person outputs, a report, an .rrd.
     Run(run::RunArgs),
     /// Evaluate fusion against a recording's ground truth (seed 003 metrics, with and without MVR).
@@ -22,6 +26,7 @@ pub enum Command {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Calib(a) => calib::run(a),
         Command::Run(a) => run::run(a),
         Command::Eval(a) => run::eval(a),
     }
