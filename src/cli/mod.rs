@@ -1,10 +1,12 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
 pub mod run;
+pub mod parse;
 
 use clap::{Parser, Subcommand};
 
 pub mod calib;
+pub mod model;
 
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
@@ -22,6 +24,10 @@ pub enum Command {
     Run(run::RunArgs),
     /// Evaluate fusion against a recording's ground truth (seed 003 metrics, with and without MVR).
     Eval(run::EvalArgs),
+    /// Body models: info, forward pass, bench.
+    Model(model::ModelArgs),
+    /// Parse and detect people in photos: label masks, overlays, boxes.
+    Parse(parse::ParseArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -29,5 +35,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calib(a) => calib::run(a),
         Command::Run(a) => run::run(a),
         Command::Eval(a) => run::eval(a),
+        Command::Model(args) => model::run(&args),
+        Command::Parse(a) => parse::run(a),
     }
 }
