@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod calib;
 pub mod model;
+pub mod sim;
 
 #[derive(Parser, Debug)]
 #[command(name = "bodyfuse", version, about = "Multi-view RGB-D body-part fusion and body-model fitting")]
@@ -28,6 +29,10 @@ pub enum Command {
     Model(model::ModelArgs),
     /// Parse and detect people in photos: label masks, overlays, boxes.
     Parse(parse::ParseArgs),
+    /// Body models: info, forward pass, bench.
+    Model(model::ModelArgs),
+    /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
+    Simulate(sim::SimulateArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -37,5 +42,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => run::eval(a),
         Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
+        Command::Model(args) => model::run(&args),
+        Command::Simulate(a) => sim::run(a),
     }
 }
