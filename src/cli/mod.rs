@@ -29,8 +29,6 @@ pub enum Command {
     Model(model::ModelArgs),
     /// Parse and detect people in photos: label masks, overlays, boxes.
     Parse(parse::ParseArgs),
-    /// Body models: info, forward pass, bench.
-    Model(model::ModelArgs),
     /// Simulate a multi-view RGB-D recording with ground truth (seed 003's scenes).
     Simulate(sim::SimulateArgs),
 }
@@ -42,7 +40,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => run::eval(a),
         Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
-        Command::Model(args) => model::run(&args),
         Command::Simulate(a) => sim::run(a),
     }
 }
