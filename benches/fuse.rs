@@ -19,12 +19,24 @@ fn scene(n: usize) -> Scene {
             BoxPerson::standing(r * a.cos(), r * a.sin(), a, 1.6 + 0.1 * (i % 3) as f64)
         })
         .collect();
-    Scene { persons, clutter: vec![], room_half_m: 4.5 }
+    Scene {
+        persons,
+        clutter: vec![],
+        room_half_m: 4.5,
+    }
 }
 
 fn views(n_persons: usize) -> (Vec<SyntheticView>, Vec<Vec<[f32; 4]>>) {
-    let faults = ParserFaults { bleed_px: 2, depth_noise_m: 0.004, ..Default::default() };
-    let v: Vec<SyntheticView> = ring_cameras(3, 3.5, 640, 480).iter().enumerate().map(|(i, c)| render(&scene(n_persons), c, i as u8, &faults)).collect();
+    let faults = ParserFaults {
+        bleed_px: 2,
+        depth_noise_m: 0.004,
+        ..Default::default()
+    };
+    let v: Vec<SyntheticView> = ring_cameras(3, 3.5, 640, 480)
+        .iter()
+        .enumerate()
+        .map(|(i, c)| render(&scene(n_persons), c, i as u8, &faults))
+        .collect();
     let d = v.iter().map(|v| v.detection_boxes()).collect();
     (v, d)
 }
@@ -33,7 +45,13 @@ fn inputs<'a>(v: &'a [SyntheticView], d: &'a [Vec<[f32; 4]>]) -> Vec<ViewInput<'
     v.iter()
         .zip(d)
         .enumerate()
-        .map(|(i, (v, d))| ViewInput { camera_index: i as u8, camera: &v.camera, labels: Some(&v.labels), detections: d, points: &v.points })
+        .map(|(i, (v, d))| ViewInput {
+            camera_index: i as u8,
+            camera: &v.camera,
+            labels: Some(&v.labels),
+            detections: d,
+            points: &v.points,
+        })
         .collect()
 }
 
@@ -53,7 +71,9 @@ fn bench(c: &mut Criterion) {
             out.persons.iter().map(|p| p.cloud.len()).sum::<usize>()
         );
         g.throughput(Throughput::Elements(points as u64));
-        g.bench_function(format!("fuse_views/{n}_persons"), |b| b.iter(|| black_box(fuse_views(black_box(&inp), &cfg).expect("fuse"))));
+        g.bench_function(format!("fuse_views/{n}_persons"), |b| {
+            b.iter(|| black_box(fuse_views(black_box(&inp), &cfg).expect("fuse")))
+        });
         g.bench_function(format!("single_view_boxes_x3/{n}_persons"), |b| {
             b.iter(|| {
                 for (k, vi) in inp.iter().enumerate() {
@@ -61,8 +81,16 @@ fn bench(c: &mut Criterion) {
                 }
             })
         });
-        let no_filter = FuseConfig { outlier: bodyfuse::fuse::OutlierConfig { enabled: false, ..Default::default() }, ..cfg.clone() };
-        g.bench_function(format!("fuse_views_no_outlier_filter/{n}_persons"), |b| b.iter(|| black_box(fuse_views(black_box(&inp), &no_filter).expect("fuse"))));
+        let no_filter = FuseConfig {
+            outlier: bodyfuse::fuse::OutlierConfig {
+                enabled: false,
+                ..Default::default()
+            },
+            ..cfg.clone()
+        };
+        g.bench_function(format!("fuse_views_no_outlier_filter/{n}_persons"), |b| {
+            b.iter(|| black_box(fuse_views(black_box(&inp), &no_filter).expect("fuse")))
+        });
     }
     g.finish();
 }

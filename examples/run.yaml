@@ -26,7 +26,7 @@ fusion:
   # ...relaxed for lower arms, hands, lower legs and feet.
   max_lower_limb_distance_m: 1.3
   # Growth of each 3D person box beyond its part centres.
-  box_margin_m: 0.15
+  box_margin_m: 0.2
   # Boxes of different views whose means are closer than this are the same person.
   merge_distance_m: 0.6
   # Overlapping boxes of people close together. part_aware: a part centre inside several 2D
@@ -41,9 +41,9 @@ fusion:
   outlier:
     enabled: true
     k: 8
-    std_ratio: 2.0
+    std_ratio: 3.0
     # ...but points whose mean neighbour distance is below this (metres) are always kept.
-    min_threshold_m: 0.03
+    min_threshold_m: 0.05
   # Persons with fewer fused points are dropped (spurious boxes).
   min_person_points: 50
   # Parts need this many points for a centroid and a PCA ellipsoid.

@@ -49,7 +49,12 @@ pub struct PipelineConfig {
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        Self { depth_limits: DepthLimits::default(), min_detection_score: 0.3, fusion: FuseConfig::default(), scene_voxel_size_m: 0.02 }
+        Self {
+            depth_limits: DepthLimits::default(),
+            min_detection_score: 0.3,
+            fusion: FuseConfig::default(),
+            scene_voxel_size_m: 0.02,
+        }
     }
 }
 
@@ -67,13 +72,22 @@ impl PipelineConfig {
     pub fn validate(&self) -> Result<(), PipelineError> {
         let l = &self.depth_limits;
         if !(l.min_depth_m.is_finite() && l.max_depth_m.is_finite() && l.min_depth_m >= 0.0 && l.max_depth_m > l.min_depth_m) {
-            return Err(PipelineError::Config { field: "depth_limits", message: format!("need 0 ≤ min_depth_m < max_depth_m, got {} and {}", l.min_depth_m, l.max_depth_m) });
+            return Err(PipelineError::Config {
+                field: "depth_limits",
+                message: format!("need 0 ≤ min_depth_m < max_depth_m, got {} and {}", l.min_depth_m, l.max_depth_m),
+            });
         }
         if !(0.0..=1.0).contains(&self.min_detection_score) {
-            return Err(PipelineError::Config { field: "min_detection_score", message: format!("must be in 0..=1, got {}", self.min_detection_score) });
+            return Err(PipelineError::Config {
+                field: "min_detection_score",
+                message: format!("must be in 0..=1, got {}", self.min_detection_score),
+            });
         }
         if !(self.scene_voxel_size_m.is_finite() && self.scene_voxel_size_m >= 0.0) {
-            return Err(PipelineError::Config { field: "scene_voxel_size_m", message: format!("must be ≥ 0, got {}", self.scene_voxel_size_m) });
+            return Err(PipelineError::Config {
+                field: "scene_voxel_size_m",
+                message: format!("must be ≥ 0, got {}", self.scene_voxel_size_m),
+            });
         }
         self.fusion.validate()?;
         Ok(())
@@ -171,7 +185,9 @@ impl FrameResult {
     }
     /// The input clouds concatenated with the parser's labels (no refinement: the baseline).
     pub fn raw_cloud(&self) -> LabelledCloud {
-        LabelledCloud { points: self.views.iter().flat_map(|v| v.points.iter().copied()).collect() }
+        LabelledCloud {
+            points: self.views.iter().flat_map(|v| v.points.iter().copied()).collect(),
+        }
     }
     /// The cloud to write: the background down-sampled on `scene_voxel_size_m`, then each
     /// person's (down-sampled, filtered) cloud.
@@ -231,8 +247,15 @@ pub fn process_frame(
         .into_par_iter()
         .map(|vf| {
             let ci = vf.camera_index;
-            let mut report = CameraReport { camera_index: ci, camera_id: rig.get(ci).map(|c| c.id.clone()).unwrap_or_default(), ..Default::default() };
-            let mut data = ViewData { camera_index: ci, ..Default::default() };
+            let mut report = CameraReport {
+                camera_index: ci,
+                camera_id: rig.get(ci).map(|c| c.id.clone()).unwrap_or_default(),
+                ..Default::default()
+            };
+            let mut data = ViewData {
+                camera_index: ci,
+                ..Default::default()
+            };
             let Some(camera) = rig.get(ci) else {
                 report.notes.push(format!("camera index {ci} is not in the rig"));
                 return (data, report, 0.0, 0.0);
@@ -279,7 +302,10 @@ pub fn process_frame(
                     },
                     || match detector {
                         DetectorSource::Model(d) => d.detect(c).map_err(|e| e.to_string()),
-                        DetectorSource::GroundTruth => rec.gt_instances(ci, vf.frame_index).map(|m| boxes_from_instances(&m)).map_err(|e| e.to_string()),
+                        DetectorSource::GroundTruth => rec
+                            .gt_instances(ci, vf.frame_index)
+                            .map(|m| boxes_from_instances(&m))
+                            .map_err(|e| e.to_string()),
                     },
                 );
                 let labels = match labels {
@@ -298,16 +324,18 @@ pub fn process_frame(
             let parse_ms = tp.elapsed().as_secs_f64() * 1e3;
             let tb = Instant::now();
             match vf.depth {
-                Ok(depth) => match backproject_with_pixels(camera, &depth, color.as_ref(), data.labels.as_ref(), &cfg.depth_limits, ci as u8) {
-                    Ok((points, px)) => {
-                        if points.is_empty() {
-                            report.notes.push("no valid depth in this view".into());
+                Ok(depth) => {
+                    match backproject_with_pixels(camera, &depth, color.as_ref(), data.labels.as_ref(), &cfg.depth_limits, ci as u8) {
+                        Ok((points, px)) => {
+                            if points.is_empty() {
+                                report.notes.push("no valid depth in this view".into());
+                            }
+                            data.points = points;
+                            data.depth_pixels = px;
                         }
-                        data.points = points;
-                        data.depth_pixels = px;
+                        Err(e) => report.notes.push(format!("back-projection: {e}")),
                     }
-                    Err(e) => report.notes.push(format!("back-projection: {e}")),
-                },
+                }
                 Err(e) => report.notes.push(format!("no depth image: {e}")),
             }
             let bp_ms = tb.elapsed().as_secs_f64() * 1e3;
@@ -318,7 +346,14 @@ pub fn process_frame(
             (data, report, parse_ms, bp_ms)
         })
         .collect();
-    let mut result = FrameResult { report: FrameReport { frame: index, timestamp_s, ..Default::default() }, ..Default::default() };
+    let mut result = FrameResult {
+        report: FrameReport {
+            frame: index,
+            timestamp_s,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
     for (d, r, pm, bm) in per_cam {
         result.report.times.parse_ms = result.report.times.parse_ms.max(pm);
         result.report.times.backproject_ms = result.report.times.backproject_ms.max(bm);
@@ -337,7 +372,12 @@ pub fn process_frame(
         }
     }
     for vb in &fusion.view_boxes {
-        if let Some(c) = result.report.cameras.iter_mut().find(|c| c.camera_index == vb.camera_index as usize) {
+        if let Some(c) = result
+            .report
+            .cameras
+            .iter_mut()
+            .find(|c| c.camera_index == vb.camera_index as usize)
+        {
             c.boxes = vb.boxes.len();
         }
     }

@@ -16,7 +16,13 @@ use bodyfuse::parts::Part;
 use proptest::prelude::*;
 
 fn lp(p: [f32; 3], part: u8) -> LabelledPoint {
-    LabelledPoint { p_world: p, rgb: [0, 0, 0], part, person: NO_PERSON, camera: 0 }
+    LabelledPoint {
+        p_world: p,
+        rgb: [0, 0, 0],
+        part,
+        person: NO_PERSON,
+        camera: 0,
+    }
 }
 
 // ---------------------------------------------------------------- contours (OpenCV adapter)
@@ -73,7 +79,10 @@ fn centre_outside_a_u_shape_walks_to_the_nearest_inside_pixel() {
     assert_eq!(cs.len(), 1);
     let c = &cs[0];
     let com = c.centre_of_mass;
-    assert!(point_polygon_test(c, com[0], com[1]).unwrap() < 0.0, "centre {com:?} should be outside");
+    assert!(
+        point_polygon_test(c, com[0], com[1]).unwrap() < 0.0,
+        "centre {com:?} should be outside"
+    );
     let inside = |x: i32, y: i32| x >= 0 && y >= 0 && x < 40 && y < 40 && img.get(x as u32, y as u32) == 3;
     let p = iterate_to_center(c, com, 40, inside).unwrap();
     assert!(inside(p[0] as i32, p[1] as i32));
@@ -88,10 +97,42 @@ fn centre_outside_a_u_shape_walks_to_the_nearest_inside_pixel() {
 
 #[test]
 fn mean_depth_averages_the_window_and_widens_it_when_empty() {
-    let s = [PixelDepth { u: 10.0, v: 10.0, z_m: 2.0 }, PixelDepth { u: 11.0, v: 10.0, z_m: 2.2 }, PixelDepth { u: 30.0, v: 10.0, z_m: 5.0 }];
+    let s = [
+        PixelDepth {
+            u: 10.0,
+            v: 10.0,
+            z_m: 2.0,
+        },
+        PixelDepth {
+            u: 11.0,
+            v: 10.0,
+            z_m: 2.2,
+        },
+        PixelDepth {
+            u: 30.0,
+            v: 10.0,
+            z_m: 5.0,
+        },
+    ];
     assert!((mean_depth(&s, [10.0, 10.0], 2).unwrap() - 2.1).abs() < 1e-6);
     // The median: two samples on the part, one bled onto the wall behind.
-    let bled = [PixelDepth { u: 10.0, v: 10.0, z_m: 2.0 }, PixelDepth { u: 11.0, v: 10.0, z_m: 2.02 }, PixelDepth { u: 12.0, v: 10.0, z_m: 6.0 }];
+    let bled = [
+        PixelDepth {
+            u: 10.0,
+            v: 10.0,
+            z_m: 2.0,
+        },
+        PixelDepth {
+            u: 11.0,
+            v: 10.0,
+            z_m: 2.02,
+        },
+        PixelDepth {
+            u: 12.0,
+            v: 10.0,
+            z_m: 6.0,
+        },
+    ];
     assert!((mean_depth(&bled, [11.0, 10.0], 2).unwrap() - 2.02).abs() < 1e-6);
     // 20 px away: found after widening 2 → 4 → 8 → 16.
     assert!((mean_depth(&s[2..], [14.0, 10.0], 2).unwrap() - 5.0).abs() < 1e-6);
@@ -123,21 +164,50 @@ fn part_aware_detection_follows_where_parts_sit_in_a_person_box() {
     // The back person's head, at the top of box 0 (outside box 1).
     assert_eq!(find_detection(&d, [130.0, 15.0], Part::Head.id(), OverlapRule::PartAware), Some(0));
     // The back person's feet at the bottom of box 0 (inside box 1 too).
-    assert_eq!(find_detection(&d, [130.0, 197.0], Part::FootLeft.id(), OverlapRule::PartAware), Some(0));
-    assert_eq!(find_detection(&d, [300.0, 195.0], Part::FootLeft.id(), OverlapRule::PartAware), None);
+    assert_eq!(
+        find_detection(&d, [130.0, 197.0], Part::FootLeft.id(), OverlapRule::PartAware),
+        Some(0)
+    );
+    assert_eq!(
+        find_detection(&d, [300.0, 195.0], Part::FootLeft.id(), OverlapRule::PartAware),
+        None
+    );
 }
 
 #[test]
 fn outlier_bound_is_relaxed_for_lower_limbs() {
-    let cfg = FuseConfig { max_part_distance_m: 0.5, max_lower_limb_distance_m: 1.0, ..Default::default() };
-    let c = |part: Part, z: f64| PartCentre { part: part.id(), p_world: Point3::new(0.0, 0.0, z), pixel: [0.0; 2], detection: 0, camera_index: 0 };
+    let cfg = FuseConfig {
+        max_part_distance_m: 0.5,
+        max_lower_limb_distance_m: 1.0,
+        ..Default::default()
+    };
+    let c = |part: Part, z: f64| PartCentre {
+        part: part.id(),
+        p_world: Point3::new(0.0, 0.0, z),
+        pixel: [0.0; 2],
+        detection: 0,
+        camera_index: 0,
+    };
     // Median z = 0: the lower leg 0.8 m away stays (relaxed bound), the torso 0.8 m away goes.
-    let centres = vec![c(Part::Torso, 0.0), c(Part::Head, 0.0), c(Part::Torso, 0.0), c(Part::LowerLegLeft, 0.8), c(Part::Torso, 0.8)];
+    let centres = vec![
+        c(Part::Torso, 0.0),
+        c(Part::Head, 0.0),
+        c(Part::Torso, 0.0),
+        c(Part::LowerLegLeft, 0.8),
+        c(Part::Torso, 0.8),
+    ];
     let (kept, removed) = remove_outliers(centres, &cfg);
     assert_eq!((kept.len(), removed), (4, 1));
     assert!(kept.iter().any(|k| k.part == Part::LowerLegLeft.id()));
     // A head 3 m away goes and does not drag the reference: all torsos and the foot stay.
-    let centres = vec![c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::Torso, 0.0), c(Part::FootLeft, 0.9), c(Part::Head, 3.0)];
+    let centres = vec![
+        c(Part::Torso, 0.0),
+        c(Part::Torso, 0.0),
+        c(Part::Torso, 0.0),
+        c(Part::Torso, 0.0),
+        c(Part::FootLeft, 0.9),
+        c(Part::Head, 3.0),
+    ];
     let (kept, removed) = remove_outliers(centres, &cfg);
     assert_eq!(removed, 1);
     assert!(kept.iter().all(|k| k.part != Part::Head.id()));
@@ -211,13 +281,50 @@ fn statistical_filter_removes_isolated_points_and_keeps_the_surface() {
 }
 
 #[test]
+fn grid_filter_agrees_with_the_kd_tree_filter_on_a_voxelised_surface_with_outliers() {
+    use bodyfuse::fuse::outlier::grid_outlier_mask;
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    // A noisy cylinder (a limb) of radius 8 cm, voxelised at 1 cm, plus 20 flying points.
+    let mut raw = Vec::new();
+    for _ in 0..20000 {
+        let a: f32 = rng.random_range(0.0..std::f32::consts::TAU);
+        let z: f32 = rng.random_range(0.0..0.6);
+        let r = 0.08 + rng.random_range(-0.002..0.002);
+        raw.push(lp([r * a.cos(), r * a.sin(), z], 5));
+    }
+    let surface = voxel_downsample(&raw, 0.01).points;
+    let mut pts = surface.clone();
+    for _ in 0..20 {
+        pts.push(lp(
+            [rng.random_range(0.15..0.5), rng.random_range(-0.3..0.3), rng.random_range(0.0..0.6)],
+            5,
+        ));
+    }
+    let grid = grid_outlier_mask(&pts, 0.01, 8, 2.0, 0.03);
+    let tree = statistical_outlier_mask(&pts, 8, 2.0, 0.03);
+    let n = surface.len();
+    assert!(grid[n..].iter().all(|k| !*k) && tree[n..].iter().all(|k| !*k), "flying points kept");
+    let lost_grid = grid[..n].iter().filter(|k| !**k).count();
+    let lost_tree = tree[..n].iter().filter(|k| !**k).count();
+    assert!(
+        lost_grid * 100 <= n && lost_tree * 100 <= n,
+        "surface lost: grid {lost_grid}, tree {lost_tree} of {n}"
+    );
+}
+
+#[test]
 fn pca_ellipsoid_of_a_box_is_aligned_with_it() {
     // A uniform grid in a 0.4 × 0.2 × 0.1 box centred at (1, 2, 3).
     let mut pts = Vec::new();
     for i in 0..40 {
         for j in 0..20 {
             for k in 0..10 {
-                pts.push(Point3::new(1.0 + (i as f64 + 0.5) / 100.0 - 0.2, 2.0 + (j as f64 + 0.5) / 100.0 - 0.1, 3.0 + (k as f64 + 0.5) / 100.0 - 0.05));
+                pts.push(Point3::new(
+                    1.0 + (i as f64 + 0.5) / 100.0 - 0.2,
+                    2.0 + (j as f64 + 0.5) / 100.0 - 0.1,
+                    3.0 + (k as f64 + 0.5) / 100.0 - 0.05,
+                ));
             }
         }
     }
@@ -227,10 +334,22 @@ fn pca_ellipsoid_of_a_box_is_aligned_with_it() {
         assert!(e.axes[axis].dot(dir).abs() > 0.999, "axis {axis}: {:?}", e.axes[axis]);
         // σ of a uniform on [-h, h] is h/√3 (the grid's is a hair less).
         let want = 2.0 * half / 3f64.sqrt();
-        assert!((e.semi_axes_m[axis] - want).abs() < 0.01 * want + 1e-3, "axis {axis}: {} vs {want}", e.semi_axes_m[axis]);
+        assert!(
+            (e.semi_axes_m[axis] - want).abs() < 0.01 * want + 1e-3,
+            "axis {axis}: {} vs {want}",
+            e.semi_axes_m[axis]
+        );
     }
     assert!(pca_ellipsoid(1, pts[..2].iter().copied(), 2.0).is_none());
-    let c = part_centroids(&[lp([0.0, 0.0, 0.0], 1), lp([2.0, 0.0, 0.0], 1), lp([5.0, 5.0, 5.0], 0), lp([1.0, 1.0, 1.0], 3)], 2);
+    let c = part_centroids(
+        &[
+            lp([0.0, 0.0, 0.0], 1),
+            lp([2.0, 0.0, 0.0], 1),
+            lp([5.0, 5.0, 5.0], 0),
+            lp([1.0, 1.0, 1.0], 3),
+        ],
+        2,
+    );
     assert_eq!(c.len(), 1);
     assert_eq!(c[0].p_world, Point3::new(1.0, 0.0, 0.0));
 }
@@ -281,7 +400,11 @@ struct Fused {
 }
 
 fn render_scene(scene: &Scene, faults: &ParserFaults) -> Vec<SyntheticView> {
-    ring_cameras(3, 3.5, W, H).iter().enumerate().map(|(i, c)| render(scene, c, i as u8, faults)).collect()
+    ring_cameras(3, 3.5, W, H)
+        .iter()
+        .enumerate()
+        .map(|(i, c)| render(scene, c, i as u8, faults))
+        .collect()
 }
 
 fn fuse(views: Vec<SyntheticView>, cfg: &FuseConfig) -> Fused {
@@ -290,7 +413,13 @@ fn fuse(views: Vec<SyntheticView>, cfg: &FuseConfig) -> Fused {
         let inputs: Vec<ViewInput> = views
             .iter()
             .zip(&dets)
-            .map(|(v, d)| ViewInput { camera_index: v.points.first().map(|p| p.camera).unwrap_or(0), camera: &v.camera, labels: Some(&v.labels), detections: d, points: &v.points })
+            .map(|(v, d)| ViewInput {
+                camera_index: v.points.first().map(|p| p.camera).unwrap_or(0),
+                camera: &v.camera,
+                labels: Some(&v.labels),
+                detections: d,
+                points: &v.points,
+            })
             .collect();
         fuse_views(&inputs, cfg).unwrap()
     };
@@ -303,7 +432,13 @@ impl Fused {
             .iter()
             .zip(&self.dets)
             .enumerate()
-            .map(|(i, (v, d))| ViewInput { camera_index: i as u8, camera: &v.camera, labels: Some(&v.labels), detections: d, points: &v.points })
+            .map(|(i, (v, d))| ViewInput {
+                camera_index: i as u8,
+                camera: &v.camera,
+                labels: Some(&v.labels),
+                detections: d,
+                points: &v.points,
+            })
             .collect()
     }
     fn truth(&self) -> Vec<(u8, u16)> {
@@ -341,7 +476,11 @@ impl Fused {
 }
 
 fn one_person() -> Scene {
-    Scene { persons: vec![BoxPerson::standing(0.1, -0.2, 0.4, 1.75)], clutter: vec![], room_half_m: 5.0 }
+    Scene {
+        persons: vec![BoxPerson::standing(0.1, -0.2, 0.4, 1.75)],
+        clutter: vec![],
+        room_half_m: 5.0,
+    }
 }
 
 #[test]
@@ -359,7 +498,11 @@ fn perfect_labels_give_one_person_and_true_centroids() {
     let tc = true_centroids(&pts, &f.truth(), 10);
     let t = &tc[&0];
     let p = &f.out.persons[0];
-    assert!((p.centroid - t.body).norm() < 0.03, "body centroid off by {}", (p.centroid - t.body).norm());
+    assert!(
+        (p.centroid - t.body).norm() < 0.03,
+        "body centroid off by {}",
+        (p.centroid - t.body).norm()
+    );
     for c in &p.centroids {
         let e = (c.p_world - t.parts[&c.part]).norm();
         assert!(e < 0.03, "part {} centroid off by {e}", c.part);
@@ -369,17 +512,26 @@ fn perfect_labels_give_one_person_and_true_centroids() {
     let torso = p.ellipsoids.iter().find(|e| e.part == Part::Torso.id()).unwrap();
     assert!(torso.axes[0].z.abs() > 0.95, "{:?}", torso.axes[0]);
     // Every output point lies in the person's box (grown by the margin).
-    assert!(p.cloud.points.iter().all(|q| p.bbox.contains(&q.p_world, 0.15 + 1e-6)));
+    assert!(p.cloud.points.iter().all(|q| p.bbox.contains(&q.p_world, 0.2 + 1e-6)));
 }
 
 #[test]
 fn mvr_removes_bled_labels_and_objects_taken_for_body_parts() {
     let scene = Scene {
         persons: vec![BoxPerson::standing(0.0, 0.0, 1.0, 1.75)],
-        clutter: vec![bodyfuse::fuse::synthetic::Block { centre: Point3::new(-1.2, 1.2, 0.5), half: Vector3::new(0.3, 0.3, 0.5), yaw: 0.3 }],
+        clutter: vec![bodyfuse::fuse::synthetic::Block {
+            centre: Point3::new(-1.2, 1.2, 0.5),
+            half: Vector3::new(0.3, 0.3, 0.5),
+            yaw: 0.3,
+        }],
         room_half_m: 4.0,
     };
-    let faults = ParserFaults { bleed_px: 3, clutter_as: Some(Part::Torso), depth_noise_m: 0.005, seed: 3 };
+    let faults = ParserFaults {
+        bleed_px: 3,
+        clutter_as: Some(Part::Torso),
+        depth_noise_m: 0.005,
+        seed: 3,
+    };
     let f = fuse(render_scene(&scene, &faults), &FuseConfig::default());
     assert_eq!(f.out.persons.len(), 1, "{:?}", f.out.boxes);
     let (with, without) = f.body_ious();
@@ -387,7 +539,13 @@ fn mvr_removes_bled_labels_and_objects_taken_for_body_parts() {
     assert!(with > without + 10.0, "MVR body IoU {with} vs {without} without");
     assert!(f.out.stats.outside_boxes > 0);
     // Paper's rule variant gives the same persons here.
-    let f2 = fuse(f.views.clone(), &FuseConfig { overlap: OverlapRule::NearestBoxCentre, ..Default::default() });
+    let f2 = fuse(
+        f.views.clone(),
+        &FuseConfig {
+            overlap: OverlapRule::NearestBoxCentre,
+            ..Default::default()
+        },
+    );
     assert_eq!(f2.out.persons.len(), 1);
 }
 
@@ -403,16 +561,39 @@ fn people_close_together_are_separated() {
         clutter: vec![],
         room_half_m: 5.0,
     };
-    let views = render_scene(&scene, &ParserFaults { depth_noise_m: 0.003, ..Default::default() });
+    let views = render_scene(
+        &scene,
+        &ParserFaults {
+            depth_noise_m: 0.003,
+            ..Default::default()
+        },
+    );
     let by_part = fuse(views.clone(), &FuseConfig::default());
-    let by_box = fuse(views, &FuseConfig { overlap: OverlapRule::NearestBoxCentre, ..Default::default() });
+    let by_box = fuse(
+        views,
+        &FuseConfig {
+            overlap: OverlapRule::NearestBoxCentre,
+            ..Default::default()
+        },
+    );
     for vb in &by_part.out.view_boxes {
         for b in &vb.boxes {
-            eprintln!("view {} box mean {:?} centres {:?}", vb.camera_index, b.p_mean, b.centres.iter().map(|c| (c.part, c.detection, [c.p_world.x as f32, c.p_world.y as f32, c.p_world.z as f32])).collect::<Vec<_>>());
+            eprintln!(
+                "view {} box mean {:?} centres {:?}",
+                vb.camera_index,
+                b.p_mean,
+                b.centres
+                    .iter()
+                    .map(|c| (c.part, c.detection, [c.p_world.x as f32, c.p_world.y as f32, c.p_world.z as f32]))
+                    .collect::<Vec<_>>()
+            );
         }
     }
     for b in &by_part.out.boxes {
-        eprintln!("merged box mean {:?} min {:?} max {:?} cams {:?}", b.p_mean, b.p_min, b.p_max, b.cameras);
+        eprintln!(
+            "merged box mean {:?} min {:?} max {:?} cams {:?}",
+            b.p_mean, b.p_min, b.p_max, b.cameras
+        );
     }
     assert_eq!(by_part.out.persons.len(), 3, "{:?}", by_part.out.notes);
     assert!(by_part.out.stats.ambiguous > 0, "the test needs overlapping boxes");
@@ -426,7 +607,11 @@ fn people_close_together_are_separated() {
 
 #[test]
 fn nobody_in_view_gives_an_empty_result_with_notes() {
-    let scene = Scene { persons: vec![], clutter: vec![], room_half_m: 4.0 };
+    let scene = Scene {
+        persons: vec![],
+        clutter: vec![],
+        room_half_m: 4.0,
+    };
     let f = fuse(render_scene(&scene, &ParserFaults::default()), &FuseConfig::default());
     assert!(f.out.persons.is_empty() && f.out.boxes.is_empty());
     assert_eq!(f.out.notes.len(), 3);
@@ -457,14 +642,39 @@ fn a_camera_without_depth_or_labels_is_noted_and_the_others_go_on() {
     let dets: Vec<Vec<[f32; 4]>> = views.iter().map(|v| v.detection_boxes()).collect();
     let none: Vec<LabelledPoint> = Vec::new();
     let inputs = vec![
-        ViewInput { camera_index: 0, camera: &views[0].camera, labels: Some(&views[0].labels), detections: &dets[0], points: &none },
-        ViewInput { camera_index: 1, camera: &views[1].camera, labels: None, detections: &dets[1], points: &views[1].points },
-        ViewInput { camera_index: 2, camera: &views[2].camera, labels: Some(&views[2].labels), detections: &dets[2], points: &views[2].points },
+        ViewInput {
+            camera_index: 0,
+            camera: &views[0].camera,
+            labels: Some(&views[0].labels),
+            detections: &dets[0],
+            points: &none,
+        },
+        ViewInput {
+            camera_index: 1,
+            camera: &views[1].camera,
+            labels: None,
+            detections: &dets[1],
+            points: &views[1].points,
+        },
+        ViewInput {
+            camera_index: 2,
+            camera: &views[2].camera,
+            labels: Some(&views[2].labels),
+            detections: &dets[2],
+            points: &views[2].points,
+        },
     ];
     let out = fuse_views(&inputs, &FuseConfig::default()).unwrap();
     assert_eq!(out.persons.len(), 1);
-    assert!(out.notes.iter().any(|n| n.camera_index == 0 && n.message.contains("no depth")), "{:?}", out.notes);
-    assert!(out.notes.iter().any(|n| n.camera_index == 1 && n.message.contains("no part labels")));
+    assert!(
+        out.notes.iter().any(|n| n.camera_index == 0 && n.message.contains("no depth")),
+        "{:?}",
+        out.notes
+    );
+    assert!(out
+        .notes
+        .iter()
+        .any(|n| n.camera_index == 1 && n.message.contains("no part labels")));
     // Camera 1's body points are still labelled through camera 2's box.
     assert!(out.assignments.iter().any(|a| a.view == 1 && a.person == 0));
     // No views at all.
@@ -475,24 +685,52 @@ fn a_camera_without_depth_or_labels_is_noted_and_the_others_go_on() {
 #[test]
 fn a_detector_that_finds_nothing_leaves_no_person_and_says_so() {
     let views = render_scene(&one_person(), &ParserFaults::default());
-    let inputs: Vec<ViewInput> =
-        views.iter().enumerate().map(|(i, v)| ViewInput { camera_index: i as u8, camera: &v.camera, labels: Some(&v.labels), detections: &[], points: &v.points }).collect();
+    let inputs: Vec<ViewInput> = views
+        .iter()
+        .enumerate()
+        .map(|(i, v)| ViewInput {
+            camera_index: i as u8,
+            camera: &v.camera,
+            labels: Some(&v.labels),
+            detections: &[],
+            points: &v.points,
+        })
+        .collect();
     let out = fuse_views(&inputs, &FuseConfig::default()).unwrap();
     assert!(out.persons.is_empty());
     assert!(out.notes.iter().filter(|n| n.message.contains("detector found no person")).count() == 3);
     assert!(out.notes.iter().any(|n| n.message.contains("no person box in any view")));
-    assert!(out.labelled_cloud(&inputs).points.iter().all(|p| p.part == 0 && p.person == NO_PERSON));
+    assert!(out
+        .labelled_cloud(&inputs)
+        .points
+        .iter()
+        .all(|p| p.part == 0 && p.person == NO_PERSON));
     // Without MVR the labels stay as parsed.
-    let raw = fuse_views(&inputs, &FuseConfig { mvr: false, ..Default::default() }).unwrap();
+    let raw = fuse_views(
+        &inputs,
+        &FuseConfig {
+            mvr: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert!(raw.labelled_cloud(&inputs).points.iter().any(|p| p.part != 0));
 }
 
 #[test]
 fn config_is_validated_and_rejects_unknown_fields() {
     assert!(FuseConfig::default().validate().is_ok());
-    let bad = FuseConfig { max_lower_limb_distance_m: 0.1, ..Default::default() };
+    let bad = FuseConfig {
+        max_lower_limb_distance_m: 0.1,
+        ..Default::default()
+    };
     assert!(bad.validate().unwrap_err().to_string().contains("max_lower_limb_distance_m"));
-    assert!(FuseConfig { voxel_size_m: f64::NAN, ..Default::default() }.validate().is_err());
+    assert!(FuseConfig {
+        voxel_size_m: f64::NAN,
+        ..Default::default()
+    }
+    .validate()
+    .is_err());
     let y = "mvr: true\nvoxel_size_m: 0.02\noutlier:\n  k: 12\n";
     let c: FuseConfig = serde_norway::from_str(y).unwrap();
     assert_eq!((c.voxel_size_m, c.outlier.k, c.outlier.enabled), (0.02, 12, true));
@@ -514,7 +752,10 @@ mod pipeline {
     /// Writes a one-frame recording of `scene` (3 cameras, masks = the simulated parser output).
     fn write_recording(dir: &Path, scene: &Scene, faults: &ParserFaults) -> Vec<SyntheticView> {
         let views = render_scene(scene, faults);
-        let rig = Rig { world_frame: None, cameras: views.iter().map(|v| v.camera.clone()).collect() };
+        let rig = Rig {
+            world_frame: None,
+            cameras: views.iter().map(|v| v.camera.clone()).collect(),
+        };
         rig.save(&dir.join("rig.yaml")).unwrap();
         for v in &views {
             let c = dir.join(&v.camera.id);
@@ -526,7 +767,12 @@ mod pipeline {
             write_depth(&c.join("depth/000000.png"), &v.depth).unwrap();
             write_labels(&c.join("masks/000000.png"), &v.labels).unwrap();
             let g = dir.join("ground_truth").join(&v.camera.id);
-            for (sub, img) in [("parts", &v.gt_parts), ("instances", &v.gt_instances), ("depth_parts", &v.gt_parts), ("depth_instances", &v.gt_instances)] {
+            for (sub, img) in [
+                ("parts", &v.gt_parts),
+                ("instances", &v.gt_instances),
+                ("depth_parts", &v.gt_parts),
+                ("depth_instances", &v.gt_instances),
+            ] {
                 std::fs::create_dir_all(g.join(sub)).unwrap();
                 write_labels(&g.join(sub).join("000000.png"), img).unwrap();
             }
@@ -537,21 +783,42 @@ mod pipeline {
     #[test]
     fn frame_job_fuses_a_recording_and_reports_a_camera_without_depth() {
         let dir = tempfile::tempdir().unwrap();
-        let scene = Scene { persons: vec![BoxPerson::standing(0.0, 0.0, 0.5, 1.75)], clutter: vec![], room_half_m: 4.0 };
-        write_recording(dir.path(), &scene, &ParserFaults { bleed_px: 2, ..Default::default() });
+        let scene = Scene {
+            persons: vec![BoxPerson::standing(0.0, 0.0, 0.5, 1.75)],
+            clutter: vec![],
+            room_half_m: 4.0,
+        };
+        write_recording(
+            dir.path(),
+            &scene,
+            &ParserFaults {
+                bleed_px: 2,
+                ..Default::default()
+            },
+        );
         let rec = Recording::open(dir.path()).unwrap();
         let parser = MaskParser::new();
         let cfg = PipelineConfig::default();
         let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
         assert_eq!(r.report.persons, 1, "{:#?}", r.report);
-        assert!(r.report.cameras.iter().all(|c| c.points > 1000 && c.detections == 1 && c.boxes == 1), "{:#?}", r.report.cameras);
+        assert!(
+            r.report
+                .cameras
+                .iter()
+                .all(|c| c.points > 1000 && c.detections == 1 && c.boxes == 1),
+            "{:#?}",
+            r.report.cameras
+        );
         let cloud = r.labelled_cloud(&rec.rig().cameras);
         assert_eq!(cloud.len(), r.raw_cloud().len());
         assert!(cloud.points.iter().any(|p| p.person == 0));
         // The scene cloud: background down-sampled, the person's points kept.
         let scene_cloud = r.scene_cloud(&rec.rig().cameras, 0.05);
         assert!(scene_cloud.len() < cloud.len());
-        assert_eq!(scene_cloud.points.iter().filter(|p| p.person == 0).count(), r.fusion.persons[0].cloud.len());
+        assert_eq!(
+            scene_cloud.points.iter().filter(|p| p.person == 0).count(),
+            r.fusion.persons[0].cloud.len()
+        );
         // Remove camera 1's depth: reported, the others go on.
         std::fs::remove_file(dir.path().join("cam1/depth/000000.png")).unwrap();
         let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
@@ -564,7 +831,14 @@ mod pipeline {
         std::fs::remove_file(dir.path().join("ground_truth/cam2/parts/000000.png")).unwrap();
         let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
         assert_eq!(r.report.persons, 1);
-        assert!(r.report.cameras[2].notes.iter().any(|n| n.contains("labels") || n.contains("masks")), "{:?}", r.report.cameras[2].notes);
+        assert!(
+            r.report.cameras[2]
+                .notes
+                .iter()
+                .any(|n| n.contains("labels") || n.contains("masks")),
+            "{:?}",
+            r.report.cameras[2].notes
+        );
     }
 
     #[test]
@@ -583,7 +857,10 @@ mod pipeline {
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/run.yaml")).unwrap();
         let cfg = PipelineConfig::from_yaml_str(&text).unwrap();
         assert_eq!(cfg, PipelineConfig::default(), "examples/run.yaml documents the defaults");
-        assert!(PipelineConfig::from_yaml_str("fusion:\n  voxel_size_m: -1\n").unwrap_err().to_string().contains("voxel_size_m"));
+        assert!(PipelineConfig::from_yaml_str("fusion:\n  voxel_size_m: -1\n")
+            .unwrap_err()
+            .to_string()
+            .contains("voxel_size_m"));
         assert!(PipelineConfig::from_yaml_str("depth_limits:\n  min_depth_m: 3.0\n  max_depth_m: 1.0\n").is_err());
         assert!(PipelineConfig::from_yaml_str("fusoin: {}\n").is_err());
     }

@@ -61,7 +61,11 @@ pub struct EvalArgs {
 /// Parses a frame selection against `n` frames.
 pub fn parse_frames(spec: &str, n: usize) -> anyhow::Result<Vec<usize>> {
     let s = spec.trim();
-    let num = |t: &str| t.trim().parse::<usize>().with_context(|| format!("--frames: '{t}' is not a frame index"));
+    let num = |t: &str| {
+        t.trim()
+            .parse::<usize>()
+            .with_context(|| format!("--frames: '{t}' is not a frame index"))
+    };
     let v: Vec<usize> = if s == "all" {
         (0..n).collect()
     } else if let Some((a, b)) = s.split_once("..=") {
@@ -101,10 +105,19 @@ impl Job {
             None => PipelineConfig::default(),
         };
         cfg.validate()?;
-        let runtime = RuntimeConfig { ort_library: a.ort_library.clone(), ..Default::default() };
+        let runtime = RuntimeConfig {
+            ort_library: a.ort_library.clone(),
+            ..Default::default()
+        };
         let choice: ParserChoice = a.parser.parse().unwrap_or(ParserChoice::BodyPix);
         let parser = open_parser(&choice, &runtime).with_context(|| format!("opening parser '{}'", a.parser))?;
-        let det = a.detector.clone().unwrap_or_else(|| if choice == ParserChoice::Masks && rec.has_ground_truth() { "gt".into() } else { "yolox".into() });
+        let det = a.detector.clone().unwrap_or_else(|| {
+            if choice == ParserChoice::Masks && rec.has_ground_truth() {
+                "gt".into()
+            } else {
+                "yolox".into()
+            }
+        });
         let detector_model = match det.as_str() {
             "gt" => {
                 if !rec.has_ground_truth() {
@@ -117,10 +130,24 @@ impl Job {
         };
         let frames = parse_frames(&a.frames, rec.num_frames())?;
         let out = a.out.clone().unwrap_or_else(|| {
-            PathBuf::from("out").join(a.recording.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "recording".into()))
+            PathBuf::from("out").join(
+                a.recording
+                    .file_name()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "recording".into()),
+            )
         });
         std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-        Ok(Job { rec, cfg, parser_name: a.parser.clone(), parser, detector_model, detector_name: det, frames, out })
+        Ok(Job {
+            rec,
+            cfg,
+            parser_name: a.parser.clone(),
+            parser,
+            detector_model,
+            detector_name: det,
+            frames,
+            out,
+        })
     }
 
     fn detector(&self) -> DetectorSource<'_> {
@@ -132,7 +159,14 @@ impl Job {
 
     fn frame(&self, i: usize) -> anyhow::Result<FrameResult> {
         let fs = self.rec.frame(i).with_context(|| format!("reading frame {i}"))?;
-        Ok(process_frame(&self.rec, fs, self.parser.as_ref(), &self.detector(), &self.cfg, &[])?)
+        Ok(process_frame(
+            &self.rec,
+            fs,
+            self.parser.as_ref(),
+            &self.detector(),
+            &self.cfg,
+            &[],
+        )?)
     }
 
     fn rig(&self) -> &[RgbdCamera] {
@@ -142,7 +176,7 @@ impl Job {
 
 fn print_report(r: &FrameReport) {
     println!(
-        "frame {:>6}: {} person(s), {} body points → {} kept ({} outside boxes, {} in overlaps, {} filtered); parse {:.0} ms, back-project {:.1} ms, fuse {:.1} ms",
+        "frame {:>6}: {} person(s), {} body points → {} kept ({} outside boxes, {} in overlaps, {} filtered); parse {:.0} ms, back-project {:.1} ms, fuse {:.1} ms (boxes {:.1}, merge {:.2}, label {:.1}, persons {:.1})",
         r.frame,
         r.persons,
         r.fusion.body_points_in,
@@ -152,7 +186,11 @@ fn print_report(r: &FrameReport) {
         r.fusion.outlier_filtered,
         r.times.parse_ms,
         r.times.backproject_ms,
-        r.times.fuse_ms
+        r.times.fuse_ms,
+        r.fusion.boxes_ms,
+        r.fusion.merge_ms,
+        r.fusion.label_ms,
+        r.fusion.persons_ms
     );
     for c in &r.cameras {
         for n in &c.notes {
@@ -200,7 +238,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         let ply = frames_dir.join(format!("{i:06}.ply"));
         cloud.write_ply(&ply).with_context(|| format!("writing {}", ply.display()))?;
         let pj = frames_dir.join(format!("{i:06}_persons.json"));
-        let text = serde_json::to_string_pretty(&PersonsFile { frame: i, persons: &r.fusion.persons })?;
+        let text = serde_json::to_string_pretty(&PersonsFile {
+            frame: i,
+            persons: &r.fusion.persons,
+        })?;
         std::fs::write(&pj, text).with_context(|| format!("writing {}", pj.display()))?;
         if let Some(v) = &viz {
             log_frame(v, job.rig(), &r, &cloud, job.cfg.fusion.box_margin_m)?;
@@ -209,7 +250,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     }
     let rp = job.out.join("report.json");
     std::fs::write(&rp, serde_json::to_string_pretty(&reports)?).with_context(|| format!("writing {}", rp.display()))?;
-    println!("wrote {} fused cloud(s) to {}, report {}", reports.len(), frames_dir.display(), rp.display());
+    println!(
+        "wrote {} fused cloud(s) to {}, report {}",
+        reports.len(),
+        frames_dir.display(),
+        rp.display()
+    );
     if let Some(v) = viz {
         v.flush()?;
         println!("wrote {}", rrd.display());
@@ -239,18 +285,33 @@ fn log_frame(v: &Viz, rig: &[RgbdCamera], r: &FrameResult, cloud: &crate::cloud:
     for p in &r.fusion.persons {
         let base = format!("world/persons/{}", p.id);
         v.log_cloud(&format!("{base}/cloud"), &p.cloud.points, CloudColour::Person, 0.006)?;
-        let cs: Vec<(Part, crate::geom::Point3)> = p.centroids.iter().filter_map(|c| Part::from_u8(c.part).map(|q| (q, c.p_world))).collect();
+        let cs: Vec<(Part, crate::geom::Point3)> = p
+            .centroids
+            .iter()
+            .filter_map(|c| Part::from_u8(c.part).map(|q| (q, c.p_world)))
+            .collect();
         v.log_centroids(&format!("{base}/centroids"), &cs)?;
         let es: Vec<VizEllipsoid> = p
             .ellipsoids
             .iter()
             .filter_map(|e| {
-                Part::from_u8(e.part).map(|part| VizEllipsoid { part, centre_world: e.centre, half_sizes_m: e.semi_axes_m, world_from_axes: ellipsoid_pose(e) })
+                Part::from_u8(e.part).map(|part| VizEllipsoid {
+                    part,
+                    centre_world: e.centre,
+                    half_sizes_m: e.semi_axes_m,
+                    world_from_axes: ellipsoid_pose(e),
+                })
             })
             .collect();
         v.log_ellipsoids(&format!("{base}/ellipsoids"), &es)?;
         let m = crate::geom::Vector3::repeat(margin_m);
-        v.log_box(&format!("{base}/box"), &(p.bbox.p_min - m), &(p.bbox.p_max + m), &format!("person {}", p.id), person_colour(p.id))?;
+        v.log_box(
+            &format!("{base}/box"),
+            &(p.bbox.p_min - m),
+            &(p.bbox.p_max + m),
+            &format!("person {}", p.id),
+            person_colour(p.id),
+        )?;
     }
     let mut text = format!("frame {}: {} person(s)", r.report.frame, r.report.persons);
     let mut warn = false;
@@ -296,6 +357,19 @@ struct PersonsSummary {
 struct Segmentation {
     with_mvr: SegMetrics,
     without_mvr: SegMetrics,
+    /// What the refinement did to the points the parser labelled as body, by their true class.
+    mvr_effect: MvrEffect,
+}
+
+/// Points the parser labelled as body, split by truth (body / background) and by what MVR did.
+#[derive(Serialize, Default)]
+struct MvrEffect {
+    true_body_kept: u64,
+    true_body_removed: u64,
+    true_background_kept: u64,
+    true_background_removed: u64,
+    /// Points the parser labelled background that are truly body (MVR cannot recover them).
+    true_body_missed_by_parser: u64,
 }
 
 #[derive(Serialize, Default)]
@@ -321,19 +395,27 @@ struct Metrics {
 fn frame_truth(rec: &Recording, frame: usize, r: &FrameResult, notes: &mut Vec<String>) -> Vec<Option<(u8, u16)>> {
     let mut out = Vec::with_capacity(r.views.iter().map(|v| v.points.len()).sum());
     for v in &r.views {
-        let gt = rec.gt_depth_parts(v.camera_index, frame).and_then(|p| rec.gt_depth_instances(v.camera_index, frame).map(|i| (p, i)));
+        let gt = rec
+            .gt_depth_parts(v.camera_index, frame)
+            .and_then(|p| rec.gt_depth_instances(v.camera_index, frame).map(|i| (p, i)));
         match gt {
             Ok((parts, inst)) => {
                 for &px in &v.depth_pixels {
                     let (part, k) = (parts.data.get(px as usize).copied(), inst.data.get(px as usize).copied());
                     out.push(match (part, k) {
-                        (Some(p), Some(k)) => Some((if (p as usize) < NUM_PARTS { p } else { 0 }, if k == 0 { NO_PERSON } else { k as u16 - 1 })),
+                        (Some(p), Some(k)) => Some((
+                            if (p as usize) < NUM_PARTS { p } else { 0 },
+                            if k == 0 { NO_PERSON } else { k as u16 - 1 },
+                        )),
                         _ => None,
                     });
                 }
             }
             Err(e) => {
-                notes.push(format!("frame {frame} camera {}: no ground-truth depth labels ({e}); its points are not evaluated", v.camera_index));
+                notes.push(format!(
+                    "frame {frame} camera {}: no ground-truth depth labels ({e}); its points are not evaluated",
+                    v.camera_index
+                ));
                 out.extend(std::iter::repeat_n(None, v.points.len()));
             }
         }
@@ -344,7 +426,10 @@ fn frame_truth(rec: &Recording, frame: usize, r: &FrameResult, notes: &mut Vec<S
 fn table(m: &Metrics) -> String {
     let mut s = String::new();
     let f = |x: f64| format!("{x:6.2}");
-    s.push_str(&format!("# bodyfuse eval: {} — parser {}, detector {}, {} frame(s)\n\n", m.recording, m.parser, m.detector, m.frames));
+    s.push_str(&format!(
+        "# bodyfuse eval: {} — parser {}, detector {}, {} frame(s)\n\n",
+        m.recording, m.parser, m.detector, m.frames
+    ));
     s.push_str("Binary view (seed 003 Table II):\n\n| MVR | Body | Bkgd | GA | AP | F1 | mIoU |\n|---|---|---|---|---|---|---|\n");
     for (name, x) in [("yes", &m.segmentation.with_mvr), ("no", &m.segmentation.without_mvr)] {
         s.push_str(&format!(
@@ -380,7 +465,12 @@ fn table(m: &Metrics) -> String {
         let a = m.segmentation.with_mvr.per_class_iou.get(p.name());
         let b = m.segmentation.without_mvr.per_class_iou.get(p.name());
         if a.is_some() || b.is_some() {
-            s.push_str(&format!("| {} | {} | {} |\n", p.name(), a.map(|v| f(*v)).unwrap_or_default(), b.map(|v| f(*v)).unwrap_or_default()));
+            s.push_str(&format!(
+                "| {} | {} | {} |\n",
+                p.name(),
+                a.map(|v| f(*v)).unwrap_or_default(),
+                b.map(|v| f(*v)).unwrap_or_default()
+            ));
         }
     }
     s.push_str(&format!(
@@ -400,7 +490,10 @@ fn table(m: &Metrics) -> String {
         p.found, p.true_, p.visible, p.matched, p.frames_exact, m.frames
     ));
     s.push_str("\nCentroid error (m), matched persons (seed 003 Table IV analogue; 3D distance to the centroid of the true visible points):\n\n| centroid | mean | std | n |\n|---|---|---|---|\n");
-    s.push_str(&format!("| body | {:.3} | {:.3} | {} |\n", p.centroid_error_m.body.mean, p.centroid_error_m.body.std, p.centroid_error_m.body.n));
+    s.push_str(&format!(
+        "| body | {:.3} | {:.3} | {} |\n",
+        p.centroid_error_m.body.mean, p.centroid_error_m.body.std, p.centroid_error_m.body.n
+    ));
     for part in Part::body() {
         if let Some(e) = p.centroid_error_m.per_part.get(part.name()) {
             s.push_str(&format!("| {} | {:.3} | {:.3} | {} |\n", part.name(), e.mean, e.std, e.n));
@@ -417,7 +510,10 @@ fn table(m: &Metrics) -> String {
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let job = Job::open(&a.job)?;
     if !job.rec.has_ground_truth() {
-        bail!("{}: no ground_truth/ folder: eval needs a recording with ground truth (e.g. from `bodyfuse simulate`)", job.rec.root().display());
+        bail!(
+            "{}: no ground_truth/ folder: eval needs a recording with ground truth (e.g. from `bodyfuse simulate`)",
+            job.rec.root().display()
+        );
     }
     let mut with = Confusion::new(NUM_PARTS);
     let mut without = Confusion::new(NUM_PARTS);
@@ -445,6 +541,15 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             if let Some(t) = t {
                 with.add(t.0, f.part);
                 without.add(t.0, w.part);
+                let e = &mut m.segmentation.mvr_effect;
+                match (w.part != 0, t.0 != 0, f.part != 0) {
+                    (true, true, true) => e.true_body_kept += 1,
+                    (true, true, false) => e.true_body_removed += 1,
+                    (true, false, true) => e.true_background_kept += 1,
+                    (true, false, false) => e.true_background_removed += 1,
+                    (false, true, _) => e.true_body_missed_by_parser += 1,
+                    _ => {}
+                }
                 pts.push(f.p_world);
                 tl.push(*t);
             }
@@ -465,7 +570,10 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             .fusion
             .persons
             .iter()
-            .map(|p| PersonCentroids { body: p.centroid, parts: p.centroids.iter().map(|c| (c.part, c.p_world)).collect() })
+            .map(|p| PersonCentroids {
+                body: p.centroid,
+                parts: p.centroids.iter().map(|c| (c.part, c.p_world)).collect(),
+            })
             .collect();
         let matches = match_persons(&found.iter().map(|f| f.body).collect::<Vec<_>>(), &tc, 0.5);
         m.persons.matched += matches.len();
@@ -476,6 +584,11 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let n = job.frames.len().max(1) as f64;
     m.timing.fuse_ms_mean = fuse_sum / n;
     m.timing.frame_ms_mean = frame_sum / n;
+    let fx = &m.segmentation.mvr_effect;
+    println!(
+        "MVR on parser-body points: true body kept {} / removed {}; true background kept {} / removed {}; body missed by the parser {}",
+        fx.true_body_kept, fx.true_body_removed, fx.true_background_kept, fx.true_background_removed, fx.true_body_missed_by_parser
+    );
     m.segmentation.with_mvr = seg_metrics(&with);
     m.segmentation.without_mvr = seg_metrics(&without);
     let (per_part, body) = cerr.summary();

@@ -106,7 +106,13 @@ pub fn find_label_contours(labels: &LabelImage, label: u8, roi: Option<[u32; 4]>
             bounds[2] = bounds[2].max(p[0]);
             bounds[3] = bounds[3].max(p[1]);
         }
-        out.push(Contour { label, points, area_px: mo.m00.abs(), centre_of_mass, bounds });
+        out.push(Contour {
+            label,
+            points,
+            area_px: mo.m00.abs(),
+            centre_of_mass,
+            bounds,
+        });
     }
     Ok(out)
 }

@@ -29,7 +29,10 @@ pub struct Confusion {
 
 impl Confusion {
     pub fn new(num_classes: usize) -> Self {
-        Self { num_classes, counts: vec![0; num_classes * num_classes] }
+        Self {
+            num_classes,
+            counts: vec![0; num_classes * num_classes],
+        }
     }
     /// Counts one (truth, prediction) pair; labels ≥ `num_classes` count as class 0.
     #[inline]
@@ -60,7 +63,9 @@ impl Confusion {
     }
     /// Canonical parts → Pascal-Person-Part classes.
     pub fn to_pascal(&self) -> Confusion {
-        self.collapse(NUM_PASCAL_PARTS, |k| Part::from_u8(k as u8).map(|p| p.pascal() as usize).unwrap_or(0))
+        self.collapse(NUM_PASCAL_PARTS, |k| {
+            Part::from_u8(k as u8).map(|p| p.pascal() as usize).unwrap_or(0)
+        })
     }
     /// Background (0) vs body (1).
     pub fn to_binary(&self) -> Confusion {
@@ -172,7 +177,12 @@ pub fn seg_metrics(c: &Confusion) -> SegMetrics {
         body_iou: b.iou(1).unwrap_or(0.0),
         background_iou: b.iou(0).unwrap_or(0.0),
         pascal,
-        binary: BinaryScores { global_accuracy: bs.global_accuracy, average_precision: bs.average_precision, f1: bs.f1, miou: bs.miou },
+        binary: BinaryScores {
+            global_accuracy: bs.global_accuracy,
+            average_precision: bs.average_precision,
+            f1: bs.f1,
+            miou: bs.miou,
+        },
         points: c.total(),
     }
 }
@@ -202,7 +212,11 @@ impl MeanStd {
         let n = v.len() as f64;
         let mean = v.iter().sum::<f64>() / n;
         let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-        MeanStd { mean, std: var.sqrt(), n: v.len() }
+        MeanStd {
+            mean,
+            std: var.sqrt(),
+            n: v.len(),
+        }
     }
 }
 
@@ -235,7 +249,11 @@ pub fn true_centroids(points: &[[f32; 3]], truth: &[(u8, u16)], min_points: usiz
     acc.into_iter()
         .filter(|(_, (b, _))| b[3] >= min_points.max(1) as f64)
         .map(|(k, (b, parts))| {
-            let parts = parts.iter().filter(|(p, s)| **p != 0 && s[3] >= min_points.max(1) as f64).map(|(p, s)| (*p, c(s))).collect();
+            let parts = parts
+                .iter()
+                .filter(|(p, s)| **p != 0 && s[3] >= min_points.max(1) as f64)
+                .map(|(p, s)| (*p, c(s)))
+                .collect();
             (k, PersonCentroids { body: c(&b), parts })
         })
         .collect()
@@ -285,6 +303,9 @@ impl CentroidErrors {
         }
     }
     pub fn summary(&self) -> (BTreeMap<String, MeanStd>, MeanStd) {
-        (self.per_part.iter().map(|(k, v)| (k.clone(), MeanStd::of(v))).collect(), MeanStd::of(&self.body))
+        (
+            self.per_part.iter().map(|(k, v)| (k.clone(), MeanStd::of(v))).collect(),
+            MeanStd::of(&self.body),
+        )
     }
 }

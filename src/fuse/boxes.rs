@@ -49,7 +49,13 @@ impl PersonBox3 {
         let mut cameras: Vec<u8> = centres.iter().map(|c| c.camera_index).collect();
         cameras.sort_unstable();
         cameras.dedup();
-        Some(PersonBox3 { p_min, p_max, p_mean, centres, cameras })
+        Some(PersonBox3 {
+            p_min,
+            p_max,
+            p_mean,
+            centres,
+            cameras,
+        })
     }
 
     /// True when `p` lies in the box grown by `margin_m` on every side.
@@ -132,7 +138,12 @@ pub fn mean_depth(samples: &[PixelDepth], centre: [f64; 2], radius_px: u32) -> O
     let mut zs: Vec<f32> = Vec::new();
     for _ in 0..4 {
         zs.clear();
-        zs.extend(samples.iter().filter(|p| (p.u - cx).abs() <= r && (p.v - cy).abs() <= r).map(|p| p.z_m));
+        zs.extend(
+            samples
+                .iter()
+                .filter(|p| (p.u - cx).abs() <= r && (p.v - cy).abs() <= r)
+                .map(|p| p.z_m),
+        );
         if !zs.is_empty() {
             return Some(median_f32(&mut zs) as f64);
         }
@@ -165,7 +176,11 @@ pub fn median_point(points: impl Iterator<Item = Point3>) -> Option<Point3> {
         return None;
     }
     let [mut x, mut y, mut z] = c;
-    Some(Point3::new(median_f32(&mut x) as f64, median_f32(&mut y) as f64, median_f32(&mut z) as f64))
+    Some(Point3::new(
+        median_f32(&mut x) as f64,
+        median_f32(&mut y) as f64,
+        median_f32(&mut z) as f64,
+    ))
 }
 
 /// Where a part's centre typically sits in a standing person's detection box, as a fraction of
@@ -242,7 +257,11 @@ pub fn remove_outliers(centres: Vec<PartCentre>, cfg: &FuseConfig) -> (Vec<PartC
     let kept: Vec<PartCentre> = centres
         .into_iter()
         .filter(|c| {
-            let bound = if is_lower_limb(c.part) { cfg.max_lower_limb_distance_m } else { cfg.max_part_distance_m };
+            let bound = if is_lower_limb(c.part) {
+                cfg.max_lower_limb_distance_m
+            } else {
+                cfg.max_part_distance_m
+            };
             (c.p_world - centre).norm() <= bound
         })
         .collect();
@@ -254,9 +273,17 @@ pub fn remove_outliers(centres: Vec<PartCentre>, cfg: &FuseConfig) -> (Vec<PartC
 /// camera index is used). Never fails: problems become notes and an empty result.
 pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) -> (ViewBoxes, Vec<ViewNote>) {
     let cam = view.camera_index;
-    let mut out = ViewBoxes { camera_index: cam, ..Default::default() };
+    let mut out = ViewBoxes {
+        camera_index: cam,
+        ..Default::default()
+    };
     let mut notes = Vec::new();
-    let note = |notes: &mut Vec<ViewNote>, m: String| notes.push(ViewNote { camera_index: cam, message: m });
+    let note = |notes: &mut Vec<ViewNote>, m: String| {
+        notes.push(ViewNote {
+            camera_index: cam,
+            message: m,
+        })
+    };
     let Some(labels) = view.labels else {
         note(&mut notes, "no part labels for this view: it makes no person box".into());
         return (out, notes);
@@ -271,7 +298,10 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
         return (out, notes);
     }
     if view.detections.is_empty() {
-        note(&mut notes, "the detector found no person: this view's part regions make no box".into());
+        note(
+            &mut notes,
+            "the detector found no person: this view's part regions make no box".into(),
+        );
         return (out, notes);
     }
     // Body points of this view as the colour camera sees them, bucketed by part.
@@ -283,7 +313,11 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
         }
         let p_cam = color_from_world * p.point();
         if let Ok(uv) = view.camera.color.project_unchecked(&p_cam) {
-            samples[p.part as usize].push(PixelDepth { u: uv.x as f32, v: uv.y as f32, z_m: p_cam.z as f32 });
+            samples[p.part as usize].push(PixelDepth {
+                u: uv.x as f32,
+                v: uv.y as f32,
+                z_m: p_cam.z as f32,
+            });
         }
     }
     let world_from_color = view.camera.world_from_color;
@@ -308,7 +342,9 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
                     && x < w
                     && y < h
                     && labels.get(x as u32, y as u32) == part
-                    && contour::point_polygon_test(c, x as f64, y as f64).map(|d| d >= 0.0).unwrap_or(false)
+                    && contour::point_polygon_test(c, x as f64, y as f64)
+                        .map(|d| d >= 0.0)
+                        .unwrap_or(false)
             };
             let com = c.centre_of_mass;
             let centre = if inside(com[0].round() as i32, com[1].round() as i32) {
@@ -325,8 +361,20 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
                 continue;
             };
             let p_cam = view.camera.color.unproject(&Point2::new(centre[0], centre[1]), z);
-            let pc = PartCentre { part, p_world: world_from_color * p_cam, pixel: centre, detection: 0, camera_index: cam };
-            let holders: Vec<usize> = view.detections.iter().enumerate().filter(|(_, b)| box_holds(b, centre)).map(|(i, _)| i).collect();
+            let pc = PartCentre {
+                part,
+                p_world: world_from_color * p_cam,
+                pixel: centre,
+                detection: 0,
+                camera_index: cam,
+            };
+            let holders: Vec<usize> = view
+                .detections
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| box_holds(b, centre))
+                .map(|(i, _)| i)
+                .collect();
             let det = match (cfg.overlap, holders.len()) {
                 (_, 0) => {
                     out.without_detection += 1;
@@ -360,7 +408,11 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
         };
         let pick = |pc: &PartCentre, z: f64, holders: &[usize], med: &[Option<f32>]| -> usize {
             let score = |d: usize| layout(d, pc) + med[d].map(|m| ((z as f32 - m) / 0.3).powi(2)).unwrap_or(0.0);
-            holders.iter().copied().min_by(|&a, &b| score(a).total_cmp(&score(b))).unwrap_or(holders[0])
+            holders
+                .iter()
+                .copied()
+                .min_by(|&a, &b| score(a).total_cmp(&score(b)))
+                .unwrap_or(holders[0])
         };
         let fixed: Vec<Option<f32>> = depths.iter_mut().map(|d| (!d.is_empty()).then(|| median_f32(d))).collect();
         let none = vec![None; view.detections.len()];
@@ -370,8 +422,11 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
             for ((_, z, _), &c) in ambiguous.iter().zip(&choice) {
                 all[c].push(*z as f32);
             }
-            let med: Vec<Option<f32>> =
-                all.iter_mut().zip(&fixed).map(|(d, f)| f.or_else(|| (!d.is_empty()).then(|| median_f32(d)))).collect();
+            let med: Vec<Option<f32>> = all
+                .iter_mut()
+                .zip(&fixed)
+                .map(|(d, f)| f.or_else(|| (!d.is_empty()).then(|| median_f32(d))))
+                .collect();
             choice = ambiguous.iter().map(|(pc, z, h)| pick(pc, *z, h, &med)).collect();
         }
         for ((pc, _, _), det) in ambiguous.into_iter().zip(choice) {
@@ -394,7 +449,10 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
             ),
         );
     } else if out.without_detection > 0 {
-        note(&mut notes, format!("{} part regions outside every detection box were discarded", out.without_detection));
+        note(
+            &mut notes,
+            format!("{} part regions outside every detection box were discarded", out.without_detection),
+        );
     }
     (out, notes)
 }
@@ -423,14 +481,22 @@ fn distance_to_box(p: &Point3, lo: &Point3, hi: &Point3, margin_m: f64) -> f64 {
 /// Each person's box is then rebuilt from the union of its part centres with the outlier removal
 /// applied again.
 pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
-    let mut order: Vec<(usize, usize)> = views.iter().enumerate().flat_map(|(v, vb)| (0..vb.boxes.len()).map(move |b| (v, b))).collect();
+    let mut order: Vec<(usize, usize)> = views
+        .iter()
+        .enumerate()
+        .flat_map(|(v, vb)| (0..vb.boxes.len()).map(move |b| (v, b)))
+        .collect();
     order.sort_by(|a, b| views[b.0].boxes[b.1].centres.len().cmp(&views[a.0].boxes[a.1].centres.len()));
     let mut clusters: Vec<(PersonBox3, Vec<usize>)> = Vec::new();
     let m = cfg.box_margin_m;
     for (v, bi) in order {
         let b = &views[v].boxes[bi];
         let held = |c: &PersonBox3| {
-            let n = b.centres.iter().filter(|pc| distance_to_box(&pc.p_world, &c.p_min, &c.p_max, m) == 0.0).count();
+            let n = b
+                .centres
+                .iter()
+                .filter(|pc| distance_to_box(&pc.p_world, &c.p_min, &c.p_max, m) == 0.0)
+                .count();
             n as f64 / b.centres.len().max(1) as f64
         };
         let dist = |c: &PersonBox3| (b.p_mean - c.p_mean).norm();

@@ -78,7 +78,12 @@ pub fn label_points(views: &[ViewInput], boxes: &[PersonBox3], cfg: &FuseConfig)
                     s[3] += 1.0;
                 }
                 let part = if found == NO_PERSON { 0 } else { p.part };
-                out.push(PointAssignment { view: vi as u8, index: i as u32, part, person: found });
+                out.push(PointAssignment {
+                    view: vi as u8,
+                    index: i as u32,
+                    part,
+                    person: found,
+                });
             }
             (out, sums)
         })
@@ -128,5 +133,9 @@ pub fn label_points(views: &[ViewInput], boxes: &[PersonBox3], cfg: &FuseConfig)
             a.part = 0;
         }
     }
-    Labelled { assignments, outside, ambiguous }
+    Labelled {
+        assignments,
+        outside,
+        ambiguous,
+    }
 }

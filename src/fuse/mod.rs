@@ -67,7 +67,12 @@ pub struct OutlierConfig {
 
 impl Default for OutlierConfig {
     fn default() -> Self {
-        Self { enabled: true, k: 8, std_ratio: 2.0, min_threshold_m: 0.03 }
+        Self {
+            enabled: true,
+            k: 8,
+            std_ratio: 3.0,
+            min_threshold_m: 0.05,
+        }
     }
 }
 
@@ -112,7 +117,7 @@ impl Default for FuseConfig {
             mean_depth_radius_px: 3,
             max_part_distance_m: 0.9,
             max_lower_limb_distance_m: 1.3,
-            box_margin_m: 0.15,
+            box_margin_m: 0.2,
             merge_distance_m: 0.6,
             overlap: OverlapRule::PartAware,
             voxel_size_m: 0.01,
@@ -131,14 +136,20 @@ impl FuseConfig {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(FuseError::Config { field, message: format!("must be a positive finite number, got {v}") })
+                Err(FuseError::Config {
+                    field,
+                    message: format!("must be a positive finite number, got {v}"),
+                })
             }
         };
         let nonneg = |field: &'static str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(FuseError::Config { field, message: format!("must be a finite number ≥ 0, got {v}") })
+                Err(FuseError::Config {
+                    field,
+                    message: format!("must be a finite number ≥ 0, got {v}"),
+                })
             }
         };
         nonneg("min_contour_area_px", self.min_contour_area_px)?;
@@ -155,17 +166,26 @@ impl FuseConfig {
             });
         }
         if self.mean_depth_radius_px == 0 || self.mean_depth_radius_px > 64 {
-            return Err(FuseError::Config { field: "mean_depth_radius_px", message: format!("must be 1..=64, got {}", self.mean_depth_radius_px) });
+            return Err(FuseError::Config {
+                field: "mean_depth_radius_px",
+                message: format!("must be 1..=64, got {}", self.mean_depth_radius_px),
+            });
         }
         if self.outlier.enabled {
             if self.outlier.k == 0 || self.outlier.k > 64 {
-                return Err(FuseError::Config { field: "outlier.k", message: format!("must be 1..=64, got {}", self.outlier.k) });
+                return Err(FuseError::Config {
+                    field: "outlier.k",
+                    message: format!("must be 1..=64, got {}", self.outlier.k),
+                });
             }
             pos("outlier.std_ratio", self.outlier.std_ratio)?;
             nonneg("outlier.min_threshold_m", self.outlier.min_threshold_m)?;
         }
         if self.min_part_points < 3 {
-            return Err(FuseError::Config { field: "min_part_points", message: format!("must be ≥ 3 (a PCA needs 3 points), got {}", self.min_part_points) });
+            return Err(FuseError::Config {
+                field: "min_part_points",
+                message: format!("must be ≥ 3 (a PCA needs 3 points), got {}", self.min_part_points),
+            });
         }
         Ok(())
     }
@@ -207,6 +227,11 @@ pub struct FusionStats {
     /// Points of dropped persons (fewer than `min_person_points`).
     pub dropped_person_points: usize,
     pub body_points_out: usize,
+    /// Milliseconds in Algorithm 1 (all views), box merging, point labelling, per-person outputs.
+    pub boxes_ms: f64,
+    pub merge_ms: f64,
+    pub label_ms: f64,
+    pub persons_ms: f64,
 }
 
 /// Result of fusing one frame set.
@@ -258,25 +283,41 @@ pub fn fuse_views(views: &[ViewInput], cfg: &FuseConfig) -> Result<FusionOutput,
     }
     // 1. Algorithm 1 per view (in parallel).
     use rayon::prelude::*;
-    let per_view: Vec<(ViewBoxes, Vec<ViewNote>)> = views.par_iter().enumerate().map(|(k, v)| boxes::single_view_boxes(k, v, cfg)).collect();
+    let ms = |t: std::time::Instant| t.elapsed().as_secs_f64() * 1e3;
+    let t = std::time::Instant::now();
+    let per_view: Vec<(ViewBoxes, Vec<ViewNote>)> = views
+        .par_iter()
+        .enumerate()
+        .map(|(k, v)| boxes::single_view_boxes(k, v, cfg))
+        .collect();
     for (vb, notes) in per_view {
         out.view_boxes.push(vb);
         out.notes.extend(notes);
     }
+    out.stats.boxes_ms = ms(t);
     // 2. Merge across views.
+    let t = std::time::Instant::now();
     out.boxes = boxes::merge_boxes(&out.view_boxes, cfg);
+    out.stats.merge_ms = ms(t);
     if out.boxes.is_empty() && out.stats.body_points_in > 0 {
         out.notes.push(ViewNote {
             camera_index: u8::MAX,
-            message: format!("no person box in any view: all {} body-labelled points are treated as outliers", out.stats.body_points_in),
+            message: format!(
+                "no person box in any view: all {} body-labelled points are treated as outliers",
+                out.stats.body_points_in
+            ),
         });
     }
     // 3. Per-point person labels.
+    let t = std::time::Instant::now();
     let labelled = label::label_points(views, &out.boxes, cfg);
+    out.stats.label_ms = ms(t);
     out.stats.outside_boxes = labelled.outside;
     out.stats.ambiguous = labelled.ambiguous;
     // 4. Per person: down-sample, filter, centroids, ellipsoids.
+    let t = std::time::Instant::now();
     let (persons, assignments, filtered, dropped) = person::build_persons(views, &out.boxes, labelled.assignments, cfg);
+    out.stats.persons_ms = ms(t);
     out.stats.outlier_filtered = filtered;
     out.stats.dropped_person_points = dropped;
     out.stats.body_points_out = assignments.iter().filter(|a| a.person != NO_PERSON).count();

@@ -2,7 +2,7 @@
 //! skeleton-like representation) and a PCA ellipsoid per part (the collision-avoidance
 //! representation of seed 003 §IV-C).
 
-use super::outlier::statistical_outlier_mask;
+use super::outlier::{grid_outlier_mask, statistical_outlier_mask};
 use super::voxel::voxel_downsample;
 use super::{FuseConfig, PersonBox3, PointAssignment, ViewInput};
 use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
@@ -66,7 +66,11 @@ pub fn part_centroids(points: &[LabelledPoint], min_points: usize) -> Vec<PartCe
     sums.iter()
         .enumerate()
         .filter(|(_, s)| s[3] >= min_points.max(1) as f64)
-        .map(|(k, s)| PartCentroid { part: k as u8, p_world: Point3::new(s[0] / s[3], s[1] / s[3], s[2] / s[3]), num_points: s[3] as usize })
+        .map(|(k, s)| PartCentroid {
+            part: k as u8,
+            p_world: Point3::new(s[0] / s[3], s[1] / s[3], s[2] / s[3]),
+            num_points: s[3] as usize,
+        })
         .collect()
 }
 
@@ -89,7 +93,12 @@ pub fn pca_ellipsoid(part: u8, points: impl Iterator<Item = Point3> + Clone, sig
     order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
     let axes = order.map(|i| eig.eigenvectors.column(i).into_owned());
     let semi_axes_m = order.map(|i| sigma * eig.eigenvalues[i].max(0.0).sqrt());
-    Some(PartEllipsoid { part, centre, axes, semi_axes_m })
+    Some(PartEllipsoid {
+        part,
+        centre,
+        axes,
+        semi_axes_m,
+    })
 }
 
 /// PCA ellipsoid of each part with at least `min_points` points.
@@ -138,12 +147,27 @@ pub(crate) fn build_persons(
                 .iter()
                 .map(|&i| {
                     let a = &assignments[i];
-                    LabelledPoint { person: pid as u16, part: a.part, ..views[a.view as usize].points[a.index as usize] }
+                    LabelledPoint {
+                        person: pid as u16,
+                        part: a.part,
+                        ..views[a.view as usize].points[a.index as usize]
+                    }
                 })
                 .collect();
             let ds = voxel_downsample(&pts, cfg.voxel_size_m);
-            let keep = if cfg.outlier.enabled { statistical_outlier_mask(&ds.points, cfg.outlier.k, cfg.outlier.std_ratio, cfg.outlier.min_threshold_m) } else { vec![true; ds.points.len()] };
-            let removed: Vec<usize> = ds.voxel_of_input.iter().enumerate().filter(|(_, &v)| !keep[v as usize]).map(|(j, _)| idx[j]).collect();
+            let o = &cfg.outlier;
+            let keep = match (o.enabled, cfg.voxel_size_m > 0.0) {
+                (false, _) => vec![true; ds.points.len()],
+                (true, true) => grid_outlier_mask(&ds.points, cfg.voxel_size_m, o.k, o.std_ratio, o.min_threshold_m),
+                (true, false) => statistical_outlier_mask(&ds.points, o.k, o.std_ratio, o.min_threshold_m),
+            };
+            let removed: Vec<usize> = ds
+                .voxel_of_input
+                .iter()
+                .enumerate()
+                .filter(|(_, &v)| !keep[v as usize])
+                .map(|(j, _)| idx[j])
+                .collect();
             let cloud_pts: Vec<LabelledPoint> = ds.points.iter().zip(&keep).filter(|(_, k)| **k).map(|(p, _)| *p).collect();
             let centroid = super::mean_point(cloud_pts.iter().map(|p| p.point())).unwrap_or(boxes[pid].p_mean);
             let output = PersonOutput {

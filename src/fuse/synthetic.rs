@@ -82,7 +82,14 @@ impl BoxPerson {
             .map(|(p, l, h)| {
                 let (f, lt, u) = (l[0] * k, l[1] * k, l[2] * k);
                 let centre = Point3::new(x + c * f - s * lt, y + s * f + c * lt, u);
-                (*p, Block { centre, half: Vector3::new(h[0] * k, h[1] * k, h[2] * k), yaw })
+                (
+                    *p,
+                    Block {
+                        centre,
+                        half: Vector3::new(h[0] * k, h[1] * k, h[2] * k),
+                        yaw,
+                    },
+                )
             })
             .collect();
         BoxPerson { parts }
@@ -112,7 +119,12 @@ pub struct ParserFaults {
 
 impl Default for ParserFaults {
     fn default() -> Self {
-        Self { bleed_px: 0, clutter_as: None, depth_noise_m: 0.0, seed: 7 }
+        Self {
+            bleed_px: 0,
+            clutter_as: None,
+            depth_noise_m: 0.0,
+            seed: 7,
+        }
     }
 }
 
@@ -162,7 +174,13 @@ pub fn ring_cameras(n: usize, radius_m: f64, width: u32, height: u32) -> Vec<Rgb
     (0..n)
         .map(|i| {
             let a = i as f64 * std::f64::consts::TAU / n as f64 + 0.3;
-            look_at_camera(&format!("cam{i}"), Point3::new(radius_m * a.cos(), radius_m * a.sin(), 1.6), Point3::new(0.0, 0.0, 1.0), width, height)
+            look_at_camera(
+                &format!("cam{i}"),
+                Point3::new(radius_m * a.cos(), radius_m * a.sin(), 1.6),
+                Point3::new(0.0, 0.0, 1.0),
+                width,
+                height,
+            )
         })
         .collect()
 }
@@ -313,9 +331,24 @@ pub fn render(scene: &Scene, camera: &RgbdCamera, camera_index: u8, faults: &Par
         }
     }
     for b in detections.iter_mut().flatten() {
-        *b = [(b[0] - 4.0).max(0.0), (b[1] - 4.0).max(0.0), (b[2] + 4.0).min(w as f32 - 1.0), (b[3] + 4.0).min(h as f32 - 1.0)];
+        *b = [
+            (b[0] - 4.0).max(0.0),
+            (b[1] - 4.0).max(0.0),
+            (b[2] + 4.0).min(w as f32 - 1.0),
+            (b[3] + 4.0).min(h as f32 - 1.0),
+        ];
     }
-    SyntheticView { camera: camera.clone(), depth, labels, gt_parts, gt_instances, points, truth, pixel, detections }
+    SyntheticView {
+        camera: camera.clone(),
+        depth,
+        labels,
+        gt_parts,
+        gt_instances,
+        points,
+        truth,
+        pixel,
+        detections,
+    }
 }
 
 impl SyntheticView {

@@ -38,6 +38,15 @@ pub fn voxel_key(p: &[f32; 3], inv_size: f32) -> u64 {
     (c(p[0]) << 42) | (c(p[1]) << 21) | c(p[2])
 }
 
+/// Packs integer cell coordinates (21 bits per axis) into one key.
+#[inline]
+pub fn pack_cell(c: [i32; 3]) -> u64 {
+    const OFF: i64 = 1 << 20;
+    const MASK: u64 = (1 << 21) - 1;
+    let f = |v: i32| ((v as i64 + OFF) as u64) & MASK;
+    (f(c[0]) << 42) | (f(c[1]) << 21) | f(c[2])
+}
+
 /// A down-sampled cloud and, for every input point, the index of its output point.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Downsampled {
@@ -60,7 +69,10 @@ struct Acc {
 /// in which voxels are first hit, so the result is deterministic.
 pub fn voxel_downsample(points: &[LabelledPoint], voxel_size_m: f64) -> Downsampled {
     if voxel_size_m <= 0.0 {
-        return Downsampled { points: points.to_vec(), voxel_of_input: (0..points.len() as u32).collect() };
+        return Downsampled {
+            points: points.to_vec(),
+            voxel_of_input: (0..points.len() as u32).collect(),
+        };
     }
     let inv = (1.0 / voxel_size_m) as f32;
     let mut map: HashMap<u64, u32, FxBuild> = HashMap::with_capacity_and_hasher(points.len() / 2 + 1, FxBuild::default());
@@ -70,7 +82,13 @@ pub fn voxel_downsample(points: &[LabelledPoint], voxel_size_m: f64) -> Downsamp
         let next = accs.len() as u32;
         let idx = *map.entry(voxel_key(&p.p_world, inv)).or_insert(next);
         if idx == next {
-            accs.push(Acc { sum: [0.0; 3], rgb: [0; 3], n: 0, votes: [0; NUM_PARTS], first: i as u32 });
+            accs.push(Acc {
+                sum: [0.0; 3],
+                rgb: [0; 3],
+                n: 0,
+                votes: [0; NUM_PARTS],
+                first: i as u32,
+            });
         }
         let a = &mut accs[idx as usize];
         for k in 0..3 {
@@ -105,5 +123,8 @@ pub fn voxel_downsample(points: &[LabelledPoint], voxel_size_m: f64) -> Downsamp
             }
         })
         .collect();
-    Downsampled { points: out, voxel_of_input }
+    Downsampled {
+        points: out,
+        voxel_of_input,
+    }
 }
