@@ -22,11 +22,11 @@ fusion:
   # meanDepth window half-size (pixels), doubled up to 3 times when it holds no depth of the part.
   mean_depth_radius_px: 3
   # A part centre farther than this from its person's mean is an outlier...
-  max_part_distance_m: 0.9
+  max_part_distance_m: 1.1
   # ...relaxed for lower arms, hands, lower legs and feet.
-  max_lower_limb_distance_m: 1.3
+  max_lower_limb_distance_m: 1.5
   # Growth of each 3D person box beyond its part centres.
-  box_margin_m: 0.2
+  box_margin_m: 0.3
   # Boxes of different views whose means are closer than this are the same person.
   merge_distance_m: 0.6
   # Overlapping boxes of people close together. part_aware: a part centre inside several 2D

@@ -512,7 +512,7 @@ fn perfect_labels_give_one_person_and_true_centroids() {
     let torso = p.ellipsoids.iter().find(|e| e.part == Part::Torso.id()).unwrap();
     assert!(torso.axes[0].z.abs() > 0.95, "{:?}", torso.axes[0]);
     // Every output point lies in the person's box (grown by the margin).
-    assert!(p.cloud.points.iter().all(|q| p.bbox.contains(&q.p_world, 0.2 + 1e-6)));
+    assert!(p.cloud.points.iter().all(|q| p.bbox.contains(&q.p_world, 0.3 + 1e-6)));
 }
 
 #[test]
