@@ -3,22 +3,31 @@
 //!
 //! The stages, each a plain function over plain types:
 //! 1. [`boxes::single_view_boxes`] — Algorithm 1: contours of each part region
-//!    ([`crate::cv::contour`]), centre of mass, [`boxes::iterate_to_center`] when it falls outside its
-//!    contour, [`boxes::mean_depth`] around it, the detection box that holds it
-//!    ([`boxes::find_nearest_detection`]), to world; per person the part centres far from the mean
-//!    are removed ([`boxes::remove_outliers`], relaxed for lower arms/legs, hands and feet) and a box
-//!    `[p_min, p_max, p_mean]` is made.
-//! 2. [`boxes::merge_boxes`] — boxes of all views merged by nearest means within a threshold
-//!    (one-to-one per view, so two people seen by the same camera are never merged) → one
-//!    [`PersonBox3`] per person.
-//! 3. [`label::label_points`] — every body-labelled point is given the person whose box holds it;
-//!    points in no box are outliers (relabelled background). Points inside several boxes
-//!    (people close together, seed 001's close interaction) go to the person whose centroid *of
-//!    the same part*, computed from the points that only one box holds, is nearest; when a
-//!    candidate has no such centroid, to the nearest box centre (the paper's rule). See
-//!    [`OverlapRule`].
-//! 4. per person: [`voxel::voxel_downsample`] and [`outlier::statistical_outlier_mask`]
-//!    (configurable), then [`person::part_centroids`] and [`person::part_ellipsoids`].
+//!    ([`crate::cv::contour`]), centre of mass, [`boxes::iterate_to_center`] when it falls outside
+//!    its contour, [`boxes::mean_depth`] around it, the detection box that holds it, to world; per
+//!    person the part centres far from the centre are removed ([`boxes::remove_outliers`], relaxed
+//!    for lower arms/legs, hands and feet) and a box `[p_min, p_max, p_mean]` is made.
+//! 2. [`boxes::merge_boxes`] — boxes of all views merged into one [`PersonBox3`] per person.
+//! 3. [`label::label_points`] — every body-labelled point is given the person whose box (grown by
+//!    `box_margin_m`) holds it; points in no box are outliers (relabelled background).
+//! 4. per person: [`voxel::voxel_downsample`] and the statistical outlier filter
+//!    ([`outlier::grid_outlier_mask`]; removed points are relabelled background), then
+//!    [`person::part_centroids`] and [`person::part_ellipsoids`].
+//!
+//! Where this departs from seed 003 (each measured on the simulator, see the report / tests):
+//! - `meanDepth` takes the *median* of the part's depths in the window, and `removeOutliers`
+//!   measures from the *median* of the centres: labels bleed past silhouettes onto the wall
+//!   behind, and one such centre drags a mean far enough to split a person in two.
+//! - Overlapping boxes of people close together ([`OverlapRule::PartAware`], the default;
+//!   [`OverlapRule::NearestBoxCentre`] is the paper's rule): in 2D, a part centre inside several
+//!   detections goes to the one where that part usually sits in a person's box, refined by depth
+//!   (who is in front shows in depth, not in 2D); in 3D, a point inside several persons' boxes
+//!   goes to the person whose centroid of the same part (from the points only their box holds) is
+//!   nearest. On two people 0.45 m apart this assigns 95 % of body points to the right person,
+//!   against 65 % for the nearest box centre (`tests/fuse.rs`).
+//! - Merging across views takes whole-body boxes first and lets a partial or duplicate view join
+//!   the person whose box holds most of its centres (see [`boxes::merge_boxes`]).
+//! - The boxes are grown by a margin (`box_margin_m`): part centres lie inside the body.
 //!
 //! [`fuse_views`] runs all of it. Without multi-view refinement (`mvr: false`) the fused cloud is
 //! the plain concatenation of the views (the seed's baseline) and no persons are separated.
