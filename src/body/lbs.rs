@@ -62,22 +62,43 @@ fn active_len(coeffs: &[f64]) -> usize {
     coeffs.iter().rposition(|&c| c != 0.0).map_or(0, |p| p + 1)
 }
 
+/// `base + Σ_b dirs[b] · coeffs[b]` with four partial sums (the sum is latency-bound otherwise).
+#[inline]
+fn blend_row(base: f64, dirs: &[f32], coeffs: &[f64]) -> f64 {
+    let n = dirs.len().min(coeffs.len());
+    let (dirs, coeffs) = (&dirs[..n], &coeffs[..n]);
+    let mut acc = [0.0f64; 4];
+    let blocks = n / 4;
+    for k in 0..blocks {
+        for l in 0..4 {
+            acc[l] += dirs[4 * k + l] as f64 * coeffs[4 * k + l];
+        }
+    }
+    let mut tail = base;
+    for k in 4 * blocks..n {
+        tail += dirs[k] as f64 * coeffs[k];
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
 /// Step 1 — shape blend: rest vertices of this shape, `[3 · set.len()]` (x, y, z per vertex).
 pub fn shape_blend(model: &BodyModel, coeffs: &[f64], set: VertexSet) -> Vec<f64> {
     let stride = model.num_betas + model.num_expression;
     let active = active_len(&coeffs[..stride.min(coeffs.len())]);
     let n = set.len(model);
     let mut out = vec![0.0; 3 * n];
+    if active == 0 {
+        for k in 0..n {
+            let i = set.index(k);
+            out[3 * k..3 * k + 3].copy_from_slice(&model.v_template[3 * i..3 * i + 3]);
+        }
+        return out;
+    }
     for k in 0..n {
         let i = set.index(k);
         for c in 0..3 {
             let row = 3 * i + c;
-            let dirs = &model.shapedirs[row * stride..row * stride + active];
-            let mut acc = model.v_template[row];
-            for (d, b) in dirs.iter().zip(coeffs) {
-                acc += *d as f64 * b;
-            }
-            out[3 * k + c] = acc;
+            out[3 * k + c] = blend_row(model.v_template[row], &model.shapedirs[row * stride..row * stride + active], coeffs);
         }
     }
     out
@@ -113,7 +134,7 @@ pub fn pose_features(rotations: &[Matrix3]) -> Vec<f32> {
 }
 
 /// Ranges of features that are not all zero (unrotated joints contribute nothing and are skipped).
-fn active_feature_ranges(features: &[f32]) -> Vec<(usize, usize)> {
+pub(crate) fn active_feature_ranges(features: &[f32]) -> Vec<(usize, usize)> {
     let mut ranges: Vec<(usize, usize)> = Vec::new();
     for (j, block) in features.chunks_exact(9).enumerate() {
         if block.iter().any(|&x| x != 0.0) {
@@ -137,7 +158,10 @@ pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; W];
     let blocks = n / W;
     for k in 0..blocks {
-        let (Ok(x), Ok(y)) = (<&[f32; W]>::try_from(&a[k * W..k * W + W]), <&[f32; W]>::try_from(&b[k * W..k * W + W])) else {
+        let (Ok(x), Ok(y)) = (
+            <&[f32; W]>::try_from(&a[k * W..k * W + W]),
+            <&[f32; W]>::try_from(&b[k * W..k * W + W]),
+        ) else {
             unreachable!("slices of length W")
         };
         for l in 0..W {
@@ -165,11 +189,18 @@ pub fn pose_blend(model: &BodyModel, rotations: &[Matrix3], set: VertexSet, v_sh
     for k in 0..set.len(model) {
         let i = set.index(k);
         for c in 0..3 {
-            let row = &model.posedirs[(3 * i + c) * p..(3 * i + c + 1) * p];
-            let delta: f32 = ranges.iter().map(|&(s, e)| dot_f32(&row[s..e], &features[s..e])).sum();
-            v_shaped[3 * k + c] += delta as f64;
+            v_shaped[3 * k + c] += pose_offset(model, 3 * i + c, &features, &ranges);
         }
     }
+}
+
+/// The pose-corrective offset of one vertex coordinate (`row` = 3 · vertex + coordinate).
+#[inline]
+pub(crate) fn pose_offset(model: &BodyModel, row: usize, features: &[f32], ranges: &[(usize, usize)]) -> f64 {
+    let p = model.num_pose_features;
+    let dirs = &model.posedirs[row * p..(row + 1) * p];
+    let delta: f32 = ranges.iter().map(|&(s, e)| dot_f32(&dirs[s..e], &features[s..e])).sum();
+    delta as f64
 }
 
 /// World transforms of the kinematic chain.

@@ -11,6 +11,13 @@
 //! Joints come from shape directly (`J_template + J_shapedirs · β`, precomputed from
 //! `J_regressor` at load when the file does not carry them), never by regressing all vertices.
 //!
+//! Cost: an SMPL-X-size forward pass with every joint rotated streams the 61 MB of f32 pose
+//! correctives once (memory-bound: ~3 ms on one core of the 2-core dev machine when idle, the same
+//! as numpy's single-threaded GEMV); without correctives (Anny) it is ~0.6 ms. For fitting, pose
+//! only the vertices you use ([`VertexSet::Subset`] / `JacobianRequest::vertices`), free only the
+//! joints you optimise ([`labels::is_body_joint`]), and reuse the jacobian buffers
+//! ([`BodyModel::forward_with_jacobian_into`]): the dense jacobian's size is most of its cost.
+//!
 //! Conventions: metres, radians; the model's own frame (SMPL-X: Y up, Anny: Z up);
 //! `global_orient`/`transl` place the model in the world. Vertex `i`'s posed position is
 //! `Σ_j w_ij · world_from_rest_j · (v_posed_i)` + `transl`.
@@ -31,7 +38,37 @@ pub use params::SmplxParams;
 
 use crate::geom::{Isometry3, Point3, Vector3};
 use crate::parts::Part;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// The shipped default model, relative to the repository root.
+pub const DEFAULT_MODEL_RELATIVE_PATH: &str = "models/anny/anny.npz";
+
+/// Where the default model file is: `$BODYFUSE_MODEL` if set, else `models/anny/anny.npz` under the
+/// current directory, next to the executable or one of its ancestors (an installed or
+/// `target/release` binary), or the source tree this crate was built from.
+pub fn default_model_path() -> PathBuf {
+    if let Some(p) = std::env::var_os("BODYFUSE_MODEL") {
+        return PathBuf::from(p);
+    }
+    let rel = Path::new(DEFAULT_MODEL_RELATIVE_PATH);
+    let mut candidates = vec![rel.to_path_buf()];
+    if let Ok(exe) = std::env::current_exe() {
+        candidates.extend(exe.ancestors().skip(1).map(|d| d.join(rel)));
+    }
+    candidates.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(rel));
+    candidates
+        .iter()
+        .find(|p| p.is_file())
+        .cloned()
+        .unwrap_or_else(|| rel.to_path_buf())
+}
+
+impl BodyModel {
+    /// Loads the default model ([`default_model_path`]).
+    pub fn load_default() -> Result<BodyModel, BodyError> {
+        BodyModel::load_npz(&default_model_path())
+    }
+}
 
 /// Errors of the body-model module: every variant names the key / field it is about.
 #[derive(Debug, thiserror::Error)]

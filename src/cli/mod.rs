@@ -1,12 +1,11 @@
 //! Command-line interface: one file per area, each with its clap arguments and a `run`.
 
-pub mod run;
-pub mod parse;
-
 use clap::{Parser, Subcommand};
 
 pub mod calib;
 pub mod model;
+pub mod parse;
+pub mod run;
 pub mod sim;
 
 #[derive(Parser, Debug)]
