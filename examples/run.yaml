@@ -43,7 +43,10 @@ fusion:
     k: 8
     std_ratio: 3.0
     # ...but points whose mean neighbour distance is below this (metres) are always kept.
-    min_threshold_m: 0.05
+    min_threshold_m: 0.08
+    # The filter runs on 2-cm cells of the person's cloud (each point takes its cell's verdict):
+    # 4x cheaper than on the 1-cm voxels. 0 = on the voxel_size_m cloud itself.
+    cell_m: 0.02
   # Persons with fewer fused points are dropped (spurious boxes).
   min_person_points: 50
   # Parts need this many points for a centroid and a PCA ellipsoid.

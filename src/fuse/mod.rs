@@ -72,6 +72,10 @@ pub struct OutlierConfig {
     pub std_ratio: f64,
     /// Points whose mean neighbour distance is below this are always kept (metres).
     pub min_threshold_m: f64,
+    /// The filter runs on the person's cloud down-sampled to cells of this size (metres; 0 = on
+    /// the `voxel_size_m` cloud itself) and each point takes its cell's verdict: the cost falls
+    /// with the cell count (a person at 640×480 has ~20k 1-cm voxels, ~5k 2-cm cells).
+    pub cell_m: f64,
 }
 
 impl Default for OutlierConfig {
@@ -80,7 +84,8 @@ impl Default for OutlierConfig {
             enabled: true,
             k: 8,
             std_ratio: 3.0,
-            min_threshold_m: 0.05,
+            min_threshold_m: 0.08,
+            cell_m: 0.02,
         }
     }
 }
@@ -189,6 +194,7 @@ impl FuseConfig {
             }
             pos("outlier.std_ratio", self.outlier.std_ratio)?;
             nonneg("outlier.min_threshold_m", self.outlier.min_threshold_m)?;
+            nonneg("outlier.cell_m", self.outlier.cell_m)?;
         }
         if self.min_part_points < 3 {
             return Err(FuseError::Config {

@@ -156,10 +156,16 @@ pub(crate) fn build_persons(
                 .collect();
             let ds = voxel_downsample(&pts, cfg.voxel_size_m);
             let o = &cfg.outlier;
-            let keep = match (o.enabled, cfg.voxel_size_m > 0.0) {
-                (false, _) => vec![true; ds.points.len()],
-                (true, true) => grid_outlier_mask(&ds.points, cfg.voxel_size_m, o.k, o.std_ratio, o.min_threshold_m),
-                (true, false) => statistical_outlier_mask(&ds.points, o.k, o.std_ratio, o.min_threshold_m),
+            let keep = if !o.enabled {
+                vec![true; ds.points.len()]
+            } else if o.cell_m > cfg.voxel_size_m {
+                let cells = voxel_downsample(&ds.points, o.cell_m);
+                let keep_cell = grid_outlier_mask(&cells.points, o.cell_m, o.k, o.std_ratio, o.min_threshold_m);
+                cells.voxel_of_input.iter().map(|&c| keep_cell[c as usize]).collect()
+            } else if cfg.voxel_size_m > 0.0 {
+                grid_outlier_mask(&ds.points, cfg.voxel_size_m, o.k, o.std_ratio, o.min_threshold_m)
+            } else {
+                statistical_outlier_mask(&ds.points, o.k, o.std_ratio, o.min_threshold_m)
             };
             let removed: Vec<usize> = ds
                 .voxel_of_input
