@@ -6,6 +6,7 @@ pub mod calib;
 pub mod fit;
 pub mod model;
 pub mod parse;
+pub mod run;
 pub mod sim;
 
 #[derive(Parser, Debug)]
@@ -20,6 +21,10 @@ pub enum Command {
     // Areas are added here as they land.
     /// Camera rigs: import other calibration formats, check a rig file.
     Calib(calib::CalibArgs),
+    /// Run the per-frame job on a recording: fused labelled clouds (PLY), per-person outputs, a report, an .rrd.
+    Run(run::RunArgs),
+    /// Evaluate fusion against a recording's ground truth (seed 003 metrics, with and without MVR).
+    Eval(run::EvalArgs),
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
     /// Parse and detect people in photos: label masks, overlays, boxes.
@@ -33,6 +38,8 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calib(a) => calib::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Eval(a) => run::eval(a),
         Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
         Command::Simulate(a) => sim::run(a),

@@ -1,0 +1,537 @@
+//! Seed 003 Algorithm 1 (single-view box creator) and the merging of boxes across views.
+
+use super::{FuseConfig, OverlapRule, ViewInput, ViewNote};
+use crate::cv::contour::{self, Contour};
+use crate::geom::{Point2, Point3};
+use crate::parts::{Part, NUM_PARTS};
+use serde::Serialize;
+
+/// One part region's centre (Algorithm 1's `point`): `[x, y, z, label, id]` plus where it came from.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PartCentre {
+    /// Canonical part id.
+    pub part: u8,
+    pub p_world: Point3,
+    /// Colour-image pixel of the centre (after `iterateToCenter`).
+    pub pixel: [f64; 2],
+    /// Index of the detection (in its view) that holds the centre.
+    pub detection: usize,
+    pub camera_index: u8,
+}
+
+/// A 3D person box `[p_min, p_max, p_mean]` over the person's part centres (seed 003:
+/// `p_mean = (p_min + p_max) / 2`). Membership tests grow it by a margin (see
+/// [`PersonBox3::contains`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PersonBox3 {
+    pub p_min: Point3,
+    pub p_max: Point3,
+    pub p_mean: Point3,
+    /// The part centres that made the box (after outlier removal).
+    pub centres: Vec<PartCentre>,
+    /// Cameras whose boxes were merged into this one.
+    pub cameras: Vec<u8>,
+}
+
+impl PersonBox3 {
+    /// Box over the given centres (which must not be empty).
+    fn from_centres(centres: Vec<PartCentre>) -> Option<PersonBox3> {
+        let first = centres.first()?;
+        let mut p_min = first.p_world;
+        let mut p_max = first.p_world;
+        for c in &centres {
+            for k in 0..3 {
+                p_min[k] = p_min[k].min(c.p_world[k]);
+                p_max[k] = p_max[k].max(c.p_world[k]);
+            }
+        }
+        let p_mean = nalgebra::center(&p_min, &p_max);
+        let mut cameras: Vec<u8> = centres.iter().map(|c| c.camera_index).collect();
+        cameras.sort_unstable();
+        cameras.dedup();
+        Some(PersonBox3 {
+            p_min,
+            p_max,
+            p_mean,
+            centres,
+            cameras,
+        })
+    }
+
+    /// True when `p` lies in the box grown by `margin_m` on every side.
+    #[inline]
+    pub fn contains(&self, p: &[f32; 3], margin_m: f64) -> bool {
+        (0..3).all(|k| {
+            let v = p[k] as f64;
+            v >= self.p_min[k] - margin_m && v <= self.p_max[k] + margin_m
+        })
+    }
+}
+
+/// Algorithm 1's output for one view.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ViewBoxes {
+    pub camera_index: u8,
+    /// One box per detection that got part centres.
+    pub boxes: Vec<PersonBox3>,
+    /// Part regions found (contours at least `min_contour_area_px` large).
+    pub contours: usize,
+    /// Centres held by no detection box (discarded, id = -1).
+    pub without_detection: usize,
+    /// Centres with no valid depth around them (discarded).
+    pub without_depth: usize,
+    /// Centres removed as too far from their person's mean.
+    pub outliers: usize,
+}
+
+/// Lower arms, hands, lower legs and feet: the parts whose distance bound is relaxed.
+pub fn is_lower_limb(part: u8) -> bool {
+    use Part::*;
+    matches!(
+        Part::from_u8(part),
+        Some(LowerArmLeft | LowerArmRight | HandLeft | HandRight | LowerLegLeft | LowerLegRight | FootLeft | FootRight)
+    )
+}
+
+/// `iterateToCenter`: the nearest pixel along the horizontal or vertical axis through `centre`
+/// for which `inside(x, y)` holds, searching up to `max_steps` pixels each way; when no axis
+/// pixel is inside, the contour vertex nearest to the centre (vertices lie on the region).
+pub fn iterate_to_center(contour: &Contour, centre: [f64; 2], max_steps: i32, inside: impl Fn(i32, i32) -> bool) -> Option<[f64; 2]> {
+    let (cx, cy) = (centre[0].round() as i32, centre[1].round() as i32);
+    if inside(cx, cy) {
+        return Some([cx as f64, cy as f64]);
+    }
+    for d in 1..=max_steps.max(1) {
+        for (x, y) in [(cx + d, cy), (cx - d, cy), (cx, cy + d), (cx, cy - d)] {
+            if inside(x, y) {
+                return Some([x as f64, y as f64]);
+            }
+        }
+    }
+    contour
+        .points
+        .iter()
+        .min_by(|a, b| {
+            let da = (a[0] as f64 - centre[0]).powi(2) + (a[1] as f64 - centre[1]).powi(2);
+            let db = (b[0] as f64 - centre[0]).powi(2) + (b[1] as f64 - centre[1]).powi(2);
+            da.total_cmp(&db)
+        })
+        .map(|p| [p[0] as f64, p[1] as f64])
+}
+
+/// A body point of one view as seen by its colour camera: pixel (u, v) and colour-camera depth z.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelDepth {
+    pub u: f32,
+    pub v: f32,
+    pub z_m: f32,
+}
+
+/// `meanDepth`: the depth of the part around `centre` from the samples (of that part) within
+/// `radius_px` of it (a square window), the window doubled up to three times when it holds none.
+/// Seed 003 takes the mean of the neighbouring depths; this takes their median, because a
+/// parser's labels bleed past the silhouette onto whatever is behind, and a mean mixes the
+/// person's depth with the wall's (the median does not while most of the window is on the part).
+pub fn mean_depth(samples: &[PixelDepth], centre: [f64; 2], radius_px: u32) -> Option<f64> {
+    let (cx, cy) = (centre[0] as f32, centre[1] as f32);
+    let mut r = radius_px.max(1) as f32;
+    let mut zs: Vec<f32> = Vec::new();
+    for _ in 0..4 {
+        zs.clear();
+        zs.extend(
+            samples
+                .iter()
+                .filter(|p| (p.u - cx).abs() <= r && (p.v - cy).abs() <= r)
+                .map(|p| p.z_m),
+        );
+        if !zs.is_empty() {
+            return Some(median_f32(&mut zs) as f64);
+        }
+        r *= 2.0;
+    }
+    None
+}
+
+fn median_f32(v: &mut [f32]) -> f32 {
+    let n = v.len();
+    let (_, m, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
+    let hi = *m;
+    if n % 2 == 1 {
+        hi
+    } else {
+        let lo = v[..n / 2].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        0.5 * (lo + hi)
+    }
+}
+
+/// Component-wise median of points (None when empty).
+pub fn median_point(points: impl Iterator<Item = Point3>) -> Option<Point3> {
+    let mut c: [Vec<f32>; 3] = [Vec::new(), Vec::new(), Vec::new()];
+    for p in points {
+        for k in 0..3 {
+            c[k].push(p[k] as f32);
+        }
+    }
+    if c[0].is_empty() {
+        return None;
+    }
+    let [mut x, mut y, mut z] = c;
+    Some(Point3::new(
+        median_f32(&mut x) as f64,
+        median_f32(&mut y) as f64,
+        median_f32(&mut z) as f64,
+    ))
+}
+
+/// Where a part's centre typically sits in a standing person's detection box, as a fraction of
+/// the box height from its top.
+pub fn part_layout_v(part: u8) -> f32 {
+    use Part::*;
+    match Part::from_u8(part) {
+        Some(Head) => 0.07,
+        Some(Torso) => 0.3,
+        Some(UpperArmLeft | UpperArmRight) => 0.28,
+        Some(LowerArmLeft | LowerArmRight) => 0.43,
+        Some(HandLeft | HandRight) => 0.5,
+        Some(UpperLegLeft | UpperLegRight) => 0.6,
+        Some(LowerLegLeft | LowerLegRight) => 0.8,
+        Some(FootLeft | FootRight) => 0.95,
+        _ => 0.5,
+    }
+}
+
+/// The detection holding a part centre, by `rule`: [`OverlapRule::NearestBoxCentre`] is
+/// [`find_nearest_detection`]; [`OverlapRule::PartAware`] picks, of the boxes that contain the
+/// point, the one minimising `(u_rel − ½)² + (v_rel − part_layout_v(part))²` in box-normalised
+/// coordinates. `None` when no box contains the point.
+pub fn find_detection(detections: &[[f32; 4]], point: [f64; 2], part: u8, rule: OverlapRule) -> Option<usize> {
+    if rule == OverlapRule::NearestBoxCentre {
+        return find_nearest_detection(detections, point);
+    }
+    let (x, y) = (point[0] as f32, point[1] as f32);
+    let ev = part_layout_v(part);
+    detections
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+        .min_by(|(_, a), (_, b)| {
+            let score = |b: &[f32; 4]| {
+                let (w, h) = ((b[2] - b[0]).max(1.0), (b[3] - b[1]).max(1.0));
+                ((x - b[0]) / w - 0.5).powi(2) + ((y - b[1]) / h - ev).powi(2)
+            };
+            score(a).total_cmp(&score(b))
+        })
+        .map(|(i, _)| i)
+}
+
+fn box_holds(b: &[f32; 4], p: [f64; 2]) -> bool {
+    let (x, y) = (p[0] as f32, p[1] as f32);
+    x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3]
+}
+
+/// `findNearestDetectionIndex`: the detection box (x0, y0, x1, y1) that contains the point;
+/// of several, the one whose centre is nearest; `None` (the paper's -1) when none does.
+pub fn find_nearest_detection(detections: &[[f32; 4]], point: [f64; 2]) -> Option<usize> {
+    let (x, y) = (point[0] as f32, point[1] as f32);
+    detections
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+        .min_by(|(_, a), (_, b)| {
+            let d = |b: &[f32; 4]| ((b[0] + b[2]) * 0.5 - x).powi(2) + ((b[1] + b[3]) * 0.5 - y).powi(2);
+            d(a).total_cmp(&d(b))
+        })
+        .map(|(i, _)| i)
+}
+
+/// `removeOutliers`: drops the centres farther than `max_part_distance_m`
+/// (`max_lower_limb_distance_m` for lower arms/legs, hands, feet) from the person's centre.
+/// Seed 003 measures from the mean of the centres; this measures from their component-wise
+/// median, which a few wrong centres cannot drag away (with the mean, one centre 3 m off moves
+/// the reference by 3/n m and good centres start failing the test). Returns (kept, removed count).
+pub fn remove_outliers(centres: Vec<PartCentre>, cfg: &FuseConfig) -> (Vec<PartCentre>, usize) {
+    let Some(centre) = median_point(centres.iter().map(|c| c.p_world)) else {
+        return (centres, 0);
+    };
+    let n = centres.len();
+    let kept: Vec<PartCentre> = centres
+        .into_iter()
+        .filter(|c| {
+            let bound = if is_lower_limb(c.part) {
+                cfg.max_lower_limb_distance_m
+            } else {
+                cfg.max_part_distance_m
+            };
+            (c.p_world - centre).norm() <= bound
+        })
+        .collect();
+    let removed = n - kept.len();
+    (kept, removed)
+}
+
+/// Algorithm 1 for one view. `view_slot` is the view's position in the frame set (for notes the
+/// camera index is used). Never fails: problems become notes and an empty result.
+pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) -> (ViewBoxes, Vec<ViewNote>) {
+    let cam = view.camera_index;
+    let mut out = ViewBoxes {
+        camera_index: cam,
+        ..Default::default()
+    };
+    let mut notes = Vec::new();
+    let note = |notes: &mut Vec<ViewNote>, m: String| {
+        notes.push(ViewNote {
+            camera_index: cam,
+            message: m,
+        })
+    };
+    let Some(labels) = view.labels else {
+        note(&mut notes, "no part labels for this view: it makes no person box".into());
+        return (out, notes);
+    };
+    if view.points.is_empty() {
+        note(&mut notes, "no depth points in this view: it makes no person box".into());
+        return (out, notes);
+    }
+    let bounds = contour::label_bounds(labels);
+    if !(1..NUM_PARTS).any(|p| bounds[p].is_some()) {
+        note(&mut notes, "no body part in the part labels (nobody in view)".into());
+        return (out, notes);
+    }
+    if view.detections.is_empty() {
+        note(
+            &mut notes,
+            "the detector found no person: this view's part regions make no box".into(),
+        );
+        return (out, notes);
+    }
+    // Body points of this view as the colour camera sees them, bucketed by part.
+    let color_from_world = view.camera.color_from_world();
+    let mut samples: Vec<Vec<PixelDepth>> = vec![Vec::new(); NUM_PARTS];
+    for p in view.points {
+        if p.part == 0 || p.part as usize >= NUM_PARTS {
+            continue;
+        }
+        let p_cam = color_from_world * p.point();
+        if let Ok(uv) = view.camera.color.project_unchecked(&p_cam) {
+            samples[p.part as usize].push(PixelDepth {
+                u: uv.x as f32,
+                v: uv.y as f32,
+                z_m: p_cam.z as f32,
+            });
+        }
+    }
+    let world_from_color = view.camera.world_from_color;
+    let mut per_detection: Vec<Vec<PartCentre>> = vec![Vec::new(); view.detections.len()];
+    let mut depths: Vec<Vec<f32>> = vec![Vec::new(); view.detections.len()];
+    let mut ambiguous: Vec<(PartCentre, f64, Vec<usize>)> = Vec::new();
+    let (w, h) = (labels.width as i32, labels.height as i32);
+    for part in 1..NUM_PARTS as u8 {
+        let Some(roi) = bounds[part as usize] else { continue };
+        let contours = match contour::find_label_contours(labels, part, Some(roi)) {
+            Ok(c) => c,
+            Err(e) => {
+                note(&mut notes, format!("contours of part {}: {e}", part));
+                continue;
+            }
+        };
+        for c in contours.iter().filter(|c| c.area_px >= cfg.min_contour_area_px) {
+            out.contours += 1;
+            let inside = |x: i32, y: i32| {
+                x >= 0
+                    && y >= 0
+                    && x < w
+                    && y < h
+                    && labels.get(x as u32, y as u32) == part
+                    && contour::point_polygon_test(c, x as f64, y as f64)
+                        .map(|d| d >= 0.0)
+                        .unwrap_or(false)
+            };
+            let com = c.centre_of_mass;
+            let centre = if inside(com[0].round() as i32, com[1].round() as i32) {
+                com
+            } else {
+                let steps = (c.bounds[2] - c.bounds[0]).max(c.bounds[3] - c.bounds[1]) + 1;
+                match iterate_to_center(c, com, steps, inside) {
+                    Some(p) => p,
+                    None => continue,
+                }
+            };
+            let Some(z) = mean_depth(&samples[part as usize], centre, cfg.mean_depth_radius_px) else {
+                out.without_depth += 1;
+                continue;
+            };
+            let p_cam = view.camera.color.unproject(&Point2::new(centre[0], centre[1]), z);
+            let pc = PartCentre {
+                part,
+                p_world: world_from_color * p_cam,
+                pixel: centre,
+                detection: 0,
+                camera_index: cam,
+            };
+            let holders: Vec<usize> = view
+                .detections
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| box_holds(b, centre))
+                .map(|(i, _)| i)
+                .collect();
+            let det = match (cfg.overlap, holders.len()) {
+                (_, 0) => {
+                    out.without_detection += 1;
+                    continue;
+                }
+                (_, 1) => holders[0],
+                (OverlapRule::NearestBoxCentre, _) => match find_nearest_detection(view.detections, centre) {
+                    Some(d) => d,
+                    None => continue,
+                },
+                (OverlapRule::PartAware, _) => {
+                    ambiguous.push((pc, z, holders));
+                    continue;
+                }
+            };
+            per_detection[det].push(PartCentre { detection: det, ..pc });
+            depths[det].push(z as f32);
+        }
+    }
+    // Part centres inside several detections (PartAware): scored by the part-layout term of
+    // `find_detection` (which decides between people side by side) plus a depth term — who is in
+    // front is plain in depth, not in 2D: the centre's depth against the median depth of each
+    // detection's centres. The medians start from the unambiguous centres (or, for a detection
+    // with none, the layout-only assignment) and the assignment is refined three times.
+    if !ambiguous.is_empty() {
+        let layout = |d: usize, pc: &PartCentre| {
+            let b = &view.detections[d];
+            let (bw, bh) = ((b[2] - b[0]).max(1.0), (b[3] - b[1]).max(1.0));
+            let (x, y) = (pc.pixel[0] as f32, pc.pixel[1] as f32);
+            ((x - b[0]) / bw - 0.5).powi(2) + ((y - b[1]) / bh - part_layout_v(pc.part)).powi(2)
+        };
+        let pick = |pc: &PartCentre, z: f64, holders: &[usize], med: &[Option<f32>]| -> usize {
+            let score = |d: usize| layout(d, pc) + med[d].map(|m| ((z as f32 - m) / 0.3).powi(2)).unwrap_or(0.0);
+            holders
+                .iter()
+                .copied()
+                .min_by(|&a, &b| score(a).total_cmp(&score(b)))
+                .unwrap_or(holders[0])
+        };
+        let fixed: Vec<Option<f32>> = depths.iter_mut().map(|d| (!d.is_empty()).then(|| median_f32(d))).collect();
+        let none = vec![None; view.detections.len()];
+        let mut choice: Vec<usize> = ambiguous.iter().map(|(pc, z, h)| pick(pc, *z, h, &none)).collect();
+        for _ in 0..3 {
+            let mut all: Vec<Vec<f32>> = depths.clone();
+            for ((_, z, _), &c) in ambiguous.iter().zip(&choice) {
+                all[c].push(*z as f32);
+            }
+            let med: Vec<Option<f32>> = all
+                .iter_mut()
+                .zip(&fixed)
+                .map(|(d, f)| f.or_else(|| (!d.is_empty()).then(|| median_f32(d))))
+                .collect();
+            choice = ambiguous.iter().map(|(pc, z, h)| pick(pc, *z, h, &med)).collect();
+        }
+        for ((pc, _, _), det) in ambiguous.into_iter().zip(choice) {
+            per_detection[det].push(PartCentre { detection: det, ..pc });
+        }
+    }
+    for centres in per_detection.into_iter().filter(|c| !c.is_empty()) {
+        let (kept, removed) = remove_outliers(centres, cfg);
+        out.outliers += removed;
+        if let Some(b) = PersonBox3::from_centres(kept) {
+            out.boxes.push(b);
+        }
+    }
+    if out.boxes.is_empty() {
+        note(
+            &mut notes,
+            format!(
+                "no person box: {} part regions, {} outside every detection, {} without depth",
+                out.contours, out.without_detection, out.without_depth
+            ),
+        );
+    } else if out.without_detection > 0 {
+        note(
+            &mut notes,
+            format!("{} part regions outside every detection box were discarded", out.without_detection),
+        );
+    }
+    (out, notes)
+}
+
+/// Distance from `p` to the box `[lo, hi]` grown by `margin_m` (0 inside).
+fn distance_to_box(p: &Point3, lo: &Point3, hi: &Point3, margin_m: f64) -> f64 {
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let e = (lo[k] - margin_m - p[k]).max(p[k] - hi[k] - margin_m).max(0.0);
+        d2 += e * e;
+    }
+    d2.sqrt()
+}
+
+/// Merges the single-view boxes of all views into one box per person. Seed 003 associates each
+/// box's mean with the nearest mean closer than a threshold; that merges two people standing
+/// closer than the threshold and splits a person whose view saw only part of them (a head above
+/// someone's shoulder has a mean far from the body's). Here the boxes are taken largest first
+/// (most part centres), so whole-body boxes found the persons, and a box joins
+/// - the cluster with the nearest mean closer than `merge_distance_m` that holds at least half of
+///   the box's part centres (in its box grown by `box_margin_m`) and no box of the same view; or
+/// - else the cluster that holds at least 80 % of its centres (a partial or duplicate detection
+///   of someone already found, even from the same view);
+/// - else it is a new person.
+///
+/// Each person's box is then rebuilt from the union of its part centres with the outlier removal
+/// applied again.
+pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
+    let mut order: Vec<(usize, usize)> = views
+        .iter()
+        .enumerate()
+        .flat_map(|(v, vb)| (0..vb.boxes.len()).map(move |b| (v, b)))
+        .collect();
+    order.sort_by(|a, b| views[b.0].boxes[b.1].centres.len().cmp(&views[a.0].boxes[a.1].centres.len()));
+    let mut clusters: Vec<(PersonBox3, Vec<usize>)> = Vec::new();
+    let m = cfg.box_margin_m;
+    for (v, bi) in order {
+        let b = &views[v].boxes[bi];
+        let held = |c: &PersonBox3| {
+            let n = b
+                .centres
+                .iter()
+                .filter(|pc| distance_to_box(&pc.p_world, &c.p_min, &c.p_max, m) == 0.0)
+                .count();
+            n as f64 / b.centres.len().max(1) as f64
+        };
+        let dist = |c: &PersonBox3| (b.p_mean - c.p_mean).norm();
+        let first = clusters
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| !c.1.contains(&v) && dist(&c.0) < cfg.merge_distance_m && held(&c.0) >= 0.5)
+            .min_by(|x, y| dist(&x.1 .0).total_cmp(&dist(&y.1 .0)))
+            .map(|(j, _)| j);
+        let target = first.or_else(|| {
+            clusters
+                .iter()
+                .enumerate()
+                .map(|(j, c)| (j, held(&c.0), dist(&c.0)))
+                .filter(|x| x.1 >= 0.8)
+                .min_by(|x, y| y.1.total_cmp(&x.1).then(x.2.total_cmp(&y.2)))
+                .map(|x| x.0)
+        });
+        match target {
+            Some(j) => {
+                let mut centres = std::mem::take(&mut clusters[j].0.centres);
+                centres.extend(b.centres.iter().copied());
+                if let Some(nb) = PersonBox3::from_centres(centres) {
+                    clusters[j].0 = nb;
+                }
+                clusters[j].1.push(v);
+            }
+            None => clusters.push((b.clone(), vec![v])),
+        }
+    }
+    clusters
+        .into_iter()
+        .filter_map(|(c, _)| {
+            let (kept, _) = remove_outliers(c.centres, cfg);
+            PersonBox3::from_centres(kept)
+        })
+        .collect()
+}
