@@ -203,7 +203,7 @@ fn smplx_arrays(p: &BodyParams) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
     (go, bp, p.betas.clone(), vec![p.transl.x, p.transl.y, p.transl.z])
 }
 
-fn write_person(model: &BodyModel, out: &Path, person: u16, r: &FitResult, completed_samples: usize) -> Result<()> {
+pub fn write_person(model: &BodyModel, out: &Path, person: u16, r: &FitResult, completed_samples: usize) -> Result<()> {
     let stem = out.join(format!("person_{person}"));
     let (go, bp, betas, transl) = smplx_arrays(&r.params);
     let nj = r.params.pose.len();

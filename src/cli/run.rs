@@ -2,9 +2,12 @@
 //! an .rrd) and `bodyfuse eval` (seed 003's metrics against a recording's ground truth, with and
 //! without the multi-view refinement).
 
+use crate::body::{BodyModel, BodyParams};
 use crate::calib::RgbdCamera;
 use crate::cloud::NO_PERSON;
 use crate::eval::seg::{match_persons, seg_metrics, true_centroids, CentroidErrors, Confusion, MeanStd, PersonCentroids, SegMetrics};
+use crate::fit::{fit_frame, FitConfig, FrameFit, PersonInput};
+use crate::geom::Point3;
 use crate::parse::{open_detector, open_parser, Parser as PartParser, ParserChoice, RuntimeConfig, SpecDetector};
 use crate::parts::{Part, NUM_PARTS};
 use crate::pipeline::{process_frame, DetectorSource, FrameReport, FrameResult, PipelineConfig};
@@ -41,6 +44,16 @@ pub struct JobArgs {
     /// Path of libonnxruntime (else ORT_DYLIB_PATH, then the repository's .ort/).
     #[arg(long)]
     pub ort_library: Option<PathBuf>,
+    /// Body model for the per-person fit (SMPL-X-layout .npz; default: the shipped Anny model,
+    /// or $BODYFUSE_MODEL).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Fitter config YAML (fields of `fit::FitConfig`); defaults otherwise.
+    #[arg(long)]
+    pub fit_config: Option<PathBuf>,
+    /// Skip the body-model fit (fusion only).
+    #[arg(long)]
+    pub no_fit: bool,
 }
 
 #[derive(Args, Debug)]
@@ -92,6 +105,86 @@ struct Job {
     detector_name: String,
     frames: Vec<usize>,
     out: PathBuf,
+    fit: Option<FitStage>,
+}
+
+/// The body-model fit stage of a job: the model and the validated fitter config.
+struct FitStage {
+    model: BodyModel,
+    /// The model file, for reports.
+    model_name: String,
+    cfg: FitConfig,
+}
+
+impl FitStage {
+    fn open(a: &JobArgs) -> anyhow::Result<Option<FitStage>> {
+        if a.no_fit {
+            return Ok(None);
+        }
+        let (model, model_name) = match &a.model {
+            Some(p) => (
+                BodyModel::load_npz(p).with_context(|| format!("loading body model {}", p.display()))?,
+                p.display().to_string(),
+            ),
+            None => (
+                BodyModel::load_default().context("loading the default body model (models/anny/anny.npz; pass --model)")?,
+                crate::body::default_model_path().display().to_string(),
+            ),
+        };
+        let cfg = match &a.fit_config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("reading fit config {}", p.display()))?;
+                let c: FitConfig = serde_norway::from_str(&text).with_context(|| format!("fit config {}", p.display()))?;
+                c
+            }
+            None => FitConfig::default(),
+        };
+        cfg.validate().context("fit config")?;
+        Ok(Some(FitStage { model, model_name, cfg }))
+    }
+
+    /// Fits every fused person of a frame (in parallel), warm-started from the previous frame's
+    /// fit of the nearest person (body centroid within 0.3 m).
+    fn fit(&self, persons: &[crate::fuse::PersonOutput], previous: &[(Point3, BodyParams)]) -> anyhow::Result<FrameFit> {
+        let inputs: Vec<PersonInput> = persons
+            .iter()
+            .map(|p| PersonInput {
+                person: p.id,
+                points: p.cloud.points.clone(),
+                warm_start: previous
+                    .iter()
+                    .map(|(c, params)| ((c - p.centroid).norm(), params))
+                    .filter(|(d, _)| *d < 0.3)
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .map(|(_, params)| params.clone()),
+            })
+            .collect();
+        Ok(fit_frame(&self.model, &inputs, &self.cfg)?)
+    }
+}
+
+/// Fitted persons of a frame: the fused person's body centroid and its fitted parameters.
+fn warm_starts(persons: &[crate::fuse::PersonOutput], fits: &FrameFit) -> Vec<(Point3, BodyParams)> {
+    persons
+        .iter()
+        .zip(&fits.persons)
+        .filter_map(|(p, (_, r))| r.as_ref().ok().map(|f| (p.centroid, f.params.clone())))
+        .collect()
+}
+
+fn print_fits(fits: &FrameFit) {
+    for (k, r) in &fits.persons {
+        match r {
+            Ok(f) => println!(
+                "    fit person {k}: residual rms {:.1} mm, {} iterations, {:.0} ms{}",
+                f.report.residual_rms_m * 1e3,
+                f.report.iterations,
+                f.report.time_ms,
+                if f.report.warm_started { " (warm start)" } else { "" }
+            ),
+            Err(e) => println!("    fit person {k} failed: {e}"),
+        }
+    }
 }
 
 impl Job {
@@ -138,7 +231,9 @@ impl Job {
             )
         });
         std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        let fit = FitStage::open(a)?;
         Ok(Job {
+            fit,
             rec,
             cfg,
             parser_name: a.parser.clone(),
@@ -231,9 +326,27 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         Some(v)
     };
     let mut reports = Vec::new();
+    let mut previous: Vec<(Point3, BodyParams)> = Vec::new();
     for &i in &job.frames {
-        let r = job.frame(i)?;
+        let mut r = job.frame(i)?;
         print_report(&r.report);
+        let fits = match &job.fit {
+            Some(stage) => {
+                let fits = stage.fit(&r.fusion.persons, &previous)?;
+                print_fits(&fits);
+                previous = warm_starts(&r.fusion.persons, &fits);
+                let dir = frames_dir.join(format!("{i:06}_fits"));
+                std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+                for (k, res) in &fits.persons {
+                    match res {
+                        Ok(f) => super::fit::write_person(&stage.model, &dir, *k, f, 5000)?,
+                        Err(e) => r.report.notes.push(format!("fit person {k} failed: {e}")),
+                    }
+                }
+                Some(fits)
+            }
+            None => None,
+        };
         let cloud = r.scene_cloud(job.rig(), job.cfg.scene_voxel_size_m);
         let ply = frames_dir.join(format!("{i:06}.ply"));
         cloud.write_ply(&ply).with_context(|| format!("writing {}", ply.display()))?;
@@ -245,6 +358,18 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         std::fs::write(&pj, text).with_context(|| format!("writing {}", pj.display()))?;
         if let Some(v) = &viz {
             log_frame(v, job.rig(), &r, &cloud, job.cfg.fusion.box_margin_m)?;
+            if let (Some(stage), Some(fits)) = (&job.fit, &fits) {
+                for (k, res) in &fits.persons {
+                    if let Ok(f) = res {
+                        v.log_mesh(
+                            &format!("world/persons/{k}/mesh"),
+                            &f.output.vertices,
+                            stage.model.faces(),
+                            Some(stage.model.vertex_parts()),
+                        )?;
+                    }
+                }
+            }
         }
         reports.push(r.report);
     }
@@ -357,6 +482,9 @@ struct PersonsSummary {
 struct Segmentation {
     with_mvr: SegMetrics,
     without_mvr: SegMetrics,
+    /// After the body-model fit: every fused body point relabelled from the fitted mesh (§3.6).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    refined: Option<SegMetrics>,
     /// What the refinement did to the points the parser labelled as body, by their true class.
     mvr_effect: MvrEffect,
 }
@@ -379,6 +507,148 @@ struct Timing {
     frame_ms_mean: f64,
 }
 
+/// Body-model fit against the ground-truth bodies (mean Euclidean errors, mm).
+#[derive(Serialize, Default)]
+struct FitMetrics {
+    model: String,
+    persons_fitted: usize,
+    persons_failed: usize,
+    /// Fitted persons matched to a ground-truth body (vertex centroids within 0.5 m).
+    persons_matched: usize,
+    v2v_mm_median: Option<f64>,
+    v2v_mm_mean: Option<f64>,
+    j2j_mm_median: Option<f64>,
+    j2j_mm_mean: Option<f64>,
+    pa_mpjpe_mm_median: Option<f64>,
+    /// SegFit's reported metric (RMS of per-coordinate errors = RMS distance / √3), for comparison with its paper.
+    segfit_v2v_rms_per_coordinate_mm_median: Option<f64>,
+    /// Seed 002: completed cloud (5000 points sampled on the fitted surface) vs the true body's vertices.
+    completed_p2v_mm_median: Option<f64>,
+    completed_v2p_mm_median: Option<f64>,
+    completed_chamfer_m2_median: Option<f64>,
+    fit_ms_median: Option<f64>,
+    fit_cpu_ms_median: Option<f64>,
+    notes: Vec<String>,
+}
+
+#[derive(Default)]
+struct FitAccumulator {
+    v2v: Vec<f64>,
+    j2j: Vec<f64>,
+    pa: Vec<f64>,
+    segfit: Vec<f64>,
+    p2v: Vec<f64>,
+    v2p: Vec<f64>,
+    chamfer: Vec<f64>,
+    ms: Vec<f64>,
+    cpu_ms: Vec<f64>,
+}
+
+fn mean_of(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn vertex_centroid(v: &[Point3]) -> Point3 {
+    let n = v.len().max(1) as f64;
+    Point3::from(v.iter().fold(crate::geom::Vector3::zeros(), |a, p| a + p.coords) / n)
+}
+
+/// Compares one frame's fits with the ground-truth bodies and accumulates the errors.
+fn score_fits(stage: &FitStage, fits: &FrameFit, gt: &crate::recording::GtFrame, acc: &mut FitAccumulator, m: &mut FitMetrics) {
+    use crate::eval::body::{cloud_distances, j2j_mm, pa_mpjpe_mm, segfit_rms_per_coordinate_mm, v2v_mm};
+    let body_joints = crate::fit::body_joint_indices(&stage.model);
+    let truth: Vec<(Point3, &Vec<Point3>, Option<&Vec<Point3>>)> = gt
+        .persons
+        .iter()
+        .filter_map(|p| p.vertices.as_ref().map(|v| (vertex_centroid(v), v, p.npz_joints.as_ref())))
+        .collect();
+    let mut used = vec![false; truth.len()];
+    for (k, r) in &fits.persons {
+        let f = match r {
+            Ok(f) => f,
+            Err(_) => continue,
+        };
+        acc.ms.push(f.report.time_ms);
+        if let Some(c) = f.report.cpu_ms {
+            acc.cpu_ms.push(c);
+        }
+        let c = vertex_centroid(&f.output.vertices);
+        let best = truth
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| !used[*j])
+            .map(|(j, t)| (j, (t.0 - c).norm()))
+            .filter(|(_, d)| *d < 0.5)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((j, _)) = best else {
+            m.notes
+                .push(format!("frame {}: fitted person {k} matches no ground-truth body", gt.frame));
+            continue;
+        };
+        used[j] = true;
+        let (_, gv, gj) = truth[j];
+        match v2v_mm(&f.output.vertices, gv) {
+            Ok(e) => {
+                m.persons_matched += 1;
+                acc.v2v.push(e);
+                if let Ok(e) = segfit_rms_per_coordinate_mm(&f.output.vertices, gv) {
+                    acc.segfit.push(e);
+                }
+            }
+            Err(e) => {
+                m.notes.push(format!(
+                    "frame {}: person {k}: V2V not computed ({e}); is the ground truth from another body model?",
+                    gt.frame
+                ));
+                continue;
+            }
+        }
+        if let Some(gj) = gj {
+            if let Ok(e) = j2j_mm(&f.output.joints, gj, Some(&body_joints)) {
+                acc.j2j.push(e);
+            }
+            let est: Vec<Point3> = body_joints.iter().filter_map(|&i| f.output.joints.get(i).copied()).collect();
+            let tru: Vec<Point3> = body_joints.iter().filter_map(|&i| gj.get(i).copied()).collect();
+            if let Ok(e) = pa_mpjpe_mm(&est, &tru) {
+                acc.pa.push(e);
+            }
+        }
+        let samples =
+            crate::fit::sample::sample_surface(&f.output.vertices, stage.model.faces(), stage.model.vertex_parts(), 5000, *k as u64);
+        let pts: Vec<Point3> = samples.iter().map(|s| s.p).collect();
+        if let Ok(d) = cloud_distances(&pts, gv) {
+            acc.p2v.push(d.p2v_mean_mm);
+            acc.v2p.push(d.v2p_mean_mm);
+            acc.chamfer.push(d.chamfer_m2);
+        }
+    }
+}
+
+/// The fused cloud's labels after refinement from the fitted meshes: each point of a fitted
+/// person takes its label from the fit (the fitter's label-aware nearest-vertex rule).
+fn refined_labels(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &FrameFit) -> Vec<u8> {
+    let mut labels: Vec<u8> = fused.points.iter().map(|p| p.part).collect();
+    for (k, r) in &fits.persons {
+        let Ok(f) = r else { continue };
+        let idx: Vec<usize> = (0..fused.points.len()).filter(|&i| fused.points[i].person == *k).collect();
+        let pts: Vec<crate::geom::Vector3> = idx.iter().map(|&i| fused.points[i].point().coords).collect();
+        let input: Vec<u8> = idx.iter().map(|&i| fused.points[i].part).collect();
+        let out = crate::fit::refine_labels(
+            &f.output.vertices,
+            stage.model.vertex_parts(),
+            &pts,
+            &input,
+            stage.cfg.refine_keep_radius_m,
+            stage.cfg.refine_max_distance_m,
+            false,
+        );
+        for (&i, l) in idx.iter().zip(out) {
+            labels[i] = l;
+        }
+    }
+    labels
+}
+
 #[derive(Serialize, Default)]
 struct Metrics {
     recording: String,
@@ -387,6 +657,8 @@ struct Metrics {
     frames: usize,
     segmentation: Segmentation,
     persons: PersonsSummary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    fit: Option<FitMetrics>,
     timing: Timing,
     notes: Vec<String>,
 }
@@ -499,6 +771,32 @@ fn table(m: &Metrics) -> String {
             s.push_str(&format!("| {} | {:.3} | {:.3} | {} |\n", part.name(), e.mean, e.std, e.n));
         }
     }
+    if let Some(r) = &m.segmentation.refined {
+        s.push_str(&format!(
+            "\nAfter the body-model fit (labels refined from the fitted mesh): canonical mIoU {:.2} (vs {:.2} with MVR), Body IoU {:.2}, Pascal mIoU {:.2}\n",
+            r.miou, m.segmentation.with_mvr.miou, r.body_iou, r.pascal.miou
+        ));
+    }
+    if let Some(fm) = &m.fit {
+        let o = |x: Option<f64>| x.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into());
+        s.push_str(&format!(
+            "\nBody fit ({}): {} fitted, {} failed, {} matched to ground truth\n\n| V2V median | V2V mean | J2J median | J2J mean | PA-MPJPE median | SegFit-metric V2V | completed p2v / v2p | fit ms median (CPU) |\n|---|---|---|---|---|---|---|---|\n| {} | {} | {} | {} | {} | {} | {} / {} | {} ({}) |\n",
+            fm.model,
+            fm.persons_fitted,
+            fm.persons_failed,
+            fm.persons_matched,
+            o(fm.v2v_mm_median),
+            o(fm.v2v_mm_mean),
+            o(fm.j2j_mm_median),
+            o(fm.j2j_mm_mean),
+            o(fm.pa_mpjpe_mm_median),
+            o(fm.segfit_v2v_rms_per_coordinate_mm_median),
+            o(fm.completed_p2v_mm_median),
+            o(fm.completed_v2p_mm_median),
+            o(fm.fit_ms_median),
+            o(fm.fit_cpu_ms_median)
+        ));
+    }
     s.push_str(&format!(
         "\nFusion time per frame: mean {:.2} ms, max {:.2} ms (whole frame job {:.0} ms)\n",
         m.timing.fuse_ms_mean, m.timing.fuse_ms_max, m.timing.frame_ms_mean
@@ -517,6 +815,13 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     }
     let mut with = Confusion::new(NUM_PARTS);
     let mut without = Confusion::new(NUM_PARTS);
+    let mut refined = Confusion::new(NUM_PARTS);
+    let mut fit_acc = FitAccumulator::default();
+    let mut fit_m = FitMetrics {
+        model: job.fit.as_ref().map(|s| s.model_name.clone()).unwrap_or_default(),
+        ..Default::default()
+    };
+    let mut previous: Vec<(Point3, BodyParams)> = Vec::new();
     let mut cerr = CentroidErrors::default();
     let mut m = Metrics {
         recording: job.rec.root().display().to_string(),
@@ -535,12 +840,37 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         let truth = frame_truth(&job.rec, i, &r, &mut m.notes);
         let fused = r.labelled_cloud(job.rig());
         let raw = r.raw_cloud();
+        let refined_parts = match &job.fit {
+            Some(stage) => {
+                let fits = stage.fit(&r.fusion.persons, &previous)?;
+                print_fits(&fits);
+                previous = warm_starts(&r.fusion.persons, &fits);
+                for (_, res) in &fits.persons {
+                    match res {
+                        Ok(_) => fit_m.persons_fitted += 1,
+                        Err(e) => {
+                            fit_m.persons_failed += 1;
+                            fit_m.notes.push(format!("frame {i}: {e}"));
+                        }
+                    }
+                }
+                match job.rec.gt_bodies(i) {
+                    Ok(gt) => score_fits(stage, &fits, &gt, &mut fit_acc, &mut fit_m),
+                    Err(e) => fit_m.notes.push(format!("frame {i}: no ground-truth bodies ({e})")),
+                }
+                Some(refined_labels(stage, &fused, &fits))
+            }
+            None => None,
+        };
         let mut pts = Vec::new();
         let mut tl = Vec::new();
-        for ((f, w), t) in fused.points.iter().zip(&raw.points).zip(&truth) {
+        for (pi, ((f, w), t)) in fused.points.iter().zip(&raw.points).zip(&truth).enumerate() {
             if let Some(t) = t {
                 with.add(t.0, f.part);
                 without.add(t.0, w.part);
+                if let Some(rp) = &refined_parts {
+                    refined.add(t.0, rp[pi]);
+                }
                 let e = &mut m.segmentation.mvr_effect;
                 match (w.part != 0, t.0 != 0, f.part != 0) {
                     (true, true, true) => e.true_body_kept += 1,
@@ -591,6 +921,22 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     );
     m.segmentation.with_mvr = seg_metrics(&with);
     m.segmentation.without_mvr = seg_metrics(&without);
+    if job.fit.is_some() {
+        m.segmentation.refined = Some(seg_metrics(&refined));
+        let med = |v: &[f64]| crate::eval::body::median(v);
+        fit_m.v2v_mm_median = med(&fit_acc.v2v);
+        fit_m.v2v_mm_mean = mean_of(&fit_acc.v2v);
+        fit_m.j2j_mm_median = med(&fit_acc.j2j);
+        fit_m.j2j_mm_mean = mean_of(&fit_acc.j2j);
+        fit_m.pa_mpjpe_mm_median = med(&fit_acc.pa);
+        fit_m.segfit_v2v_rms_per_coordinate_mm_median = med(&fit_acc.segfit);
+        fit_m.completed_p2v_mm_median = med(&fit_acc.p2v);
+        fit_m.completed_v2p_mm_median = med(&fit_acc.v2p);
+        fit_m.completed_chamfer_m2_median = med(&fit_acc.chamfer);
+        fit_m.fit_ms_median = med(&fit_acc.ms);
+        fit_m.fit_cpu_ms_median = med(&fit_acc.cpu_ms);
+        m.fit = Some(fit_m);
+    }
     let (per_part, body) = cerr.summary();
     m.persons.centroid_error_m = CentroidSummary { body, per_part };
     let mp = job.out.join("metrics.json");
