@@ -1,0 +1,101 @@
+//! End to end: the built binary on the shipped sample recording (`examples/sample`, made by the
+//! simulator), through the real BodyPix/YOLOX models, fusion, the body fit and the Rerun SDK; the
+//! `.rrd` is checked with the real Rerun CLI (installed by `tools/setup.sh`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn bodyfuse(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_bodyfuse")).args(args).current_dir(repo()).output().expect("run bodyfuse");
+    assert!(
+        out.status.success(),
+        "bodyfuse {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn rerun_cli() -> PathBuf {
+    let p = repo().join(".py/rerun_sdk/rerun_cli/rerun");
+    assert!(p.is_file(), "{} is missing: run `bash tools/setup.sh` first", p.display());
+    p
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn run_on_the_sample_writes_clouds_fits_and_a_valid_rrd() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let sample = repo().join("examples/sample");
+    bodyfuse(&["run", sample.to_str().unwrap(), "--out", out.to_str().unwrap(), "--frames", "0..2"]);
+    for i in 0..2 {
+        let cloud = bodyfuse::cloud::LabelledCloud::read_ply(&out.join(format!("frames/{i:06}.ply"))).unwrap();
+        let persons: std::collections::BTreeSet<u16> =
+            cloud.points.iter().map(|p| p.person).filter(|&k| k != bodyfuse::cloud::NO_PERSON).collect();
+        assert!(!persons.is_empty(), "frame {i}: no person in the fused cloud");
+        assert!(cloud.points.iter().any(|p| p.part != 0), "frame {i}: no labelled body point");
+        // Every fused person was fitted: parameters, mesh, report.
+        for k in &persons {
+            let dir = out.join(format!("frames/{i:06}_fits"));
+            let params = json(&dir.join(format!("person_{k}.params.json")));
+            assert_eq!(params["transl"].as_array().map(|a| a.len()), Some(3));
+            assert!(dir.join(format!("person_{k}.mesh.ply")).is_file());
+        }
+    }
+    let report = json(&out.join("report.json"));
+    assert_eq!(report.as_array().map(|a| a.len()), Some(2));
+    let rrd = out.join("bodyfuse.rrd");
+    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
+}
+
+#[test]
+fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("eval");
+    let sample = repo().join("examples/sample");
+    bodyfuse(&["eval", sample.to_str().unwrap(), "--parser", "masks", "--out", out.to_str().unwrap()]);
+    let m = json(&out.join("metrics.json"));
+    for key in ["with_mvr", "without_mvr", "refined"] {
+        let s = &m["segmentation"][key];
+        for f in ["miou", "global_accuracy", "average_precision", "f1", "body_iou", "background_iou"] {
+            assert!(s[f].as_f64().is_some(), "segmentation.{key}.{f} missing");
+        }
+        assert!(s["per_class_iou"]["head"].as_f64().is_some());
+    }
+    let body_iou = m["segmentation"]["with_mvr"]["body_iou"].as_f64().unwrap();
+    assert!(body_iou >= 90.0, "Body IoU with ground-truth masks {body_iou} < 90 %");
+    assert_eq!(m["persons"]["true"], m["persons"]["found"]);
+    assert_eq!(m["parser"], "masks");
+    let fit = &m["fit"];
+    assert!(fit["persons_fitted"].as_u64().unwrap() >= 2);
+    let v2v = fit["v2v_mm_median"].as_f64().unwrap();
+    let j2j = fit["j2j_mm_median"].as_f64().unwrap();
+    // Ground-truth labels, clothed bodies: a correct fit is within a few cm of the naked truth
+    // (measured 38.9 mm V2V / 31.8 mm J2J on this sample); a wrong side or orientation is > 100 mm.
+    assert!(v2v < 60.0 && j2j < 50.0, "fit V2V {v2v} mm, J2J {j2j} mm");
+    for k in ["pa_mpjpe_mm_median", "fit_ms_median", "v2v_mm_mean", "completed_p2v_mm_median"] {
+        assert!(fit[k].as_f64().is_some(), "fit.{k} missing");
+    }
+    assert!(out.join("metrics.md").is_file());
+}
+
+#[test]
+fn run_reports_a_missing_recording_clearly() {
+    let out = Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(["run", "/nonexistent/recording", "--no-fit"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/recording"), "error does not name the path: {err}");
+}
