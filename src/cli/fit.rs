@@ -31,9 +31,10 @@ pub enum OptimiserArg {
 pub struct FitArgs {
     /// Labelled cloud (PLY with a `part` property, optionally `person`).
     pub cloud: Option<PathBuf>,
-    /// Body model npz (SMPL-X key layout).
-    #[arg(long, default_value = "models/anny/anny.npz")]
-    pub model: PathBuf,
+    /// Body model npz (SMPL-X key layout) [default: the shipped Anny model, found beside the
+    /// executable or the current directory, or $BODYFUSE_MODEL].
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
@@ -92,7 +93,10 @@ fn load_config(args: &FitArgs) -> Result<FitConfig> {
 
 pub fn run(args: FitArgs) -> Result<()> {
     let cfg = load_config(&args)?;
-    let model = BodyModel::load_npz(&args.model).with_context(|| format!("loading body model {}", args.model.display()))?;
+    let model = match &args.model {
+        Some(p) => BodyModel::load_npz(p).with_context(|| format!("loading body model {}", p.display()))?,
+        None => BodyModel::load_default().context("loading the default body model (models/anny/anny.npz; pass --model)")?,
+    };
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     match (&args.cloud, args.synthetic) {
         (Some(cloud), None) => fit_cloud(&model, cloud, &cfg, &args),
