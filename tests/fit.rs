@@ -353,7 +353,7 @@ fn cli_fits_a_cloud_and_writes_everything() {
     let out = dir.path().join("out");
     let args = bodyfuse::cli::fit::FitArgs {
         cloud: Some(cloud),
-        model: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/anny/anny.npz"),
+        model: Some(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/anny/anny.npz")),
         out: out.clone(),
         config: None,
         ablation: None,

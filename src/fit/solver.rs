@@ -60,30 +60,8 @@ const ANNY_BODY: [&str; 26] = [
     "neck02",
     "neck03",
 ];
-const SMPLX_BODY: [&str; 22] = [
-    "pelvis",
-    "left_hip",
-    "right_hip",
-    "spine1",
-    "left_knee",
-    "right_knee",
-    "spine2",
-    "left_ankle",
-    "right_ankle",
-    "spine3",
-    "left_foot",
-    "right_foot",
-    "neck",
-    "left_collar",
-    "right_collar",
-    "head",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-];
+/// SMPL-X body joints: the first 22 kinematic joints (pelvis … wrists).
+const SMPLX_BODY: &[&str] = crate::body::labels::SMPLX_JOINT_NAMES.split_at(22).0;
 
 fn joints_by_name(model: &BodyModel, names: &[&str]) -> Vec<usize> {
     let jn = model.joint_names();
@@ -94,7 +72,7 @@ fn joints_by_name(model: &BodyModel, names: &[&str]) -> Vec<usize> {
 pub(crate) fn default_free_joints(model: &BodyModel) -> Vec<usize> {
     let mut v = joints_by_name(model, &ANNY_BODY[..24]);
     if v.len() < 10 {
-        v = joints_by_name(model, &SMPLX_BODY);
+        v = joints_by_name(model, SMPLX_BODY);
     }
     if v.len() < 10 {
         v = (0..model.num_joints().min(22)).collect();
