@@ -10,7 +10,11 @@ fn repo() -> PathBuf {
 }
 
 fn bodyfuse(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_bodyfuse")).args(args).current_dir(repo()).output().expect("run bodyfuse");
+    let out = Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .expect("run bodyfuse");
     assert!(
         out.status.success(),
         "bodyfuse {args:?} failed:\n{}\n{}",
@@ -39,8 +43,12 @@ fn run_on_the_sample_writes_clouds_fits_and_a_valid_rrd() {
     bodyfuse(&["run", sample.to_str().unwrap(), "--out", out.to_str().unwrap(), "--frames", "0..2"]);
     for i in 0..2 {
         let cloud = bodyfuse::cloud::LabelledCloud::read_ply(&out.join(format!("frames/{i:06}.ply"))).unwrap();
-        let persons: std::collections::BTreeSet<u16> =
-            cloud.points.iter().map(|p| p.person).filter(|&k| k != bodyfuse::cloud::NO_PERSON).collect();
+        let persons: std::collections::BTreeSet<u16> = cloud
+            .points
+            .iter()
+            .map(|p| p.person)
+            .filter(|&k| k != bodyfuse::cloud::NO_PERSON)
+            .collect();
         assert!(!persons.is_empty(), "frame {i}: no person in the fused cloud");
         assert!(cloud.points.iter().any(|p| p.part != 0), "frame {i}: no labelled body point");
         // Every fused person was fitted: parameters, mesh, report.
@@ -63,7 +71,14 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
     let sample = repo().join("examples/sample");
-    bodyfuse(&["eval", sample.to_str().unwrap(), "--parser", "masks", "--out", out.to_str().unwrap()]);
+    bodyfuse(&[
+        "eval",
+        sample.to_str().unwrap(),
+        "--parser",
+        "masks",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let m = json(&out.join("metrics.json"));
     for key in ["with_mvr", "without_mvr", "refined"] {
         let s = &m["segmentation"][key];
