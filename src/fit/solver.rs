@@ -596,26 +596,12 @@ impl<'m> Fitter<'m> {
         let mut its = 0;
         for _ in 0..self.cfg.centroid_iterations {
             its += 1;
-            let mut accepted = false;
             let before = cost;
-            for _try in 0..6 {
-                let Some(dx) = solve_damped(&h, &g, mu) else {
-                    mu *= 10.0;
-                    continue;
-                };
-                let q = self.apply_step(&params, &dx, false);
-                let (c2, h2, g2) = lin(&q);
-                if c2 <= cost {
-                    params = q;
-                    cost = c2;
-                    h = h2;
-                    g = g2;
-                    mu = (mu * 0.3).max(1e-8);
-                    accepted = true;
-                    break;
-                }
-                mu *= 10.0;
-            }
+            let accepted = lm_step(&mut params, &mut cost, &mut h, &mut g, &mut mu, |p, dx| {
+                let q = self.apply_step(p, dx, false);
+                let (c, h, g) = lin(&q);
+                (q, c, h, g)
+            });
             if !accepted || before - cost < self.cfg.rel_tolerance * before {
                 break;
             }
@@ -970,25 +956,11 @@ impl<'m> Fitter<'m> {
             let cost_at_round_start = c;
             for _ in 0..self.cfg.inner_iterations {
                 its += 1;
-                let mut accepted = false;
-                for _try in 0..6 {
-                    let Some(dx) = solve_damped(&h, &g, mu) else {
-                        mu *= 10.0;
-                        continue;
-                    };
-                    let q = self.apply_step(&p, &dx, true);
-                    let (c2, h2, g2) = self.linearise(&q, &p0, &corr);
-                    if c2 <= cost {
-                        p = q;
-                        cost = c2;
-                        h = h2;
-                        g = g2;
-                        mu = (mu * 0.3).max(1e-8);
-                        accepted = true;
-                        break;
-                    }
-                    mu *= 10.0;
-                }
+                let accepted = lm_step(&mut p, &mut cost, &mut h, &mut g, &mut mu, |p, dx| {
+                    let q = self.apply_step(p, dx, true);
+                    let (c, h, g) = self.linearise(&q, &p0, &corr);
+                    (q, c, h, g)
+                });
                 if !accepted {
                     break;
                 }
@@ -1066,6 +1038,37 @@ fn finite_params(p: &BodyParams) -> bool {
     p.pose.iter().all(|v| v.iter().all(|x| x.is_finite()))
         && p.transl.iter().all(|x| x.is_finite())
         && p.betas.iter().all(|x| x.is_finite())
+}
+
+/// One Levenberg-Marquardt step: up to six damping tries (μ ×10 after each rejected or singular
+/// try, ×0.3 after an accepted one). `try_step(p, dx)` returns the stepped parameters and their
+/// cost, Gauss-Newton matrix and gradient; an accepted step (cost not larger) replaces `p`, `cost`,
+/// `h`, `g`. Returns whether a step was accepted.
+fn lm_step(
+    p: &mut BodyParams,
+    cost: &mut f64,
+    h: &mut DMatrix<f64>,
+    g: &mut DVector<f64>,
+    mu: &mut f64,
+    mut try_step: impl FnMut(&BodyParams, &DVector<f64>) -> (BodyParams, f64, DMatrix<f64>, DVector<f64>),
+) -> bool {
+    for _try in 0..6 {
+        let Some(dx) = solve_damped(h, g, *mu) else {
+            *mu *= 10.0;
+            continue;
+        };
+        let (q, c2, h2, g2) = try_step(p, &dx);
+        if c2 <= *cost {
+            *p = q;
+            *cost = c2;
+            *h = h2;
+            *g = g2;
+            *mu = (*mu * 0.3).max(1e-8);
+            return true;
+        }
+        *mu *= 10.0;
+    }
+    false
 }
 
 fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f64>> {
