@@ -144,8 +144,9 @@ impl FitStage {
     }
 
     /// Fits every fused person of a frame (in parallel), warm-started from the previous frame's
-    /// fit of the nearest person (body centroid within 0.3 m).
-    fn fit(&self, persons: &[crate::fuse::PersonOutput], previous: &[(Point3, BodyParams)]) -> anyhow::Result<FrameFit> {
+    /// fit of the nearest person (body centroid within 0.3 m); prints the fits and replaces
+    /// `previous` with this frame's for the next call.
+    fn fit(&self, persons: &[crate::fuse::PersonOutput], previous: &mut Vec<(Point3, BodyParams)>) -> anyhow::Result<FrameFit> {
         let inputs: Vec<PersonInput> = persons
             .iter()
             .map(|p| PersonInput {
@@ -159,7 +160,10 @@ impl FitStage {
                     .map(|(_, params)| params.clone()),
             })
             .collect();
-        Ok(fit_frame(&self.model, &inputs, &self.cfg)?)
+        let fits = fit_frame(&self.model, &inputs, &self.cfg)?;
+        print_fits(&fits);
+        *previous = warm_starts(persons, &fits);
+        Ok(fits)
     }
 }
 
@@ -332,9 +336,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         print_report(&r.report);
         let fits = match &job.fit {
             Some(stage) => {
-                let fits = stage.fit(&r.fusion.persons, &previous)?;
-                print_fits(&fits);
-                previous = warm_starts(&r.fusion.persons, &fits);
+                let fits = stage.fit(&r.fusion.persons, &mut previous)?;
                 let dir = frames_dir.join(format!("{i:06}_fits"));
                 std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
                 for (k, res) in &fits.persons {
@@ -842,9 +844,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         let raw = r.raw_cloud();
         let refined_parts = match &job.fit {
             Some(stage) => {
-                let fits = stage.fit(&r.fusion.persons, &previous)?;
-                print_fits(&fits);
-                previous = warm_starts(&r.fusion.persons, &fits);
+                let fits = stage.fit(&r.fusion.persons, &mut previous)?;
                 for (_, res) in &fits.persons {
                     match res {
                         Ok(_) => fit_m.persons_fitted += 1,
