@@ -6,33 +6,34 @@
 
 use bodyfuse::body::labels::is_body_joint;
 use bodyfuse::body::synthetic::SyntheticSpec;
-use bodyfuse::body::{BodyJacobian, BodyModel, BodyParams, JacobianRequest, VertexSet};
-use bodyfuse::geom::Vector3;
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use bodyfuse::body::{BodyJacobian, BodyModel, BodyParams, JacobianRequest, PosePrecision, VertexSet};
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::hint::black_box;
 use std::path::PathBuf;
 
-/// Every joint rotated (so every pose-corrective feature is active), some shape, a translation.
-fn random_pose(model: &BodyModel) -> BodyParams {
-    let mut p = BodyParams::zeros(model);
-    for (j, r) in p.pose.iter_mut().enumerate() {
-        let s = j as f64 + 1.0;
-        *r = Vector3::new((s * 0.7).sin(), (s * 1.3).cos(), (s * 0.37).sin()) * 0.3;
-    }
-    for (b, x) in p.betas.iter_mut().enumerate() {
-        *x = ((b as f64 + 1.0) * 0.9).sin();
-    }
-    p.transl = Vector3::new(0.1, -0.2, 1.5);
-    p
+/// The `bodyfuse model bench` parameter sets: every joint rotated, and body joints only (hands,
+/// jaw, eyes at rest: their correctives are skipped) — the fitter's case.
+fn poses(model: &BodyModel) -> (BodyParams, BodyParams) {
+    bodyfuse::cli::model::bench_params(model)
 }
 
-/// Body-only pose: hands, jaw and eyes at rest (their correctives are skipped).
-fn body_only_pose(model: &BodyModel) -> BodyParams {
-    let mut p = random_pose(model);
-    for r in p.pose.iter_mut().skip(22) {
-        *r = Vector3::zeros();
+/// Prints what each case reads and the floor that sets at this machine's measured bandwidth.
+fn print_floors(name: &str, model: &BodyModel) {
+    let dram = bodyfuse::body::cost::read_bandwidth(256 << 20, 3);
+    let (full, body) = poses(model);
+    let vertices = subset(model, 2000);
+    eprintln!("{name}: one-thread read bandwidth {:.1} GB/s (DRAM)", dram / 1e9);
+    for (what, p) in [("every joint rotated", &full), ("body-only pose", &body)] {
+        for set in [VertexSet::All, VertexSet::Subset(&vertices)] {
+            let b = bodyfuse::body::cost::forward_bytes(model, p, set);
+            eprintln!(
+                "  forward, {} vertices, {what}: reads {:.1} MB of directions -> floor {:.3} ms at DRAM bandwidth",
+                set.len(model),
+                b.total() as f64 / 1e6,
+                b.total() as f64 / dram * 1e3
+            );
+        }
     }
-    p
 }
 
 fn subset(model: &BodyModel, n: usize) -> Vec<usize> {
@@ -41,16 +42,35 @@ fn subset(model: &BodyModel, n: usize) -> Vec<usize> {
 }
 
 fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
-    let params = random_pose(model);
+    print_floors(name, model);
+    let (full, body) = poses(model);
+    let has_body_only = full != body;
+    let vertices = subset(model, 2000);
     let mut g = c.benchmark_group(format!("body/{name}"));
-    g.throughput(Throughput::Elements(model.num_vertices() as u64));
-    g.bench_function("forward", |b| b.iter(|| black_box(model.forward(black_box(&params)))));
-    if model.num_joints() == 55 {
-        let body = body_only_pose(model);
-        g.bench_function("forward_body_only_pose", |b| b.iter(|| black_box(model.forward(black_box(&body)))));
+    let mut cases = vec![("full_pose", &full)];
+    if has_body_only {
+        cases.push(("body_only_pose", &body));
+    }
+    for (what, p) in &cases {
+        g.throughput(Throughput::Elements(model.num_vertices() as u64));
+        g.bench_function(format!("forward_{what}"), |b| b.iter(|| black_box(model.forward(black_box(p)))));
+        g.throughput(Throughput::Elements(vertices.len() as u64));
+        g.bench_function(format!("forward_2000_vertices_{what}"), |b| {
+            b.iter(|| black_box(model.forward_vertices(black_box(p), VertexSet::Subset(&vertices))))
+        });
+    }
+    if model.num_pose_features() > 0 {
+        let half = model
+            .clone()
+            .with_pose_precision(PosePrecision::F16)
+            .expect("synthetic directions fit f16");
+        for (what, p) in &cases {
+            g.throughput(Throughput::Elements(model.num_vertices() as u64));
+            g.bench_function(format!("f16_forward_{what}"), |b| b.iter(|| black_box(half.forward(black_box(p)))));
+        }
     }
     g.bench_function("forward_joints_only", |b| {
-        b.iter(|| black_box(model.forward_joints(black_box(&params))))
+        b.iter(|| black_box(model.forward_joints(black_box(&full))))
     });
     let all_joints: Vec<usize> = (0..model.num_joints()).collect();
     let body_joints: Vec<usize> = all_joints
@@ -58,53 +78,29 @@ fn bench_model(c: &mut Criterion, name: &str, model: &BodyModel) {
         .copied()
         .filter(|&j| is_body_joint(&model.joint_names()[j]))
         .collect();
-    for n in [1000usize, 3000] {
-        let vertices = subset(model, n);
-        g.throughput(Throughput::Elements(n as u64));
-        g.bench_with_input(BenchmarkId::new("forward_subset", n), &vertices, |b, v| {
-            b.iter(|| black_box(model.forward_vertices(black_box(&params), VertexSet::Subset(v))))
-        });
+    let mut jac = BodyJacobian::default();
+    g.throughput(Throughput::Elements(vertices.len() as u64));
+    for (what, free_joints, p) in [
+        ("all_joints_full_pose", &all_joints, &full),
+        ("body_joints_body_only_pose", &body_joints, &body),
+    ] {
         let request = JacobianRequest {
             vertices: Some(vertices.clone()),
-            free_joints: all_joints.clone(),
+            free_joints: free_joints.clone(),
             betas: true,
             transl: true,
         };
-        let mut jac = BodyJacobian {
-            n_params: 0,
-            d_vertices: Vec::new(),
-            d_joints: Vec::new(),
-        };
-        g.bench_with_input(BenchmarkId::new("jacobian_subset_all_joints", n), &request, |b, r| {
-            b.iter(|| black_box(model.forward_with_jacobian_into(black_box(&params), r, &mut jac).ok()))
-        });
-        let request = JacobianRequest {
-            vertices: Some(vertices.clone()),
-            free_joints: body_joints.clone(),
-            betas: true,
-            transl: true,
-        };
-        g.bench_with_input(BenchmarkId::new("jacobian_subset_body_joints", n), &request, |b, r| {
-            b.iter(|| black_box(model.forward_with_jacobian_into(black_box(&params), r, &mut jac).ok()))
+        g.bench_function(format!("jacobian_2000_vertices_{what}"), |b| {
+            b.iter(|| black_box(model.forward_with_jacobian_into(black_box(p), &request, &mut jac).ok()))
         });
     }
-    g.throughput(Throughput::Elements(model.num_vertices() as u64));
-    let request = JacobianRequest {
-        vertices: None,
-        free_joints: all_joints,
-        betas: true,
-        transl: true,
-    };
-    g.bench_function("jacobian_all_vertices_all_joints", |b| {
-        b.iter(|| black_box(model.forward_with_jacobian(black_box(&params), &request)))
-    });
     g.finish();
 }
 
 /// The five LBS steps one by one (where the forward pass spends its time).
 fn bench_steps(c: &mut Criterion, name: &str, model: &BodyModel) {
     use bodyfuse::body::lbs;
-    let params = random_pose(model);
+    let (params, _) = poses(model);
     let coeffs = lbs::shape_coefficients(model, &params);
     let rotations = lbs::joint_rotations(model, &params);
     let joints = lbs::joints_from_shape(model, &coeffs);

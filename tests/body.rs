@@ -737,3 +737,300 @@ fn jacobian_into_reuses_buffers_and_matches() {
     let smplx = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
     assert_eq!(smplx.joint_names().iter().filter(|n| is_body_joint(n)).count(), 22);
 }
+
+// ---------------------------------------------------------------- fast paths equal the dense product
+
+/// Pose-corrective offsets straight from the file layout `[3V][P]`, dense, in f64.
+fn naive_pose_offsets(posedirs: &[f32], p: usize, features: &[f32]) -> Vec<f64> {
+    posedirs
+        .chunks_exact(p)
+        .map(|row| row.iter().zip(features).map(|(&d, &f)| d as f64 * f as f64).sum())
+        .collect()
+}
+
+/// The forward pass with the naive dense pose blend (every other step is the model's own).
+fn reference_forward(model: &BodyModel, posedirs: &[f32], params: &BodyParams) -> Vec<Point3> {
+    use bodyfuse::body::lbs;
+    let coeffs = lbs::shape_coefficients(model, params);
+    let rotations = lbs::joint_rotations(model, params);
+    let mut v = lbs::shape_blend(model, &coeffs, VertexSet::All);
+    if model.num_pose_features() > 0 {
+        let off = naive_pose_offsets(posedirs, model.num_pose_features(), &lbs::pose_features(&rotations));
+        for (x, o) in v.iter_mut().zip(off) {
+            *x += o;
+        }
+    }
+    let chain = lbs::rigid_chain(model, &rotations, &lbs::joints_from_shape(model, &coeffs));
+    lbs::skin(model, &chain, VertexSet::All, &v, &params.transl)
+}
+
+#[test]
+fn resting_joints_are_skipped_exactly() {
+    let arrays = random_arrays(&SyntheticSpec::small(21));
+    let raw = arrays.posedirs.clone();
+    let mut no_correctives = arrays.clone();
+    no_correctives.posedirs = Vec::new();
+    no_correctives.num_pose_features = 0;
+    let model = BodyModel::from_arrays(arrays).unwrap();
+    let without = BodyModel::from_arrays(no_correctives).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    for rest in [vec![], vec![2, 3, 4, 7, 8, 11], (1..12).collect::<Vec<_>>(), vec![1, 5, 6, 9, 10]] {
+        let mut params = random_params(&model, &mut rng, 2.0);
+        for &j in &rest {
+            params.pose[j] = Vector3::zeros();
+        }
+        let fast = model.forward(&params).vertices;
+        let reference = reference_forward(&model, &raw, &params);
+        let err = max_dist(&fast, &reference);
+        assert!(
+            err < 1e-8,
+            "resting joints {rest:?}: fast path differs from the dense product by {err:e} m"
+        );
+        // The correctives do matter here (so the comparison above can fail).
+        let plain = without.forward(&params).vertices;
+        if rest.len() < 11 {
+            assert!(max_dist(&fast, &plain) > 1e-4);
+        } else {
+            assert!(max_dist(&fast, &plain) < 1e-12, "every non-root joint at rest: no correctives");
+        }
+    }
+}
+
+#[test]
+fn smplx_size_body_only_pose_equals_the_dense_reference() {
+    use bodyfuse::body::lbs;
+    let model = BodyModel::synthetic(&SyntheticSpec::smplx_size(3));
+    let mut params = random_params(&model, &mut ChaCha8Rng::seed_from_u64(4), 1.5);
+    for r in params.pose.iter_mut().skip(22) {
+        *r = Vector3::zeros(); // hands, jaw, eyes at rest: the fitter's case
+    }
+    let rotations = lbs::joint_rotations(&model, &params);
+    let coeffs = lbs::shape_coefficients(&model, &params);
+    let set: Vec<usize> = (0..model.num_vertices()).step_by(5).collect();
+    for set in [VertexSet::All, VertexSet::Subset(&set)] {
+        let shaped = lbs::shape_blend(&model, &coeffs, set);
+        let (mut fast, mut slow) = (shaped.clone(), shaped.clone());
+        lbs::pose_blend(&model, &rotations, set, &mut fast);
+        lbs::pose_blend_reference(&model, &rotations, set, &mut slow);
+        let err = fast.iter().zip(&slow).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let size = fast.iter().zip(&shaped).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        println!("SMPL-X size, body-only pose: largest offset {size:.3e} m, fast vs dense f64 {err:.2e} m");
+        assert!(size > 1e-3, "the correctives are not negligible here");
+        assert!(err < 1e-7, "{err:e}");
+    }
+}
+
+#[test]
+fn block_sparse_pose_correctives_equal_the_dense_product() {
+    // 12 joints: one group of blocks; 55 SMPL-X-named joints: body blocks and hand/face blocks
+    // are stored as two groups.
+    block_sparse_case(SyntheticSpec::small(31), &[(0, 11)]);
+    block_sparse_case(
+        SyntheticSpec {
+            num_vertices: 300,
+            num_joints: 55,
+            ..SyntheticSpec::small(33)
+        },
+        &[(0, 21), (21, 54)],
+    );
+}
+
+fn block_sparse_case(spec: SyntheticSpec, groups: &[(usize, usize)]) {
+    let mut arrays = random_arrays(&spec);
+    let (nv, p) = (arrays.v_template.len() / 3, arrays.num_pose_features);
+    let nb = p / 9;
+    // Exact-zero (vertex, joint) blocks: a pattern, a vertex with no block, a vertex with one.
+    let zero_block = |v: usize, j: usize| v == 7 || (v == 8 && j != 4) || (v + 2 * j) % 3 == 0;
+    let mut expected_stored = 0;
+    for v in 0..nv {
+        for j in 0..nb {
+            if zero_block(v, j) {
+                for c in 0..3 {
+                    for m in 0..9 {
+                        arrays.posedirs[(3 * v + c) * p + 9 * j + m] = 0.0;
+                    }
+                }
+            } else {
+                expected_stored += 1;
+            }
+        }
+    }
+    let raw = arrays.posedirs.clone();
+    let model = BodyModel::from_arrays(arrays).unwrap();
+    assert_eq!(model.pose_correctives().groups(), groups);
+    let stats = model.pose_correctives().stats();
+    assert_eq!(stats.stored_blocks, expected_stored);
+    assert!(expected_stored < nv * nb * 3 / 4);
+    assert_eq!(model.pose_correctives().to_vertex_major(), raw, "storage round-trips bit for bit");
+    let mut rng = ChaCha8Rng::seed_from_u64(32);
+    for trial in 0..4 {
+        let mut params = random_params(&model, &mut rng, 2.5);
+        if trial % 2 == 1 {
+            for j in [2, 3, 9] {
+                params.pose[j] = Vector3::zeros();
+            }
+        }
+        if trial == 2 {
+            for r in params.pose.iter_mut().skip(22) {
+                *r = Vector3::zeros();
+            }
+        }
+        let err = max_dist(&model.forward(&params).vertices, &reference_forward(&model, &raw, &params));
+        // f32 accumulation over up to 486 features: ~1e-8 m; a lost block would be ~1e-3 m.
+        assert!(err < 5e-8, "block-sparse forward differs from the dense product by {err:e} m");
+    }
+    // The jacobian's pose-corrective part reads the same sparse blocks.
+    let params = random_params(&model, &mut rng, 1.5);
+    let request = JacobianRequest {
+        vertices: Some(vec![7, 8, 0, 1, 2, 50, 199, 299.min(nv - 1)]),
+        free_joints: (0..model.num_joints()).collect(),
+        betas: true,
+        transl: true,
+    };
+    check_jacobian(&model, &params, &request, 1e-3, 1e-5);
+}
+
+#[test]
+fn simd_and_portable_pose_kernels_are_bit_identical() {
+    use bodyfuse::body::lbs;
+    use bodyfuse::body::posedirs::PosePlan;
+    use bodyfuse::body::PosePrecision;
+    let model = BodyModel::synthetic(&SyntheticSpec {
+        num_vertices: 500,
+        num_joints: 55,
+        ..SyntheticSpec::small(41)
+    });
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let subset: Vec<usize> = (0..100).map(|_| rng.random_range(0..500)).collect();
+    for precision in [PosePrecision::F32, PosePrecision::F16] {
+        let m = model.clone().with_pose_precision(precision).unwrap();
+        for body_only in [false, true] {
+            let mut params = random_params(&m, &mut rng, 2.0);
+            if body_only {
+                for r in params.pose.iter_mut().skip(22) {
+                    *r = Vector3::zeros();
+                }
+            }
+            let plan = PosePlan::new(&lbs::pose_features(&lbs::joint_rotations(&m, &params)));
+            for set in [VertexSet::All, VertexSet::Subset(&subset)] {
+                let n = set.len(&m);
+                let (mut a, mut b) = (vec![0.25; 3 * n], vec![0.25; 3 * n]);
+                m.pose_correctives().add_offsets(&plan, set, &mut a);
+                m.pose_correctives().add_offsets_portable(&plan, set, &mut b);
+                assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{precision:?}");
+                assert!(a.iter().any(|&x| x != 0.25));
+            }
+        }
+    }
+}
+
+#[test]
+fn f16_conversion_round_trips_and_rounds_to_nearest_even() {
+    use bodyfuse::body::posedirs::{f16_to_f32, f32_to_f16};
+    for h in 0..=u16::MAX {
+        let x = f16_to_f32(h);
+        if x.is_nan() {
+            assert!(f32_to_f16(x) & 0x7c00 == 0x7c00 && f32_to_f16(x) & 0x3ff != 0);
+            continue;
+        }
+        assert_eq!(f32_to_f16(x), h, "{h:#06x} -> {x:e}");
+    }
+    assert_eq!(f16_to_f32(0x3c00), 1.0);
+    assert_eq!(f16_to_f32(0x0001), 2f32.powi(-24));
+    assert_eq!(f16_to_f32(0x7bff), 65504.0);
+    assert_eq!(f16_to_f32(0xc000), -2.0);
+    assert_eq!(f32_to_f16(1.0 + 2f32.powi(-11)), 0x3c00, "tie to even (down)");
+    assert_eq!(f32_to_f16(1.0 + 3.0 * 2f32.powi(-11)), 0x3c02, "tie to even (up)");
+    assert_eq!(f32_to_f16(1e6), 0x7c00, "overflow to inf");
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..20000 {
+        let x = (rng.random_range(-1.0f64..1.0) * 10f64.powf(rng.random_range(-9.0..4.5))) as f32;
+        let h = f32_to_f16(x);
+        let err = (f16_to_f32(h) as f64 - x as f64).abs();
+        for nb in [h.wrapping_sub(1), h.wrapping_add(1)] {
+            let y = f16_to_f32(nb);
+            if y.is_finite() && (y.is_sign_negative() == x.is_sign_negative() || y == 0.0) {
+                assert!((y as f64 - x as f64).abs() >= err, "{x:e}: {h:#06x} is not the nearest");
+            }
+        }
+    }
+}
+
+#[test]
+fn f16_pose_correctives_stay_within_the_rounding_bound() {
+    use bodyfuse::body::lbs;
+    use bodyfuse::body::PosePrecision;
+    let arrays = random_arrays(&SyntheticSpec {
+        num_vertices: 2000,
+        num_joints: 55,
+        ..SyntheticSpec::small(51)
+    });
+    let raw = arrays.posedirs.clone();
+    let p = arrays.num_pose_features;
+    let exact = BodyModel::from_arrays(arrays).unwrap();
+    let half = exact.clone().with_pose_precision(PosePrecision::F16).unwrap();
+    assert_eq!(half.pose_correctives().precision(), PosePrecision::F16);
+    let mut rng = ChaCha8Rng::seed_from_u64(52);
+    let mut worst = 0.0f64;
+    for _ in 0..3 {
+        let params = random_params(&exact, &mut rng, 2.5);
+        let features = lbs::pose_features(&lbs::joint_rotations(&exact, &params));
+        let (a, b) = (exact.forward(&params).vertices, half.forward(&params).vertices);
+        for v in 0..exact.num_vertices() {
+            // |Δ offset_c| ≤ 2⁻¹¹ Σ_f |posedirs| |feature| per coordinate; skinning by a convex
+            // blend of rotations does not lengthen it; plus f32 accumulation noise.
+            let bound = (0..3)
+                .map(|c| {
+                    let row = &raw[(3 * v + c) * p..(3 * v + c + 1) * p];
+                    let s: f64 = row.iter().zip(&features).map(|(&d, &f)| (d as f64 * f as f64).abs()).sum();
+                    (s * 2f64.powi(-11)).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            let err = (a[v] - b[v]).norm();
+            assert!(err <= bound + 1e-8, "vertex {v}: f16 error {err:e} > bound {bound:e}");
+            worst = worst.max(err);
+        }
+    }
+    // Measured: 2.3e-5 m at rotations up to 2.5 rad (beyond the 1e-5 m parity bound: f16 is
+    // opt-in only, never the default).
+    println!("f16 pose correctives, random model (0.002-scale directions): worst vertex error {worst:.2e} m");
+    assert!(worst > 0.0 && worst < 1e-4, "{worst:e}");
+
+    // Models without pose correctives (Anny) and directions that are already f16 values (the
+    // golden SMPL-X-layout fixture) are unchanged bit for bit.
+    for path in [anny_path(), data("random_smplx.npz")] {
+        let m = BodyModel::load_npz(&path).unwrap();
+        let h = m.clone().with_pose_precision(PosePrecision::F16).unwrap();
+        let params = random_params(&m, &mut rng, 2.0);
+        assert_eq!(m.forward(&params).vertices, h.forward(&params).vertices, "{}", path.display());
+    }
+
+    // Out of f16 range: an error naming the key.
+    let mut arrays = random_arrays(&SyntheticSpec::small(53));
+    arrays.posedirs[17] = 1e5;
+    let e = BodyModel::from_arrays(arrays)
+        .unwrap()
+        .with_pose_precision(PosePrecision::F16)
+        .unwrap_err();
+    assert_eq!(key_of(&e), "posedirs");
+}
+
+#[test]
+fn shape_blend_with_zero_coefficients_equals_the_dense_sum() {
+    let arrays = random_arrays(&SyntheticSpec::small(61));
+    let (s, v_template, shapedirs) = (arrays.num_shape_coeffs, arrays.v_template.clone(), arrays.shapedirs.clone());
+    let model = BodyModel::from_arrays(arrays).unwrap();
+    let coeffs: Vec<f64> = (0..s).map(|b| if b % 3 == 1 { 0.0 } else { 0.7 - 0.3 * b as f64 }).collect();
+    for set in [VertexSet::All, VertexSet::Subset(&[5, 199, 5, 0])] {
+        let fast = bodyfuse::body::lbs::shape_blend(&model, &coeffs, set);
+        for k in 0..set.len(&model) {
+            let i = set.index(k);
+            for c in 0..3 {
+                let row = 3 * i + c;
+                let want = v_template[row] + (0..s).map(|b| shapedirs[row * s + b] as f64 * coeffs[b]).sum::<f64>();
+                assert!((fast[3 * k + c] - want).abs() < 1e-14, "vertex {i} coord {c}");
+            }
+        }
+    }
+}

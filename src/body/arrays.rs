@@ -229,10 +229,15 @@ impl BodyModel {
             num_betas,
             num_expression: s - num_betas,
             v_template: a.v_template,
-            shapedirs: a.shapedirs,
+            shapedirs: transpose_f32(&a.shapedirs, 3 * nv, s),
+            beta_dirs_by_vertex: a
+                .shapedirs
+                .chunks_exact(s.max(1))
+                .flat_map(|row| row[..num_betas].iter().copied())
+                .collect(),
             j_template,
             j_shapedirs,
-            posedirs: a.posedirs,
+            posedirs: super::PoseDirs::from_vertex_major_grouped(&a.posedirs, nv, p / 9, &pose_groups(&joint_names, p / 9)),
             num_pose_features: p,
             weights: a.weights,
             parents: a.parents,
@@ -263,4 +268,33 @@ fn regress(r: &SparseRows, nj: usize, cols: usize, value: impl Fn(usize, usize) 
         }
     }
     out
+}
+
+/// Row-major `rows × cols` → row-major `cols × rows`.
+pub(crate) fn transpose_f32(src: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0f32; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = src[r * cols + c];
+        }
+    }
+    out
+}
+
+/// Groups of consecutive pose-corrective blocks (block `j` = joint `j + 1`) that are all body
+/// joints or all not ([`labels::is_body_joint`]: hands, jaw and eyes are not), stored apart so a
+/// body-only pose reads one contiguous stream. More than 8 alternations: one group.
+fn pose_groups(joint_names: &[String], num_blocks: usize) -> Vec<(usize, usize)> {
+    let body = |j: usize| joint_names.get(j + 1).is_some_and(|n| labels::is_body_joint(n));
+    let mut groups: Vec<(usize, usize)> = Vec::new();
+    for j in 0..num_blocks {
+        match groups.last_mut() {
+            Some(g) if body(g.0) == body(j) => g.1 = j + 1,
+            _ => groups.push((j, j + 1)),
+        }
+    }
+    if groups.len() > 8 {
+        return vec![(0, num_blocks)];
+    }
+    groups
 }

@@ -153,8 +153,7 @@ impl BodyModel {
         // Steps 3 and 5 run per vertex in the loop below, so each vertex's pose-corrective rows are
         // read once (for its offset and for its derivatives) while they are in cache.
         let p = self.num_pose_features;
-        let features = if p > 0 { lbs::pose_features(&rotations) } else { Vec::new() };
-        let ranges = lbs::active_feature_ranges(&features);
+        let plan = super::posedirs::PosePlan::new(&if p > 0 { lbs::pose_features(&rotations) } else { Vec::new() });
         let chain = lbs::rigid_chain(self, &rotations, &joints_rest);
         let (joints, world_from_joint) = lbs::joint_outputs(&chain, &params.transl);
 
@@ -169,6 +168,21 @@ impl BodyModel {
         let mut free_col: Vec<Option<usize>> = vec![None; nj];
         for (q, f) in free.iter().enumerate() {
             free_col[f.joint] = Some(q);
+        }
+        // Per joint, the free joints among itself and its ancestors (CSR): the rigid part adds a
+        // vertex's moved point to each of them.
+        let mut free_anc_start = Vec::with_capacity(nj + 1);
+        let mut free_anc: Vec<usize> = Vec::new();
+        free_anc_start.push(0);
+        for j in 0..nj {
+            let mut m = Some(j);
+            while let Some(a) = m {
+                if let Some(q) = free_col[a] {
+                    free_anc.push(q);
+                }
+                m = self.parents[a];
+            }
+            free_anc_start.push(free_anc.len());
         }
 
         // Shape derivatives of the posed joints (dt) and of the skinning translations (D).
@@ -229,12 +243,18 @@ impl BodyModel {
         let mut is_touched = vec![false; free.len()];
         let mut d_skin_sum = vec![Vector3::zeros(); nb];
         let mut touched: Vec<usize> = Vec::with_capacity(free.len());
+        #[cfg(target_arch = "x86_64")]
+        let use_avx = std::arch::is_x86_feature_detected!("avx");
+        #[cfg(not(target_arch = "x86_64"))]
+        let use_avx = false;
         for k in 0..nv {
             let i = set.index(k);
-            if !ranges.is_empty() {
-                for c in 0..3 {
-                    v_posed[3 * k + c] += lbs::pose_offset(self, 3 * i + c, &features, &ranges);
+            if !plan.ranges.is_empty() {
+                if k + 2 < nv {
+                    self.posedirs.prefetch(&plan, set.index(k + 2));
                 }
+                self.posedirs
+                    .add_offsets(&plan, VertexSet::Subset(std::slice::from_ref(&i)), &mut v_posed[3 * k..3 * k + 3]);
             }
             let vp = &v_posed[3 * k..3 * k + 3];
             let t = lbs::blended_transform(self, &chain, i);
@@ -246,18 +266,14 @@ impl BodyModel {
             // Rigid part: subtree sums of the per-joint moved points.
             if !free.is_empty() {
                 for (j, w) in self.weights.row(i) {
-                    let x = lbs::apply_3x4(&chain.skin[j], vp);
-                    let mut m = Some(j);
-                    while let Some(a) = m {
-                        if let Some(q) = free_col[a] {
-                            if !is_touched[q] {
-                                is_touched[q] = true;
-                                touched.push(q);
-                            }
-                            acc[q] += w * x;
-                            wsum[q] += w;
+                    let wx = w * lbs::apply_3x4(&chain.skin[j], vp);
+                    for &q in &free_anc[free_anc_start[j]..free_anc_start[j + 1]] {
+                        if !is_touched[q] {
+                            is_touched[q] = true;
+                            touched.push(q);
                         }
-                        m = self.parents[a];
+                        acc[q] += wx;
+                        wsum[q] += w;
                     }
                 }
                 for &q in &touched {
@@ -277,33 +293,8 @@ impl BodyModel {
 
             // Pose correctives: M_i · posedirs_i[:, block k] · vec(∂R_k/∂θ_a), in f32 lanes (a = 0..3).
             if p > 0 {
-                for (q, f) in free.iter().enumerate() {
-                    if f.joint == 0 {
-                        continue;
-                    }
-                    let off = 9 * (f.joint - 1);
-                    let mut dvp = Matrix3::zeros(); // column a = ∂v_posed/∂θ_a
-                    for c in 0..3 {
-                        let start = (3 * i + c) * p + off;
-                        let row = &self.posedirs[start..start + 9];
-                        let mut acc = [0f32; 4];
-                        for (m, &x) in row.iter().enumerate() {
-                            let d = &f.d_rot_lanes[m];
-                            for l in 0..4 {
-                                acc[l] += x * d[l];
-                            }
-                        }
-                        for a in 0..3 {
-                            dvp[(c, a)] = acc[a] as f64;
-                        }
-                    }
-                    let d = m_i * dvp;
-                    for a in 0..3 {
-                        for c in 0..3 {
-                            rows[c * n + 3 * q + a] += d[(c, a)];
-                        }
-                    }
-                }
+                let m_f32: [f32; 9] = [t[0], t[1], t[2], t[4], t[5], t[6], t[8], t[9], t[10]].map(|x| x as f32);
+                add_pose_corrective_rows(&self.posedirs, i, &free, &m_f32, rows, n, use_avx);
             }
 
             // Shape: M_i s_ib + Σ_j w_ij (∂t_j/∂β_b − Q_j ∂J_j/∂β_b).
@@ -314,9 +305,10 @@ impl BodyModel {
                         *acc += w * d;
                     }
                 }
-                let s_rows: [&[f32]; 3] = [0, 1, 2].map(|c| &self.shapedirs[(3 * i + c) * stride..(3 * i + c) * stride + nb]);
+                let nbm = self.num_betas;
+                let dirs = &self.beta_dirs_by_vertex[3 * i * nbm..3 * (i + 1) * nbm];
                 for (b, sum) in d_skin_sum.iter().enumerate() {
-                    let s = Vector3::new(s_rows[0][b] as f64, s_rows[1][b] as f64, s_rows[2][b] as f64);
+                    let s = Vector3::new(dirs[b] as f64, dirs[nbm + b] as f64, dirs[2 * nbm + b] as f64);
                     let d = m_i * s + sum;
                     for c in 0..3 {
                         rows[c * n + col_betas + b] = d[c];
@@ -366,5 +358,104 @@ impl BodyModel {
             seen[k] = true;
         }
         Ok(())
+    }
+}
+
+/// Adds every free joint's pose-corrective derivative of vertex `i` to its three jacobian rows.
+#[inline]
+fn add_pose_corrective_rows(
+    posedirs: &super::PoseDirs,
+    i: usize,
+    free: &[FreeJoint],
+    m: &[f32; 9],
+    rows: &mut [f64],
+    n: usize,
+    use_avx: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if use_avx {
+            // SAFETY: the caller checked that the CPU has AVX.
+            unsafe { add_pose_corrective_rows_avx(posedirs, i, free, m, rows, n) };
+            return;
+        }
+    }
+    let _ = use_avx;
+    add_pose_corrective_rows_generic(posedirs, i, free, m, rows, n);
+}
+
+/// The same code compiled with AVX (broadcasts straight from memory; same arithmetic).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn add_pose_corrective_rows_avx(posedirs: &super::PoseDirs, i: usize, free: &[FreeJoint], m: &[f32; 9], rows: &mut [f64], n: usize) {
+    add_pose_corrective_rows_generic(posedirs, i, free, m, rows, n)
+}
+
+#[inline(always)]
+fn add_pose_corrective_rows_generic(posedirs: &super::PoseDirs, i: usize, free: &[FreeJoint], m: &[f32; 9], rows: &mut [f64], n: usize) {
+    for (q, f) in free.iter().enumerate() {
+        if f.joint == 0 {
+            continue;
+        }
+        // A block that is exactly zero in the file adds nothing.
+        posedirs.with_block(i, f.joint - 1, |block| {
+            let d = corrective_derivative(block, &f.d_rot_lanes, m);
+            for (c, dc) in d.iter().enumerate() {
+                for a in 0..3 {
+                    rows[c * n + 3 * q + a] += dc[a] as f64;
+                }
+            }
+        });
+    }
+}
+
+/// `M · P · ∂R`: `P` is one pose-corrective block (`block[3 m + c]`, 3 × 9), `∂R` the 9 × 3 rotation
+/// derivative of one joint as lanes (`d[m][a]`, lane 3 zero), `M` the vertex's blended 3 × 3
+/// (row-major). Row `c` of the result holds `∂v_c/∂θ_a` in lane `a`. f32, the same multiply-then-add
+/// order on every path (SSE on x86-64, plain lanes elsewhere).
+#[inline(always)]
+fn corrective_derivative(block: &[f32; 27], d: &[[f32; 4]; 9], m: &[f32; 9]) -> [[f32; 4]; 3] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_add_ps, _mm_loadu_ps, _mm_mul_ps, _mm_set1_ps, _mm_setzero_ps, _mm_storeu_ps};
+        let mut out = [[0f32; 4]; 3];
+        // SAFETY: SSE is part of the x86-64 baseline; every load/store is of a [f32; 4].
+        unsafe {
+            let mut acc = [_mm_setzero_ps(); 3];
+            for (mm, dm) in d.iter().enumerate() {
+                let dl = _mm_loadu_ps(dm.as_ptr());
+                for (c, a) in acc.iter_mut().enumerate() {
+                    *a = _mm_add_ps(*a, _mm_mul_ps(_mm_set1_ps(block[3 * mm + c]), dl));
+                }
+            }
+            for (r, o) in out.iter_mut().enumerate() {
+                let mut s = _mm_setzero_ps();
+                for (c, a) in acc.iter().enumerate() {
+                    s = _mm_add_ps(s, _mm_mul_ps(_mm_set1_ps(m[3 * r + c]), *a));
+                }
+                _mm_storeu_ps(o.as_mut_ptr(), s);
+            }
+        }
+        out
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut acc = [[0f32; 4]; 3];
+        for (mm, dm) in d.iter().enumerate() {
+            for c in 0..3 {
+                for l in 0..4 {
+                    acc[c][l] += block[3 * mm + c] * dm[l];
+                }
+            }
+        }
+        let mut out = [[0f32; 4]; 3];
+        for r in 0..3 {
+            for c in 0..3 {
+                for l in 0..4 {
+                    out[r][l] += m[3 * r + c] * acc[c][l];
+                }
+            }
+        }
+        out
     }
 }

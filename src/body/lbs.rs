@@ -22,8 +22,12 @@ pub enum VertexSet<'a> {
 
 impl VertexSet<'_> {
     pub fn len(&self, model: &BodyModel) -> usize {
+        self.len_of(model.num_vertices)
+    }
+    /// Length for a model of `num_vertices` vertices.
+    pub fn len_of(&self, num_vertices: usize) -> usize {
         match self {
-            VertexSet::All => model.num_vertices,
+            VertexSet::All => num_vertices,
             VertexSet::Subset(s) => s.len(),
         }
     }
@@ -62,43 +66,66 @@ fn active_len(coeffs: &[f64]) -> usize {
     coeffs.iter().rposition(|&c| c != 0.0).map_or(0, |p| p + 1)
 }
 
-/// `base + Σ_b dirs[b] · coeffs[b]` with four partial sums (the sum is latency-bound otherwise).
-#[inline]
-fn blend_row(base: f64, dirs: &[f32], coeffs: &[f64]) -> f64 {
-    let n = dirs.len().min(coeffs.len());
-    let (dirs, coeffs) = (&dirs[..n], &coeffs[..n]);
-    let mut acc = [0.0f64; 4];
-    let blocks = n / 4;
-    for k in 0..blocks {
-        for l in 0..4 {
-            acc[l] += dirs[4 * k + l] as f64 * coeffs[4 * k + l];
-        }
-    }
-    let mut tail = base;
-    for k in 4 * blocks..n {
-        tail += dirs[k] as f64 * coeffs[k];
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+/// Number of shape directions a shape blend with `coeffs` reads (the non-zero coefficients).
+pub fn shape_columns_read(coeffs: &[f64]) -> usize {
+    coeffs.iter().filter(|&&c| c != 0.0).count()
 }
 
 /// Step 1 — shape blend: rest vertices of this shape, `[3 · set.len()]` (x, y, z per vertex).
+/// Reads only the directions of non-zero coefficients (exact: a zero coefficient adds nothing).
 pub fn shape_blend(model: &BodyModel, coeffs: &[f64], set: VertexSet) -> Vec<f64> {
     let stride = model.num_betas + model.num_expression;
-    let active = active_len(&coeffs[..stride.min(coeffs.len())]);
+    let rows = 3 * model.num_vertices;
     let n = set.len(model);
     let mut out = vec![0.0; 3 * n];
-    if active == 0 {
-        for k in 0..n {
-            let i = set.index(k);
-            out[3 * k..3 * k + 3].copy_from_slice(&model.v_template[3 * i..3 * i + 3]);
+    match set {
+        VertexSet::All => out.copy_from_slice(&model.v_template),
+        VertexSet::Subset(s) => {
+            for (k, &i) in s.iter().enumerate() {
+                out[3 * k..3 * k + 3].copy_from_slice(&model.v_template[3 * i..3 * i + 3]);
+            }
         }
-        return out;
     }
-    for k in 0..n {
-        let i = set.index(k);
-        for c in 0..3 {
-            let row = 3 * i + c;
-            out[3 * k + c] = blend_row(model.v_template[row], &model.shapedirs[row * stride..row * stride + active], coeffs);
+    let nb = model.num_betas;
+    if let VertexSet::Subset(s) = set {
+        if coeffs.iter().skip(nb).take(stride - nb).all(|&c| c == 0.0) {
+            // Identity betas only (no expression): each vertex's rows of the vertex-major copy are
+            // contiguous, so a sparse subset reads only its own bytes (same sums, same order).
+            let active: Vec<(usize, f64)> = coeffs.iter().take(nb).copied().enumerate().filter(|&(_, c)| c != 0.0).collect();
+            // One vertex at a time, its three coordinates as three independent sums (each line of
+            // the rows is fetched once; same order as the all-vertices path: b ascending).
+            for (k, &i) in s.iter().enumerate() {
+                let rows = &model.beta_dirs_by_vertex[3 * i * nb..3 * (i + 1) * nb];
+                let (r0, r1, r2) = (&rows[..nb], &rows[nb..2 * nb], &rows[2 * nb..]);
+                let mut a = [out[3 * k], out[3 * k + 1], out[3 * k + 2]];
+                for &(b, coeff) in &active {
+                    a[0] += r0[b] as f64 * coeff;
+                    a[1] += r1[b] as f64 * coeff;
+                    a[2] += r2[b] as f64 * coeff;
+                }
+                out[3 * k..3 * k + 3].copy_from_slice(&a);
+            }
+            return out;
+        }
+    }
+    for (b, &coeff) in coeffs.iter().enumerate().take(stride) {
+        if coeff == 0.0 {
+            continue;
+        }
+        let dir = &model.shapedirs[b * rows..(b + 1) * rows];
+        match set {
+            VertexSet::All => {
+                for (o, &d) in out.iter_mut().zip(dir) {
+                    *o += d as f64 * coeff;
+                }
+            }
+            VertexSet::Subset(s) => {
+                for (k, &i) in s.iter().enumerate() {
+                    for c in 0..3 {
+                        out[3 * k + c] += dir[3 * i + c] as f64 * coeff;
+                    }
+                }
+            }
         }
     }
     out
@@ -133,74 +160,33 @@ pub fn pose_features(rotations: &[Matrix3]) -> Vec<f32> {
     f
 }
 
-/// Ranges of features that are not all zero (unrotated joints contribute nothing and are skipped).
-pub(crate) fn active_feature_ranges(features: &[f32]) -> Vec<(usize, usize)> {
-    let mut ranges: Vec<(usize, usize)> = Vec::new();
-    for (j, block) in features.chunks_exact(9).enumerate() {
-        if block.iter().any(|&x| x != 0.0) {
-            let (s, e) = (9 * j, 9 * j + 9);
-            match ranges.last_mut() {
-                Some(last) if last.1 == s => last.1 = e,
-                _ => ranges.push((s, e)),
-            }
-        }
-    }
-    ranges
-}
-
-/// Dot product with 16 independent accumulators over fixed-size blocks (vectorises without
-/// bounds checks; the pose blend is bandwidth-bound).
-#[inline]
-pub(crate) fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
-    const W: usize = 16;
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0f32; W];
-    let blocks = n / W;
-    for k in 0..blocks {
-        let (Ok(x), Ok(y)) = (
-            <&[f32; W]>::try_from(&a[k * W..k * W + W]),
-            <&[f32; W]>::try_from(&b[k * W..k * W + W]),
-        ) else {
-            unreachable!("slices of length W")
-        };
-        for l in 0..W {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut tail = 0.0f32;
-    for k in blocks * W..n {
-        tail += a[k] * b[k];
-    }
-    acc.iter().sum::<f32>() + tail
-}
-
 /// Step 3 — pose-corrective blend, in place: `v_shaped` (for `set`) becomes `v_posed`.
+/// Joints at rest (all 9 features exactly zero) and blocks that are zero in the file are skipped
+/// (exact; see [`super::posedirs`]).
 pub fn pose_blend(model: &BodyModel, rotations: &[Matrix3], set: VertexSet, v_shaped: &mut [f64]) {
+    if model.num_pose_features == 0 {
+        return;
+    }
+    let plan = super::posedirs::PosePlan::new(&pose_features(rotations));
+    model.posedirs.add_offsets(&plan, set, v_shaped);
+}
+
+/// The slow reference of step 3: the dense product over every feature in `f64`, straight from the
+/// file layout (for tests of the fast path; reads every feature, rotated or not).
+pub fn pose_blend_reference(model: &BodyModel, rotations: &[Matrix3], set: VertexSet, v_shaped: &mut [f64]) {
     let p = model.num_pose_features;
     if p == 0 {
         return;
     }
     let features = pose_features(rotations);
-    let ranges = active_feature_ranges(&features);
-    if ranges.is_empty() {
-        return;
-    }
+    let dense = model.posedirs.to_vertex_major();
     for k in 0..set.len(model) {
         let i = set.index(k);
         for c in 0..3 {
-            v_shaped[3 * k + c] += pose_offset(model, 3 * i + c, &features, &ranges);
+            let row = &dense[(3 * i + c) * p..(3 * i + c + 1) * p];
+            v_shaped[3 * k + c] += row.iter().zip(&features).map(|(&d, &f)| d as f64 * f as f64).sum::<f64>();
         }
     }
-}
-
-/// The pose-corrective offset of one vertex coordinate (`row` = 3 · vertex + coordinate).
-#[inline]
-pub(crate) fn pose_offset(model: &BodyModel, row: usize, features: &[f32], ranges: &[(usize, usize)]) -> f64 {
-    let p = model.num_pose_features;
-    let dirs = &model.posedirs[row * p..(row + 1) * p];
-    let delta: f32 = ranges.iter().map(|&(s, e)| dot_f32(&dirs[s..e], &features[s..e])).sum();
-    delta as f64
 }
 
 /// World transforms of the kinematic chain.

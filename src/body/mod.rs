@@ -11,23 +11,33 @@
 //! Joints come from shape directly (`J_template + J_shapedirs · β`, precomputed from
 //! `J_regressor` at load when the file does not carry them), never by regressing all vertices.
 //!
-//! Cost: an SMPL-X-size forward pass with every joint rotated streams the 61 MB of f32 pose
-//! correctives once (memory-bound: ~3 ms on one core of the 2-core dev machine when idle, the same
-//! as numpy's single-threaded GEMV); without correctives (Anny) it is ~0.6 ms. For fitting, pose
-//! only the vertices you use ([`VertexSet::Subset`] / `JacobianRequest::vertices`), free only the
-//! joints you optimise ([`labels::is_body_joint`]), and reuse the jacobian buffers
-//! ([`BodyModel::forward_with_jacobian_into`]): the dense jacobian's size is most of its cost.
+//! Cost: a posed SMPL-X-size forward pass is memory-bound: it streams the pose correctives of the
+//! rotated joints (f32: 27 floats per vertex and joint, 61 MB when all 54 non-root joints rotate).
+//! [`posedirs::PoseDirs`] stores them vertex-blocked and block-sparse, body joints apart from
+//! hands/jaw/eyes, so joints at rest cost nothing and a body-only pose (the fitter's case: 21
+//! joints, 23.8 MB) reads one contiguous stream; exact-zero blocks of a file are dropped at load.
+//! Shape directions are stored direction-major and zero coefficients are skipped (SMPL-X v1.1 has
+//! 400; a body fit uses 10). `bodyfuse model bench --synthetic-smplx` prints, for every case, the
+//! bytes read and the floor they set at the one-core bandwidth it measures (~10 GB/s from DRAM on
+//! the 2-core dev VM): ~6 ms for every joint rotated, ~2.5 ms body-only, ~0.5 ms body-only on a
+//! 2000-vertex subset. For fitting, pose only the vertices you use ([`VertexSet::Subset`] /
+//! `JacobianRequest::vertices`: only their bytes are read), free only the joints you optimise
+//! ([`labels::is_body_joint`]), and reuse the jacobian buffers
+//! ([`BodyModel::forward_with_jacobian_into`]). [`PosePrecision::F16`] halves the bytes but is
+//! not exact (opt-in; measured error in the bench and `tests/body.rs`).
 //!
 //! Conventions: metres, radians; the model's own frame (SMPL-X: Y up, Anny: Z up);
 //! `global_orient`/`transl` place the model in the world. Vertex `i`'s posed position is
 //! `Σ_j w_ij · world_from_rest_j · (v_posed_i)` + `transl`.
 
 pub mod arrays;
+pub mod cost;
 pub mod jacobian;
 pub mod labels;
 pub mod lbs;
 pub mod npz;
 pub mod params;
+pub mod posedirs;
 pub mod rodrigues;
 pub mod synthetic;
 
@@ -35,6 +45,7 @@ pub use arrays::ModelArrays;
 pub use jacobian::{BodyJacobian, JacobianRequest};
 pub use lbs::VertexSet;
 pub use params::SmplxParams;
+pub use posedirs::{PoseDirs, PosePrecision};
 
 use crate::geom::{Isometry3, Point3, Vector3};
 use crate::parts::Part;
@@ -184,14 +195,18 @@ pub struct BodyModel {
     pub(crate) num_expression: usize,
     /// Rest vertices, `[3V]`.
     pub(crate) v_template: Vec<f64>,
-    /// Shape + expression directions, vertex-major `[3V][num_betas + num_expression]`.
+    /// Shape + expression directions, direction-major `[num_betas + num_expression][3V]`: a shape
+    /// blend reads only the directions of its non-zero coefficients, each one contiguous stream.
     pub(crate) shapedirs: Vec<f32>,
+    /// The identity-beta directions again, vertex-major `[3V][num_betas]`: the jacobian's betas
+    /// block reads one vertex's rows contiguously.
+    pub(crate) beta_dirs_by_vertex: Vec<f32>,
     /// Rest joints, `[3J]`.
     pub(crate) j_template: Vec<f64>,
     /// Joint shape directions, `[3J][num_betas + num_expression]`.
     pub(crate) j_shapedirs: Vec<f64>,
-    /// Pose correctives, vertex-major `[3V][num_pose_features]` (smplx's layout before its transpose).
-    pub(crate) posedirs: Vec<f32>,
+    /// Pose correctives, vertex-blocked and block-sparse ([`PoseDirs`]).
+    pub(crate) posedirs: PoseDirs,
     /// `9 (J − 1)` (features `vec(R_j − I)` of joints 1..J) or 0 (no correctives, e.g. Anny).
     pub(crate) num_pose_features: usize,
     /// Skinning weights, `V × J`, exact non-zeros only.
@@ -323,23 +338,39 @@ impl BodyModel {
         let old = self.num_betas + self.num_expression;
         let keep: Vec<usize> = (0..n).chain(self.num_betas..old).collect();
         let new = keep.len();
-        let pick_f32 = |src: &[f32]| -> Vec<f32> {
-            src.chunks_exact(old.max(1))
-                .flat_map(|row| keep.iter().map(move |&c| row[c]))
-                .collect()
-        };
         let pick_f64 = |src: &[f64]| -> Vec<f64> {
             src.chunks_exact(old.max(1))
                 .flat_map(|row| keep.iter().map(move |&c| row[c]))
                 .collect()
         };
         if old > 0 {
-            self.shapedirs = pick_f32(&self.shapedirs);
+            let rows = 3 * self.num_vertices;
+            self.shapedirs = keep
+                .iter()
+                .flat_map(|&c| self.shapedirs[c * rows..(c + 1) * rows].iter().copied())
+                .collect();
             self.j_shapedirs = pick_f64(&self.j_shapedirs);
         }
         debug_assert_eq!(self.shapedirs.len(), 3 * self.num_vertices * new);
         self.num_betas = n;
+        self.beta_dirs_by_vertex = arrays::transpose_f32(&self.shapedirs[..3 * self.num_vertices * n], n, 3 * self.num_vertices);
         self
+    }
+
+    /// The pose-corrective directions (layout, sparsity, precision).
+    pub fn pose_correctives(&self) -> &PoseDirs {
+        &self.posedirs
+    }
+
+    /// Stores the pose correctives in `precision`. [`PosePrecision::F16`] is an explicit opt-in that
+    /// halves the bytes a posed forward pass reads but is not exact (see `bodyfuse model bench
+    /// --posedirs f16` for its measured error); converting back to `F32` does not undo the rounding.
+    pub fn with_pose_precision(mut self, precision: PosePrecision) -> Result<BodyModel, BodyError> {
+        self.posedirs = self.posedirs.with_precision(precision).map_err(|message| BodyError::Invalid {
+            key: "posedirs".into(),
+            message,
+        })?;
+        Ok(self)
     }
 
     /// Rejects parameters whose lengths do not fit the model.

@@ -30,6 +30,10 @@ pub enum ModelCommand {
         params: PathBuf,
         #[arg(long)]
         out: PathBuf,
+        /// Storage precision of the pose correctives: f32 (exact, default) or f16 (opt-in: half the
+        /// bytes read, not exact; `model bench --synthetic-smplx` prints its measured error).
+        #[arg(long, default_value = "f32")]
+        posedirs: crate::body::PosePrecision,
     },
     /// Median time of one forward pass, with and without derivatives, measured in-process.
     Bench {
@@ -44,24 +48,37 @@ pub enum ModelCommand {
         /// Vertex subset size for the jacobian timing (the fitter's use); 0 = all vertices.
         #[arg(long, default_value_t = 2000)]
         subset: usize,
+        /// Keep only the first N identity betas (like smplx's `num_betas`; SMPL-X v1.1 files have
+        /// 300, a body fit uses ~10). Default: all of the file's.
+        #[arg(long)]
+        num_betas: Option<usize>,
     },
 }
 
 pub fn run(args: &ModelArgs) -> anyhow::Result<()> {
     match &args.command {
         ModelCommand::Info { model } => info(&load(model)?),
-        ModelCommand::Forward { model, params, out } => forward(&load(model)?, params, out),
+        ModelCommand::Forward {
+            model,
+            params,
+            out,
+            posedirs,
+        } => forward(&load(model)?.with_pose_precision(*posedirs)?, params, out),
         ModelCommand::Bench {
             model,
             synthetic_smplx,
             iters,
             subset,
+            num_betas,
         } => {
-            let m = if *synthetic_smplx {
+            let mut m = if *synthetic_smplx {
                 BodyModel::synthetic(&crate::body::synthetic::SyntheticSpec::smplx_size(1))
             } else {
                 load(&model.clone().unwrap_or_else(crate::body::default_model_path))?
             };
+            if let Some(n) = num_betas {
+                m = m.with_num_betas(*n);
+            }
             bench(&m, *iters, *subset)
         }
     }
@@ -149,20 +166,6 @@ fn forward(m: &BodyModel, params_path: &Path, out: &Path) -> anyhow::Result<()> 
     Ok(())
 }
 
-/// A reproducible "random pose" (every joint rotated; ~0.3 rad per component) and shape.
-fn bench_params(m: &BodyModel) -> BodyParams {
-    let mut p = BodyParams::zeros(m);
-    for (j, r) in p.pose.iter_mut().enumerate() {
-        let s = j as f64 + 1.0;
-        *r = crate::geom::Vector3::new((s * 0.7).sin(), (s * 1.3).cos(), (s * 0.37).sin()) * 0.3;
-    }
-    for (b, x) in p.betas.iter_mut().enumerate() {
-        *x = ((b as f64 + 1.0) * 0.9).sin();
-    }
-    p.transl = crate::geom::Vector3::new(0.1, -0.2, 1.5);
-    p
-}
-
 /// Time this thread has spent on a CPU (ns), from the scheduler (`/proc/thread-self/schedstat`):
 /// unlike wall time it does not grow while other processes hold the cores.
 fn thread_cpu_ns() -> Option<u64> {
@@ -201,25 +204,78 @@ fn fmt_time((wall, cpu): (f64, Option<f64>)) -> String {
     }
 }
 
+/// The bench parameter sets: a reproducible "random pose" (every joint rotated, ~0.3 rad per
+/// component, some shape) and the same with every non-body joint (hands, jaw, eyes) at rest —
+/// the fitter's case.
+pub fn bench_params(m: &BodyModel) -> (BodyParams, BodyParams) {
+    let mut p = BodyParams::zeros(m);
+    for (j, r) in p.pose.iter_mut().enumerate() {
+        let s = j as f64 + 1.0;
+        *r = crate::geom::Vector3::new((s * 0.7).sin(), (s * 1.3).cos(), (s * 0.37).sin()) * 0.3;
+    }
+    for (b, x) in p.betas.iter_mut().enumerate() {
+        *x = ((b as f64 + 1.0) * 0.9).sin();
+    }
+    p.transl = crate::geom::Vector3::new(0.1, -0.2, 1.5);
+    let mut body = p.clone();
+    for (j, r) in body.pose.iter_mut().enumerate() {
+        if !crate::body::labels::is_body_joint(&m.joint_names()[j]) {
+            *r = crate::geom::Vector3::zeros();
+        }
+    }
+    (p, body)
+}
+
+/// `what`'s timing, the direction bytes it reads and the floors those bytes set.
+fn report(what: &str, t: (f64, Option<f64>), bytes: Option<crate::body::cost::ForwardBytes>, bw: &Bandwidth) {
+    let mut line = format!("{what}: {}", fmt_time(t));
+    if let Some(b) = bytes {
+        let mb = b.total() as f64 / 1e6;
+        line += &format!(
+            "\n    reads {mb:.1} MB of directions ({} rotated joints: {:.1} MB pose correctives, {:.2} MB shape); \
+             floor {:.3} ms at the DRAM bandwidth, {:.3} ms at the L3 bandwidth",
+            b.rotated_joints,
+            b.pose_correctives as f64 / 1e6,
+            b.shape as f64 / 1e6,
+            b.total() as f64 / bw.dram * 1e3,
+            b.total() as f64 / bw.l3 * 1e3,
+        );
+    }
+    println!("{line}");
+}
+
+struct Bandwidth {
+    dram: f64,
+    l3: f64,
+}
+
+fn max_dist(a: &[crate::geom::Point3], b: &[crate::geom::Point3]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
+}
+
 fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
-    let params = bench_params(m);
+    use crate::body::cost::{forward_bytes, read_bandwidth};
+    use crate::body::VertexSet;
+    let (params, body_params) = bench_params(m);
     println!(
-        "model: {} vertices, {} joints, {} betas, {} pose features",
+        "model: {} vertices, {} joints, {} betas, {} pose features ({} of {} (vertex, joint) blocks stored)",
         m.num_vertices(),
         m.num_joints(),
         m.num_betas(),
-        m.num_pose_features()
+        m.num_pose_features(),
+        m.pose_correctives().stats().stored_blocks,
+        m.num_vertices() * m.pose_correctives().num_blocks(),
+    );
+    let bw = Bandwidth {
+        dram: read_bandwidth(256 << 20, 3),
+        l3: read_bandwidth(4 << 20, 20),
+    };
+    println!(
+        "one-thread read bandwidth (best of several passes, this kernel's access pattern): {:.1} GB/s from DRAM (256 MB buffer), {:.1} GB/s from L3 (4 MB buffer)",
+        bw.dram / 1e9,
+        bw.l3 / 1e9
     );
     println!("(one thread; on-CPU time excludes time the scheduler gave to other processes)");
-    std::hint::black_box(m.forward(&params));
-    let t = median_ms(iters, || {
-        std::hint::black_box(m.forward(std::hint::black_box(&params)));
-    });
-    println!("forward (all vertices, every joint rotated): {}", fmt_time(t));
-    let t = median_ms(iters, || {
-        std::hint::black_box(m.forward_joints(std::hint::black_box(&params)));
-    });
-    println!("forward (joints only): {}", fmt_time(t));
     let n = if subset == 0 {
         m.num_vertices()
     } else {
@@ -227,14 +283,38 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
     };
     let step = m.num_vertices() as f64 / n as f64;
     let vertices: Vec<usize> = (0..n).map(|k| ((k as f64 * step) as usize).min(m.num_vertices() - 1)).collect();
+    let has_body_only = body_params != params;
+    let mut cases = vec![("every joint rotated", &params)];
+    if has_body_only {
+        cases.push(("body joints rotated, hands/face at rest", &body_params));
+    }
+    let time_forward = |m: &BodyModel, p: &BodyParams, set: VertexSet| {
+        std::hint::black_box(m.forward_vertices(p, set));
+        median_ms(iters, || {
+            std::hint::black_box(m.forward_vertices(std::hint::black_box(p), set));
+        })
+    };
+    for (what, p) in &cases {
+        for set in [VertexSet::All, VertexSet::Subset(&vertices)] {
+            let t = time_forward(m, p, set);
+            let label = format!("forward ({} vertices, {what})", set.len(m));
+            report(&label, t, Some(forward_bytes(m, p, set)), &bw);
+        }
+    }
     let t = median_ms(iters, || {
-        std::hint::black_box(m.forward_vertices(&params, crate::body::VertexSet::Subset(&vertices)));
+        std::hint::black_box(m.forward_joints(std::hint::black_box(&params)));
     });
-    println!("forward ({n} vertices): {}", fmt_time(t));
+    report("forward (joints only)", t, None, &bw);
     let body_joints: Vec<usize> = (0..m.num_joints())
         .filter(|&j| crate::body::labels::is_body_joint(&m.joint_names()[j]))
         .collect();
-    for (what, free_joints) in [("all", (0..m.num_joints()).collect::<Vec<_>>()), ("body", body_joints)] {
+    let mut jac_cases = vec![("all", (0..m.num_joints()).collect::<Vec<_>>(), &params, "every joint rotated")];
+    if has_body_only {
+        jac_cases.push(("body", body_joints.clone(), &body_params, "hands/face at rest: the fitter's case"));
+    } else {
+        jac_cases.push(("body", body_joints.clone(), &params, "every joint rotated"));
+    }
+    for (what, free_joints, p, pose) in jac_cases {
         let request = JacobianRequest {
             vertices: Some(vertices.clone()),
             free_joints,
@@ -243,15 +323,28 @@ fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
         };
         let mut jac = crate::body::BodyJacobian::default();
         let t = median_ms(iters, || {
-            std::hint::black_box(m.forward_with_jacobian_into(&params, &request, &mut jac).ok());
+            std::hint::black_box(m.forward_with_jacobian_into(p, &request, &mut jac).ok());
         });
-        println!(
-            "forward + jacobian ({n} vertices, {} {what} joints free + {} betas + transl = {} params, buffers reused): {}",
+        let label = format!(
+            "forward + jacobian ({n} vertices, {} {what} joints free + {} betas + transl = {} params, {pose}, buffers reused)",
             request.free_joints.len(),
             m.num_betas(),
             request.n_params(m),
-            fmt_time(t)
         );
+        report(&label, t, Some(forward_bytes(m, p, VertexSet::Subset(&vertices))), &bw);
+    }
+
+    if m.num_pose_features() > 0 {
+        let half = m.clone().with_pose_precision(crate::body::PosePrecision::F16)?;
+        println!("f16 pose correctives (opt-in `--posedirs f16`; error = max vertex distance to the exact f32 path):");
+        for (what, p) in &cases {
+            let err = max_dist(&half.forward(p).vertices, &m.forward(p).vertices);
+            for set in [VertexSet::All, VertexSet::Subset(&vertices)] {
+                let t = time_forward(&half, p, set);
+                let label = format!("  f16 forward ({} vertices, {what}; error {err:.2e} m)", set.len(m));
+                report(&label, t, Some(forward_bytes(&half, p, set)), &bw);
+            }
+        }
     }
     Ok(())
 }
