@@ -428,18 +428,7 @@ fn fuse(views: Vec<SyntheticView>, cfg: &FuseConfig) -> Fused {
 
 impl Fused {
     fn inputs(&self) -> Vec<ViewInput<'_>> {
-        self.views
-            .iter()
-            .zip(&self.dets)
-            .enumerate()
-            .map(|(i, (v, d))| ViewInput {
-                camera_index: i as u8,
-                camera: &v.camera,
-                labels: Some(&v.labels),
-                detections: d,
-                points: &v.points,
-            })
-            .collect()
+        bodyfuse::fuse::synthetic::view_inputs(&self.views, &self.dets)
     }
     fn truth(&self) -> Vec<(u8, u16)> {
         self.views.iter().flat_map(|v| v.truth.iter().copied()).collect()
@@ -733,7 +722,8 @@ fn config_is_validated_and_rejects_unknown_fields() {
     .is_err());
     let y = "mvr: true\nvoxel_size_m: 0.02\noutlier:\n  k: 12\n";
     let c: FuseConfig = serde_norway::from_str(y).unwrap();
-    assert_eq!((c.voxel_size_m, c.outlier.k, c.outlier.enabled), (0.02, 12, true));
+    // Unset fields keep their defaults (the filter is off by default).
+    assert_eq!((c.voxel_size_m, c.outlier.k, c.outlier.enabled), (0.02, 12, false));
     assert!(serde_norway::from_str::<FuseConfig>("voxel_size: 0.02\n").is_err());
 }
 
@@ -864,4 +854,224 @@ mod pipeline {
         assert!(PipelineConfig::from_yaml_str("depth_limits:\n  min_depth_m: 3.0\n  max_depth_m: 1.0\n").is_err());
         assert!(PipelineConfig::from_yaml_str("fusoin: {}\n").is_err());
     }
+}
+
+// ---------------------------------------------------------------- multi-view label completion, person core
+
+/// The 2D box (colour pixels, clipped to the image) of a block's corners seen by a camera.
+fn block_box(v: &SyntheticView, b: &bodyfuse::fuse::synthetic::Block) -> Option<[f32; 4]> {
+    let cam_from_world = v.camera.color_from_world();
+    let (s, c) = b.yaw.sin_cos();
+    let mut bb = [f32::MAX, f32::MAX, f32::MIN, f32::MIN];
+    for k in 0..8 {
+        let l = Vector3::new(
+            if k & 1 == 0 { -b.half.x } else { b.half.x },
+            if k & 2 == 0 { -b.half.y } else { b.half.y },
+            if k & 4 == 0 { -b.half.z } else { b.half.z },
+        );
+        let p = b.centre + Vector3::new(c * l.x - s * l.y, s * l.x + c * l.y, l.z);
+        let uv = v.camera.color.project_unchecked(&(cam_from_world * p)).ok()?;
+        bb = [
+            bb[0].min(uv.x as f32),
+            bb[1].min(uv.y as f32),
+            bb[2].max(uv.x as f32),
+            bb[3].max(uv.y as f32),
+        ];
+    }
+    let (w, h) = (v.camera.color.width as f32 - 1.0, v.camera.color.height as f32 - 1.0);
+    let bb = [bb[0].max(0.0), bb[1].max(0.0), bb[2].min(w), bb[3].min(h)];
+    (bb[0] < bb[2] && bb[1] < bb[3]).then_some(bb)
+}
+
+#[test]
+fn an_object_taken_for_limbs_and_detected_as_a_person_is_not_a_person() {
+    // A box the parser labels "lower arm" and the detector takes for a person in every view.
+    let clutter = bodyfuse::fuse::synthetic::Block {
+        centre: Point3::new(-1.1, 1.1, 0.45),
+        half: Vector3::new(0.25, 0.2, 0.45),
+        yaw: 0.4,
+    };
+    let scene = Scene {
+        persons: vec![BoxPerson::standing(0.2, -0.2, 0.3, 1.75)],
+        clutter: vec![clutter.clone()],
+        room_half_m: 4.5,
+    };
+    let faults = ParserFaults {
+        clutter_as: Some(Part::LowerArmLeft),
+        depth_noise_m: 0.003,
+        seed: 9,
+        ..Default::default()
+    };
+    let views = render_scene(&scene, &faults);
+    let dets: Vec<Vec<[f32; 4]>> = views
+        .iter()
+        .map(|v| {
+            let mut d = v.detection_boxes();
+            d.extend(block_box(v, &clutter));
+            d
+        })
+        .collect();
+    assert!(
+        dets.iter().filter(|d| d.len() == 2).count() >= 2,
+        "the object must be detected in ≥ 2 views: {dets:?}"
+    );
+    let run = |cfg: &FuseConfig| {
+        let inputs: Vec<ViewInput> = bodyfuse::fuse::synthetic::view_inputs(&views, &dets);
+        let out = fuse_views(&inputs, cfg).unwrap();
+        let cloud = out.labelled_cloud(&inputs);
+        let truth: Vec<u8> = views.iter().flat_map(|v| v.truth.iter().map(|t| t.0)).collect();
+        let iou = seg_metrics(&confusion_of(cloud.points.iter().map(|p| p.part), truth.into_iter())).body_iou;
+        (out, iou)
+    };
+    let (out, iou) = run(&FuseConfig::default());
+    let (loose, loose_iou) = run(&FuseConfig {
+        min_core_points: 0,
+        ..Default::default()
+    });
+    eprintln!(
+        "object as limbs: {} person(s) (without the core test {}), body IoU {iou:.2} vs {loose_iou:.2}; {:?}",
+        out.persons.len(),
+        loose.persons.len(),
+        out.stats
+    );
+    assert!(
+        loose.persons.len() >= 2,
+        "without the core test the object is a person (or several)"
+    );
+    assert_eq!(out.persons.len(), 1, "the object has no head or torso: not a person");
+    assert!(out.stats.dropped_persons >= 1);
+    assert!(iou > loose_iou + 1.0, "its points are background again: {iou} vs {loose_iou}");
+    // The person that is left is the real one.
+    assert!((out.persons[0].centroid.coords.xy() - nalgebra::Vector2::new(0.2, -0.2)).norm() < 0.15);
+}
+
+#[test]
+fn points_a_colour_camera_did_not_see_take_the_label_another_view_gave_them() {
+    // Camera 0's colour sensor misses the left half of its depth image (as the narrower colour
+    // field of view of a Kinect does): those points come with no colour and no label.
+    let mut views = render_scene(&one_person(), &ParserFaults::default());
+    {
+        let v = &mut views[0];
+        let w = v.camera.depth.width;
+        for (p, &px) in v.points.iter_mut().zip(&v.pixel) {
+            if px % w < w / 2 {
+                p.part = 0;
+                p.rgb = [0, 0, 0];
+            }
+        }
+        for y in 0..v.labels.height {
+            for x in 0..w / 2 {
+                v.labels.set(x, y, 0);
+            }
+        }
+    }
+    let unseen: Vec<usize> = views[0]
+        .pixel
+        .iter()
+        .enumerate()
+        .filter(|(_, &px)| px % views[0].camera.depth.width < views[0].camera.depth.width / 2)
+        .map(|(i, _)| i)
+        .collect();
+    let unseen_body = unseen.iter().filter(|&&i| views[0].truth[i].0 != 0).count();
+    assert!(unseen_body > 500, "the test needs unseen body points: {unseen_body}");
+    let score = |cfg: &FuseConfig| {
+        let f = fuse(views.clone(), cfg);
+        let cloud = f.out.labelled_cloud(&f.inputs());
+        let (mut right, mut wrong_part, mut onto_background) = (0usize, 0usize, 0usize);
+        for &i in &unseen {
+            let (p, t) = (cloud.points[i].part, views[0].truth[i].0);
+            match (p != 0, t != 0) {
+                (true, true) if p == t => right += 1,
+                (true, true) => wrong_part += 1,
+                (true, false) => onto_background += 1,
+                _ => {}
+            }
+        }
+        let (with, _) = f.body_ious();
+        (right, wrong_part, onto_background, with, f.out.stats.label_transferred)
+    };
+    // These 320×240 cameras 3.5 m away sample the surface every ~1.3 cm (the default 1-cm cell
+    // is for the simulator's 512×424 depth at 2-3 m): cells of 3 cm.
+    let on = score(&FuseConfig {
+        label_transfer_cell_m: 0.03,
+        ..Default::default()
+    });
+    let off = score(&FuseConfig {
+        label_transfer_cell_m: 0.0,
+        ..Default::default()
+    });
+    eprintln!(
+        "label completion: unseen body {unseen_body}; (right, wrong part, onto background, body IoU, transferred) on {on:?}, off {off:?}"
+    );
+    assert_eq!(
+        (off.0, off.1, off.2, off.4),
+        (0, 0, 0, 0),
+        "without completion nothing is relabelled"
+    );
+    // Box people seen from 120° apart share only their sides: ~9 % of what camera 0 alone saw
+    // is also seen (and labelled) by another camera.
+    assert!(on.0 * 20 >= unseen_body, "too few completed: {} of {unseen_body}", on.0);
+    assert!((on.1 + on.2) * 8 <= on.0, "completion errors (floor cells under the feet): {on:?}");
+    assert!(on.3 > off.3 + 1.0, "body IoU {} with completion vs {} without", on.3, off.3);
+}
+
+#[test]
+fn two_people_side_by_side_in_every_view_stay_two_persons() {
+    // A standing person and a crouching one 0.35 m beside them: in each of three views the
+    // crouching person's box lies inside the standing one's grown box. Two boxes of one view
+    // with a head and a torso each are two people (before: merged into one person).
+    use bodyfuse::fuse::boxes::{merge_boxes, ViewBoxes};
+    use bodyfuse::fuse::PersonBox3;
+    let person = |x: f64, heights: &[(Part, f64, f64)], cam: u8, det: usize| {
+        let centres: Vec<PartCentre> = heights
+            .iter()
+            .map(|&(part, dx, z)| PartCentre {
+                part: part as u8,
+                p_world: Point3::new(x + dx, 0.0, z),
+                pixel: [0.0, 0.0],
+                detection: det,
+                camera_index: cam,
+            })
+            .collect();
+        let (lo, hi) = (Point3::new(x - 0.2, -0.1, 0.05), Point3::new(x + 0.2, 0.1, heights[0].2));
+        let mean = centres.iter().map(|c| c.p_world.coords).sum::<Vector3>() / centres.len() as f64;
+        PersonBox3 {
+            p_min: lo,
+            p_max: hi,
+            p_mean: Point3::from(mean),
+            centres,
+            cameras: vec![cam],
+        }
+    };
+    let standing = [
+        (Part::Head, 0.0, 1.7),
+        (Part::Torso, 0.0, 1.25),
+        (Part::UpperArmLeft, 0.2, 1.3),
+        (Part::UpperArmRight, -0.2, 1.3),
+        (Part::UpperLegLeft, 0.1, 0.7),
+        (Part::FootLeft, 0.1, 0.05),
+    ];
+    let crouching = [
+        (Part::Head, 0.0, 1.2),
+        (Part::Torso, 0.0, 0.85),
+        (Part::UpperLegLeft, 0.05, 0.45),
+        (Part::FootLeft, 0.05, 0.05),
+    ];
+    let views: Vec<ViewBoxes> = (0..3u8)
+        .map(|cam| ViewBoxes {
+            camera_index: cam,
+            boxes: vec![person(0.0, &standing, cam, 0), person(0.35, &crouching, cam, 1)],
+            contours: 9,
+            without_detection: 0,
+            without_depth: 0,
+            outliers: 0,
+        })
+        .collect();
+    let merged = merge_boxes(&views, &FuseConfig::default());
+    assert_eq!(merged.len(), 2, "{merged:#?}");
+    let heads: Vec<usize> = merged
+        .iter()
+        .map(|b| b.centres.iter().filter(|c| c.part == Part::Head as u8).count())
+        .collect();
+    assert_eq!(heads, vec![3, 3], "each person has its own head from each view");
 }

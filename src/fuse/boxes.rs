@@ -3,6 +3,7 @@
 use super::{FuseConfig, OverlapRule, ViewInput, ViewNote};
 use crate::cv::contour::{self, Contour};
 use crate::geom::{Point2, Point3};
+use crate::image::LabelImage;
 use crate::parts::{Part, NUM_PARTS};
 use serde::Serialize;
 
@@ -82,6 +83,48 @@ pub struct ViewBoxes {
     pub without_depth: usize,
     /// Centres removed as too far from their person's mean.
     pub outliers: usize,
+}
+
+/// Per-label bounds (x0, y0, x1, y1 inclusive) of the labels of a part image, as
+/// [`contour::label_bounds`] but skipping background 8 pixels at a time (most of a frame is
+/// background): one pass. Background (label 0) is not reported (`None`).
+pub fn label_bounds(labels: &LabelImage) -> Vec<Option<[u32; 4]>> {
+    let c = labels.channels.max(1) as usize;
+    let w = labels.width as usize;
+    if c != 1 || w == 0 {
+        return contour::label_bounds(labels);
+    }
+    let mut b = [[u32::MAX, u32::MAX, 0u32, 0u32]; 256];
+    let mut seen = [false; 256];
+    #[inline(always)]
+    fn grow(b: &mut [[u32; 4]; 256], seen: &mut [bool; 256], l: u8, x: u32, v: u32) {
+        if l != 0 {
+            let e = &mut b[l as usize];
+            e[0] = e[0].min(x);
+            e[1] = e[1].min(v);
+            e[2] = e[2].max(x);
+            e[3] = e[3].max(v);
+            seen[l as usize] = true;
+        }
+    }
+    for (v, row) in labels.data.chunks_exact(w).enumerate() {
+        let v = v as u32;
+        let mut u = 0usize;
+        let mut chunks = row.chunks_exact(8);
+        for ch in chunks.by_ref() {
+            let word = u64::from_ne_bytes([ch[0], ch[1], ch[2], ch[3], ch[4], ch[5], ch[6], ch[7]]);
+            if word != 0 {
+                for (j, &l) in ch.iter().enumerate() {
+                    grow(&mut b, &mut seen, l, (u + j) as u32, v);
+                }
+            }
+            u += 8;
+        }
+        for (j, &l) in chunks.remainder().iter().enumerate() {
+            grow(&mut b, &mut seen, l, (u + j) as u32, v);
+        }
+    }
+    (0..256).map(|l| (l != 0 && seen[l]).then_some(b[l])).collect::<Vec<_>>()
 }
 
 /// Lower arms, hands, lower legs and feet: the parts whose distance bound is relaxed.
@@ -272,6 +315,39 @@ pub fn remove_outliers(centres: Vec<PartCentre>, cfg: &FuseConfig) -> (Vec<PartC
 /// Algorithm 1 for one view. `view_slot` is the view's position in the frame set (for notes the
 /// camera index is used). Never fails: problems become notes and an empty result.
 pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) -> (ViewBoxes, Vec<ViewNote>) {
+    single_view_boxes_indexed(view, &body_indices(view.points), cfg)
+}
+
+/// Indices of the body-labelled points (part ≠ 0) of a view: the one full pass over a view's
+/// points that fusion makes (the stages after it visit only these).
+pub fn body_indices(points: &[crate::cloud::LabelledPoint]) -> Vec<u32> {
+    let mut out = Vec::with_capacity(points.len() / 8);
+    for (i, p) in points.iter().enumerate() {
+        if p.part != 0 {
+            out.push(i as u32);
+        }
+    }
+    out
+}
+
+/// [`body_indices`] and, in the same pass, the indices of the points the colour camera did not
+/// see (background with no colour: `rgb = [0, 0, 0]`, as back-projection leaves a point outside
+/// the colour image or hidden from it) — label completion's candidates.
+pub fn body_and_unseen_indices(points: &[crate::cloud::LabelledPoint]) -> (Vec<u32>, Vec<u32>) {
+    let mut body = Vec::with_capacity(points.len() / 8);
+    let mut unseen = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        if p.part != 0 {
+            body.push(i as u32);
+        } else if p.rgb == [0, 0, 0] {
+            unseen.push(i as u32);
+        }
+    }
+    (body, unseen)
+}
+
+/// [`single_view_boxes`] given the view's [`body_indices`].
+pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfig) -> (ViewBoxes, Vec<ViewNote>) {
     let cam = view.camera_index;
     let mut out = ViewBoxes {
         camera_index: cam,
@@ -292,7 +368,26 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
         note(&mut notes, "no depth points in this view: it makes no person box".into());
         return (out, notes);
     }
-    let bounds = contour::label_bounds(labels);
+    // The label image's part bounds and the body points as the colour camera sees them
+    // (bucketed by part), side by side.
+    let samples_of = || {
+        let proj = super::proj32::Projector32::new(&view.camera.color, &view.camera.color_from_world());
+        let mut samples: Vec<Vec<PixelDepth>> = vec![Vec::new(); NUM_PARTS];
+        if view.detections.is_empty() {
+            return samples;
+        }
+        for &i in body {
+            let Some(p) = view.points.get(i as usize) else { continue };
+            if p.part == 0 || p.part as usize >= NUM_PARTS {
+                continue;
+            }
+            if let Some((u, v, z_m)) = proj.project(&p.p_world) {
+                samples[p.part as usize].push(PixelDepth { u, v, z_m });
+            }
+        }
+        samples
+    };
+    let (bounds, samples) = rayon::join(|| label_bounds(labels), samples_of);
     if !(1..NUM_PARTS).any(|p| bounds[p].is_some()) {
         note(&mut notes, "no body part in the part labels (nobody in view)".into());
         return (out, notes);
@@ -304,38 +399,33 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
         );
         return (out, notes);
     }
-    // Body points of this view as the colour camera sees them, bucketed by part.
-    let color_from_world = view.camera.color_from_world();
-    let mut samples: Vec<Vec<PixelDepth>> = vec![Vec::new(); NUM_PARTS];
-    for p in view.points {
-        if p.part == 0 || p.part as usize >= NUM_PARTS {
-            continue;
-        }
-        let p_cam = color_from_world * p.point();
-        if let Ok(uv) = view.camera.color.project_unchecked(&p_cam) {
-            samples[p.part as usize].push(PixelDepth {
-                u: uv.x as f32,
-                v: uv.y as f32,
-                z_m: p_cam.z as f32,
-            });
-        }
-    }
     let world_from_color = view.camera.world_from_color;
     let mut per_detection: Vec<Vec<PartCentre>> = vec![Vec::new(); view.detections.len()];
     let mut depths: Vec<Vec<f32>> = vec![Vec::new(); view.detections.len()];
     let mut ambiguous: Vec<(PartCentre, f64, Vec<usize>)> = Vec::new();
     let (w, h) = (labels.width as i32, labels.height as i32);
-    for part in 1..NUM_PARTS as u8 {
-        let Some(roi) = bounds[part as usize] else { continue };
+    /// What one part's regions gave (the parts run in parallel; merged in part order).
+    #[derive(Default)]
+    struct PartResult {
+        contours: usize,
+        without_depth: usize,
+        without_detection: usize,
+        note: Option<String>,
+        assigned: Vec<(usize, PartCentre, f32)>,
+        ambiguous: Vec<(PartCentre, f64, Vec<usize>)>,
+    }
+    let one_part = |part: u8| -> PartResult {
+        let mut r = PartResult::default();
+        let Some(roi) = bounds[part as usize] else { return r };
         let contours = match contour::find_label_contours(labels, part, Some(roi)) {
             Ok(c) => c,
             Err(e) => {
-                note(&mut notes, format!("contours of part {}: {e}", part));
-                continue;
+                r.note = Some(format!("contours of part {}: {e}", part));
+                return r;
             }
         };
         for c in contours.iter().filter(|c| c.area_px >= cfg.min_contour_area_px) {
-            out.contours += 1;
+            r.contours += 1;
             let inside = |x: i32, y: i32| {
                 x >= 0
                     && y >= 0
@@ -357,7 +447,7 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
                 }
             };
             let Some(z) = mean_depth(&samples[part as usize], centre, cfg.mean_depth_radius_px) else {
-                out.without_depth += 1;
+                r.without_depth += 1;
                 continue;
             };
             let p_cam = view.camera.color.unproject(&Point2::new(centre[0], centre[1]), z);
@@ -377,7 +467,7 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
                 .collect();
             let det = match (cfg.overlap, holders.len()) {
                 (_, 0) => {
-                    out.without_detection += 1;
+                    r.without_detection += 1;
                     continue;
                 }
                 (_, 1) => holders[0],
@@ -386,18 +476,35 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
                     None => continue,
                 },
                 (OverlapRule::PartAware, _) => {
-                    ambiguous.push((pc, z, holders));
+                    r.ambiguous.push((pc, z, holders));
                     continue;
                 }
             };
-            per_detection[det].push(PartCentre { detection: det, ..pc });
-            depths[det].push(z as f32);
+            r.assigned.push((det, PartCentre { detection: det, ..pc }, z as f32));
         }
+        r
+    };
+    use rayon::prelude::*;
+    let results: Vec<PartResult> = (1..NUM_PARTS as u8).into_par_iter().map(one_part).collect();
+    for r in results {
+        out.contours += r.contours;
+        out.without_depth += r.without_depth;
+        out.without_detection += r.without_detection;
+        if let Some(m) = r.note {
+            note(&mut notes, m);
+        }
+        for (det, pc, z) in r.assigned {
+            per_detection[det].push(pc);
+            depths[det].push(z);
+        }
+        ambiguous.extend(r.ambiguous);
     }
     // Part centres inside several detections (PartAware): scored by the part-layout term of
     // `find_detection` (which decides between people side by side) plus a depth term — who is in
     // front is plain in depth, not in 2D: the centre's depth against the median depth of each
-    // detection's centres. The medians start from the unambiguous centres (or, for a detection
+    // detection's centres, on a 1 m scale (one person's centres span up to ~0.8 m in depth when
+    // reaching or seen side-on; at 0.3 m depth overrode a clear layout for two people side by
+    // side, seed 21 simple scene). The medians start from the unambiguous centres (or, for a detection
     // with none, the layout-only assignment) and the assignment is refined three times.
     if !ambiguous.is_empty() {
         let layout = |d: usize, pc: &PartCentre| {
@@ -407,7 +514,7 @@ pub fn single_view_boxes(_view_slot: usize, view: &ViewInput, cfg: &FuseConfig) 
             ((x - b[0]) / bw - 0.5).powi(2) + ((y - b[1]) / bh - part_layout_v(pc.part)).powi(2)
         };
         let pick = |pc: &PartCentre, z: f64, holders: &[usize], med: &[Option<f32>]| -> usize {
-            let score = |d: usize| layout(d, pc) + med[d].map(|m| ((z as f32 - m) / 0.3).powi(2)).unwrap_or(0.0);
+            let score = |d: usize| layout(d, pc) + med[d].map(|m| ((z as f32 - m) / 1.0).powi(2)).unwrap_or(0.0);
             holders
                 .iter()
                 .copied()
@@ -506,10 +613,21 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
             .filter(|(_, c)| !c.1.contains(&v) && dist(&c.0) < cfg.merge_distance_m && held(&c.0) >= 0.5)
             .min_by(|x, y| dist(&x.1 .0).total_cmp(&dist(&y.1 .0)))
             .map(|(j, _)| j);
+        // A second box of the same view joins a cluster only as a split detection of one
+        // person (e.g. cut by an occluder): it must not repeat the cluster's head or torso from
+        // that view. Two people side by side both have a head and a torso in the view.
+        let core = |part: u8| part == Part::Head as u8 || part == Part::Torso as u8;
+        let splits = |c: &PersonBox3| {
+            !c.centres
+                .iter()
+                .filter(|pc| pc.camera_index == views[v].camera_index && core(pc.part))
+                .any(|pc| b.centres.iter().any(|q| q.part == pc.part))
+        };
         let target = first.or_else(|| {
             clusters
                 .iter()
                 .enumerate()
+                .filter(|(_, c)| !c.1.contains(&v) || splits(&c.0))
                 .map(|(j, c)| (j, held(&c.0), dist(&c.0)))
                 .filter(|x| x.1 >= 0.8)
                 .min_by(|x, y| y.1.total_cmp(&x.1).then(x.2.total_cmp(&y.2)))

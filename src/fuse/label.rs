@@ -48,22 +48,41 @@ const AMBIGUOUS: u16 = NO_PERSON - 1;
 /// Labels every body-labelled point of every view with the person whose box (grown by
 /// `box_margin_m`) holds it; see [`OverlapRule`] for points held by several boxes.
 pub fn label_points(views: &[ViewInput], boxes: &[PersonBox3], cfg: &FuseConfig) -> Labelled {
+    let body: Vec<Vec<u32>> = views.iter().map(|v| super::boxes::body_indices(v.points)).collect();
+    label_points_indexed(views, &body, boxes, cfg)
+}
+
+/// [`label_points`] given each view's body-point indices ([`super::boxes::body_indices`]).
+pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[PersonBox3], cfg: &FuseConfig) -> Labelled {
     let margin = cfg.box_margin_m;
     let nb = boxes.len();
+    // The grown boxes in f32, rounded outwards (the exact test decides the points near a face).
+    let grown: Vec<([f32; 3], [f32; 3])> = boxes
+        .iter()
+        .map(|b| {
+            let lo = [b.p_min.x - margin, b.p_min.y - margin, b.p_min.z - margin].map(|v| (v as f32).next_down());
+            let hi = [b.p_max.x + margin, b.p_max.y + margin, b.p_max.z + margin].map(|v| (v as f32).next_up());
+            (lo, hi)
+        })
+        .collect();
     // Pass 1 (parallel over views): single-box points, and per (person, part) sums of them.
     let per_view: Vec<(Vec<PointAssignment>, Vec<[f64; 4]>)> = views
         .par_iter()
         .enumerate()
         .map(|(vi, v)| {
             let mut sums = vec![[0.0f64; 4]; nb * NUM_PARTS];
-            let mut out = Vec::new();
-            for (i, p) in v.points.iter().enumerate() {
+            let idx: &[u32] = body.get(vi).map(|b| b.as_slice()).unwrap_or(&[]);
+            let mut out = Vec::with_capacity(idx.len());
+            for &i in idx {
+                let Some(p) = v.points.get(i as usize) else { continue };
                 if p.part == 0 {
                     continue;
                 }
                 let mut found = NO_PERSON;
-                for (b, bx) in boxes.iter().enumerate() {
-                    if bx.contains(&p.p_world, margin) {
+                let q = &p.p_world;
+                for (b, (bx, (lo, hi))) in boxes.iter().zip(&grown).enumerate() {
+                    let near = q[0] >= lo[0] && q[1] >= lo[1] && q[2] >= lo[2] && q[0] <= hi[0] && q[1] <= hi[1] && q[2] <= hi[2];
+                    if near && bx.contains(q, margin) {
                         found = if found == NO_PERSON { b as u16 } else { AMBIGUOUS };
                         if found == AMBIGUOUS {
                             break;
@@ -98,44 +117,114 @@ pub fn label_points(views: &[ViewInput], boxes: &[PersonBox3], cfg: &FuseConfig)
             }
         }
     }
-    let centroid = |b: usize, part: u8| -> Option<[f64; 3]> {
-        let s = sums.get(b * NUM_PARTS + part as usize)?;
-        (s[3] > 0.0).then(|| [s[0] / s[3], s[1] / s[3], s[2] / s[3]])
-    };
-    let d2 = |p: &[f32; 3], c: [f64; 3]| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>();
-    // Pass 2: the ambiguous points.
-    let mut outside = 0;
-    let mut ambiguous = 0;
-    for a in assignments.iter_mut() {
-        if a.person == NO_PERSON {
-            outside += 1;
-            continue;
-        }
-        if a.person != AMBIGUOUS {
-            continue;
-        }
-        ambiguous += 1;
-        let p = &views[a.view as usize].points[a.index as usize];
-        let candidates: Vec<usize> = (0..nb).filter(|&b| boxes[b].contains(&p.p_world, margin)).collect();
-        let by_part = cfg.overlap == OverlapRule::PartAware && candidates.iter().all(|&b| centroid(b, p.part).is_some());
-        let best = candidates.iter().copied().min_by(|&x, &y| {
-            let key = |b: usize| match (by_part, centroid(b, p.part)) {
-                (true, Some(c)) => d2(&p.p_world, c),
-                _ => {
-                    let m = &boxes[b].p_mean;
-                    d2(&p.p_world, [m.x, m.y, m.z])
-                }
-            };
-            key(x).total_cmp(&key(y))
-        });
-        a.person = best.map(|b| b as u16).unwrap_or(NO_PERSON);
-        if a.person == NO_PERSON {
-            a.part = 0;
+    // The part's centre per person: first from the Algorithm 1 part centres merged into the
+    // person's box (one per view that saw the part: reliable even when the boxes overlap almost
+    // everywhere, as for two people side by side), else from the points only that box holds.
+    let mut box_sums = vec![[0.0f64; 4]; nb * NUM_PARTS];
+    for (b, bx) in boxes.iter().enumerate() {
+        for c in &bx.centres {
+            if let Some(s) = box_sums.get_mut(b * NUM_PARTS + c.part as usize) {
+                s[0] += c.p_world.x;
+                s[1] += c.p_world.y;
+                s[2] += c.p_world.z;
+                s[3] += 1.0;
+            }
         }
     }
+    let centroid = |b: usize, part: u8| -> Option<[f64; 3]> {
+        let k = b * NUM_PARTS + part as usize;
+        let s = box_sums
+            .get(k)
+            .filter(|s| s[3] > 0.0)
+            .or_else(|| sums.get(k).filter(|s| s[3] > 0.0))?;
+        Some([s[0] / s[3], s[1] / s[3], s[2] / s[3]])
+    };
+    let d2 = |p: &[f32; 3], c: [f64; 3]| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>();
+    // Pass 2 (parallel): the ambiguous points, with the part centres tabulated once.
+    let table: Vec<Option<[f64; 3]>> = (0..nb * NUM_PARTS)
+        .map(|k| centroid(k / NUM_PARTS, (k % NUM_PARTS) as u8))
+        .collect();
+    let centroid = |b: usize, part: u8| -> Option<[f64; 3]> { table.get(b * NUM_PARTS + part as usize).copied().flatten() };
+    let (outside, ambiguous) = assignments
+        .par_iter_mut()
+        .with_min_len(4096)
+        .map(|a| {
+            if a.person == NO_PERSON {
+                return (1usize, 0usize);
+            }
+            if a.person != AMBIGUOUS {
+                return (0, 0);
+            }
+            let p = &views[a.view as usize].points[a.index as usize];
+            let candidates = (0..nb).filter(|&b| boxes[b].contains(&p.p_world, margin));
+            let by_part = cfg.overlap == OverlapRule::PartAware && candidates.clone().all(|b| centroid(b, p.part).is_some());
+            let best = candidates.min_by(|&x, &y| {
+                let key = |b: usize| match (by_part, centroid(b, p.part)) {
+                    (true, Some(c)) => d2(&p.p_world, c),
+                    _ => {
+                        let m = &boxes[b].p_mean;
+                        d2(&p.p_world, [m.x, m.y, m.z])
+                    }
+                };
+                key(x).total_cmp(&key(y))
+            });
+            a.person = best.map(|b| b as u16).unwrap_or(NO_PERSON);
+            if a.person == NO_PERSON {
+                a.part = 0;
+            }
+            (0, 1)
+        })
+        .reduce(|| (0, 0), |x, y| (x.0 + y.0, x.1 + y.1));
     Labelled {
         assignments,
         outside,
         ambiguous,
     }
+}
+
+/// Label completion's candidates per person: of each view's unseen points (indices into its
+/// points, see [`super::boxes::body_and_unseen_indices`]), those inside a person's box grown by
+/// `box_margin_m`, as (view, index); a point inside several boxes goes to the nearest box mean.
+pub fn unseen_by_person(views: &[ViewInput], unseen: &[Vec<u32>], boxes: &[PersonBox3], cfg: &FuseConfig) -> Vec<Vec<(u8, u32)>> {
+    let nb = boxes.len();
+    let margin = cfg.box_margin_m;
+    let grown: Vec<([f32; 3], [f32; 3], [f32; 3])> = boxes
+        .iter()
+        .map(|b| {
+            let f = |p: &crate::geom::Point3, d: f64| [(p.x + d) as f32, (p.y + d) as f32, (p.z + d) as f32];
+            (f(&b.p_min, -margin), f(&b.p_max, margin), f(&b.p_mean, 0.0))
+        })
+        .collect();
+    let per_view: Vec<Vec<Vec<(u8, u32)>>> = views
+        .par_iter()
+        .enumerate()
+        .map(|(vi, v)| {
+            let mut out = vec![Vec::new(); nb];
+            let idx: &[u32] = unseen.get(vi).map(|u| u.as_slice()).unwrap_or(&[]);
+            for &i in idx {
+                let Some(p) = v.points.get(i as usize) else { continue };
+                let q = &p.p_world;
+                let mut best: Option<(usize, f32)> = None;
+                for (b, (lo, hi, m)) in grown.iter().enumerate() {
+                    if (0..3).all(|k| q[k] >= lo[k] && q[k] <= hi[k]) {
+                        let d = (0..3).map(|k| (q[k] - m[k]).powi(2)).sum::<f32>();
+                        if best.is_none_or(|(_, bd)| d < bd) {
+                            best = Some((b, d));
+                        }
+                    }
+                }
+                if let Some((b, _)) = best {
+                    out[b].push((vi as u8, i));
+                }
+            }
+            out
+        })
+        .collect();
+    let mut out = vec![Vec::new(); nb];
+    for v in per_view {
+        for (b, c) in v.into_iter().enumerate() {
+            out[b].extend(c);
+        }
+    }
+    out
 }

@@ -10,9 +10,14 @@
 //! 2. [`boxes::merge_boxes`] — boxes of all views merged into one [`PersonBox3`] per person.
 //! 3. [`label::label_points`] — every body-labelled point is given the person whose box (grown by
 //!    `box_margin_m`) holds it; points in no box are outliers (relabelled background).
-//! 4. per person: [`voxel::voxel_downsample`] and the statistical outlier filter
-//!    ([`outlier::grid_outlier_mask`]; removed points are relabelled background), then
-//!    [`person::part_centroids`] and [`person::part_ellipsoids`].
+//! 4. per person: multi-view label completion (below), [`voxel::voxel_downsample`] and,
+//!    when enabled, the statistical outlier filter ([`outlier::grid_outlier_mask`]; removed
+//!    points are relabelled background), then [`person::part_centroids`] and
+//!    [`person::part_ellipsoids`]; a person without a head/torso core is dropped.
+//!
+//! Each view's points are read in full once (the body-point and unseen-point indices,
+//! [`boxes::body_and_unseen_indices`]); later stages visit only those. Down-sampling and the
+//! filter work on dense grids over the person's bounds (no hashing, no k-d tree).
 //!
 //! Where this departs from seed 003 (each measured on the simulator, see the report / tests):
 //! - `meanDepth` takes the *median* of the part's depths in the window, and `removeOutliers`
@@ -28,6 +33,14 @@
 //! - Merging across views takes whole-body boxes first and lets a partial or duplicate view join
 //!   the person whose box holds most of its centres (see [`boxes::merge_boxes`]).
 //! - The boxes are grown by a margin (`box_margin_m`): part centres lie inside the body.
+//! - Label completion (`label_transfer_cell_m`, multi-view): a point its own colour camera did
+//!   not see (outside the colour image — a Kinect's depth field of view is wider — or hidden
+//!   from it: no colour, no label) inside a person's box takes the majority part of the body
+//!   points *other* cameras put in the same cell. With ground-truth masks nearly all the body
+//!   points the parser "misses" are such points (seed 21: 9 082 of 9 846 on the crowd scene).
+//! - A person needs a core (`min_core_points` head or torso points): an object the parser
+//!   takes for arms or feet and the detector for a person is not one (BodyPix on the
+//!   crowd + occlusions scene: 15 persons for 12 before, 11 after).
 //!
 //! [`fuse_views`] runs all of it. Without multi-view refinement (`mvr: false`) the fused cloud is
 //! the plain concatenation of the views (the seed's baseline) and no persons are separated.
@@ -36,6 +49,7 @@ pub mod boxes;
 pub mod label;
 pub mod outlier;
 pub mod person;
+pub mod proj32;
 pub mod synthetic;
 pub mod voxel;
 
@@ -61,6 +75,13 @@ pub enum FuseError {
 /// Statistical outlier filter settings (PCL's `StatisticalOutlierRemoval`): a point is removed
 /// when its mean distance to its `k` nearest neighbours exceeds the mean of that statistic over
 /// the person's cloud by more than `std_ratio` standard deviations.
+///
+/// Off by default: on the simulator's recordings (seed 21, 4 scenes, 4 frames) the box
+/// assignment has already removed what is far from a person, and what is left near the surface
+/// is mostly flying pixels, which the ground truth labels by the surface they came from — a
+/// filter that removes them removes at least as much true body as false: with a 6-cm floor,
+/// Body IoU −0.2 to −0.6 with ground-truth masks, −0.3 to +0.2 with BodyPix. With the earlier
+/// default (8-cm floor) it removed nothing at all and cost 40 % of the fusion time.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OutlierConfig {
@@ -81,7 +102,7 @@ pub struct OutlierConfig {
 impl Default for OutlierConfig {
     fn default() -> Self {
         Self {
-            enabled: true,
+            enabled: false,
             k: 8,
             std_ratio: 3.0,
             min_threshold_m: 0.08,
@@ -117,6 +138,14 @@ pub struct FuseConfig {
     pub outlier: OutlierConfig,
     /// A person with fewer fused points than this is dropped (a spurious box).
     pub min_person_points: usize,
+    /// A person needs at least this many head or torso points (its core): limbs alone are not a
+    /// person (an occluder the parser took for arms or feet); 0 disables the test.
+    pub min_core_points: usize,
+    /// Multi-view label completion: a point its own colour camera did not see (no colour and no
+    /// label: `rgb = [0, 0, 0]`, background) inside a person's box takes the majority part of that
+    /// person's body points from *other* cameras in the same cell of this size (metres) — the
+    /// surface another view labelled. 0 disables it.
+    pub label_transfer_cell_m: f64,
     /// A part needs this many points for a centroid and an ellipsoid.
     pub min_part_points: usize,
     /// Ellipsoid semi-axes are this many standard deviations along each principal axis.
@@ -137,6 +166,8 @@ impl Default for FuseConfig {
             voxel_size_m: 0.01,
             outlier: OutlierConfig::default(),
             min_person_points: 50,
+            min_core_points: 50,
+            label_transfer_cell_m: 0.015,
             min_part_points: 10,
             ellipsoid_sigma: 2.0,
         }
@@ -171,6 +202,7 @@ impl FuseConfig {
         pos("max_lower_limb_distance_m", self.max_lower_limb_distance_m)?;
         nonneg("box_margin_m", self.box_margin_m)?;
         pos("merge_distance_m", self.merge_distance_m)?;
+        nonneg("label_transfer_cell_m", self.label_transfer_cell_m)?;
         nonneg("voxel_size_m", self.voxel_size_m)?;
         pos("ellipsoid_sigma", self.ellipsoid_sigma)?;
         if self.max_lower_limb_distance_m < self.max_part_distance_m {
@@ -239,8 +271,13 @@ pub struct FusionStats {
     pub ambiguous: usize,
     /// Points removed by the statistical outlier filter (relabelled background).
     pub outlier_filtered: usize,
-    /// Points of dropped persons (fewer than `min_person_points`).
+    /// Points of dropped persons (fewer than `min_person_points`, or no core: `min_core_points`).
     pub dropped_person_points: usize,
+    /// Persons dropped so.
+    pub dropped_persons: usize,
+    /// Points their own colour camera did not see that took another view's label (label
+    /// completion, `label_transfer_cell_m`).
+    pub label_transferred: usize,
     pub body_points_out: usize,
     /// Milliseconds in Algorithm 1 (all views), box merging, point labelling, per-person outputs.
     pub boxes_ms: f64,
@@ -291,23 +328,36 @@ pub fn fuse_views(views: &[ViewInput], cfg: &FuseConfig) -> Result<FusionOutput,
     cfg.validate()?;
     let mut out = FusionOutput::default();
     out.stats.input_points = views.iter().map(|v| v.points.len()).sum();
-    out.stats.body_points_in = views.iter().map(|v| v.points.iter().filter(|p| p.part != 0).count()).sum();
+    use rayon::prelude::*;
     if !cfg.mvr {
+        out.stats.body_points_in = views.par_iter().map(|v| v.points.iter().filter(|p| p.part != 0).count()).sum();
         out.stats.body_points_out = out.stats.body_points_in;
         return Ok(out);
     }
-    // 1. Algorithm 1 per view (in parallel).
-    use rayon::prelude::*;
+    // 1. Algorithm 1 per view (in parallel), after the one full pass over each view's points.
     let ms = |t: std::time::Instant| t.elapsed().as_secs_f64() * 1e3;
     let t = std::time::Instant::now();
-    let per_view: Vec<(ViewBoxes, Vec<ViewNote>)> = views
+    let transfer = cfg.label_transfer_cell_m > 0.0;
+    let per_view: Vec<(ViewBoxes, Vec<ViewNote>, Vec<u32>, Vec<u32>)> = views
         .par_iter()
-        .enumerate()
-        .map(|(k, v)| boxes::single_view_boxes(k, v, cfg))
+        .map(|v| {
+            let (body, unseen) = if transfer {
+                boxes::body_and_unseen_indices(v.points)
+            } else {
+                (boxes::body_indices(v.points), Vec::new())
+            };
+            let (vb, notes) = boxes::single_view_boxes_indexed(v, &body, cfg);
+            (vb, notes, body, unseen)
+        })
         .collect();
-    for (vb, notes) in per_view {
+    let mut body_idx = Vec::with_capacity(views.len());
+    let mut unseen_idx = Vec::with_capacity(views.len());
+    for (vb, notes, body, unseen) in per_view {
         out.view_boxes.push(vb);
         out.notes.extend(notes);
+        out.stats.body_points_in += body.len();
+        body_idx.push(body);
+        unseen_idx.push(unseen);
     }
     out.stats.boxes_ms = ms(t);
     // 2. Merge across views.
@@ -325,16 +375,23 @@ pub fn fuse_views(views: &[ViewInput], cfg: &FuseConfig) -> Result<FusionOutput,
     }
     // 3. Per-point person labels.
     let t = std::time::Instant::now();
-    let labelled = label::label_points(views, &out.boxes, cfg);
+    let labelled = label::label_points_indexed(views, &body_idx, &out.boxes, cfg);
     out.stats.label_ms = ms(t);
     out.stats.outside_boxes = labelled.outside;
     out.stats.ambiguous = labelled.ambiguous;
     // 4. Per person: down-sample, filter, centroids, ellipsoids.
     let t = std::time::Instant::now();
-    let (persons, assignments, filtered, dropped) = person::build_persons(views, &out.boxes, labelled.assignments, cfg);
+    let unseen = if transfer {
+        label::unseen_by_person(views, &unseen_idx, &out.boxes, cfg)
+    } else {
+        Vec::new()
+    };
+    let (persons, assignments, counts) = person::build_persons(views, &out.boxes, labelled.assignments, &unseen, cfg);
     out.stats.persons_ms = ms(t);
-    out.stats.outlier_filtered = filtered;
-    out.stats.dropped_person_points = dropped;
+    out.stats.outlier_filtered = counts.filtered;
+    out.stats.dropped_person_points = counts.dropped;
+    out.stats.dropped_persons = counts.dropped_persons;
+    out.stats.label_transferred = counts.transferred;
     out.stats.body_points_out = assignments.iter().filter(|a| a.person != NO_PERSON).count();
     out.boxes = persons.iter().map(|p| p.bbox.clone()).collect();
     out.persons = persons;

@@ -351,6 +351,23 @@ pub fn render(scene: &Scene, camera: &RgbdCamera, camera_index: u8, faults: &Par
     }
 }
 
+/// The fusion inputs of rendered views with their detection boxes (`dets[i]` for `views[i]`,
+/// camera index = position).
+pub fn view_inputs<'a>(views: &'a [SyntheticView], dets: &'a [Vec<[f32; 4]>]) -> Vec<super::ViewInput<'a>> {
+    views
+        .iter()
+        .zip(dets)
+        .enumerate()
+        .map(|(i, (v, d))| super::ViewInput {
+            camera_index: i as u8,
+            camera: &v.camera,
+            labels: Some(&v.labels),
+            detections: d,
+            points: &v.points,
+        })
+        .collect()
+}
+
 impl SyntheticView {
     /// The detections that were found (persons in view), as fusion takes them.
     pub fn detection_boxes(&self) -> Vec<[f32; 4]> {
