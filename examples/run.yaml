@@ -38,8 +38,9 @@ fusion:
   voxel_size_m: 0.01
   # Statistical outlier filter on each person's cloud: drop points whose mean distance to their
   # k nearest neighbours exceeds the cloud's mean of that by std_ratio standard deviations.
+  # Off by default (on the simulator it removes as much true body as false).
   outlier:
-    enabled: true
+    enabled: false
     k: 8
     std_ratio: 3.0
     # ...but points whose mean neighbour distance is below this (metres) are always kept.
@@ -49,6 +50,12 @@ fusion:
     cell_m: 0.02
   # Persons with fewer fused points are dropped (spurious boxes).
   min_person_points: 50
+  # ...and persons with fewer head + torso points (an object taken for limbs); 0 = off.
+  min_core_points: 50
+  # Multi-view label completion: a point its colour camera did not see (rgb 0, no label) inside
+  # a person's box takes the majority part of other cameras' body points in its cell (metres;
+  # about the point spacing; 0 = off).
+  label_transfer_cell_m: 0.015
   # Parts need this many points for a centroid and a PCA ellipsoid.
   min_part_points: 10
   # Ellipsoid semi-axes in standard deviations along each principal axis.

@@ -219,6 +219,136 @@ fn fits_synthetic_persons_accurately() {
 }
 
 #[test]
+fn asymmetric_term_inflates_the_body_less_under_clothing() {
+    // Torso, upper arms and legs under 0–4 cm of clothing (touching in places, folds between);
+    // the truth is the naked body. The symmetric fit puts the torso surface into the clothing;
+    // the asymmetric one stays nearer the body (mean signed offset of the fitted torso along
+    // the true outward normals).
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let scfg = synth::SynthConfig {
+        clothing_offset_m: 0.04,
+        ..Default::default()
+    };
+    let persons = synth::persons(m, &joints, &scfg, 3, 5);
+    let torso_offset_mm = |outside_weight: f64| {
+        let cfg = FitConfig {
+            outside_weight,
+            ..Default::default()
+        };
+        let fitter = fit::Fitter::new(m, cfg).unwrap();
+        let mut offsets = Vec::new();
+        for sp in &persons {
+            let r = fitter.fit(&sp.points, None, &[], 0).unwrap();
+            let normals = fit::sample::vertex_normals(&sp.gt.vertices, m.faces());
+            let (mut sum, mut n) = (0.0, 0.0);
+            for (i, part) in m.vertex_parts().iter().enumerate() {
+                if *part == Part::Torso {
+                    sum += (r.output.vertices[i] - sp.gt.vertices[i]).dot(&normals[i]);
+                    n += 1.0;
+                }
+            }
+            offsets.push(1e3 * sum / n);
+        }
+        metrics::median(&offsets).unwrap()
+    };
+    let symmetric = torso_offset_mm(1.0);
+    let asymmetric = torso_offset_mm(FitConfig::default().outside_weight);
+    eprintln!("clothed cloud: torso offset symmetric {symmetric:.1} mm, asymmetric {asymmetric:.1} mm");
+    assert!(symmetric > 8.0, "the symmetric fit should sit in the clothing: {symmetric}");
+    assert!(asymmetric < symmetric - 4.0, "asymmetric {asymmetric} vs symmetric {symmetric}");
+}
+
+#[test]
+fn refinement_trusts_a_reliable_class_and_corrects_a_noisy_one() {
+    // Torso vertices along x in [0, 1], head vertices along x in [2, 3] (y = z = 0).
+    let mut vertices = Vec::new();
+    let mut parts = Vec::new();
+    for i in 0..=100 {
+        vertices.push(Point3::new(i as f64 * 0.01, 0.0, 0.0));
+        parts.push(Part::Torso);
+        vertices.push(Point3::new(2.0 + i as f64 * 0.01, 0.0, 0.0));
+        parts.push(Part::Head);
+    }
+    let (t, h) = (Part::Torso as u8, Part::Head as u8);
+    let mut pts = Vec::new();
+    let mut input = Vec::new();
+    // 20 torso points on the torso, 1 torso point on the head (a fit error there).
+    for i in 0..20 {
+        pts.push(Vector3::new(i as f64 * 0.05, 0.01, 0.0));
+        input.push(t);
+    }
+    pts.push(Vector3::new(2.5, 0.01, 0.0));
+    input.push(t);
+    // Head labels: 5 on the head, 5 bleeding onto the torso (a noisy parser).
+    for i in 0..5 {
+        pts.push(Vector3::new(2.1 + i as f64 * 0.1, 0.01, 0.0));
+        input.push(h);
+        pts.push(Vector3::new(0.1 + i as f64 * 0.1, 0.01, 0.0));
+        input.push(h);
+    }
+    // Far from the body: one of the noisy class, one of the trusted class.
+    pts.push(Vector3::new(1.5, 0.5, 0.0));
+    input.push(h);
+    pts.push(Vector3::new(0.5, 0.5, 0.0));
+    input.push(t);
+    let rule = fit::Refinement {
+        keep_radius_m: 0.03,
+        max_distance_m: 0.1,
+        trust_agreement: 0.9,
+        unsided: false,
+    };
+    let out = fit::refine_labels(&vertices, &parts, &pts, &input, &rule);
+    assert!(out[..20].iter().all(|&l| l == t));
+    assert_eq!(out[20], t, "a trusted class keeps its label where the fit disagrees");
+    for k in 0..5 {
+        assert_eq!(out[21 + 2 * k], h);
+        assert_eq!(out[22 + 2 * k], t, "an unreliable class takes the fit's label");
+    }
+    assert_eq!(out[31], 0, "far from the body, unreliable class: not the body");
+    assert_eq!(out[32], t, "far from the body, trusted class: kept");
+    // SegFit's rule (trust nothing): the torso point on the head becomes head.
+    let segfit = fit::Refinement {
+        trust_agreement: 2.0,
+        ..rule
+    };
+    assert_eq!(fit::refine_labels(&vertices, &parts, &pts, &input, &segfit)[20], h);
+}
+
+#[test]
+fn block_sparse_gauss_newton_matrix_equals_the_dense_product() {
+    // 5 joint blocks + 4 dense columns; rows touch random subsets of the joints.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let (np, rows) = (5 * 3 + 4, 200);
+    let mut at = nalgebra::DMatrix::<f64>::zeros(np, rows);
+    for r in 0..rows {
+        let mask: u8 = rng.random();
+        for q in 0..5 {
+            if mask & (1 << q) != 0 {
+                for a in 0..3 {
+                    at[(3 * q + a, r)] = rng.random_range(-1.0..1.0);
+                }
+            }
+        }
+        for c in 15..np {
+            at[(c, r)] = rng.random_range(-1.0..1.0);
+        }
+    }
+    let dense = &at * at.transpose();
+    let sparse = fit::gram_block_sparse(&at, 5);
+    assert!((dense - sparse).abs().max() < 1e-12);
+}
+
+#[test]
+fn example_fit_config_documents_the_defaults() {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/fit.yaml")).unwrap();
+    let cfg: FitConfig = serde_norway::from_str(&text).unwrap();
+    assert_eq!(cfg, FitConfig::default(), "examples/fit.yaml documents the defaults");
+    cfg.validate().unwrap();
+}
+
+#[test]
 fn resolves_sides_for_a_parser_without_sides() {
     let scfg = synth::SynthConfig {
         drop_sides: true,
@@ -325,6 +455,39 @@ fn errors_name_the_problem() {
     };
     let e = fit::fit_person(m, &few, &bad, None).unwrap_err();
     assert!(e.to_string().contains("robust_scale_m"), "{e}");
+    for (cfg, field) in [
+        (
+            FitConfig {
+                outside_weight: 0.0,
+                ..Default::default()
+            },
+            "outside_weight",
+        ),
+        (
+            FitConfig {
+                outside_band_m: -0.01,
+                ..Default::default()
+            },
+            "outside_band_m",
+        ),
+        (
+            FitConfig {
+                contact_outer_iterations: 0,
+                ..Default::default()
+            },
+            "contact_outer_iterations",
+        ),
+        (
+            FitConfig {
+                refine_trust_agreement: f64::NAN,
+                ..Default::default()
+            },
+            "refine_trust_agreement",
+        ),
+    ] {
+        let e = cfg.validate().unwrap_err();
+        assert!(e.to_string().contains(field), "{e}");
+    }
     let one_part: Vec<LabelledPoint> = (0..100)
         .map(|i| LabelledPoint {
             p_world: [(i % 10) as f32 * 0.01, (i / 10) as f32 * 0.01, 0.0],
@@ -361,6 +524,7 @@ fn cli_fits_a_cloud_and_writes_everything() {
         synthetic: None,
         seed: 1,
         drop_sides: false,
+        synth_config: None,
         gt_bodies: None,
         completed_samples: 2000,
     };

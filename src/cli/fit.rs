@@ -56,6 +56,10 @@ pub struct FitArgs {
     /// Synthetic clouds without left/right labels (as from a Pascal-Person-Part parser).
     #[arg(long)]
     pub drop_sides: bool,
+    /// How the synthetic clouds are made: a YAML of `fit::synth::SynthConfig` fields (cameras,
+    /// noise_sigma_m, clothing_offset_m, wrong_label_fraction, outlier_fraction, ...).
+    #[arg(long)]
+    pub synth_config: Option<PathBuf>,
     /// Ground-truth bodies for the cloud (`<frame>_bodies.npz` of a recording: `vertices_<k>`,
     /// `joints_<k>` per person id k): each fit is compared with its person's truth.
     #[arg(long)]
@@ -398,9 +402,17 @@ pub fn summarise(evals: &[Result<SynthEval, String>]) -> serde_json::Value {
 }
 
 fn fit_synthetic(model: &BodyModel, n: usize, cfg: &FitConfig, args: &FitArgs) -> Result<()> {
+    let base = match &args.synth_config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            serde_norway::from_str::<synth::SynthConfig>(&text)
+                .with_context(|| format!("{}: not a synthetic-cloud configuration", p.display()))?
+        }
+        None => synth::SynthConfig::default(),
+    };
     let scfg = synth::SynthConfig {
-        drop_sides: args.drop_sides,
-        ..Default::default()
+        drop_sides: args.drop_sides || base.drop_sides,
+        ..base
     };
     let evals = evaluate_synthetic(model, cfg, &scfg, n, args.seed)?;
     let summary = summarise(&evals);

@@ -6,7 +6,7 @@ use crate::body::{BodyModel, BodyParams};
 use crate::calib::RgbdCamera;
 use crate::cloud::NO_PERSON;
 use crate::eval::seg::{match_persons, seg_metrics, true_centroids, CentroidErrors, Confusion, MeanStd, PersonCentroids, SegMetrics};
-use crate::fit::{fit_frame, FitConfig, FrameFit, PersonInput};
+use crate::fit::{FitConfig, FrameFit, PersonInput};
 use crate::geom::Point3;
 use crate::parse::{open_detector, open_parser, Parser as PartParser, ParserChoice, RuntimeConfig, SpecDetector};
 use crate::parts::{Part, NUM_PARTS};
@@ -146,7 +146,17 @@ impl FitStage {
     /// Fits every fused person of a frame (in parallel), warm-started from the previous frame's
     /// fit of the nearest person (body centroid within 0.3 m); prints the fits and replaces
     /// `previous` with this frame's for the next call.
-    fn fit(&self, persons: &[crate::fuse::PersonOutput], previous: &mut Vec<(Point3, BodyParams)>) -> anyhow::Result<FrameFit> {
+    /// The fitter's per-model state, built once per job.
+    fn fitter(&self) -> anyhow::Result<crate::fit::Fitter<'_>> {
+        Ok(crate::fit::Fitter::new(&self.model, self.cfg.clone())?)
+    }
+
+    fn fit(
+        &self,
+        fitter: &crate::fit::Fitter,
+        persons: &[crate::fuse::PersonOutput],
+        previous: &mut Vec<(Point3, BodyParams)>,
+    ) -> anyhow::Result<FrameFit> {
         let inputs: Vec<PersonInput> = persons
             .iter()
             .map(|p| PersonInput {
@@ -160,7 +170,7 @@ impl FitStage {
                     .map(|(_, params)| params.clone()),
             })
             .collect();
-        let fits = fit_frame(&self.model, &inputs, &self.cfg)?;
+        let fits = crate::fit::fit_frame_with(fitter, &inputs);
         print_fits(&fits);
         *previous = warm_starts(persons, &fits);
         Ok(fits)
@@ -275,7 +285,7 @@ impl Job {
 
 fn print_report(r: &FrameReport) {
     println!(
-        "frame {:>6}: {} person(s), {} body points → {} kept ({} outside boxes, {} in overlaps, {} filtered); parse {:.0} ms, back-project {:.1} ms, fuse {:.1} ms (boxes {:.1}, merge {:.2}, label {:.1}, persons {:.1})",
+        "frame {:>6}: {} person(s), {} body points → {} kept ({} outside boxes, {} in overlaps, {} filtered, {} labelled from other views); parse {:.0} ms, back-project {:.1} ms, fuse {:.1} ms (boxes {:.1}, merge {:.2}, label {:.1}, persons {:.1})",
         r.frame,
         r.persons,
         r.fusion.body_points_in,
@@ -283,6 +293,7 @@ fn print_report(r: &FrameReport) {
         r.fusion.outside_boxes,
         r.fusion.ambiguous,
         r.fusion.outlier_filtered,
+        r.fusion.label_transferred,
         r.times.parse_ms,
         r.times.backproject_ms,
         r.times.fuse_ms,
@@ -331,12 +342,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     };
     let mut reports = Vec::new();
     let mut previous: Vec<(Point3, BodyParams)> = Vec::new();
+    let fitter = job.fit.as_ref().map(|s| s.fitter()).transpose()?;
     for &i in &job.frames {
         let mut r = job.frame(i)?;
         print_report(&r.report);
-        let fits = match &job.fit {
-            Some(stage) => {
-                let fits = stage.fit(&r.fusion.persons, &mut previous)?;
+        let fits = match (&job.fit, &fitter) {
+            (Some(stage), Some(fitter)) => {
+                let fits = stage.fit(fitter, &r.fusion.persons, &mut previous)?;
                 let dir = frames_dir.join(format!("{i:06}_fits"));
                 std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
                 for (k, res) in &fits.persons {
@@ -347,7 +359,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 }
                 Some(fits)
             }
-            None => None,
+            _ => None,
         };
         let cloud = r.scene_cloud(job.rig(), job.cfg.scene_voxel_size_m);
         let ply = frames_dir.join(format!("{i:06}.ply"));
@@ -635,15 +647,8 @@ fn refined_labels(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &
         let idx: Vec<usize> = (0..fused.points.len()).filter(|&i| fused.points[i].person == *k).collect();
         let pts: Vec<crate::geom::Vector3> = idx.iter().map(|&i| fused.points[i].point().coords).collect();
         let input: Vec<u8> = idx.iter().map(|&i| fused.points[i].part).collect();
-        let out = crate::fit::refine_labels(
-            &f.output.vertices,
-            stage.model.vertex_parts(),
-            &pts,
-            &input,
-            stage.cfg.refine_keep_radius_m,
-            stage.cfg.refine_max_distance_m,
-            false,
-        );
+        let rule = stage.cfg.refinement(f.report.sides_resolved);
+        let out = crate::fit::refine_labels(&f.output.vertices, stage.model.vertex_parts(), &pts, &input, &rule);
         for (&i, l) in idx.iter().zip(out) {
             labels[i] = l;
         }
@@ -824,6 +829,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         ..Default::default()
     };
     let mut previous: Vec<(Point3, BodyParams)> = Vec::new();
+    let fitter = job.fit.as_ref().map(|s| s.fitter()).transpose()?;
     let mut cerr = CentroidErrors::default();
     let mut m = Metrics {
         recording: job.rec.root().display().to_string(),
@@ -842,9 +848,9 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         let truth = frame_truth(&job.rec, i, &r, &mut m.notes);
         let fused = r.labelled_cloud(job.rig());
         let raw = r.raw_cloud();
-        let refined_parts = match &job.fit {
-            Some(stage) => {
-                let fits = stage.fit(&r.fusion.persons, &mut previous)?;
+        let refined_parts = match (&job.fit, &fitter) {
+            (Some(stage), Some(fitter)) => {
+                let fits = stage.fit(fitter, &r.fusion.persons, &mut previous)?;
                 for (_, res) in &fits.persons {
                     match res {
                         Ok(_) => fit_m.persons_fitted += 1,
@@ -860,7 +866,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
                 }
                 Some(refined_labels(stage, &fused, &fits))
             }
-            None => None,
+            _ => None,
         };
         let mut pts = Vec::new();
         let mut tl = Vec::new();

@@ -19,9 +19,9 @@ pub mod sides;
 mod solver;
 pub mod synth;
 
-pub use multi::{fit_frame, split_by_person, FrameFit, PersonInput};
+pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, PersonInput};
 pub use robust::RobustKernel;
-pub use solver::{refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody};
+pub use solver::{gram_block_sparse, refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
 
 use crate::body::{BodyModel, BodyOutput, BodyParams};
 use crate::cloud::LabelledPoint;
@@ -88,6 +88,15 @@ pub struct FitConfig {
     pub kernel: RobustKernel,
     /// Robust kernel scale δ (m) (Huber's δ, Geman-McClure's σ).
     pub robust_scale_m: f64,
+    /// Weight of a cloud point lying outside the fitted surface relative to one inside it
+    /// (asymmetric data term, as for clothed scans: clothing and hair lie outside the body, so
+    /// the naked body is fitted to the inner envelope of the cloud); 1 = symmetric.
+    pub outside_weight: f64,
+    /// Points up to this far outside the surface count fully (the depth noise band, m).
+    pub outside_band_m: f64,
+    /// Correspondence rounds with the asymmetric weighting, after the symmetric rounds have
+    /// converged (0 = symmetric only).
+    pub clothing_rounds: usize,
     /// Weight of ‖θ − θ₀‖² over the body joints (θ₀ = the initialisation / warm start).
     pub pose_reg_weight: f64,
     /// Weight of ‖β‖² (weak: a strong shape prior shrinks the body, see FINDINGS).
@@ -101,6 +110,11 @@ pub struct FitConfig {
     pub bidirectional_max_m: f64,
     /// Weight of the penetration penalty between persons (hinge on inside distance).
     pub penetration_weight: f64,
+    /// A person is re-fitted with the penetration penalty when at least this many of its
+    /// anchor vertices lie inside another person's first-round body.
+    pub contact_min_vertices: usize,
+    /// Correspondence rounds of that warm-started contact re-fit.
+    pub contact_outer_iterations: usize,
     /// Correspondence updates (ICP rounds) of the full fit.
     pub outer_iterations: usize,
     /// Correspondence updates of the short fit that screens several starts (four facing
@@ -124,8 +138,15 @@ pub struct FitConfig {
     /// Label refinement: a point keeps its input label when a fitted vertex of that part lies
     /// within this radius (m); 0 = SegFit's plain nearest-vertex relabelling.
     pub refine_keep_radius_m: f64,
-    /// Label refinement: points farther than this from the fitted body are relabelled 0 (m).
+    /// Label refinement: points farther than this from the fitted body are relabelled 0 (m),
+    /// except those of trusted classes.
     pub refine_max_distance_m: f64,
+    /// Label refinement: input classes that agree with the fit at least this often keep their
+    /// labels where the fit disagrees (see [`Refinement::trust_agreement`]); > 1 trusts none.
+    pub refine_trust_agreement: f64,
+    /// Fit once more, warm, on the refined labels when the refinement changed at least this
+    /// fraction of the person's labels (a noisy parser); above 1 = never.
+    pub relabel_refit_min_fraction: f64,
     /// Stop when a step changes the cost by less than this fraction.
     pub rel_tolerance: f64,
     /// Seed of the point subsampling.
@@ -138,14 +159,19 @@ impl Default for FitConfig {
             max_points_per_part: 64,
             anchor_voxel_m: 0.015,
             residual: ResidualKind::PointToPlane,
-            kernel: RobustKernel::Huber,
-            robust_scale_m: 0.02,
+            kernel: RobustKernel::GemanMcClure,
+            robust_scale_m: 0.04,
+            outside_weight: 0.3,
+            outside_band_m: 0.0,
+            clothing_rounds: 2,
             pose_reg_weight: 2e-5,
             shape_reg_weight: 1e-6,
             joint_limit_weight: 1e-2,
             bidirectional_weight: 0.0,
             bidirectional_max_m: 0.05,
             penetration_weight: 1.0,
+            contact_min_vertices: 10,
+            contact_outer_iterations: 3,
             outer_iterations: 6,
             screen_outer_iterations: 6,
             inner_iterations: 2,
@@ -158,6 +184,8 @@ impl Default for FitConfig {
             fit_betas: true,
             free_joints: None,
             refine_keep_radius_m: 0.03,
+            refine_trust_agreement: 0.9,
+            relabel_refit_min_fraction: 2.0,
             refine_max_distance_m: 0.10,
             rel_tolerance: 1e-4,
             seed: 7,
@@ -166,6 +194,16 @@ impl Default for FitConfig {
 }
 
 impl FitConfig {
+    /// The label-refinement rule of this configuration (`unsided`: the input had no sides).
+    pub fn refinement(&self, unsided: bool) -> Refinement {
+        Refinement {
+            keep_radius_m: self.refine_keep_radius_m,
+            max_distance_m: self.refine_max_distance_m,
+            trust_agreement: self.refine_trust_agreement,
+            unsided,
+        }
+    }
+
     /// Checks every field once; the error names the field.
     pub fn validate(&self) -> Result<(), FitError> {
         let bad = |field: &'static str, message: &str| {
@@ -181,6 +219,12 @@ impl FitConfig {
         }
         if !pos(self.anchor_voxel_m) {
             return bad("anchor_voxel_m", "must be a positive length");
+        }
+        if !(self.outside_weight > 0.0 && self.outside_weight <= 1.0) {
+            return bad("outside_weight", "must be in (0, 1]");
+        }
+        if !nonneg(self.outside_band_m) {
+            return bad("outside_band_m", "must be a non-negative length");
         }
         if !pos(self.robust_scale_m) {
             return bad("robust_scale_m", "must be a positive length");
@@ -198,6 +242,15 @@ impl FitConfig {
                 return bad(f, "must be finite and non-negative");
             }
         }
+        if !nonneg(self.relabel_refit_min_fraction) {
+            return bad("relabel_refit_min_fraction", "must be a non-negative fraction (above 1: never)");
+        }
+        if !nonneg(self.refine_trust_agreement) {
+            return bad(
+                "refine_trust_agreement",
+                "must be a non-negative fraction (above 1: trust no class)",
+            );
+        }
         if !nonneg(self.refine_keep_radius_m) {
             return bad("refine_keep_radius_m", "must be a non-negative length");
         }
@@ -209,6 +262,9 @@ impl FitConfig {
         }
         if self.optimiser == Optimiser::Adam && !pos(self.adam_lr) {
             return bad("adam_lr", "must be positive");
+        }
+        if self.contact_outer_iterations == 0 {
+            return bad("contact_outer_iterations", "must be at least 1");
         }
         if self.inner_iterations == 0 {
             return bad("inner_iterations", "must be at least 1");
@@ -251,6 +307,28 @@ pub struct FitReport {
     pub relabelled_fraction: f64,
     /// Vertices of this body inside another person's body at the end (multi-person only).
     pub penetrating_vertices: usize,
+    /// Re-fits on the refined labels (see [`FitConfig::relabel_refit_min_fraction`]).
+    pub relabel_refits: usize,
+}
+
+impl FitReport {
+    /// This report is of a warm-started re-fit that followed `first` (a contact or relabel
+    /// re-fit): times and iterations add up, the initialisation facts are the first fit's.
+    pub fn follows(&mut self, first: &FitReport) {
+        self.time_ms += first.time_ms;
+        self.cpu_ms = match (self.cpu_ms, first.cpu_ms) {
+            (Some(a), Some(b)) => Some(a + b),
+            _ => None,
+        };
+        self.iterations += first.iterations;
+        self.init_ms = first.init_ms;
+        self.centroid_iterations = first.centroid_iterations;
+        self.hypotheses = first.hypotheses;
+        self.chosen_hypothesis = first.chosen_hypothesis;
+        self.sides_resolved = first.sides_resolved;
+        self.warm_started = first.warm_started;
+        self.relabel_refits += first.relabel_refits;
+    }
 }
 
 /// One fitted person.

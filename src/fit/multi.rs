@@ -59,8 +59,15 @@ fn overlap(a: &(Vector3, Vector3), b: &(Vector3, Vector3), margin: f64) -> bool 
 /// Fits every person of a frame in parallel, then re-fits those in contact with a penetration
 /// penalty. Only a bad configuration fails the whole frame; a person's failure is per person.
 pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig) -> Result<FrameFit, FitError> {
-    let t0 = Instant::now();
     let fitter = Fitter::new(model, config.clone())?;
+    Ok(fit_frame_with(&fitter, persons))
+}
+
+/// [`fit_frame`] with a [`Fitter`] built once (per model and configuration) for many frames.
+pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
+    let t0 = Instant::now();
+    let model = fitter.model();
+    let config = fitter.config();
     let first: Vec<Result<FitResult, FitError>> = persons
         .par_iter()
         .enumerate()
@@ -76,12 +83,21 @@ pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig)
             })
         })
         .collect();
+    // In contact: the bounding boxes overlap and at least `contact_min_vertices` of one body's
+    // anchor vertices lie inside the other (boxes alone overlap for anyone within arm's reach).
     let contacts: Vec<Vec<usize>> = (0..persons.len())
-        .map(|i| match &boxes[i] {
-            None => Vec::new(),
-            Some(bi) => (0..persons.len())
-                .filter(|&j| j != i && boxes[j].as_ref().is_some_and(|bj| overlap(bi, bj, 0.02)))
+        .into_par_iter()
+        .map(|i| match (&boxes[i], first[i].as_ref().ok()) {
+            (Some(bi), Some(fi)) => (0..persons.len())
+                .filter(|&j| {
+                    j != i
+                        && boxes[j].as_ref().is_some_and(|bj| overlap(bi, bj, 0.02))
+                        && bodies[j].as_ref().is_some_and(|bj| {
+                            fitter.penetrating_vertices(&fi.output.vertices, std::slice::from_ref(bj)) >= config.contact_min_vertices
+                        })
+                })
                 .collect(),
+            _ => Vec::new(),
         })
         .collect();
     let mut refitted = 0;
@@ -94,7 +110,13 @@ pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig)
                 }
                 let first_fit = first[i].as_ref().ok()?;
                 let others: Vec<OtherBody> = contacts[i].iter().filter_map(|&j| bodies[j].clone()).collect();
-                Some(fitter.fit(&persons[i].points, Some(&first_fit.params), &others, i))
+                Some(fitter.fit_rounds(
+                    &persons[i].points,
+                    Some(&first_fit.params),
+                    &others,
+                    i,
+                    config.contact_outer_iterations,
+                ))
             })
             .collect();
         first
@@ -104,10 +126,7 @@ pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig)
                 Some(Ok(mut r)) => {
                     refitted += 1;
                     if let Ok(f) = &a {
-                        r.report.time_ms += f.report.time_ms;
-                        r.report.iterations += f.report.iterations;
-                        r.report.warm_started = f.report.warm_started;
-                        r.report.sides_resolved = f.report.sides_resolved;
+                        r.report.follows(&f.report);
                     }
                     Ok(r)
                 }
@@ -117,9 +136,9 @@ pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig)
     } else {
         first
     };
-    Ok(FrameFit {
+    FrameFit {
         persons: persons.iter().map(|p| p.person).zip(results).collect(),
         refitted_for_contact: refitted,
         time_ms: t0.elapsed().as_secs_f64() * 1e3,
-    })
+    }
 }

@@ -148,6 +148,9 @@ struct Corr {
     hinge: bool,
     /// Data row (counted in the residual report).
     data: bool,
+    /// Weight factor when the cloud point lies outside the surface beyond the noise band
+    /// (1 = symmetric; the clothing stage uses `outside_weight`).
+    outside_weight: f64,
 }
 
 struct Prepared {
@@ -311,6 +314,53 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
     ) -> Result<FitResult, FitError> {
+        let first = self.fit_rounds(points, warm, others, person, self.cfg.outer_iterations)?;
+        self.refit_relabelled(points, first, others, person)
+    }
+
+    /// SegFit's refinement fed back (§3.6 → §3.5): when the refinement changed many labels (a
+    /// noisy parser), the person is fitted once more, warm, on the refined labels.
+    fn refit_relabelled(
+        &self,
+        points: &[LabelledPoint],
+        first: FitResult,
+        others: &[OtherBody],
+        person: usize,
+    ) -> Result<FitResult, FitError> {
+        if first.report.relabelled_fraction < self.cfg.relabel_refit_min_fraction || first.refined_labels.len() != points.len() {
+            return Ok(first);
+        }
+        let relabelled: Vec<LabelledPoint> = points
+            .iter()
+            .zip(&first.refined_labels)
+            .map(|(p, &part)| LabelledPoint { part, ..*p })
+            .collect();
+        let Ok(mut second) = self.fit_rounds(&relabelled, Some(&first.params), others, person, self.cfg.contact_outer_iterations) else {
+            return Ok(first);
+        };
+        let changed = second.refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
+        let r = &mut second.report;
+        r.follows(&first.report);
+        r.relabelled_fraction = changed as f64 / points.len().max(1) as f64;
+        r.relabel_refits += 1;
+        Ok(second)
+    }
+
+    /// Anchor vertices of `vertices` (a fitted body of this model) inside one of `others`.
+    pub fn penetrating_vertices(&self, vertices: &[Point3], others: &[OtherBody]) -> usize {
+        count_penetrating(vertices, &self.anchors[0], others)
+    }
+
+    /// [`Fitter::fit`] with `outer` correspondence rounds in the full stage (e.g. fewer for a
+    /// warm-started contact re-fit).
+    pub fn fit_rounds(
+        &self,
+        points: &[LabelledPoint],
+        warm: Option<&BodyParams>,
+        others: &[OtherBody],
+        person: usize,
+        outer: usize,
+    ) -> Result<FitResult, FitError> {
         let t0 = Instant::now();
         let cpu0 = thread_cpu_ns();
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
@@ -382,11 +432,11 @@ impl<'m> Fitter<'m> {
                 let (p, _, it, corr) = if centroid_only {
                     (init.clone(), 0.0, 0, Vec::new())
                 } else {
-                    self.full_fit(init, &prep, others, self.cfg.screen_outer_iterations.min(self.cfg.outer_iterations))
+                    self.full_fit(init, &prep, others, self.cfg.screen_outer_iterations.min(outer))
                 };
                 iterations += it;
                 let corr = if corr.is_empty() {
-                    self.correspondences(&p, &prep, &[], &self.model.forward(&p))
+                    self.correspondences(&prep, &[], &self.model.forward(&p), 1.0)
                 } else {
                     corr
                 };
@@ -402,10 +452,10 @@ impl<'m> Fitter<'m> {
             inits.swap_remove(0)
         };
         let (params, corr) = if centroid_only {
-            let corr = self.correspondences(&start, &prep, &[], &self.model.forward(&start));
+            let corr = self.correspondences(&prep, &[], &self.model.forward(&start), 1.0);
             (start, corr)
         } else {
-            let (p, _, it, corr) = self.full_fit(&start, &prep, others, self.cfg.outer_iterations);
+            let (p, _, it, corr) = self.full_fit(&start, &prep, others, outer);
             iterations += it;
             (p, corr)
         };
@@ -434,9 +484,7 @@ impl<'m> Fitter<'m> {
             self.model.vertex_parts(),
             &pts,
             &input,
-            self.cfg.refine_keep_radius_m,
-            self.cfg.refine_max_distance_m,
-            unsided,
+            &self.cfg.refinement(unsided),
         );
         let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
@@ -461,6 +509,7 @@ impl<'m> Fitter<'m> {
             warm_started: warm.is_some(),
             relabelled_fraction: changed as f64 / points.len().max(1) as f64,
             penetrating_vertices: penetrating,
+            relabel_refits: 0,
         };
         Ok(FitResult {
             params,
@@ -600,7 +649,7 @@ impl<'m> Fitter<'m> {
             let accepted = lm_step(&mut params, &mut cost, &mut h, &mut g, &mut mu, |p, dx| {
                 let q = self.apply_step(p, dx, false);
                 let (c, h, g) = lin(&q);
-                (q, c, h, g)
+                (q, c, Some((h, g)))
             });
             if !accepted || before - cost < self.cfg.rel_tolerance * before {
                 break;
@@ -654,7 +703,7 @@ impl<'m> Fitter<'m> {
 
     /// Correspondences for the data term (each point → nearest same-part anchor), the optional
     /// bidirectional term and the penetration hinge against `others`.
-    fn correspondences(&self, _p: &BodyParams, prep: &Prepared, others: &[OtherBody], out: &BodyOutput) -> Vec<Corr> {
+    fn correspondences(&self, prep: &Prepared, others: &[OtherBody], out: &BodyOutput, outside_weight: f64) -> Vec<Corr> {
         let normals = vertex_normals(&out.vertices, self.model.faces());
         let mut corr = Vec::with_capacity(prep.pts.len());
         let n_data = prep.pts.len().max(1) as f64;
@@ -679,6 +728,7 @@ impl<'m> Fitter<'m> {
                     weight: 1.0 / n_data,
                     hinge: false,
                     data: true,
+                    outside_weight,
                 });
             }
             if self.cfg.bidirectional_weight > 0.0 {
@@ -697,6 +747,7 @@ impl<'m> Fitter<'m> {
                             weight: 0.0,
                             hinge: false,
                             data: false,
+                            outside_weight: 1.0,
                         });
                     }
                 }
@@ -728,6 +779,7 @@ impl<'m> Fitter<'m> {
                             weight: 0.0,
                             hinge: true,
                             data: false,
+                            outside_weight: 1.0,
                         });
                     }
                 }
@@ -739,6 +791,18 @@ impl<'m> Fitter<'m> {
             }
         }
         corr
+    }
+
+    /// Weight factor of a data row by side: a cloud point more than `outside_band_m` outside the
+    /// body surface (the vertex behind it along the outward normal, e < 0) may be clothing or
+    /// hair and counts with `outside_weight`; a point inside the body (the body is too big there)
+    /// or within the band (sensor noise) counts fully.
+    fn side_factor(&self, c: &Corr, e_plane: f64) -> f64 {
+        if c.data && e_plane < -self.cfg.outside_band_m {
+            c.outside_weight
+        } else {
+            1.0
+        }
     }
 
     fn row_residual(&self, c: &Corr, x: &Vector3) -> (f64, Vector3) {
@@ -762,7 +826,7 @@ impl<'m> Fitter<'m> {
                 ResidualKind::PointToPlane => e_plane.abs(),
                 ResidualKind::PointToVertex => d.norm(),
             };
-            cost += c.weight * 2.0 * self.cfg.kernel.rho(e, s);
+            cost += c.weight * self.side_factor(c, e_plane) * 2.0 * self.cfg.kernel.rho(e, s);
         }
         cost
     }
@@ -876,8 +940,9 @@ impl<'m> Fitter<'m> {
                     cost += c.weight * e_plane * e_plane;
                     (c.weight, e_plane)
                 } else {
-                    let w = self.cfg.kernel.weight(e_plane, s);
-                    cost += c.weight * 2.0 * self.cfg.kernel.rho(e_plane, s);
+                    let f = self.side_factor(c, e_plane);
+                    let w = f * self.cfg.kernel.weight(e_plane, s);
+                    cost += c.weight * f * 2.0 * self.cfg.kernel.rho(e_plane, s);
                     (c.weight * w, e_plane)
                 };
                 let sw = w.sqrt();
@@ -889,8 +954,9 @@ impl<'m> Fitter<'m> {
                 row += 1;
             } else {
                 let dn = d.norm();
-                let w = c.weight * self.cfg.kernel.weight(dn, s);
-                cost += c.weight * 2.0 * self.cfg.kernel.rho(dn, s);
+                let f = self.side_factor(c, e_plane);
+                let w = c.weight * f * self.cfg.kernel.weight(dn, s);
+                cost += c.weight * f * 2.0 * self.cfg.kernel.rho(dn, s);
                 let sw = w.sqrt();
                 for k in 0..3 {
                     let col = at.column_mut(row);
@@ -902,9 +968,7 @@ impl<'m> Fitter<'m> {
                 }
             }
         }
-        // Dense products through matrixmultiply's gemm.
-        let a = at.transpose();
-        let mut h = &at * &a;
+        let mut h = self.gauss_newton_matrix(&at);
         let mut g = &at * &b;
         cost += self.prior_cost(p, p0);
         // Priors (the limit hinge adds its own cost in add_limits, so subtract it from prior_cost's).
@@ -926,6 +990,10 @@ impl<'m> Fitter<'m> {
         (cost, h, g)
     }
 
+    fn gauss_newton_matrix(&self, at: &DMatrix<f64>) -> DMatrix<f64> {
+        gram_block_sparse(at, self.free_joints.len())
+    }
+
     /// §3.5: the full robust fit. Returns (params, cost, iterations, last correspondences).
     fn full_fit(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody], outer: usize) -> (BodyParams, f64, usize, Vec<Corr>) {
         match self.cfg.optimiser {
@@ -941,32 +1009,51 @@ impl<'m> Fitter<'m> {
         let mut its = 0;
         let mut mu = 1e-4;
         let mut cost = f64::INFINITY;
-        for _ in 0..outer.max(1) {
-            let tf = mark();
-            let out = self.model.forward(&p);
-            prof(0, tf);
-            let tc = mark();
-            corr = self.correspondences(&p, prep, others, &out);
-            prof(1, tc);
-            if corr.is_empty() {
-                break;
-            }
-            let (c, mut h, mut g) = self.linearise(&p, &p0, &corr);
-            cost = c;
-            let cost_at_round_start = c;
-            for _ in 0..self.cfg.inner_iterations {
-                its += 1;
-                let accepted = lm_step(&mut p, &mut cost, &mut h, &mut g, &mut mu, |p, dx| {
-                    let q = self.apply_step(p, dx, true);
-                    let (c, h, g) = self.linearise(&q, &p0, &corr);
-                    (q, c, h, g)
-                });
-                if !accepted {
+        // Symmetric rounds until converged, then the clothing rounds (points outside the body
+        // down-weighted) from the converged fit: asymmetry from the start slows the alignment
+        // while most points are still far from the body.
+        let clothing = if self.cfg.outside_weight < 1.0 {
+            self.cfg.clothing_rounds
+        } else {
+            0
+        };
+        for stage in [(outer.max(1), 1.0), (clothing, self.cfg.outside_weight)] {
+            let (rounds, outside_weight) = stage;
+            for _ in 0..rounds {
+                let tf = mark();
+                let out = self.model.forward(&p);
+                prof(0, tf);
+                let tc = mark();
+                corr = self.correspondences(prep, others, &out, outside_weight);
+                prof(1, tc);
+                if corr.is_empty() {
                     break;
                 }
-            }
-            if (cost_at_round_start - cost).abs() < self.cfg.rel_tolerance * cost_at_round_start {
-                break;
+                let (c, mut h, mut g) = self.linearise(&p, &p0, &corr);
+                cost = c;
+                let cost_at_round_start = c;
+                for inner in 0..self.cfg.inner_iterations {
+                    its += 1;
+                    // Trial steps are judged by their cost alone; the linearisation is only
+                    // computed where another step of this round follows.
+                    let accepted = lm_step(&mut p, &mut cost, &mut h, &mut g, &mut mu, |p, dx| {
+                        let q = self.apply_step(p, dx, true);
+                        let c = self.cost_only(&q, &p0, &corr);
+                        (q, c, None)
+                    });
+                    if !accepted {
+                        break;
+                    }
+                    if inner + 1 < self.cfg.inner_iterations {
+                        let (c, h2, g2) = self.linearise(&p, &p0, &corr);
+                        cost = c;
+                        h = h2;
+                        g = g2;
+                    }
+                }
+                if (cost_at_round_start - cost).abs() < self.cfg.rel_tolerance * cost_at_round_start {
+                    break;
+                }
             }
         }
         (p, cost, its, corr)
@@ -983,7 +1070,7 @@ impl<'m> Fitter<'m> {
         let mut t = 0;
         for _ in 0..outer.max(1) {
             let out = self.model.forward(&p);
-            corr = self.correspondences(&p, prep, others, &out);
+            corr = self.correspondences(prep, others, &out, 1.0);
             for _ in 0..self.cfg.inner_iterations {
                 t += 1;
                 let (c, _h, g) = self.linearise(&p, &p0, &corr);
@@ -1000,6 +1087,53 @@ impl<'m> Fitter<'m> {
         }
         (p, cost, t, corr)
     }
+}
+
+/// H = A·Aᵀ for residual rows given as the columns of `at`, whose first `joint_blocks`
+/// triples of parameters are the free joints' axis-angles, block-sparse: a vertex moves only
+/// with the free joints of its kinematic chain, so rows are grouped by which joints' columns
+/// are non-zero and each group contributes a small dense product over its own columns
+/// (shape and translation columns are in every group). Equal to the dense product up to
+/// rounding; about ten times fewer operations for a body.
+pub fn gram_block_sparse(at: &DMatrix<f64>, joint_blocks: usize) -> DMatrix<f64> {
+    let np = at.nrows();
+    let nj = joint_blocks.min(np / 3);
+    if nj > 64 || at.ncols() < 64 {
+        return at * at.transpose();
+    }
+    let mut groups: std::collections::HashMap<u64, Vec<usize>> = std::collections::HashMap::new();
+    for (r, col) in at.column_iter().enumerate() {
+        let mut mask = 0u64;
+        for q in 0..nj {
+            if col[3 * q] != 0.0 || col[3 * q + 1] != 0.0 || col[3 * q + 2] != 0.0 {
+                mask |= 1 << q;
+            }
+        }
+        groups.entry(mask).or_default().push(r);
+    }
+    let mut h = DMatrix::<f64>::zeros(np, np);
+    for (mask, rows) in groups {
+        let cols: Vec<usize> = (0..nj)
+            .filter(|q| mask & (1 << q) != 0)
+            .flat_map(|q| [3 * q, 3 * q + 1, 3 * q + 2])
+            .chain(3 * nj..np)
+            .collect();
+        let k = cols.len();
+        let mut sub = DMatrix::<f64>::zeros(k, rows.len());
+        for (c, &r) in rows.iter().enumerate() {
+            let src = at.column(r);
+            for (i, &ci) in cols.iter().enumerate() {
+                sub[(i, c)] = src[ci];
+            }
+        }
+        let hs = &sub * sub.transpose();
+        for (i, &ci) in cols.iter().enumerate() {
+            for (j, &cj) in cols.iter().enumerate() {
+                h[(ci, cj)] += hs[(i, j)];
+            }
+        }
+    }
+    h
 }
 
 /// CPU time of the calling thread (ns), from /proc/thread-self/schedstat (Linux); `None`
@@ -1041,28 +1175,31 @@ fn finite_params(p: &BodyParams) -> bool {
 }
 
 /// One Levenberg-Marquardt step: up to six damping tries (μ ×10 after each rejected or singular
-/// try, ×0.3 after an accepted one). `try_step(p, dx)` returns the stepped parameters and their
-/// cost, Gauss-Newton matrix and gradient; an accepted step (cost not larger) replaces `p`, `cost`,
-/// `h`, `g`. Returns whether a step was accepted.
+/// try, ×0.3 after an accepted one). `try_step(p, dx)` returns the stepped parameters, their
+/// cost and optionally their Gauss-Newton matrix and gradient; an accepted step (cost not
+/// larger) replaces `p` and `cost` (and `h`, `g` when given; else the caller re-linearises).
+/// Returns whether a step was accepted.
 fn lm_step(
     p: &mut BodyParams,
     cost: &mut f64,
     h: &mut DMatrix<f64>,
     g: &mut DVector<f64>,
     mu: &mut f64,
-    mut try_step: impl FnMut(&BodyParams, &DVector<f64>) -> (BodyParams, f64, DMatrix<f64>, DVector<f64>),
+    mut try_step: impl FnMut(&BodyParams, &DVector<f64>) -> (BodyParams, f64, Option<(DMatrix<f64>, DVector<f64>)>),
 ) -> bool {
     for _try in 0..6 {
         let Some(dx) = solve_damped(h, g, *mu) else {
             *mu *= 10.0;
             continue;
         };
-        let (q, c2, h2, g2) = try_step(p, &dx);
+        let (q, c2, lin) = try_step(p, &dx);
         if c2 <= *cost {
             *p = q;
             *cost = c2;
-            *h = h2;
-            *g = g2;
+            if let Some((h2, g2)) = lin {
+                *h = h2;
+                *g = g2;
+            }
             *mu = (*mu * 0.3).max(1e-8);
             return true;
         }
@@ -1086,50 +1223,82 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f
     }
 }
 
+/// How [`refine_labels`] relabels a person's points from the fitted body (§3.6).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Refinement {
+    /// A point keeps its input label when a fitted vertex of that part lies within this radius
+    /// (m); 0 = SegFit's plain nearest-vertex relabelling.
+    pub keep_radius_m: f64,
+    /// Points farther than this from the fitted body become 0 (not the body; m).
+    pub max_distance_m: f64,
+    /// An input class whose points agree with the fit (a vertex of the class within
+    /// `keep_radius_m`) at least this often is trusted: its points keep their label where the
+    /// fit disagrees or is far (the disagreement is then the fit's error, e.g. at a badly
+    /// fitted hand).
+    /// A class below it (a noisy parser: bleeding labels, swapped sides) takes the fit's label.
+    /// Above 1 = trust no class (SegFit's rule).
+    pub trust_agreement: f64,
+    /// The input has no left/right: a kept label takes the side of the nearest vertex.
+    pub unsided: bool,
+}
+
 /// §3.6, made label-aware: every point takes the part of its nearest fitted vertex, except
 /// that a point whose input label occurs among the fitted vertices within `keep_radius_m`
-/// keeps it (with the side of the nearest such vertex when the input had no sides), and a
+/// keeps it (with the side of the nearest such vertex when the input had no sides), a point of
+/// a trusted input class (see [`Refinement::trust_agreement`]) keeps its label, and any other
 /// point farther than `max_distance_m` from the body becomes 0 (not the body). With
-/// `keep_radius_m = 0` and an infinite `max_distance_m` this is SegFit's plain nearest-vertex rule.
-pub fn refine_labels(
-    vertices: &[Point3],
-    vertex_parts: &[Part],
-    pts: &[Vector3],
-    input: &[u8],
-    keep_radius_m: f64,
-    max_distance_m: f64,
-    unsided: bool,
-) -> Vec<u8> {
+/// `keep_radius_m = 0`, no trusted class and an infinite `max_distance_m` this is SegFit's
+/// plain nearest-vertex rule.
+pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3], input: &[u8], rule: &Refinement) -> Vec<u8> {
     if vertices.is_empty() {
         return vec![0; pts.len()];
     }
     let vpos: Vec<Vector3> = vertices.iter().map(|v| v.coords).collect();
     let tree = tree_of(&vpos);
     let part_of = |i: u64| vertex_parts.get(i as usize).copied().unwrap_or(Part::Background);
-    pts.iter()
+    // Pass 1: the nearest vertex of each point and whether its input part is near.
+    let near: Vec<(Part, f64, Option<Part>, Part)> = pts
+        .iter()
         .enumerate()
         .map(|(k, q)| {
             let qa = [q.x, q.y, q.z];
             let nn = tree.nearest_one::<SquaredEuclidean>(&qa);
-            if nn.distance > max_distance_m * max_distance_m {
-                return 0;
-            }
             let want = input.get(k).and_then(|&l| Part::from_u8(l)).unwrap_or(Part::Background);
-            if want != Part::Background && keep_radius_m > 0.0 {
-                let matches = |p: Part| if unsided { p.pascal() == want.pascal() } else { p == want };
-                if matches(part_of(nn.item)) {
-                    return part_of(nn.item) as u8;
-                }
-                let near = tree.within_unsorted::<SquaredEuclidean>(&qa, keep_radius_m * keep_radius_m);
-                if let Some(b) = near
+            let matches = |p: Part| if rule.unsided { p.pascal() == want.pascal() } else { p == want };
+            let same = if want == Part::Background || rule.keep_radius_m <= 0.0 {
+                None
+            } else if matches(part_of(nn.item)) {
+                Some(part_of(nn.item))
+            } else {
+                tree.within_unsorted::<SquaredEuclidean>(&qa, rule.keep_radius_m * rule.keep_radius_m)
                     .iter()
                     .filter(|n| matches(part_of(n.item)))
                     .min_by(|a, b| a.distance.total_cmp(&b.distance))
-                {
-                    return part_of(b.item) as u8;
-                }
+                    .map(|b| part_of(b.item))
+            };
+            (part_of(nn.item), nn.distance.sqrt(), same, want)
+        })
+        .collect();
+    let mut total = [0usize; NUM_PARTS];
+    let mut agree = [0usize; NUM_PARTS];
+    for (_, _, same, want) in &near {
+        total[*want as usize] += 1;
+        agree[*want as usize] += same.is_some() as usize;
+    }
+    let trusted: Vec<bool> = (0..NUM_PARTS)
+        .map(|c| c != 0 && total[c] > 0 && agree[c] as f64 >= rule.trust_agreement * total[c] as f64)
+        .collect();
+    near.iter()
+        .map(|&(nearest, d, same, want)| {
+            if d > rule.max_distance_m && !trusted[want as usize] {
+                0
+            } else if let Some(p) = same {
+                p as u8
+            } else if trusted[want as usize] && !rule.unsided {
+                want as u8
+            } else {
+                nearest as u8
             }
-            part_of(nn.item) as u8
         })
         .collect()
 }

@@ -29,6 +29,11 @@ pub struct SynthConfig {
     pub surface_samples: usize,
     /// Depth noise σ (m), isotropic.
     pub noise_sigma_m: f64,
+    /// Clothing: samples of the torso, upper arms and legs are pushed out along the surface
+    /// normal by up to this much (m; 0 = a naked body): the offset varies smoothly between 0
+    /// (cloth touching the body) and the maximum (folds, loose cloth) with a 0.2 m wavelength.
+    /// The ground truth stays the naked body.
+    pub clothing_offset_m: f64,
     /// Fraction of points given a wrong (random other) body part.
     pub wrong_label_fraction: f64,
     /// Outliers added, as a fraction of the visible points, uniform in the body's box + 0.2 m.
@@ -54,6 +59,7 @@ impl Default for SynthConfig {
             height_px: 480,
             surface_samples: 20000,
             noise_sigma_m: 0.005,
+            clothing_offset_m: 0.0,
             wrong_label_fraction: 0.03,
             outlier_fraction: 0.02,
             pose_sigma_rad: 0.35,
@@ -224,7 +230,25 @@ pub fn render(model: &BodyModel, params: &BodyParams, cfg: &SynthConfig, rng: &m
     };
     for (s, cam) in samples.iter().zip(&seen_by) {
         let Some(cam) = cam else { continue };
-        let q = s.p.coords + Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng));
+        let clothed = matches!(
+            s.part,
+            Part::Torso
+                | Part::UpperArmLeft
+                | Part::UpperArmRight
+                | Part::UpperLegLeft
+                | Part::UpperLegRight
+                | Part::LowerLegLeft
+                | Part::LowerLegRight
+        );
+        let offset = if clothed {
+            let w = std::f64::consts::TAU / 0.2;
+            let p = s.p.coords;
+            let f = 0.5 + 0.5 * (w * p.x + 1.0).sin() * (w * p.y + 2.0).sin() * (w * p.z).cos();
+            cfg.clothing_offset_m * f * s.normal
+        } else {
+            Vector3::zeros()
+        };
+        let q = s.p.coords + offset + Vector3::new(noise.sample(rng), noise.sample(rng), noise.sample(rng));
         let mut part = s.part;
         if rng.random::<f64>() < cfg.wrong_label_fraction {
             let k = rng.random_range(0..body_parts.len());

@@ -1,0 +1,54 @@
+# Body-fitter configuration (`fit::FitConfig`): `bodyfuse fit --config fit.yaml`,
+# `bodyfuse run|eval --fit-config fit.yaml`. Every field is optional; the values below are the
+# defaults (tests/fit.rs checks that this file parses to exactly the defaults). Lengths in metres.
+
+# Data term: each cloud point (subsampled per part) against the nearest model vertex of the same
+# part (vertices decimated on a voxel grid), one-sided.
+max_points_per_part: 64
+anchor_voxel_m: 0.015
+residual: point_to_plane      # point_to_plane | point_to_vertex (SegFit's Chamfer)
+kernel: geman_mc_clure        # l2 | huber | geman_mc_clure
+robust_scale_m: 0.04          # Huber's delta / Geman-McClure's sigma
+# Clothing: after the symmetric fit has converged, `clothing_rounds` more rounds count points
+# lying outside the body (beyond `outside_band_m`) with `outside_weight`, so the naked body is
+# fitted to the inner envelope of a clothed cloud. outside_weight: 1 = symmetric.
+outside_weight: 0.3
+outside_band_m: 0.0
+clothing_rounds: 2
+
+# Priors (the data term is a mean of squared distances, so weights read as m² per unit).
+pose_reg_weight: 2.0e-5       # ‖θ − θ₀‖², θ₀ = initialisation or warm start
+shape_reg_weight: 1.0e-6      # ‖β‖²
+joint_limit_weight: 0.01      # hinge on joint-angle magnitudes beyond per-joint limits
+bidirectional_weight: 0.0     # model-to-cloud term (seed 001 eq. 9); 0 = one-sided
+bidirectional_max_m: 0.05
+
+# Several persons of a frame: a person whose first fit has at least `contact_min_vertices`
+# vertices inside another's body is re-fitted (warm) with a penetration penalty.
+penetration_weight: 1.0
+contact_min_vertices: 10
+contact_outer_iterations: 3
+
+# Optimiser.
+optimiser: levenberg_marquardt  # levenberg_marquardt | adam (SegFit's)
+adam_lr: 0.02
+outer_iterations: 6           # correspondence rounds of the full fit
+screen_outer_iterations: 6    # rounds of the short fits that screen several starts
+inner_iterations: 2           # optimiser steps per round
+centroid_iterations: 6        # steps of the centroid stage (§3.4)
+centroid_pose_reg_weight: 0.001
+rel_tolerance: 0.0001
+
+# Method switches (seed 000 Table 2 ablations: full | no_parts | no_centroid_init | centroid_only).
+ablation: full
+sides: auto                   # auto (resolve when the labels have no right side) | as_labelled | resolve
+fit_betas: true
+free_joints: null             # null = the model's body joints; or a list of joint names
+
+# Label refinement (§3.6).
+refine_keep_radius_m: 0.03    # a point keeps its label when a vertex of that part is this near
+refine_max_distance_m: 0.1    # points farther from the body become 0 (unless their class is trusted)
+refine_trust_agreement: 0.9   # classes agreeing with the fit this often keep their labels
+relabel_refit_min_fraction: 2.0  # re-fit on the refined labels when this fraction changed (> 1: never)
+
+seed: 7
