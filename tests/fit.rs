@@ -316,6 +316,31 @@ fn refinement_trusts_a_reliable_class_and_corrects_a_noisy_one() {
 }
 
 #[test]
+fn background_points_on_a_fitted_body_take_its_part_except_beside_the_feet() {
+    let mut vertices = Vec::new();
+    let mut parts = Vec::new();
+    for i in 0..=100 {
+        vertices.push(Point3::new(i as f64 * 0.01, 0.0, 1.0));
+        parts.push(Part::Torso);
+    }
+    for i in 0..=20 {
+        vertices.push(Point3::new(2.0 + i as f64 * 0.01, 0.0, 0.05));
+        parts.push(Part::FootLeft);
+    }
+    let pts = vec![
+        Vector3::new(0.5, 0.02, 1.0),  // 2 cm off the torso: claimed
+        Vector3::new(0.5, 0.0, 1.05),  // 5 cm off: not
+        Vector3::new(2.1, 0.0, 0.03),  // 2 cm beside a sole: floor, not claimed
+        Vector3::new(-3.0, 0.0, 1.0),  // far outside the body's bounds
+        Vector3::new(0.999, 0.0, 1.0), // on the torso's last vertex
+    ];
+    let t = Part::Torso as u8;
+    assert_eq!(fit::claim_background(&vertices, &parts, &pts, 0.03), vec![t, 0, 0, 0, t]);
+    assert_eq!(fit::claim_background(&vertices, &parts, &pts, 0.0), vec![0; 5], "0 = off");
+    assert_eq!(fit::claim_background(&[], &[], &pts, 0.03), vec![0; 5], "no body: nothing claimed");
+}
+
+#[test]
 fn block_sparse_gauss_newton_matrix_equals_the_dense_product() {
     // 5 joint blocks + 4 dense columns; rows touch random subsets of the joints.
     use rand::{Rng, SeedableRng};

@@ -652,6 +652,21 @@ fn refined_labels(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &
         for (&i, l) in idx.iter().zip(out) {
             labels[i] = l;
         }
+        let bg: Vec<usize> = (0..fused.points.len())
+            .filter(|&i| fused.points[i].person == NO_PERSON && labels[i] == 0)
+            .collect();
+        let pts: Vec<crate::geom::Vector3> = bg.iter().map(|&i| fused.points[i].point().coords).collect();
+        let claimed = crate::fit::claim_background(
+            &f.output.vertices,
+            stage.model.vertex_parts(),
+            &pts,
+            stage.cfg.refine_claim_distance_m,
+        );
+        for (&i, l) in bg.iter().zip(claimed) {
+            if l != 0 {
+                labels[i] = l;
+            }
+        }
     }
     labels
 }

@@ -21,7 +21,7 @@ pub mod synth;
 
 pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, PersonInput};
 pub use robust::RobustKernel;
-pub use solver::{gram_block_sparse, refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
+pub use solver::{claim_background, gram_block_sparse, refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
 
 use crate::body::{BodyModel, BodyOutput, BodyParams};
 use crate::cloud::LabelledPoint;
@@ -138,6 +138,9 @@ pub struct FitConfig {
     /// Label refinement: a point keeps its input label when a fitted vertex of that part lies
     /// within this radius (m); 0 = SegFit's plain nearest-vertex relabelling.
     pub refine_keep_radius_m: f64,
+    /// Label refinement of a frame's cloud: background points within this distance of a fitted
+    /// body (m) take its nearest vertex's part (see [`claim_background`]); 0 = off.
+    pub refine_claim_distance_m: f64,
     /// Label refinement: points farther than this from the fitted body are relabelled 0 (m),
     /// except those of trusted classes.
     pub refine_max_distance_m: f64,
@@ -185,6 +188,7 @@ impl Default for FitConfig {
             free_joints: None,
             refine_keep_radius_m: 0.03,
             refine_trust_agreement: 0.9,
+            refine_claim_distance_m: 0.03,
             relabel_refit_min_fraction: 2.0,
             refine_max_distance_m: 0.10,
             rel_tolerance: 1e-4,
@@ -250,6 +254,9 @@ impl FitConfig {
                 "refine_trust_agreement",
                 "must be a non-negative fraction (above 1: trust no class)",
             );
+        }
+        if !nonneg(self.refine_claim_distance_m) {
+            return bad("refine_claim_distance_m", "must be a non-negative length");
         }
         if !nonneg(self.refine_keep_radius_m) {
             return bad("refine_keep_radius_m", "must be a non-negative length");

@@ -1270,7 +1270,10 @@ pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]
             } else if matches(part_of(nn.item)) {
                 Some(part_of(nn.item))
             } else {
-                tree.within_unsorted::<SquaredEuclidean>(&qa, rule.keep_radius_m * rule.keep_radius_m)
+                // Within `keep_radius_m` of the nearest vertex's distance: a point on clothing
+                // lies off the naked body, and its own part is as near as any.
+                let r = nn.distance.sqrt() + rule.keep_radius_m;
+                tree.within_unsorted::<SquaredEuclidean>(&qa, r * r)
                     .iter()
                     .filter(|n| matches(part_of(n.item)))
                     .min_by(|a, b| a.distance.total_cmp(&b.distance))
@@ -1298,6 +1301,40 @@ pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]
                 want as u8
             } else {
                 nearest as u8
+            }
+        })
+        .collect()
+}
+
+/// The other half of §3.6's "every cloud point": points the parser left as background that lie
+/// on a fitted body (within `max_distance_m` of its nearest vertex, which is `vertices`' part)
+/// take that part — the silhouette pixels a colour camera labelled background while its depth
+/// camera saw the person. Feet claim nothing (beside a sole lies the floor). Returns the part
+/// per point (0: not claimed). `max_distance_m` ≤ 0 claims nothing.
+pub fn claim_background(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3], max_distance_m: f64) -> Vec<u8> {
+    if vertices.is_empty() || max_distance_m <= 0.0 || pts.is_empty() {
+        return vec![0; pts.len()];
+    }
+    let vpos: Vec<Vector3> = vertices.iter().map(|v| v.coords).collect();
+    let (mut lo, mut hi) = (vpos[0], vpos[0]);
+    for v in &vpos {
+        lo = lo.inf(v);
+        hi = hi.sup(v);
+    }
+    let grow = Vector3::repeat(max_distance_m);
+    let (lo, hi) = (lo - grow, hi + grow);
+    let tree = tree_of(&vpos);
+    let r2 = max_distance_m * max_distance_m;
+    pts.iter()
+        .map(|q| {
+            if (0..3).any(|k| q[k] < lo[k] || q[k] > hi[k]) {
+                return 0;
+            }
+            let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
+            match vertex_parts.get(nn.item as usize) {
+                // Feet stand on the floor: a background point beside a sole is floor.
+                Some(&p) if nn.distance <= r2 && !matches!(p, Part::FootLeft | Part::FootRight) => p as u8,
+                _ => 0,
             }
         })
         .collect()

@@ -140,6 +140,51 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
         Some([s[0] / s[3], s[1] / s[3], s[2] / s[3]])
     };
     let d2 = |p: &[f32; 3], c: [f64; 3]| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>();
+    // 2D evidence (part-aware rule): per view and person, the detections of that view whose part
+    // centres went into the person. A point of a view cannot belong to a person detected in that
+    // view whose detections do not hold the point's pixel.
+    let part_aware = cfg.overlap == OverlapRule::PartAware;
+    let dets: Vec<Vec<Vec<[f32; 4]>>> = if part_aware {
+        views
+            .iter()
+            .map(|v| {
+                boxes
+                    .iter()
+                    .map(|b| {
+                        let mut d: Vec<usize> = b
+                            .centres
+                            .iter()
+                            .filter(|c| c.camera_index == v.camera_index)
+                            .map(|c| c.detection)
+                            .collect();
+                        d.sort_unstable();
+                        d.dedup();
+                        d.iter().filter_map(|&i| v.detections.get(i).copied()).collect()
+                    })
+                    .collect()
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let projectors: Vec<super::proj32::Projector32> = if part_aware {
+        views
+            .iter()
+            .map(|v| super::proj32::Projector32::new(&v.camera.color, &v.camera.color_from_world()))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let allowed = |view: usize, b: usize, px: Option<(f32, f32, f32)>| -> bool {
+        let Some(d) = dets.get(view).and_then(|d| d.get(b)) else {
+            return true;
+        };
+        match px {
+            _ if d.is_empty() => true,
+            Some((u, v, _)) => d.iter().any(|r| u >= r[0] && u <= r[2] && v >= r[1] && v <= r[3]),
+            None => true,
+        }
+    };
     // Pass 2 (parallel): the ambiguous points, with the part centres tabulated once.
     let table: Vec<Option<[f64; 3]>> = (0..nb * NUM_PARTS)
         .map(|k| centroid(k / NUM_PARTS, (k % NUM_PARTS) as u8))
@@ -156,8 +201,11 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
                 return (0, 0);
             }
             let p = &views[a.view as usize].points[a.index as usize];
-            let candidates = (0..nb).filter(|&b| boxes[b].contains(&p.p_world, margin));
-            let by_part = cfg.overlap == OverlapRule::PartAware && candidates.clone().all(|b| centroid(b, p.part).is_some());
+            let px = projectors.get(a.view as usize).and_then(|pr| pr.project(&p.p_world));
+            let in_box = |b: &usize| boxes[*b].contains(&p.p_world, margin);
+            let in_2d = (0..nb).filter(in_box).filter(|&b| allowed(a.view as usize, b, px)).count();
+            let candidates = (0..nb).filter(in_box).filter(|&b| in_2d == 0 || allowed(a.view as usize, b, px));
+            let by_part = part_aware && candidates.clone().all(|b| centroid(b, p.part).is_some());
             let best = candidates.min_by(|&x, &y| {
                 let key = |b: usize| match (by_part, centroid(b, p.part)) {
                     (true, Some(c)) => d2(&p.p_world, c),
