@@ -26,7 +26,7 @@ fusion:
   # ...relaxed for lower arms, hands, lower legs and feet.
   max_lower_limb_distance_m: 1.5
   # Growth of each 3D person box beyond its part centres.
-  box_margin_m: 0.4
+  box_margin_m: 0.35
   # Boxes of different views whose means are closer than this are the same person.
   merge_distance_m: 0.6
   # Overlapping boxes of people close together. part_aware: a part centre inside several 2D

@@ -369,6 +369,19 @@ fn smplx_params_round_trip_and_name_bad_fields() {
         ..Default::default()
     };
     assert!(matches!(too_many.to_body_params(&model), Err(BodyError::Params { field, .. }) if field == "betas"));
+    // What `bodyfuse fit` writes (with `model` and `joint_names`) reads back; another model's
+    // joint names are an error naming the field.
+    let written = SmplxParams {
+        model: Some("bodyfuse-fit".into()),
+        joint_names: model.joint_names().to_vec(),
+        ..named.clone()
+    };
+    let read: SmplxParams = serde_json::from_str(&serde_json::to_string(&written).unwrap()).unwrap();
+    let back = read.to_body_params(&model).unwrap();
+    assert!(back.pose.iter().zip(&params.pose).all(|(a, b)| (a - b).norm() < 1e-14));
+    let mut other = written.clone();
+    other.joint_names[3] = "elbow".into();
+    assert!(matches!(other.to_body_params(&model), Err(BodyError::Params { field, .. }) if field == "joint_names"));
     // Generic models take global_orient + body_pose (J − 1 joints) or full_pose.
     let anny = BodyModel::load_npz(&anny_path()).unwrap();
     let full = SmplxParams {

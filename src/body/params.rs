@@ -62,6 +62,13 @@ pub struct SmplxParams {
     /// One axis-angle per joint (`3 J`), instead of the named pose blocks.
     #[serde(deserialize_with = "flat", skip_serializing_if = "Vec::is_empty")]
     pub full_pose: Vec<f64>,
+    /// Informational: what wrote the file (`bodyfuse fit` writes `bodyfuse-fit`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<String>,
+    /// The joint names of the model the parameters are for (`bodyfuse fit` writes them); when
+    /// given they must be the model's.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub joint_names: Vec<String>,
 }
 
 /// The named pose blocks of a model, in joint order: `(field, joints)`.
@@ -119,6 +126,24 @@ impl SmplxParams {
             field: field.into(),
             message,
         };
+        if !self.joint_names.is_empty() && self.joint_names.as_slice() != model.joint_names() {
+            let first = self.joint_names.iter().zip(model.joint_names()).position(|(a, b)| a != b);
+            return Err(err(
+                "joint_names",
+                match first {
+                    Some(j) => format!(
+                        "joint {j} is {:?}, the model's is {:?}",
+                        self.joint_names[j],
+                        model.joint_names()[j]
+                    ),
+                    None => format!(
+                        "has {} names, the model {} joints",
+                        self.joint_names.len(),
+                        model.joint_names().len()
+                    ),
+                },
+            ));
+        }
         let all = [
             ("betas", &self.betas),
             ("expression", &self.expression),

@@ -160,7 +160,7 @@ impl Default for FuseConfig {
             mean_depth_radius_px: 3,
             max_part_distance_m: 1.1,
             max_lower_limb_distance_m: 1.5,
-            box_margin_m: 0.4,
+            box_margin_m: 0.35,
             merge_distance_m: 0.6,
             overlap: OverlapRule::PartAware,
             voxel_size_m: 0.01,
