@@ -386,7 +386,18 @@ pub(crate) fn build_persons(
             assignments[i].part = 0;
             assignments[i].person = NO_PERSON;
         }
-        if b.output.num_points_full < cfg.min_person_points || b.core_points < cfg.min_core_points {
+        // The core must also have been seen as such: a head or torso region of a detection
+        // (Algorithm 1's part centres), not only head/torso points near an object's "arms".
+        let core_seen = b
+            .output
+            .bbox
+            .centres
+            .iter()
+            .any(|c| c.part == Part::Head as u8 || c.part == Part::Torso as u8);
+        if b.output.num_points_full < cfg.min_person_points
+            || b.core_points < cfg.min_core_points
+            || (cfg.min_core_points > 0 && !core_seen)
+        {
             counts.dropped += b.output.num_points_full;
             counts.dropped_persons += 1;
             continue;
