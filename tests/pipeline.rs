@@ -58,7 +58,29 @@ fn run_on_the_sample_writes_clouds_fits_and_a_valid_rrd() {
             assert_eq!(params["transl"].as_array().map(|a| a.len()), Some(3));
             assert!(dir.join(format!("person_{k}.mesh.ply")).is_file());
         }
+        // The refined segmentation: body points only, each of a person.
+        let refined = bodyfuse::cloud::LabelledCloud::read_ply(&out.join(format!("frames/{i:06}_refined.ply"))).unwrap();
+        assert!(
+            refined.points.len() > 1000,
+            "frame {i}: {} refined body points",
+            refined.points.len()
+        );
+        assert!(refined.points.iter().all(|p| p.part != 0 && persons.contains(&p.person)));
     }
+    // A fit's parameters go back through the body model.
+    let params = out.join("frames/000000_fits/person_0.params.json");
+    let posed = tmp.path().join("posed.npz");
+    bodyfuse(&[
+        "model",
+        "forward",
+        "--model",
+        repo().join("models/anny/anny.npz").to_str().unwrap(),
+        "--params",
+        params.to_str().unwrap(),
+        "--out",
+        posed.to_str().unwrap(),
+    ]);
+    assert!(posed.is_file());
     let report = json(&out.join("report.json"));
     assert_eq!(report.as_array().map(|a| a.len()), Some(2));
     let rrd = out.join("bodyfuse.rrd");

@@ -357,6 +357,14 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                         Err(e) => r.report.notes.push(format!("fit person {k} failed: {e}")),
                     }
                 }
+                // The refined segmentation (§3.6): the body points after refinement, full
+                // resolution.
+                let refined = refined_cloud(stage, &r.labelled_cloud(job.rig()), &fits);
+                let body = crate::cloud::LabelledCloud {
+                    points: refined.points.into_iter().filter(|p| p.part != 0).collect(),
+                };
+                let ply = frames_dir.join(format!("{i:06}_refined.ply"));
+                body.write_ply(&ply).with_context(|| format!("writing {}", ply.display()))?;
                 Some(fits)
             }
             _ => None,
@@ -639,8 +647,16 @@ fn score_fits(stage: &FitStage, fits: &FrameFit, gt: &crate::recording::GtFrame,
 }
 
 /// The fused cloud's labels after refinement from the fitted meshes: each point of a fitted
-/// person takes its label from the fit (the fitter's label-aware nearest-vertex rule).
+/// person takes its label from the fit (the fitter's label-aware nearest-vertex rule), and
+/// background points on a fitted body are claimed by it ([`crate::fit::claim_background`]).
 fn refined_labels(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &FrameFit) -> Vec<u8> {
+    refined_cloud(stage, fused, fits).points.iter().map(|p| p.part).collect()
+}
+
+/// [`refined_labels`] as a cloud: the fused cloud with the refined parts, claimed points given
+/// the person who claimed them.
+fn refined_cloud(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &FrameFit) -> crate::cloud::LabelledCloud {
+    let mut cloud = fused.clone();
     let mut labels: Vec<u8> = fused.points.iter().map(|p| p.part).collect();
     for (k, r) in &fits.persons {
         let Ok(f) = r else { continue };
@@ -665,10 +681,14 @@ fn refined_labels(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &
         for (&i, l) in bg.iter().zip(claimed) {
             if l != 0 {
                 labels[i] = l;
+                cloud.points[i].person = *k;
             }
         }
     }
-    labels
+    for (p, l) in cloud.points.iter_mut().zip(labels) {
+        p.part = l;
+    }
+    cloud
 }
 
 #[derive(Serialize, Default)]
