@@ -1075,3 +1075,89 @@ fn two_people_side_by_side_in_every_view_stay_two_persons() {
         .collect();
     assert_eq!(heads, vec![3, 3], "each person has its own head from each view");
 }
+
+#[test]
+fn merging_joins_each_view_box_to_the_nearest_person_first() {
+    use bodyfuse::fuse::boxes::{merge_boxes, ViewBoxes};
+    use bodyfuse::fuse::PersonBox3;
+    let centre = |part: Part, p: [f64; 3], cam: u8| PartCentre {
+        part: part as u8,
+        p_world: Point3::new(p[0], p[1], p[2]),
+        pixel: [0.0, 0.0],
+        detection: 0,
+        camera_index: cam,
+    };
+    let boxed = |centres: Vec<PartCentre>| {
+        let mut lo = centres[0].p_world;
+        let mut hi = lo;
+        for c in &centres {
+            lo = lo.inf(&c.p_world);
+            hi = hi.sup(&c.p_world);
+        }
+        PersonBox3 {
+            p_min: lo,
+            p_max: hi,
+            p_mean: nalgebra::center(&lo, &hi),
+            cameras: vec![centres[0].camera_index],
+            centres,
+        }
+    };
+    use Part::*;
+    // A stands at y = 0.3; B crouches in front at y ≈ 0 (box means 0.45 m apart).
+    let a_full = |cam| {
+        let mut c = vec![
+            centre(Head, [0.0, 0.3, 1.6], cam),
+            centre(Torso, [0.0, 0.3, 1.2], cam),
+            centre(UpperArmLeft, [0.2, 0.3, 1.35], cam),
+            centre(UpperArmRight, [-0.2, 0.3, 1.35], cam),
+        ];
+        c.extend([
+            centre(LowerArmLeft, [0.25, 0.3, 1.05], cam),
+            centre(LowerArmRight, [-0.25, 0.3, 1.05], cam),
+            centre(UpperLegLeft, [0.1, 0.3, 0.75], cam),
+            centre(UpperLegRight, [-0.1, 0.3, 0.75], cam),
+            centre(LowerLegLeft, [0.1, 0.3, 0.35], cam),
+            centre(LowerLegRight, [-0.1, 0.3, 0.35], cam),
+        ]);
+        c
+    };
+    let a_upper = |cam| a_full(cam)[..4].to_vec();
+    let b = |cam| {
+        vec![
+            centre(Head, [0.0, -0.05, 1.0], cam),
+            centre(Torso, [0.0, -0.05, 0.7], cam),
+            centre(UpperArmLeft, [0.2, -0.05, 0.8], cam),
+            centre(UpperArmRight, [-0.2, -0.05, 0.8], cam),
+            centre(LowerArmLeft, [0.25, -0.05, 0.55], cam),
+            centre(LowerArmRight, [-0.25, -0.05, 0.55], cam),
+            centre(UpperLegLeft, [0.1, 0.05, 0.45], cam),
+            centre(UpperLegRight, [-0.1, 0.05, 0.45], cam),
+            centre(LowerLegLeft, [0.1, 0.1, 0.25], cam),
+            centre(LowerLegRight, [-0.1, 0.1, 0.25], cam),
+        ]
+    };
+    let view = |cam: u8, boxes: Vec<PersonBox3>| ViewBoxes {
+        camera_index: cam,
+        boxes,
+        contours: 0,
+        without_detection: 0,
+        without_depth: 0,
+        outliers: 0,
+    };
+    // Camera 0 sees B whole and only A's upper body (A's legs hidden behind B); camera 1 sees A
+    // whole, camera 2 sees B. Box by box, largest first, B's box from camera 0 would join A's
+    // from camera 1 (means 0.45 m apart, B inside A's grown box) before A's upper body could.
+    let views = vec![
+        view(0, vec![boxed(b(0)), boxed(a_upper(0))]),
+        view(1, vec![boxed(a_full(1))]),
+        view(2, vec![boxed(b(2))]),
+    ];
+    let merged = merge_boxes(&views, &FuseConfig::default());
+    assert_eq!(merged.len(), 2, "{merged:#?}");
+    for m in &merged {
+        let of_a = m.centres.iter().filter(|c| c.p_world.y == 0.3).count();
+        assert!(of_a == 0 || of_a == m.centres.len(), "a box mixes the two people: {m:#?}");
+    }
+    let a = merged.iter().find(|m| m.centres[0].p_world.y == 0.3).unwrap();
+    assert_eq!(a.cameras, vec![0, 1], "A is seen by cameras 0 and 1");
+}

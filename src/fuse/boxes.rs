@@ -575,76 +575,87 @@ fn distance_to_box(p: &Point3, lo: &Point3, hi: &Point3, margin_m: f64) -> f64 {
 }
 
 /// Merges the single-view boxes of all views into one box per person. Seed 003 associates each
-/// box's mean with the nearest mean closer than a threshold; that merges two people standing
-/// closer than the threshold and splits a person whose view saw only part of them (a head above
-/// someone's shoulder has a mean far from the body's). Here the boxes are taken largest first
-/// (most part centres), so whole-body boxes found the persons, and a box joins
-/// - the cluster with the nearest mean closer than `merge_distance_m` that holds at least half of
-///   the box's part centres (in its box grown by `box_margin_m`) and no box of the same view; or
-/// - else the cluster that holds at least 80 % of its centres (a partial or duplicate detection
-///   of someone already found, even from the same view);
-/// - else it is a new person.
+/// box's mean with the nearest mean closer than a threshold, box by box; that merges two people
+/// standing closer than the threshold and splits a person whose view saw only part of them (a
+/// head above someone's shoulder has a mean far from the body's). Here the boxes are clustered
+/// closest pair first (agglomerative, on box means), so a view's box joins the person it is
+/// nearest to before a farther one can take it:
+/// - two clusters join when their means are closer than `merge_distance_m`, at least half of the
+///   smaller one's part centres lie in the larger one's box grown by `box_margin_m`, and they
+///   share no view;
+/// - when no such pair is left, a cluster at least 80 % held by another joins it (a partial or
+///   duplicate detection of someone already found), even from a shared view provided the
+///   shared views do not both give a head or a torso (a detection split by an occluder).
 ///
 /// Each person's box is then rebuilt from the union of its part centres with the outlier removal
 /// applied again.
 pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
-    let mut order: Vec<(usize, usize)> = views
+    let m = cfg.box_margin_m;
+    // Clusters of view boxes: (box over the union of centres, views in it).
+    let mut clusters: Vec<(PersonBox3, Vec<usize>)> = views
         .iter()
         .enumerate()
-        .flat_map(|(v, vb)| (0..vb.boxes.len()).map(move |b| (v, b)))
+        .flat_map(|(v, vb)| vb.boxes.iter().map(move |b| (b.clone(), vec![v])))
         .collect();
-    order.sort_by(|a, b| views[b.0].boxes[b.1].centres.len().cmp(&views[a.0].boxes[a.1].centres.len()));
-    let mut clusters: Vec<(PersonBox3, Vec<usize>)> = Vec::new();
-    let m = cfg.box_margin_m;
-    for (v, bi) in order {
-        let b = &views[v].boxes[bi];
-        let held = |c: &PersonBox3| {
-            let n = b
-                .centres
-                .iter()
-                .filter(|pc| distance_to_box(&pc.p_world, &c.p_min, &c.p_max, m) == 0.0)
-                .count();
-            n as f64 / b.centres.len().max(1) as f64
-        };
-        let dist = |c: &PersonBox3| (b.p_mean - c.p_mean).norm();
-        let first = clusters
+    // Fraction of `a`'s centres inside `b` grown by the margin.
+    let held = |a: &PersonBox3, b: &PersonBox3| {
+        let n = a
+            .centres
             .iter()
-            .enumerate()
-            .filter(|(_, c)| !c.1.contains(&v) && dist(&c.0) < cfg.merge_distance_m && held(&c.0) >= 0.5)
-            .min_by(|x, y| dist(&x.1 .0).total_cmp(&dist(&y.1 .0)))
-            .map(|(j, _)| j);
-        // A second box of the same view joins a cluster only as a split detection of one
-        // person (e.g. cut by an occluder): it must not repeat the cluster's head or torso from
-        // that view. Two people side by side both have a head and a torso in the view.
-        let core = |part: u8| part == Part::Head as u8 || part == Part::Torso as u8;
-        let splits = |c: &PersonBox3| {
-            !c.centres
-                .iter()
-                .filter(|pc| pc.camera_index == views[v].camera_index && core(pc.part))
-                .any(|pc| b.centres.iter().any(|q| q.part == pc.part))
-        };
-        let target = first.or_else(|| {
-            clusters
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| !c.1.contains(&v) || splits(&c.0))
-                .map(|(j, c)| (j, held(&c.0), dist(&c.0)))
-                .filter(|x| x.1 >= 0.8)
-                .min_by(|x, y| y.1.total_cmp(&x.1).then(x.2.total_cmp(&y.2)))
-                .map(|x| x.0)
-        });
-        match target {
-            Some(j) => {
-                let mut centres = std::mem::take(&mut clusters[j].0.centres);
-                centres.extend(b.centres.iter().copied());
-                if let Some(nb) = PersonBox3::from_centres(centres) {
-                    clusters[j].0 = nb;
+            .filter(|pc| distance_to_box(&pc.p_world, &b.p_min, &b.p_max, m) == 0.0)
+            .count();
+        n as f64 / a.centres.len().max(1) as f64
+    };
+    // Two clusters sharing a view may join only as a split detection of one person (e.g. cut by
+    // an occluder): the shared views must not give both a head or both a torso.
+    let core = |part: u8| part == Part::Head as u8 || part == Part::Torso as u8;
+    let splits = |a: &PersonBox3, b: &PersonBox3| {
+        !a.centres
+            .iter()
+            .filter(|pc| core(pc.part))
+            .any(|pc| b.centres.iter().any(|q| q.camera_index == pc.camera_index && q.part == pc.part))
+    };
+    loop {
+        // (distance, i, j, rule): rule 0 = same person seen from other views, 1 = a split or
+        // duplicate detection (taken only when no rule-0 pair is left).
+        let mut best: Option<(u8, f64, usize, usize)> = None;
+        for i in 0..clusters.len() {
+            for j in i + 1..clusters.len() {
+                let (a, b) = (&clusters[i], &clusters[j]);
+                let (small, large) = if a.0.centres.len() <= b.0.centres.len() {
+                    (&a.0, &b.0)
+                } else {
+                    (&b.0, &a.0)
+                };
+                let d = (a.0.p_mean - b.0.p_mean).norm();
+                let shared = a.1.iter().any(|v| b.1.contains(v));
+                let h = held(small, large);
+                let rule = if !shared && d < cfg.merge_distance_m && h >= 0.5 {
+                    0
+                } else if h >= 0.8 && (!shared || splits(&a.0, &b.0)) {
+                    1
+                } else {
+                    continue;
+                };
+                if best.is_none_or(|(r, bd, _, _)| (rule, d) < (r, bd)) {
+                    best = Some((rule, d, i, j));
                 }
-                clusters[j].1.push(v);
             }
-            None => clusters.push((b.clone(), vec![v])),
         }
+        let Some((_, _, i, j)) = best else { break };
+        let (bj, vj) = clusters.swap_remove(j);
+        let (bi, vi) = &mut clusters[i];
+        let mut centres = std::mem::take(&mut bi.centres);
+        centres.extend(bj.centres);
+        if let Some(nb) = PersonBox3::from_centres(centres) {
+            *bi = nb;
+        }
+        vi.extend(vj);
+        vi.sort_unstable();
+        vi.dedup();
     }
+    // Whole-body boxes first (the order persons are numbered in).
+    clusters.sort_by(|a, b| b.0.centres.len().cmp(&a.0.centres.len()));
     clusters
         .into_iter()
         .filter_map(|(c, _)| {

@@ -30,8 +30,13 @@
 //!   goes to the person whose centroid of the same part (from the points only their box holds) is
 //!   nearest. On two people 0.45 m apart this assigns 95 % of body points to the right person,
 //!   against 65 % for the nearest box centre (`tests/fuse.rs`).
-//! - Merging across views takes whole-body boxes first and lets a partial or duplicate view join
-//!   the person whose box holds most of its centres (see [`boxes::merge_boxes`]).
+//! - Merging across views clusters the view boxes closest pair first (the paper merges box by
+//!   box), so a partial view joins the person it is nearest to before a neighbour can take it,
+//!   and lets a partial or duplicate view join the person whose box holds most of its centres
+//!   (see [`boxes::merge_boxes`]; seed 31 occlusions, ground-truth masks: 10 persons for 8
+//!   before, 8 after).
+//! - A point inside several person boxes is first restricted to the persons whose detections in
+//!   its own view hold its pixel.
 //! - The boxes are grown by a margin (`box_margin_m`): part centres lie inside the body.
 //! - Label completion (`label_transfer_cell_m`, multi-view): a point its own colour camera did
 //!   not see (outside the colour image — a Kinect's depth field of view is wider — or hidden
