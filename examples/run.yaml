@@ -29,6 +29,8 @@ fusion:
   box_margin_m: 0.35
   # Boxes of different views whose means are closer than this are the same person.
   merge_distance_m: 0.6
+  # ...or whose centres of the parts they share are closer than this (median over those parts).
+  merge_part_distance_m: 0.35
   # Overlapping boxes of people close together. part_aware: a part centre inside several 2D
   # detections goes to the one where that part usually sits (head at the top, feet at the
   # bottom); a point inside several 3D person boxes goes to the person whose centroid of the

@@ -574,13 +574,49 @@ fn distance_to_box(p: &Point3, lo: &Point3, hi: &Point3, margin_m: f64) -> f64 {
     d2.sqrt()
 }
 
+/// Distance of two person boxes and whether it was measured on parts: the median over the parts
+/// both hold of the distance between their mean centres of that part (the same part of one
+/// person seen from two views differs by about the part's thickness, while box means move with
+/// whatever each view saw: a view of the head and shoulders has its mean 0.5 m above a whole
+/// body's); the distance of the box means when they share no part.
+pub fn box_distance(b: &PersonBox3, c: &PersonBox3) -> (f64, bool) {
+    let sums = |bx: &PersonBox3| {
+        let mut s = [[0.0f64; 4]; NUM_PARTS];
+        for pc in &bx.centres {
+            if let Some(e) = s.get_mut(pc.part as usize) {
+                for k in 0..3 {
+                    e[k] += pc.p_world[k];
+                }
+                e[3] += 1.0;
+            }
+        }
+        s
+    };
+    let (sb, sc) = (sums(b), sums(c));
+    let mut d: Vec<f64> = sb
+        .iter()
+        .zip(sc.iter())
+        .skip(1)
+        .filter(|(x, y)| x[3] > 0.0 && y[3] > 0.0)
+        .map(|(x, y)| (0..3).map(|k| (x[k] / x[3] - y[k] / y[3]).powi(2)).sum::<f64>().sqrt())
+        .collect();
+    if d.is_empty() {
+        return ((b.p_mean - c.p_mean).norm(), false);
+    }
+    d.sort_by(f64::total_cmp);
+    let n = d.len();
+    (if n % 2 == 1 { d[n / 2] } else { 0.5 * (d[n / 2 - 1] + d[n / 2]) }, true)
+}
+
 /// Merges the single-view boxes of all views into one box per person. Seed 003 associates each
 /// box's mean with the nearest mean closer than a threshold, box by box; that merges two people
 /// standing closer than the threshold and splits a person whose view saw only part of them (a
 /// head above someone's shoulder has a mean far from the body's). Here the boxes are clustered
 /// closest pair first (agglomerative, on box means), so a view's box joins the person it is
 /// nearest to before a farther one can take it:
-/// - two clusters join when their means are closer than `merge_distance_m`, at least half of the
+/// - two clusters join when their means are closer than `merge_distance_m` or their centres of
+///   the parts they share closer than `merge_part_distance_m` (see [`box_distance`]; pairs are
+///   taken in the order of that distance), at least half of the
 ///   smaller one's part centres lie in the larger one's box grown by `box_margin_m`, and they
 ///   share no view;
 /// - when no such pair is left, a cluster at least 80 % held by another joins it (a partial or
@@ -627,10 +663,11 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
                 } else {
                     (&b.0, &a.0)
                 };
-                let d = (a.0.p_mean - b.0.p_mean).norm();
+                let (d, by_parts) = box_distance(&a.0, &b.0);
+                let near = (a.0.p_mean - b.0.p_mean).norm() < cfg.merge_distance_m || (by_parts && d < cfg.merge_part_distance_m);
                 let shared = a.1.iter().any(|v| b.1.contains(v));
                 let h = held(small, large);
-                let rule = if !shared && d < cfg.merge_distance_m && h >= 0.5 {
+                let rule = if !shared && near && h >= 0.5 {
                     0
                 } else if h >= 0.8 && (!shared || splits(&a.0, &b.0)) {
                     1
@@ -642,7 +679,11 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
                 }
             }
         }
-        let Some((_, _, i, j)) = best else { break };
+        let Some((_r, _d, i, j)) = best else { break };
+        if std::env::var("BF_DEBUG_MERGE").is_ok() {
+            let desc = |c: &(PersonBox3, Vec<usize>)| format!("{:?} n{} mean {:.2?}", c.1, c.0.centres.len(), c.0.p_mean);
+            eprintln!("merge rule {_r} d {_d:.2}: {} + {}", desc(&clusters[i]), desc(&clusters[j]));
+        }
         let (bj, vj) = clusters.swap_remove(j);
         let (bi, vi) = &mut clusters[i];
         let mut centres = std::mem::take(&mut bi.centres);

@@ -135,6 +135,9 @@ pub struct FuseConfig {
     pub box_margin_m: f64,
     /// Boxes of different views whose means are closer than this are the same person.
     pub merge_distance_m: f64,
+    /// ...or, for boxes that have parts in common, whose centres of those parts are closer than
+    /// this (median over the shared parts).
+    pub merge_part_distance_m: f64,
     /// How points inside several persons' boxes are assigned.
     pub overlap: OverlapRule,
     /// Voxel edge for the per-person down-sampling; 0 disables it.
@@ -167,6 +170,7 @@ impl Default for FuseConfig {
             max_lower_limb_distance_m: 1.5,
             box_margin_m: 0.35,
             merge_distance_m: 0.6,
+            merge_part_distance_m: 0.35,
             overlap: OverlapRule::PartAware,
             voxel_size_m: 0.01,
             outlier: OutlierConfig::default(),
@@ -207,6 +211,7 @@ impl FuseConfig {
         pos("max_lower_limb_distance_m", self.max_lower_limb_distance_m)?;
         nonneg("box_margin_m", self.box_margin_m)?;
         pos("merge_distance_m", self.merge_distance_m)?;
+        pos("merge_part_distance_m", self.merge_part_distance_m)?;
         nonneg("label_transfer_cell_m", self.label_transfer_cell_m)?;
         nonneg("voxel_size_m", self.voxel_size_m)?;
         pos("ellipsoid_sigma", self.ellipsoid_sigma)?;
