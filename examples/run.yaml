@@ -33,8 +33,8 @@ fusion:
   merge_part_distance_m: 0.35
   # Overlapping boxes of people close together. part_aware: a part centre inside several 2D
   # detections goes to the one where that part usually sits (head at the top, feet at the
-  # bottom); a point inside several 3D person boxes goes to the person whose centroid of the
-  # same part is nearest. nearest_box_centre: seed 003's rule (nearest box centre) for both.
+  # bottom); a point inside several 3D person boxes goes, of the persons whose detections in its
+  # own view hold its pixel, to the one whose centroid of the same part is nearest. nearest_box_centre: seed 003's rule (nearest box centre) for both.
   overlap: part_aware
   # Per-person voxel down-sampling edge; 0 disables it.
   voxel_size_m: 0.01
@@ -52,7 +52,8 @@ fusion:
     cell_m: 0.02
   # Persons with fewer fused points are dropped (spurious boxes).
   min_person_points: 50
-  # ...and persons with fewer head + torso points (an object taken for limbs); 0 = off.
+  # ...and persons with fewer head + torso points, or no head/torso part region among their
+  # part centres (an object taken for limbs); 0 = off.
   min_core_points: 50
   # Multi-view label completion: a point its colour camera did not see (rgb 0, no label) inside
   # a person's box takes the majority part of other cameras' body points in its cell (metres;

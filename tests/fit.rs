@@ -335,9 +335,16 @@ fn background_points_on_a_fitted_body_take_its_part_except_beside_the_feet() {
         Vector3::new(0.999, 0.0, 1.0), // on the torso's last vertex
     ];
     let t = Part::Torso as u8;
-    assert_eq!(fit::claim_background(&vertices, &parts, &pts, 0.03), vec![t, 0, 0, 0, t]);
-    assert_eq!(fit::claim_background(&vertices, &parts, &pts, 0.0), vec![0; 5], "0 = off");
-    assert_eq!(fit::claim_background(&[], &[], &pts, 0.03), vec![0; 5], "no body: nothing claimed");
+    let parts_of = |c: Vec<Option<(u8, f64)>>| c.into_iter().map(|c| c.map_or(0, |(p, _)| p)).collect::<Vec<u8>>();
+    let claimed = fit::claim_background(&vertices, &parts, &pts, 0.03);
+    assert!((claimed[0].unwrap().1 - 0.02).abs() < 1e-9, "the distance to the claiming vertex");
+    assert_eq!(parts_of(claimed), vec![t, 0, 0, 0, t]);
+    assert_eq!(parts_of(fit::claim_background(&vertices, &parts, &pts, 0.0)), vec![0; 5], "0 = off");
+    assert_eq!(
+        parts_of(fit::claim_background(&[], &[], &pts, 0.03)),
+        vec![0; 5],
+        "no body: nothing claimed"
+    );
 }
 
 #[test]

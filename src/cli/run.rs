@@ -361,7 +361,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 // resolution.
                 let refined = refined_cloud(stage, &r.labelled_cloud(job.rig()), &fits);
                 let body = crate::cloud::LabelledCloud {
-                    points: refined.points.into_iter().filter(|p| p.part != 0).collect(),
+                    points: refined
+                        .points
+                        .into_iter()
+                        .filter(|p| p.part != 0 && p.person != NO_PERSON)
+                        .collect(),
                 };
                 let ply = frames_dir.join(format!("{i:06}_refined.ply"));
                 body.write_ply(&ply).with_context(|| format!("writing {}", ply.display()))?;
@@ -668,21 +672,33 @@ fn refined_cloud(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &F
         for (&i, l) in idx.iter().zip(out) {
             labels[i] = l;
         }
-        let bg: Vec<usize> = (0..fused.points.len())
-            .filter(|&i| fused.points[i].person == NO_PERSON && labels[i] == 0)
-            .collect();
-        let pts: Vec<crate::geom::Vector3> = bg.iter().map(|&i| fused.points[i].point().coords).collect();
+    }
+    // Background points on a fitted body: each to the nearest body that claims it.
+    let bg: Vec<usize> = (0..fused.points.len())
+        .filter(|&i| fused.points[i].person == NO_PERSON && fused.points[i].part == 0)
+        .collect();
+    let pts: Vec<crate::geom::Vector3> = bg.iter().map(|&i| fused.points[i].point().coords).collect();
+    let mut best: Vec<Option<(u8, f64, u16)>> = vec![None; bg.len()];
+    for (k, r) in &fits.persons {
+        let Ok(f) = r else { continue };
         let claimed = crate::fit::claim_background(
             &f.output.vertices,
             stage.model.vertex_parts(),
             &pts,
             stage.cfg.refine_claim_distance_m,
         );
-        for (&i, l) in bg.iter().zip(claimed) {
-            if l != 0 {
-                labels[i] = l;
-                cloud.points[i].person = *k;
+        for (b, c) in best.iter_mut().zip(claimed) {
+            if let Some((part, d)) = c {
+                if b.is_none_or(|(_, bd, _)| d < bd) {
+                    *b = Some((part, d, *k));
+                }
             }
+        }
+    }
+    for (&i, b) in bg.iter().zip(best) {
+        if let Some((part, _, k)) = b {
+            labels[i] = part;
+            cloud.points[i].person = k;
         }
     }
     for (p, l) in cloud.points.iter_mut().zip(labels) {

@@ -136,10 +136,13 @@ pub struct FitConfig {
     /// Free joints by name (global orient is always the root); `None` = the model's body joints.
     pub free_joints: Option<Vec<String>>,
     /// Label refinement: a point keeps its input label when a fitted vertex of that part lies
-    /// within this radius (m); 0 = SegFit's plain nearest-vertex relabelling.
+    /// within this distance (m) beyond its nearest vertex (a point on clothing lies off the
+    /// naked body) and the point is within `refine_max_distance_m` of the body; 0 = SegFit's
+    /// plain nearest-vertex relabelling.
     pub refine_keep_radius_m: f64,
-    /// Label refinement of a frame's cloud: background points within this distance of a fitted
-    /// body (m) take its nearest vertex's part (see [`claim_background`]); 0 = off.
+    /// Label refinement of a frame's cloud (`run`, `eval`; `fit` has no background points):
+    /// background points within this distance of a fitted body (m) take its nearest vertex's
+    /// part, the nearest body's when several claim one (see [`claim_background`]); 0 = off.
     pub refine_claim_distance_m: f64,
     /// Label refinement: points farther than this from the fitted body are relabelled 0 (m),
     /// except those of trusted classes.

@@ -1226,13 +1226,13 @@ fn solve_damped(h: &DMatrix<f64>, g: &DVector<f64>, mu: f64) -> Option<DVector<f
 /// How [`refine_labels`] relabels a person's points from the fitted body (§3.6).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Refinement {
-    /// A point keeps its input label when a fitted vertex of that part lies within this radius
-    /// (m); 0 = SegFit's plain nearest-vertex relabelling.
+    /// A point keeps its input label when a fitted vertex of that part lies within this distance
+    /// (m) beyond its nearest vertex and the point is within `max_distance_m` of the body; 0 =
+    /// SegFit's plain nearest-vertex relabelling.
     pub keep_radius_m: f64,
     /// Points farther than this from the fitted body become 0 (not the body; m).
     pub max_distance_m: f64,
-    /// An input class whose points agree with the fit (a vertex of the class within
-    /// `keep_radius_m`) at least this often is trusted: its points keep their label where the
+    /// An input class whose points agree with the fit (as for `keep_radius_m`) at least this often is trusted: its points keep their label where the
     /// fit disagrees or is far (the disagreement is then the fit's error, e.g. at a badly
     /// fitted hand).
     /// A class below it (a noisy parser: bleeding labels, swapped sides) takes the fit's label.
@@ -1243,8 +1243,8 @@ pub struct Refinement {
 }
 
 /// §3.6, made label-aware: every point takes the part of its nearest fitted vertex, except
-/// that a point whose input label occurs among the fitted vertices within `keep_radius_m`
-/// keeps it (with the side of the nearest such vertex when the input had no sides), a point of
+/// that a point whose input label occurs among the fitted vertices within `keep_radius_m` beyond
+/// its nearest one (and that lies within `max_distance_m` of the body) keeps it (with the side of the nearest such vertex when the input had no sides), a point of
 /// a trusted input class (see [`Refinement::trust_agreement`]) keeps its label, and any other
 /// point farther than `max_distance_m` from the body becomes 0 (not the body). With
 /// `keep_radius_m = 0`, no trusted class and an infinite `max_distance_m` this is SegFit's
@@ -1269,6 +1269,9 @@ pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]
                 None
             } else if matches(part_of(nn.item)) {
                 Some(part_of(nn.item))
+            } else if nn.distance.sqrt() > rule.max_distance_m {
+                // Off the body: nothing there confirms the label.
+                None
             } else {
                 // Within `keep_radius_m` of the nearest vertex's distance: a point on clothing
                 // lies off the naked body, and its own part is as near as any.
@@ -1306,14 +1309,15 @@ pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]
         .collect()
 }
 
-/// The other half of §3.6's "every cloud point": points the parser left as background that lie
-/// on a fitted body (within `max_distance_m` of its nearest vertex, which is `vertices`' part)
-/// take that part — the silhouette pixels a colour camera labelled background while its depth
-/// camera saw the person. Feet claim nothing (beside a sole lies the floor). Returns the part
-/// per point (0: not claimed). `max_distance_m` ≤ 0 claims nothing.
-pub fn claim_background(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3], max_distance_m: f64) -> Vec<u8> {
+/// The other half of §3.6's "every cloud point": a point the parser left as background that lies
+/// on a fitted body (its nearest fitted vertex within `max_distance_m`) takes that vertex's part
+/// — the silhouette pixels a colour camera labelled background while its depth camera saw the
+/// person. Feet claim nothing (beside a sole lies the floor). Returns per point the part and the
+/// distance to that vertex (`None`: not claimed), so that a point near two bodies can go to the
+/// nearer. `max_distance_m` ≤ 0 claims nothing.
+pub fn claim_background(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3], max_distance_m: f64) -> Vec<Option<(u8, f64)>> {
     if vertices.is_empty() || max_distance_m <= 0.0 || pts.is_empty() {
-        return vec![0; pts.len()];
+        return vec![None; pts.len()];
     }
     let vpos: Vec<Vector3> = vertices.iter().map(|v| v.coords).collect();
     let (mut lo, mut hi) = (vpos[0], vpos[0]);
@@ -1328,13 +1332,15 @@ pub fn claim_background(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vecto
     pts.iter()
         .map(|q| {
             if (0..3).any(|k| q[k] < lo[k] || q[k] > hi[k]) {
-                return 0;
+                return None;
             }
             let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
             match vertex_parts.get(nn.item as usize) {
                 // Feet stand on the floor: a background point beside a sole is floor.
-                Some(&p) if nn.distance <= r2 && !matches!(p, Part::FootLeft | Part::FootRight) => p as u8,
-                _ => 0,
+                Some(&p) if nn.distance <= r2 && p != Part::Background && !matches!(p, Part::FootLeft | Part::FootRight) => {
+                    Some((p as u8, nn.distance.sqrt()))
+                }
+                _ => None,
             }
         })
         .collect()

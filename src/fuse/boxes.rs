@@ -651,50 +651,74 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
             .filter(|pc| core(pc.part))
             .any(|pc| b.centres.iter().any(|q| q.camera_index == pc.camera_index && q.part == pc.part))
     };
+    // The rule (0 = same person seen from other views, 1 = a split or duplicate detection, taken
+    // only when no rule-0 pair is left) and the distance by which a pair may join, if it may.
+    let score = |a: &(PersonBox3, Vec<usize>), b: &(PersonBox3, Vec<usize>)| -> Option<(u8, f64)> {
+        let h = match a.0.centres.len().cmp(&b.0.centres.len()) {
+            std::cmp::Ordering::Less => held(&a.0, &b.0),
+            std::cmp::Ordering::Greater => held(&b.0, &a.0),
+            std::cmp::Ordering::Equal => held(&a.0, &b.0).max(held(&b.0, &a.0)),
+        };
+        let (d, by_parts) = box_distance(&a.0, &b.0);
+        let near = (a.0.p_mean - b.0.p_mean).norm() < cfg.merge_distance_m || (by_parts && d < cfg.merge_part_distance_m);
+        let shared = a.1.iter().any(|v| b.1.contains(v));
+        if !shared && near && h >= 0.5 {
+            Some((0, d))
+        } else if h >= 0.8 && (!shared || splits(&a.0, &b.0)) {
+            Some((1, d))
+        } else {
+            None
+        }
+    };
+    let n = clusters.len();
+    let mut alive = vec![true; n];
+    // Pair scores (i < j), recomputed only for the cluster that grew.
+    let mut pair: Vec<Vec<Option<(u8, f64)>>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| if j > i { score(&clusters[i], &clusters[j]) } else { None })
+                .collect()
+        })
+        .collect();
+    let debug = std::env::var_os("BF_DEBUG_MERGE").is_some();
     loop {
-        // (distance, i, j, rule): rule 0 = same person seen from other views, 1 = a split or
-        // duplicate detection (taken only when no rule-0 pair is left).
         let mut best: Option<(u8, f64, usize, usize)> = None;
-        for i in 0..clusters.len() {
-            for j in i + 1..clusters.len() {
-                let (a, b) = (&clusters[i], &clusters[j]);
-                let (small, large) = if a.0.centres.len() <= b.0.centres.len() {
-                    (&a.0, &b.0)
-                } else {
-                    (&b.0, &a.0)
-                };
-                let (d, by_parts) = box_distance(&a.0, &b.0);
-                let near = (a.0.p_mean - b.0.p_mean).norm() < cfg.merge_distance_m || (by_parts && d < cfg.merge_part_distance_m);
-                let shared = a.1.iter().any(|v| b.1.contains(v));
-                let h = held(small, large);
-                let rule = if !shared && near && h >= 0.5 {
-                    0
-                } else if h >= 0.8 && (!shared || splits(&a.0, &b.0)) {
-                    1
-                } else {
-                    continue;
-                };
-                if best.is_none_or(|(r, bd, _, _)| (rule, d) < (r, bd)) {
-                    best = Some((rule, d, i, j));
+        for i in (0..n).filter(|&i| alive[i]) {
+            for j in (i + 1..n).filter(|&j| alive[j]) {
+                if let Some((rule, d)) = pair[i][j] {
+                    if best.is_none_or(|(r, bd, _, _)| (rule, d) < (r, bd)) {
+                        best = Some((rule, d, i, j));
+                    }
                 }
             }
         }
-        let Some((_r, _d, i, j)) = best else { break };
-        if std::env::var("BF_DEBUG_MERGE").is_ok() {
+        let Some((rule, d, i, j)) = best else { break };
+        if debug {
             let desc = |c: &(PersonBox3, Vec<usize>)| format!("{:?} n{} mean {:.2?}", c.1, c.0.centres.len(), c.0.p_mean);
-            eprintln!("merge rule {_r} d {_d:.2}: {} + {}", desc(&clusters[i]), desc(&clusters[j]));
+            eprintln!("merge rule {rule} d {d:.2}: {} + {}", desc(&clusters[i]), desc(&clusters[j]));
         }
-        let (bj, vj) = clusters.swap_remove(j);
+        alive[j] = false;
+        let bj = std::mem::take(&mut clusters[j].0.centres);
+        let vj = std::mem::take(&mut clusters[j].1);
         let (bi, vi) = &mut clusters[i];
         let mut centres = std::mem::take(&mut bi.centres);
-        centres.extend(bj.centres);
+        centres.extend(bj);
         if let Some(nb) = PersonBox3::from_centres(centres) {
             *bi = nb;
         }
         vi.extend(vj);
         vi.sort_unstable();
         vi.dedup();
+        for x in (0..n).filter(|&x| alive[x] && x != i) {
+            let s = score(&clusters[i], &clusters[x]);
+            if x > i {
+                pair[i][x] = s;
+            } else {
+                pair[x][i] = s;
+            }
+        }
     }
+    let mut clusters: Vec<(PersonBox3, Vec<usize>)> = clusters.into_iter().zip(alive).filter(|(_, a)| *a).map(|(c, _)| c).collect();
     // Whole-body boxes first (the order persons are numbered in).
     clusters.sort_by(|a, b| b.0.centres.len().cmp(&a.0.centres.len()));
     clusters

@@ -16,8 +16,9 @@ pub enum OverlapRule {
     /// Uses which part the point is. 2D: the detection where the part centre sits where that
     /// part sits in a person's box (head near the top, feet at the bottom: see
     /// [`super::boxes::part_layout_v`]), so an occluded person's parts are not split between two
-    /// boxes by distance to their centres. 3D: the person whose centroid of the *same part* is
-    /// nearest, that centroid computed from the person's points that no other box holds (a
+    /// boxes by distance to their centres. 3D: of the persons whose detections in the point's
+    /// own view hold its pixel (a person not detected there stays a candidate), the one whose
+    /// centroid of the *same part* is nearest, that centroid computed from the person's points that no other box holds (a
     /// skeleton-like prior in the spirit of seed 001: "the label of the closest individual"),
     /// falling back to the nearest box centre when a candidate has no such points.
     #[default]
@@ -140,9 +141,9 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
         Some([s[0] / s[3], s[1] / s[3], s[2] / s[3]])
     };
     let d2 = |p: &[f32; 3], c: [f64; 3]| (0..3).map(|k| (p[k] as f64 - c[k]).powi(2)).sum::<f64>();
-    // 2D evidence (part-aware rule): per view and person, the detections of that view whose part
-    // centres went into the person. A point of a view cannot belong to a person detected in that
-    // view whose detections do not hold the point's pixel.
+    // 2D evidence (part-aware rule, points in several boxes only): per view and person, the
+    // detections of that view whose part centres went into the person. Such a point cannot
+    // belong to a person detected in its view whose detections there do not hold its pixel.
     let part_aware = cfg.overlap == OverlapRule::PartAware;
     let dets: Vec<Vec<Vec<[f32; 4]>>> = if part_aware {
         views

@@ -35,17 +35,19 @@
 //!   and lets a partial or duplicate view join the person whose box holds most of its centres
 //!   (see [`boxes::merge_boxes`]; seed 31 occlusions, ground-truth masks: 10 persons for 8
 //!   before, 8 after).
-//! - A point inside several person boxes is first restricted to the persons whose detections in
-//!   its own view hold its pixel.
+//! - With [`OverlapRule::PartAware`], a point inside several person boxes is first restricted
+//!   to the persons whose detections in its own view hold its pixel (persons not detected in
+//!   that view stay candidates).
 //! - The boxes are grown by a margin (`box_margin_m`): part centres lie inside the body.
 //! - Label completion (`label_transfer_cell_m`, multi-view): a point its own colour camera did
 //!   not see (outside the colour image — a Kinect's depth field of view is wider — or hidden
 //!   from it: no colour, no label) inside a person's box takes the majority part of the body
 //!   points *other* cameras put in the same cell. With ground-truth masks nearly all the body
 //!   points the parser "misses" are such points (seed 21: 9 082 of 9 846 on the crowd scene).
-//! - A person needs a core (`min_core_points` head or torso points): an object the parser
-//!   takes for arms or feet and the detector for a person is not one (BodyPix on the
-//!   crowd + occlusions scene: 15 persons for 12 before, 11 after).
+//! - A person needs a core: `min_core_points` head or torso points and a head or torso part
+//!   region among its Algorithm 1 centres. An object the parser takes for arms or feet (a robot
+//!   arm) and the detector for a person is not one (BodyPix, seed 11 crowd scene: 15 persons
+//!   for 12 without the rule, 12 with it).
 //!
 //! [`fuse_views`] runs all of it. Without multi-view refinement (`mvr: false`) the fused cloud is
 //! the plain concatenation of the views (the seed's baseline) and no persons are separated.
@@ -146,8 +148,9 @@ pub struct FuseConfig {
     pub outlier: OutlierConfig,
     /// A person with fewer fused points than this is dropped (a spurious box).
     pub min_person_points: usize,
-    /// A person needs at least this many head or torso points (its core): limbs alone are not a
-    /// person (an occluder the parser took for arms or feet); 0 disables the test.
+    /// A person needs at least this many head or torso points (its core), and a head or torso
+    /// part region among its part centres: limbs alone are not a person (an occluder the parser
+    /// took for arms or feet); 0 disables the test.
     pub min_core_points: usize,
     /// Multi-view label completion: a point its own colour camera did not see (no colour and no
     /// label: `rgb = [0, 0, 0]`, background) inside a person's box takes the majority part of that
