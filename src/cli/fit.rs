@@ -146,8 +146,9 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
                 }
                 summary.push(json!({"person": person, "ok": true, "report": r.report, "ground_truth": gt}));
                 println!(
-                    "person {person}: {} points, residual rms {:.1} mm, {} iterations, {:.1} ms",
+                    "person {person}: {} points, residual median {:.1} mm (rms {:.1} mm), {} iterations, {:.1} ms",
                     r.report.points_total,
+                    r.report.residual_median_m * 1e3,
                     r.report.residual_rms_m * 1e3,
                     r.report.iterations,
                     r.report.time_ms

@@ -190,7 +190,8 @@ fn print_fits(fits: &FrameFit) {
     for (k, r) in &fits.persons {
         match r {
             Ok(f) => println!(
-                "    fit person {k}: residual rms {:.1} mm, {} iterations, {:.0} ms{}",
+                "    fit person {k}: residual median {:.1} mm (rms {:.1} mm), {} iterations, {:.0} ms{}",
+                f.report.residual_median_m * 1e3,
                 f.report.residual_rms_m * 1e3,
                 f.report.iterations,
                 f.report.time_ms,
