@@ -192,7 +192,11 @@ impl FrameResult {
     /// The cloud to write: the background down-sampled on `scene_voxel_size_m`, then each
     /// person's (down-sampled, filtered) cloud.
     pub fn scene_cloud(&self, rig: &[RgbdCamera], scene_voxel_size_m: f64) -> LabelledCloud {
-        let full = self.labelled_cloud(rig);
+        self.scene_cloud_from(self.labelled_cloud(rig), scene_voxel_size_m)
+    }
+
+    /// [`Self::scene_cloud`] from this frame's [`Self::labelled_cloud`] already made.
+    pub fn scene_cloud_from(&self, full: LabelledCloud, scene_voxel_size_m: f64) -> LabelledCloud {
         let background: Vec<LabelledPoint> = full.points.into_iter().filter(|p| p.person == crate::cloud::NO_PERSON).collect();
         let mut points = crate::fuse::voxel::voxel_downsample(&background, scene_voxel_size_m).points;
         for p in &self.fusion.persons {

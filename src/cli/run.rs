@@ -347,6 +347,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     for &i in &job.frames {
         let mut r = job.frame(i)?;
         print_report(&r.report);
+        let full = r.labelled_cloud(job.rig());
         let fits = match (&job.fit, &fitter) {
             (Some(stage), Some(fitter)) => {
                 let fits = stage.fit(fitter, &r.fusion.persons, &mut previous)?;
@@ -360,7 +361,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
                 }
                 // The refined segmentation (§3.6): the body points after refinement, full
                 // resolution.
-                let refined = refined_cloud(stage, &r.labelled_cloud(job.rig()), &fits);
+                let refined = refined_cloud(stage, &full, &fits);
                 let body = crate::cloud::LabelledCloud {
                     points: refined
                         .points
@@ -374,7 +375,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             }
             _ => None,
         };
-        let cloud = r.scene_cloud(job.rig(), job.cfg.scene_voxel_size_m);
+        let cloud = r.scene_cloud_from(full, job.cfg.scene_voxel_size_m);
         let ply = frames_dir.join(format!("{i:06}.ply"));
         cloud.write_ply(&ply).with_context(|| format!("writing {}", ply.display()))?;
         let pj = frames_dir.join(format!("{i:06}_persons.json"));
@@ -662,7 +663,6 @@ fn refined_labels(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &
 /// the person who claimed them.
 fn refined_cloud(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &FrameFit) -> crate::cloud::LabelledCloud {
     let mut cloud = fused.clone();
-    let mut labels: Vec<u8> = fused.points.iter().map(|p| p.part).collect();
     for (k, r) in &fits.persons {
         let Ok(f) = r else { continue };
         let idx: Vec<usize> = (0..fused.points.len()).filter(|&i| fused.points[i].person == *k).collect();
@@ -671,7 +671,7 @@ fn refined_cloud(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &F
         let rule = stage.cfg.refinement(f.report.sides_resolved);
         let out = crate::fit::refine_labels(&f.output.vertices, stage.model.vertex_parts(), &pts, &input, &rule);
         for (&i, l) in idx.iter().zip(out) {
-            labels[i] = l;
+            cloud.points[i].part = l;
         }
     }
     // Background points on a fitted body: each to the nearest body that claims it.
@@ -698,12 +698,9 @@ fn refined_cloud(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &F
     }
     for (&i, b) in bg.iter().zip(best) {
         if let Some((part, _, k)) = b {
-            labels[i] = part;
+            cloud.points[i].part = part;
             cloud.points[i].person = k;
         }
-    }
-    for (p, l) in cloud.points.iter_mut().zip(labels) {
-        p.part = l;
     }
     cloud
 }
