@@ -1160,4 +1160,18 @@ fn merging_joins_each_view_box_to_the_nearest_person_first() {
     }
     let a = merged.iter().find(|m| m.centres[0].p_world.y == 0.3).unwrap();
     assert_eq!(a.cameras, vec![0, 1], "A is seen by cameras 0 and 1");
+
+    // A view box widened by a stray centre (a neighbour's arm taken for its own) has its mean
+    // 0.45 m from the neighbour's box: their shared parts, 0.9 m apart, keep them two people.
+    let stray = vec![
+        centre(Head, [0.0, 0.0, 1.7], 0),
+        centre(Torso, [0.0, 0.0, 1.3], 0),
+        centre(LowerArmRight, [0.9, 0.0, 1.0], 0),
+    ];
+    // The neighbour, seen by camera 1 from the waist up: inside the widened box.
+    let other = vec![centre(Head, [0.9, 0.0, 1.7], 1), centre(Torso, [0.9, 0.0, 1.3], 1)];
+    let (sb, ob) = (boxed(stray), boxed(other));
+    assert!((sb.p_mean - ob.p_mean).norm() < FuseConfig::default().merge_distance_m);
+    let merged = merge_boxes(&[view(0, vec![sb]), view(1, vec![ob])], &FuseConfig::default());
+    assert_eq!(merged.len(), 2, "{merged:#?}");
 }

@@ -660,11 +660,15 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
             std::cmp::Ordering::Equal => held(&a.0, &b.0).max(held(&b.0, &a.0)),
         };
         let (d, by_parts) = box_distance(&a.0, &b.0);
-        let near = (a.0.p_mean - b.0.p_mean).norm() < cfg.merge_distance_m || (by_parts && d < cfg.merge_part_distance_m);
+        // Near by their means, unless the parts they share are clearly apart (twice the part
+        // distance: a view's box widened by a stray centre can have its mean near a neighbour's,
+        // and hold most of the neighbour's centres); or near by the shared parts.
+        let apart = by_parts && d > 2.0 * cfg.merge_part_distance_m;
+        let near = ((a.0.p_mean - b.0.p_mean).norm() < cfg.merge_distance_m && !apart) || (by_parts && d < cfg.merge_part_distance_m);
         let shared = a.1.iter().any(|v| b.1.contains(v));
         if !shared && near && h >= 0.5 {
             Some((0, d))
-        } else if h >= 0.8 && (!shared || splits(&a.0, &b.0)) {
+        } else if h >= 0.8 && !apart && (!shared || splits(&a.0, &b.0)) {
             Some((1, d))
         } else {
             None
