@@ -136,6 +136,12 @@ pub fn is_lower_limb(part: u8) -> bool {
     )
 }
 
+/// Head and torso: a person's core (a person box needs one; two people side by side each have
+/// their own).
+pub fn is_core(part: u8) -> bool {
+    part == Part::Head as u8 || part == Part::Torso as u8
+}
+
 /// `iterateToCenter`: the nearest pixel along the horizontal or vertical axis through `centre`
 /// for which `inside(x, y)` holds, searching up to `max_steps` pixels each way; when no axis
 /// pixel is inside, the contour vertex nearest to the centre (vertices lie on the region).
@@ -644,11 +650,10 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
     };
     // Two clusters sharing a view may join only as a split detection of one person (e.g. cut by
     // an occluder): the shared views must not give both a head or both a torso.
-    let core = |part: u8| part == Part::Head as u8 || part == Part::Torso as u8;
     let splits = |a: &PersonBox3, b: &PersonBox3| {
         !a.centres
             .iter()
-            .filter(|pc| core(pc.part))
+            .filter(|pc| is_core(pc.part))
             .any(|pc| b.centres.iter().any(|q| q.camera_index == pc.camera_index && q.part == pc.part))
     };
     // The rule (0 = same person seen from other views, 1 = a split or duplicate detection, taken

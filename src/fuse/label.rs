@@ -180,11 +180,7 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
         let Some(d) = dets.get(view).and_then(|d| d.get(b)) else {
             return true;
         };
-        match px {
-            _ if d.is_empty() => true,
-            Some((u, v, _)) => d.iter().any(|r| u >= r[0] && u <= r[2] && v >= r[1] && v <= r[3]),
-            None => true,
-        }
+        d.is_empty() || px.is_none_or(|(u, v, _)| d.iter().any(|r| u >= r[0] && u <= r[2] && v >= r[1] && v <= r[3]))
     };
     // Pass 2 (parallel): the ambiguous points, with the part centres tabulated once.
     let table: Vec<Option<[f64; 3]>> = (0..nb * NUM_PARTS)

@@ -2,12 +2,13 @@
 //! skeleton-like representation) and a PCA ellipsoid per part (the collision-avoidance
 //! representation of seed 003 §IV-C).
 
+use super::boxes::is_core;
 use super::outlier::{grid_outlier_mask, statistical_outlier_mask};
 use super::voxel::voxel_downsample;
 use super::{FuseConfig, PersonBox3, PointAssignment, ViewInput};
 use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
 use crate::geom::{Matrix3, Point3, Vector3};
-use crate::parts::{Part, NUM_PARTS};
+use crate::parts::NUM_PARTS;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -323,10 +324,7 @@ pub(crate) fn build_persons(
                     }
                 }
             }
-            let core_points = pts
-                .iter()
-                .filter(|p| p.part == Part::Head as u8 || p.part == Part::Torso as u8)
-                .count();
+            let core_points = pts.iter().filter(|p| is_core(p.part)).count();
             let ds = voxel_downsample(&pts, cfg.voxel_size_m);
             let o = &cfg.outlier;
             let keep = if !o.enabled {
@@ -388,12 +386,7 @@ pub(crate) fn build_persons(
         }
         // The core must also have been seen as such: a head or torso region of a detection
         // (Algorithm 1's part centres), not only head/torso points near an object's "arms".
-        let core_seen = b
-            .output
-            .bbox
-            .centres
-            .iter()
-            .any(|c| c.part == Part::Head as u8 || c.part == Part::Torso as u8);
+        let core_seen = b.output.bbox.centres.iter().any(|c| is_core(c.part));
         if b.output.num_points_full < cfg.min_person_points
             || b.core_points < cfg.min_core_points
             || (cfg.min_core_points > 0 && !core_seen)
