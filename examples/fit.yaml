@@ -18,6 +18,7 @@ clothing_rounds: 2
 
 # Priors (the data term is a mean of squared distances, so weights read as m² per unit).
 pose_reg_weight: 2.0e-5       # ‖θ − θ₀‖², θ₀ = initialisation or warm start
+pose_prior_weight: 3.0e-6     # (θ − μ)ᵀP(θ − μ), the pose prior learned from the simulator's sampler (0 = off)
 shape_reg_weight: 1.0e-6      # ‖β‖²
 joint_limit_weight: 0.01      # hinge on joint-angle magnitudes beyond per-joint limits
 bidirectional_weight: 0.0     # model-to-cloud term (seed 001 eq. 9); 0 = one-sided
@@ -36,7 +37,7 @@ outer_iterations: 6           # correspondence rounds of the full fit
 screen_outer_iterations: 6    # rounds of the short fits that screen several starts
 inner_iterations: 2           # optimiser steps per round
 centroid_iterations: 6        # steps of the centroid stage (§3.4)
-centroid_pose_reg_weight: 0.001
+centroid_pose_reg_weight: 0.001   # towards the prior's mean pose (the rest pose without a prior)
 rel_tolerance: 0.0001
 
 # Method switches (seed 000 Table 2 ablations: full | no_parts | no_centroid_init | centroid_only).

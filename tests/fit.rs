@@ -583,3 +583,44 @@ fn cli_fits_a_cloud_and_writes_everything() {
         .sqrt();
     assert!(d < 0.1, "transl off by {d} m");
 }
+
+/// A forearm and hand no camera sees: the learned pose prior holds them where people hold
+/// them (the sampler's poses), the rest-pose regulariser alone leaves them far off.
+#[test]
+fn pose_prior_places_an_unseen_forearm() {
+    use rand::SeedableRng;
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let samples = bodyfuse::sim::people::sample_poses(m, &Default::default(), 600, 3).unwrap();
+    let prior = fit::PosePrior::learn(&samples, &joints, 0.15).unwrap();
+    assert_eq!(prior.samples, 600);
+    let wrist = m.joint_index("wrist.L").unwrap();
+    let elbow = m.joint_index("lowerarm01.L").unwrap();
+    let cfg = FitConfig::default();
+    let plain = fit::Fitter::new(m, cfg.clone()).unwrap();
+    let with_prior = fit::Fitter::new(m, cfg).unwrap().with_pose_prior(prior).unwrap();
+    let scfg = synth::SynthConfig::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (mut err_plain, mut err_prior) = (Vec::new(), Vec::new());
+    // Standing and walking people (every 5th sample is the same pose kind).
+    for k in [0usize, 1, 5, 6, 10, 11] {
+        let mut gt = samples[k * 8].clone();
+        gt.pose[0] = Vector3::new(0.0, 0.0, 0.4 * k as f64);
+        let sp = synth::render(m, &gt, &scfg, &mut rng, 0);
+        let seen: Vec<LabelledPoint> = sp
+            .points
+            .iter()
+            .filter(|p| p.part != Part::LowerArmLeft as u8 && p.part != Part::HandLeft as u8)
+            .copied()
+            .collect();
+        for (fitter, errs) in [(&plain, &mut err_plain), (&with_prior, &mut err_prior)] {
+            let r = fitter.fit(&seen, None, &[], 0).unwrap();
+            let e = (r.output.joints[wrist] - sp.gt.joints[wrist]).norm() * 1e3;
+            errs.push(e);
+            assert!((r.output.joints[elbow] - sp.gt.joints[elbow]).norm() < 0.08, "the elbow is seen");
+        }
+    }
+    let (a, b) = (metrics::median(&err_plain).unwrap(), metrics::median(&err_prior).unwrap());
+    eprintln!("unseen wrist error (mm): rest-pose prior {err_plain:.0?}, learned prior {err_prior:.0?}");
+    assert!(b < 0.7 * a && b < 80.0, "median wrist error: rest-pose prior {a:.0} mm, learned prior {b:.0} mm");
+}

@@ -127,7 +127,7 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
             warm_start: None,
         })
         .collect();
-    let frame = fit::fit_frame(model, &inputs, cfg)?;
+    let frame = fit::fit_frame_with(&super::fitter_with_prior(model, cfg)?, &inputs);
     let mut refined = LabelledCloud::default();
     let mut summary = Vec::new();
     for (input, (person, res)) in inputs.iter().zip(&frame.persons) {
@@ -333,7 +333,7 @@ pub fn evaluate_synthetic(
     n: usize,
     seed: u64,
 ) -> Result<Vec<Result<SynthEval, String>>> {
-    let fitter = fit::Fitter::new(model, cfg.clone())?;
+    let fitter = super::fitter_with_prior(model, cfg)?;
     let joints = fit::body_joint_indices(model);
     let persons = synth::persons(model, &joints, scfg, n, seed);
     let mut out = Vec::new();

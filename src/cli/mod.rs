@@ -46,3 +46,22 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Fit(a) => fit::run(a),
     }
 }
+
+/// The fitter for `model` with the pose prior learned from the simulator's pose sampler when
+/// `pose_prior_weight` > 0 (2000 poses, fixed seed: deterministic). A model the sampler cannot
+/// pose (joint names it does not know) is fitted without the prior, with a note on stderr.
+pub fn fitter_with_prior<'m>(model: &'m crate::body::BodyModel, cfg: &crate::fit::FitConfig) -> anyhow::Result<crate::fit::Fitter<'m>> {
+    let fitter = crate::fit::Fitter::new(model, cfg.clone())?;
+    if cfg.pose_prior_weight <= 0.0 {
+        return Ok(fitter);
+    }
+    let samples = match crate::sim::people::sample_poses(model, &crate::sim::config::PeopleConfig::default(), 2000, 17) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("note: fitting without the learned pose prior: {e}");
+            return Ok(fitter);
+        }
+    };
+    let prior = crate::fit::PosePrior::learn(&samples, &crate::fit::body_joint_indices(model), 0.15)?;
+    Ok(fitter.with_pose_prior(prior)?)
+}

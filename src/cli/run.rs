@@ -148,7 +148,7 @@ impl FitStage {
     /// `previous` with this frame's for the next call.
     /// The fitter's per-model state, built once per job.
     fn fitter(&self) -> anyhow::Result<crate::fit::Fitter<'_>> {
-        Ok(crate::fit::Fitter::new(&self.model, self.cfg.clone())?)
+        super::fitter_with_prior(&self.model, &self.cfg)
     }
 
     fn fit(

@@ -13,6 +13,7 @@
 //! that both use; build it once per model and configuration when fitting many clouds).
 
 mod multi;
+pub mod prior;
 pub mod robust;
 pub mod sample;
 pub mod sides;
@@ -20,6 +21,7 @@ mod solver;
 pub mod synth;
 
 pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, PersonInput};
+pub use prior::{PosePrior, PriorError};
 pub use robust::RobustKernel;
 pub use solver::{claim_background, gram_block_sparse, refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
 
@@ -99,6 +101,10 @@ pub struct FitConfig {
     pub clothing_rounds: usize,
     /// Weight of ‖θ − θ₀‖² over the body joints (θ₀ = the initialisation / warm start).
     pub pose_reg_weight: f64,
+    /// Weight of the learned pose prior's squared Mahalanobis distance (see [`PosePrior`]; only
+    /// when the fitter is given one, e.g. learned from the simulator's pose sampler): holds
+    /// joints no camera constrains near a natural pose instead of the rest pose.
+    pub pose_prior_weight: f64,
     /// Weight of ‖β‖² (weak: a strong shape prior shrinks the body, see FINDINGS).
     pub shape_reg_weight: f64,
     /// Weight of the joint-limit hinge (‖θ_j‖ beyond its limit, squared).
@@ -171,6 +177,7 @@ impl Default for FitConfig {
             outside_band_m: 0.0,
             clothing_rounds: 2,
             pose_reg_weight: 2e-5,
+            pose_prior_weight: 3e-6,
             shape_reg_weight: 1e-6,
             joint_limit_weight: 1e-2,
             bidirectional_weight: 0.0,
@@ -238,6 +245,7 @@ impl FitConfig {
         }
         for (f, v) in [
             ("pose_reg_weight", self.pose_reg_weight),
+            ("pose_prior_weight", self.pose_prior_weight),
             ("shape_reg_weight", self.shape_reg_weight),
             ("joint_limit_weight", self.joint_limit_weight),
             ("bidirectional_weight", self.bidirectional_weight),

@@ -1,6 +1,7 @@
 //! The per-person fitter: precomputed model state, the centroid stage, the full robust stage
 //! (Levenberg-Marquardt or Adam) and label refinement.
 
+use super::prior::PosePrior;
 use super::sides::needs_side_resolution;
 use super::{Ablation, FitConfig, FitError, FitReport, FitResult, Optimiser, ResidualKind, SideMode};
 use crate::body::{BodyModel, BodyOutput, BodyParams, JacobianRequest};
@@ -134,6 +135,9 @@ pub struct Fitter<'m> {
     rest: BodyOutput,
     n_params: usize,
     n_betas: usize,
+    /// The learned pose prior, if any, and each free joint's slot in it.
+    prior: Option<PosePrior>,
+    prior_slots: Vec<Option<usize>>,
 }
 
 /// One data/penalty row: model vertex `vertex` against `target`.
@@ -232,7 +236,61 @@ impl<'m> Fitter<'m> {
             rest,
             n_params,
             n_betas,
+            prior: None,
+            prior_slots: Vec::new(),
         })
+    }
+
+    /// Adds a learned pose prior (weighted by `pose_prior_weight`; the centroid stage also pulls
+    /// towards its mean instead of the rest pose). Fails when it names joints the model lacks.
+    pub fn with_pose_prior(mut self, prior: PosePrior) -> Result<Self, FitError> {
+        let nj = self.model.num_joints();
+        if prior.joints.iter().any(|&j| j >= nj) || prior.precision.nrows() != 3 * prior.joints.len() {
+            return Err(FitError::Model {
+                message: format!("the pose prior covers {} joints that do not all exist in this {nj}-joint model", prior.joints.len()),
+            });
+        }
+        self.prior_slots = self.free_joints.iter().map(|&j| if j == 0 { None } else { prior.joints.iter().position(|&k| k == j) }).collect();
+        self.prior = Some(prior);
+        Ok(self)
+    }
+
+    pub fn pose_prior(&self) -> Option<&PosePrior> {
+        self.prior.as_ref()
+    }
+
+    /// The rest-pose reference of the centroid stage: the prior's mean, else zero.
+    fn reference_pose(&self, j: usize) -> Vector3 {
+        self.prior.as_ref().and_then(|p| p.mean_of(j)).unwrap_or_else(Vector3::zeros)
+    }
+
+    /// Adds the prior's cost `w (θ−μ)ᵀP(θ−μ)`, and with `hg` its gradient and Gauss-Newton block.
+    fn add_pose_prior(&self, p: &BodyParams, hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>, cost: &mut f64) {
+        let (Some(prior), w) = (&self.prior, self.cfg.pose_prior_weight) else {
+            return;
+        };
+        if w <= 0.0 {
+            return;
+        }
+        let r = prior.residual(&p.pose);
+        let pr = &prior.precision * &r;
+        *cost += w * r.dot(&pr);
+        if let Some((h, g)) = hg {
+            for (q1, s1) in self.prior_slots.iter().enumerate() {
+                let Some(k1) = *s1 else { continue };
+                for a in 0..3 {
+                    g[3 * q1 + a] += w * pr[3 * k1 + a];
+                }
+                for (q2, s2) in self.prior_slots.iter().enumerate() {
+                    let Some(k2) = *s2 else { continue };
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            h[(3 * q1 + a, 3 * q2 + b)] += w * prior.precision[(3 * k1 + a, 3 * k2 + b)];
+                        }
+                    }
+                }
+            }
+        }
     }
 
     pub fn config(&self) -> &FitConfig {
@@ -630,7 +688,7 @@ impl<'m> Fitter<'m> {
                 g += wk * jrow.transpose() * DVector::from_column_slice(resid.as_slice());
             }
             for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
-                let th = p.pose[j];
+                let th = p.pose[j] - self.reference_pose(j);
                 cost += self.cfg.centroid_pose_reg_weight * th.norm_squared();
                 for a in 0..3 {
                     h[(3 * q + a, 3 * q + a)] += self.cfg.centroid_pose_reg_weight;
@@ -843,6 +901,7 @@ impl<'m> Fitter<'m> {
         for b in 0..self.n_betas {
             cost += self.cfg.shape_reg_weight * p.betas[b] * p.betas[b];
         }
+        self.add_pose_prior(p, None, &mut cost);
         cost
     }
 
@@ -986,6 +1045,7 @@ impl<'m> Fitter<'m> {
         }
         let mut dummy = 0.0;
         self.add_limits(p, &mut h, &mut g, &mut dummy);
+        self.add_pose_prior(p, Some((&mut h, &mut g)), &mut dummy);
         prof(3, ta);
         (cost, h, g)
     }

@@ -806,3 +806,29 @@ pub fn clothed_mesh(model: &BodyModel, state: &PersonState, dressing: &Dressing,
         instance: (state.id + 1) as u16,
     }
 }
+
+/// `count` poses from the sampler (every pose kind in turn, random shapes, phases and instants
+/// over 10 s): the training set of the fitter's learned pose prior
+/// ([`crate::fit::PosePrior`]). The root rotation (facing) is included but not meaningful.
+pub fn sample_poses(model: &BodyModel, cfg: &PeopleConfig, count: usize, seed: u64) -> Result<Vec<BodyParams>, SimError> {
+    use rand::SeedableRng;
+    let skel = Skeleton::from_model(model)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let kinds = if cfg.poses.is_empty() { PoseKind::ALL.to_vec() } else { cfg.poses.clone() };
+    let per_person = 8;
+    let mut out = Vec::with_capacity(count);
+    let mut k = 0;
+    while out.len() < count {
+        let mut plan = sample_people(model, &skel, cfg, 1, &mut rng).remove(0);
+        plan.pose = kinds[k % kinds.len()];
+        k += 1;
+        let mut rest = BodyParams::zeros(model);
+        rest.betas = plan.betas.clone();
+        let rest_joints = model.forward(&rest).joints;
+        for _ in 0..per_person.min(count - out.len()) {
+            let t_s = rng.random_range(0.0..10.0);
+            out.push(pose_at(model, &skel, &plan, &rest_joints, t_s));
+        }
+    }
+    Ok(out)
+}
