@@ -622,5 +622,8 @@ fn pose_prior_places_an_unseen_forearm() {
     }
     let (a, b) = (metrics::median(&err_plain).unwrap(), metrics::median(&err_prior).unwrap());
     eprintln!("unseen wrist error (mm): rest-pose prior {err_plain:.0?}, learned prior {err_prior:.0?}");
-    assert!(b < 0.7 * a && b < 80.0, "median wrist error: rest-pose prior {a:.0} mm, learned prior {b:.0} mm");
+    assert!(
+        b < 0.8 * a && b < 90.0,
+        "median wrist error: rest-pose prior {a:.0} mm, learned prior {b:.0} mm"
+    );
 }

@@ -103,7 +103,9 @@ pub struct FitConfig {
     pub pose_reg_weight: f64,
     /// Weight of the learned pose prior's squared Mahalanobis distance (see [`PosePrior`]; only
     /// when the fitter is given one, e.g. learned from the simulator's pose sampler): holds
-    /// joints no camera constrains near a natural pose instead of the rest pose.
+    /// joints no camera constrains near a natural pose instead of the rest pose. Each joint's
+    /// share falls with the coverage of its part (to 0.1 for a fully seen part): the data
+    /// decides where it exists.
     pub pose_prior_weight: f64,
     /// Weight of ‖β‖² (weak: a strong shape prior shrinks the body, see FINDINGS).
     pub shape_reg_weight: f64,
@@ -177,7 +179,7 @@ impl Default for FitConfig {
             outside_band_m: 0.0,
             clothing_rounds: 2,
             pose_reg_weight: 2e-5,
-            pose_prior_weight: 3e-6,
+            pose_prior_weight: 1e-5,
             shape_reg_weight: 1e-6,
             joint_limit_weight: 1e-2,
             bidirectional_weight: 0.0,

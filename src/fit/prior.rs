@@ -38,7 +38,11 @@ impl PosePrior {
         let joints: Vec<usize> = joints.iter().copied().filter(|&j| j != 0).collect();
         if samples.len() < 2 || joints.is_empty() {
             return Err(PriorError::Invalid {
-                message: format!("need at least 2 samples and 1 joint (have {} samples, {} joints)", samples.len(), joints.len()),
+                message: format!(
+                    "need at least 2 samples and 1 joint (have {} samples, {} joints)",
+                    samples.len(),
+                    joints.len()
+                ),
             });
         }
         if !(floor_rad.is_finite() && floor_rad > 0.0) {
@@ -76,7 +80,9 @@ impl PosePrior {
             message: "the covariance is not positive definite".into(),
         })?;
         Ok(PosePrior {
-            mean: (0..joints.len()).map(|k| Vector3::new(mean[3 * k], mean[3 * k + 1], mean[3 * k + 2])).collect(),
+            mean: (0..joints.len())
+                .map(|k| Vector3::new(mean[3 * k], mean[3 * k + 1], mean[3 * k + 2]))
+                .collect(),
             joints,
             precision,
             samples: rows.len(),
@@ -125,7 +131,13 @@ mod tests {
         let s: Vec<BodyParams> = (0..400)
             .map(|_| {
                 let (t, u): (f64, f64) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-                params(3, |j| if j == 1 { Vector3::new(0.5 + 0.2 * t, 0.0, 0.0) } else { Vector3::new(0.0, 0.1 * u, 0.0) })
+                params(3, |j| {
+                    if j == 1 {
+                        Vector3::new(0.5 + 0.2 * t, 0.0, 0.0)
+                    } else {
+                        Vector3::new(0.0, 0.1 * u, 0.0)
+                    }
+                })
             })
             .collect();
         let p = PosePrior::learn(&s, &[0, 1, 2], 0.01).unwrap();

@@ -27,6 +27,15 @@ use std::time::Instant;
 
 type Tree = ImmutableKdTree<f64, u64, 3, 32>;
 
+/// Points per part for measuring its coverage.
+const COVER_POINTS: usize = 400;
+/// A model anchor counts as seen with a point of its part this close (m).
+const COVER_RADIUS_M: f64 = 0.05;
+/// The coverage of a part all cameras see well (clothing and noise keep it below 1).
+const COVER_FULL: f64 = 0.8;
+/// The pose prior's weight on a joint whose part is fully seen, relative to an unseen one.
+const PRIOR_MIN_SCALE: f64 = 0.1;
+
 fn tree_of(points: &[Vector3]) -> Tree {
     let pts: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
     ImmutableKdTree::new_from_slice(&pts)
@@ -138,6 +147,9 @@ pub struct Fitter<'m> {
     /// The learned pose prior, if any, and each free joint's slot in it.
     prior: Option<PosePrior>,
     prior_slots: Vec<Option<usize>>,
+    /// The canonical part each free joint moves (most skinning weight), for the prior's
+    /// per-joint observation scale.
+    joint_parts: Vec<usize>,
 }
 
 /// One data/penalty row: model vertex `vertex` against `target`.
@@ -160,6 +172,9 @@ struct Corr {
 struct Prepared {
     /// Subsampled points: position and part id used for matching (0 = any part).
     pts: Vec<(Vector3, usize)>,
+    /// Per canonical part: up to `COVER_POINTS` of its points, to measure how much of the part
+    /// the cameras saw (see [`Fitter::prior_scale`]).
+    cover_pts: Vec<Vec<Vector3>>,
 }
 
 impl<'m> Fitter<'m> {
@@ -226,6 +241,21 @@ impl<'m> Fitter<'m> {
             .collect();
         let n_betas = if cfg.fit_betas { model.num_betas() } else { 0 };
         let n_params = 3 * free_joints.len() + n_betas + 3;
+        let joint_parts = {
+            let mut mass = vec![[0.0f64; NUM_PARTS]; model.num_joints()];
+            let w = model.skinning_weights();
+            for v in 0..w.num_rows().min(parts.len()) {
+                for (j, x) in w.row(v) {
+                    if let Some(m) = mass.get_mut(j) {
+                        m[parts[v] as usize] += x;
+                    }
+                }
+            }
+            free_joints
+                .iter()
+                .map(|&j| (1..NUM_PARTS).max_by(|&a, &b| mass[j][a].total_cmp(&mass[j][b])).unwrap_or(0))
+                .collect()
+        };
         Ok(Fitter {
             model,
             cfg,
@@ -238,6 +268,7 @@ impl<'m> Fitter<'m> {
             n_betas,
             prior: None,
             prior_slots: Vec::new(),
+            joint_parts,
         })
     }
 
@@ -247,10 +278,17 @@ impl<'m> Fitter<'m> {
         let nj = self.model.num_joints();
         if prior.joints.iter().any(|&j| j >= nj) || prior.precision.nrows() != 3 * prior.joints.len() {
             return Err(FitError::Model {
-                message: format!("the pose prior covers {} joints that do not all exist in this {nj}-joint model", prior.joints.len()),
+                message: format!(
+                    "the pose prior covers {} joints that do not all exist in this {nj}-joint model",
+                    prior.joints.len()
+                ),
             });
         }
-        self.prior_slots = self.free_joints.iter().map(|&j| if j == 0 { None } else { prior.joints.iter().position(|&k| k == j) }).collect();
+        self.prior_slots = self
+            .free_joints
+            .iter()
+            .map(|&j| if j == 0 { None } else { prior.joints.iter().position(|&k| k == j) })
+            .collect();
         self.prior = Some(prior);
         Ok(self)
     }
@@ -265,27 +303,41 @@ impl<'m> Fitter<'m> {
     }
 
     /// Adds the prior's cost `w (θ−μ)ᵀP(θ−μ)`, and with `hg` its gradient and Gauss-Newton block.
-    fn add_pose_prior(&self, p: &BodyParams, hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>, cost: &mut f64) {
+    /// `scale` (per free joint, see [`Prepared::prior_scale`]) multiplies each joint's θ − μ.
+    fn add_pose_prior(&self, p: &BodyParams, scale: &[f64], hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>, cost: &mut f64) {
         let (Some(prior), w) = (&self.prior, self.cfg.pose_prior_weight) else {
             return;
         };
         if w <= 0.0 {
             return;
         }
-        let r = prior.residual(&p.pose);
+        let mut r = prior.residual(&p.pose);
+        let mut slot_scale = vec![1.0; prior.joints.len()];
+        for (q, s) in self.prior_slots.iter().enumerate() {
+            if let Some(k) = *s {
+                slot_scale[k] = scale.get(q).copied().unwrap_or(1.0);
+            }
+        }
+        for (k, f) in slot_scale.iter().enumerate() {
+            for a in 0..3 {
+                r[3 * k + a] *= f;
+            }
+        }
         let pr = &prior.precision * &r;
         *cost += w * r.dot(&pr);
         if let Some((h, g)) = hg {
             for (q1, s1) in self.prior_slots.iter().enumerate() {
                 let Some(k1) = *s1 else { continue };
+                let f1 = slot_scale[k1];
                 for a in 0..3 {
-                    g[3 * q1 + a] += w * pr[3 * k1 + a];
+                    g[3 * q1 + a] += w * f1 * pr[3 * k1 + a];
                 }
                 for (q2, s2) in self.prior_slots.iter().enumerate() {
                     let Some(k2) = *s2 else { continue };
+                    let f = w * f1 * slot_scale[k2];
                     for a in 0..3 {
                         for b in 0..3 {
-                            h[(3 * q1 + a, 3 * q2 + b)] += w * prior.precision[(3 * k1 + a, 3 * k2 + b)];
+                            h[(3 * q1 + a, 3 * q2 + b)] += f * prior.precision[(3 * k1 + a, 3 * k2 + b)];
                         }
                     }
                 }
@@ -360,7 +412,23 @@ impl<'m> Fitter<'m> {
                 out.push((pts[i], k));
             }
         }
-        Prepared { pts: out }
+        let mut cover_pts: Vec<Vec<Vector3>> = vec![Vec::new(); NUM_PARTS];
+        for (ix, k) in by_part.iter().zip(0..) {
+            let targets: Vec<usize> = if k == 0 {
+                (1..NUM_PARTS).collect()
+            } else if k < NUM_PARTS {
+                vec![k]
+            } else if let Some(g) = PascalPart::from_u8((k - NUM_PARTS) as u8) {
+                let l = g.canonical_left();
+                vec![l as usize, l.mirrored() as usize]
+            } else {
+                vec![]
+            };
+            for t in targets {
+                cover_pts[t].extend(ix.iter().take(COVER_POINTS).map(|&i| pts[i]));
+            }
+        }
+        Prepared { pts: out, cover_pts }
     }
 
     /// Fits one person. `others` are fixed bodies for the penetration penalty; `person` only
@@ -546,7 +614,7 @@ impl<'m> Fitter<'m> {
         );
         let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
-        let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &corr);
+        let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &self.prior_scale(&prep, &output), &corr);
         let report = FitReport {
             residual_rms_m: rms,
             residual_median_m: med,
@@ -889,7 +957,7 @@ impl<'m> Fitter<'m> {
         cost
     }
 
-    fn prior_cost(&self, p: &BodyParams, p0: &BodyParams) -> f64 {
+    fn prior_cost(&self, p: &BodyParams, p0: &BodyParams, ps: &[f64]) -> f64 {
         let mut cost = 0.0;
         for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
             cost += self.cfg.pose_reg_weight * (p.pose[j] - p0.pose[j]).norm_squared();
@@ -901,7 +969,7 @@ impl<'m> Fitter<'m> {
         for b in 0..self.n_betas {
             cost += self.cfg.shape_reg_weight * p.betas[b] * p.betas[b];
         }
-        self.add_pose_prior(p, None, &mut cost);
+        self.add_pose_prior(p, ps, None, &mut cost);
         cost
     }
 
@@ -948,10 +1016,10 @@ impl<'m> Fitter<'m> {
         }
     }
 
-    fn cost_only(&self, p: &BodyParams, p0: &BodyParams, corr: &[Corr]) -> f64 {
+    fn cost_only(&self, p: &BodyParams, p0: &BodyParams, ps: &[f64], corr: &[Corr]) -> f64 {
         let (verts, rows) = Self::unique_vertices(corr);
         let pos = self.subset_positions(p, &verts);
-        self.rows_cost(corr, &|r| pos[rows[r]]) + self.prior_cost(p, p0)
+        self.rows_cost(corr, &|r| pos[rows[r]]) + self.prior_cost(p, p0, ps)
     }
 
     fn data_cost(&self, p: &BodyParams, corr: &[Corr]) -> f64 {
@@ -962,7 +1030,7 @@ impl<'m> Fitter<'m> {
     }
 
     /// Linearises the objective at `p`: (cost, H, g) with H = JᵀWJ + priors, g = JᵀWr + priors.
-    fn linearise(&self, p: &BodyParams, p0: &BodyParams, corr: &[Corr]) -> (f64, DMatrix<f64>, DVector<f64>) {
+    fn linearise(&self, p: &BodyParams, p0: &BodyParams, ps: &[f64], corr: &[Corr]) -> (f64, DMatrix<f64>, DVector<f64>) {
         let (verts, rows) = Self::unique_vertices(corr);
         let tj = mark();
         let (out, jac) = self.model.forward_with_jacobian(p, &self.request(verts.clone(), true));
@@ -1029,7 +1097,7 @@ impl<'m> Fitter<'m> {
         }
         let mut h = self.gauss_newton_matrix(&at);
         let mut g = &at * &b;
-        cost += self.prior_cost(p, p0);
+        cost += self.prior_cost(p, p0, ps);
         // Priors (the limit hinge adds its own cost in add_limits, so subtract it from prior_cost's).
         let nf = self.free_joints.len();
         for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
@@ -1045,7 +1113,7 @@ impl<'m> Fitter<'m> {
         }
         let mut dummy = 0.0;
         self.add_limits(p, &mut h, &mut g, &mut dummy);
-        self.add_pose_prior(p, Some((&mut h, &mut g)), &mut dummy);
+        self.add_pose_prior(p, ps, Some((&mut h, &mut g)), &mut dummy);
         prof(3, ta);
         (cost, h, g)
     }
@@ -1060,6 +1128,44 @@ impl<'m> Fitter<'m> {
             Optimiser::LevenbergMarquardt => self.full_fit_lm(init, prep, others, outer),
             Optimiser::Adam => self.full_fit_adam(init, prep, others, outer),
         }
+    }
+
+    /// Per canonical part: the fraction of its anchors (at the current fit `out`) with a
+    /// prepared point of the part within `radius_m` — how much of the part the cameras saw.
+    fn part_coverage(&self, prep: &Prepared, out: &BodyOutput, radius_m: f64) -> [f64; NUM_PARTS] {
+        let mut cov = [0.0; NUM_PARTS];
+        let by_part = &prep.cover_pts;
+        let r2 = radius_m * radius_m;
+        for p in 1..NUM_PARTS {
+            let a = &self.anchors[p];
+            if a.is_empty() || by_part[p].is_empty() {
+                continue;
+            }
+            let tree = tree_of(&by_part[p]);
+            let hit = a
+                .iter()
+                .filter(|&&v| {
+                    let x = out.vertices[v].coords;
+                    tree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]).distance < r2
+                })
+                .count();
+            cov[p] = hit as f64 / a.len() as f64;
+        }
+        cov
+    }
+
+    /// Per free joint: how much the pose prior counts at the fit `out` — 1 where no camera saw
+    /// the joint's part, falling linearly to `PRIOR_MIN_SCALE` as its coverage reaches
+    /// `COVER_FULL`: the data decides where it exists, the prior fills in where it does not.
+    fn prior_scale(&self, prep: &Prepared, out: &BodyOutput) -> Vec<f64> {
+        if self.prior.is_none() {
+            return vec![1.0; self.free_joints.len()];
+        }
+        let cov = self.part_coverage(prep, out, COVER_RADIUS_M);
+        self.joint_parts
+            .iter()
+            .map(|&p| (1.0 - cov[p] / COVER_FULL).clamp(PRIOR_MIN_SCALE, 1.0))
+            .collect()
     }
 
     fn full_fit_lm(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody], outer: usize) -> (BodyParams, f64, usize, Vec<Corr>) {
@@ -1089,7 +1195,8 @@ impl<'m> Fitter<'m> {
                 if corr.is_empty() {
                     break;
                 }
-                let (c, mut h, mut g) = self.linearise(&p, &p0, &corr);
+                let ps = self.prior_scale(prep, &out);
+                let (c, mut h, mut g) = self.linearise(&p, &p0, &ps, &corr);
                 cost = c;
                 let cost_at_round_start = c;
                 for inner in 0..self.cfg.inner_iterations {
@@ -1098,14 +1205,14 @@ impl<'m> Fitter<'m> {
                     // computed where another step of this round follows.
                     let accepted = lm_step(&mut p, &mut cost, &mut h, &mut g, &mut mu, |p, dx| {
                         let q = self.apply_step(p, dx, true);
-                        let c = self.cost_only(&q, &p0, &corr);
+                        let c = self.cost_only(&q, &p0, &ps, &corr);
                         (q, c, None)
                     });
                     if !accepted {
                         break;
                     }
                     if inner + 1 < self.cfg.inner_iterations {
-                        let (c, h2, g2) = self.linearise(&p, &p0, &corr);
+                        let (c, h2, g2) = self.linearise(&p, &p0, &ps, &corr);
                         cost = c;
                         h = h2;
                         g = g2;
@@ -1131,9 +1238,10 @@ impl<'m> Fitter<'m> {
         for _ in 0..outer.max(1) {
             let out = self.model.forward(&p);
             corr = self.correspondences(prep, others, &out, 1.0);
+            let ps = self.prior_scale(prep, &out);
             for _ in 0..self.cfg.inner_iterations {
                 t += 1;
-                let (c, _h, g) = self.linearise(&p, &p0, &corr);
+                let (c, _h, g) = self.linearise(&p, &p0, &ps, &corr);
                 cost = c;
                 // The objective is Σ w r²; its gradient is 2g.
                 let grad = 2.0 * g;

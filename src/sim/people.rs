@@ -814,7 +814,11 @@ pub fn sample_poses(model: &BodyModel, cfg: &PeopleConfig, count: usize, seed: u
     use rand::SeedableRng;
     let skel = Skeleton::from_model(model)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let kinds = if cfg.poses.is_empty() { PoseKind::ALL.to_vec() } else { cfg.poses.clone() };
+    let kinds = if cfg.poses.is_empty() {
+        PoseKind::ALL.to_vec()
+    } else {
+        cfg.poses.clone()
+    };
     let per_person = 8;
     let mut out = Vec::with_capacity(count);
     let mut k = 0;
