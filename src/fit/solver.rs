@@ -33,7 +33,9 @@ const COVER_POINTS: usize = 400;
 const COVER_RADIUS_M: f64 = 0.05;
 /// The coverage of a part all cameras see well (clothing and noise keep it below 1).
 const COVER_FULL: f64 = 0.8;
-/// The pose prior's weight on a joint whose part is fully seen, relative to an unseen one.
+/// Points reaching this fraction of a segment's length (90th percentile) see all of it.
+const EXTENT_FULL: f64 = 0.8;
+/// The pose prior's residual scale on a joint whose part is fully seen (its weight share is the square).
 const PRIOR_MIN_SCALE: f64 = 0.1;
 
 fn tree_of(points: &[Vector3]) -> Tree {
@@ -150,6 +152,9 @@ pub struct Fitter<'m> {
     /// The canonical part each free joint moves (most skinning weight), for the prior's
     /// per-joint observation scale.
     joint_parts: Vec<usize>,
+    /// Per free joint: the free joints whose nearest free ancestor it is (the far end of the
+    /// segment it rotates), for the prior's extent scale.
+    segment_ends: Vec<Vec<usize>>,
 }
 
 /// One data/penalty row: model vertex `vertex` against `target`.
@@ -241,6 +246,25 @@ impl<'m> Fitter<'m> {
             .collect();
         let n_betas = if cfg.fit_betas { model.num_betas() } else { 0 };
         let n_params = 3 * free_joints.len() + n_betas + 3;
+        let segment_ends: Vec<Vec<usize>> = free_joints
+            .iter()
+            .map(|&j| {
+                free_joints
+                    .iter()
+                    .copied()
+                    .filter(|&c| {
+                        let mut a = model.parents()[c];
+                        while let Some(k) = a {
+                            if free_joints.contains(&k) {
+                                return k == j;
+                            }
+                            a = model.parents()[k];
+                        }
+                        false
+                    })
+                    .collect()
+            })
+            .collect();
         let joint_parts = {
             let mut mass = vec![[0.0f64; NUM_PARTS]; model.num_joints()];
             let w = model.skinning_weights();
@@ -269,6 +293,7 @@ impl<'m> Fitter<'m> {
             prior: None,
             prior_slots: Vec::new(),
             joint_parts,
+            segment_ends,
         })
     }
 
@@ -1154,17 +1179,43 @@ impl<'m> Fitter<'m> {
         cov
     }
 
-    /// Per free joint: how much the pose prior counts at the fit `out` — 1 where no camera saw
-    /// the joint's part, falling linearly to `PRIOR_MIN_SCALE` as its coverage reaches
-    /// `COVER_FULL`: the data decides where it exists, the prior fills in where it does not.
+    /// Per free joint: how much the pose prior counts at the fit `out` — the data decides where
+    /// it exists, the prior fills in where it does not. 1 where no camera saw the joint's part,
+    /// falling to `PRIOR_MIN_SCALE` as (a) the part's surface coverage reaches `COVER_FULL` and
+    /// (b) its points reach the far end of the segment the joint rotates (90th percentile of
+    /// their position along the bone): the top half of an upper arm, seen above an occluder,
+    /// fixes the shoulder's position but not where the elbow points.
     fn prior_scale(&self, prep: &Prepared, out: &BodyOutput) -> Vec<f64> {
         if self.prior.is_none() {
             return vec![1.0; self.free_joints.len()];
         }
         let cov = self.part_coverage(prep, out, COVER_RADIUS_M);
-        self.joint_parts
+        self.free_joints
             .iter()
-            .map(|&p| (1.0 - cov[p] / COVER_FULL).clamp(PRIOR_MIN_SCALE, 1.0))
+            .enumerate()
+            .map(|(q, &j)| {
+                let p = self.joint_parts[q];
+                let by_cover = 1.0 - cov[p] / COVER_FULL;
+                let ends = &self.segment_ends[q];
+                let by_extent = if ends.is_empty() || prep.cover_pts[p].is_empty() {
+                    0.0
+                } else {
+                    let a = out.joints[j].coords;
+                    let b = ends.iter().map(|&c| out.joints[c].coords).sum::<Vector3>() / ends.len() as f64;
+                    let d = b - a;
+                    let l2 = d.norm_squared();
+                    if l2 < 1e-4 {
+                        0.0
+                    } else {
+                        let mut t: Vec<f64> = prep.cover_pts[p].iter().map(|x| (x - a).dot(&d) / l2).collect();
+                        let k = (t.len() * 9 / 10).min(t.len() - 1);
+                        let (_, t90, _) = t.select_nth_unstable_by(k, f64::total_cmp);
+                        1.0 - (*t90 / EXTENT_FULL).clamp(0.0, 1.0)
+                    }
+                };
+                // A weight share: the residual scale is its square root.
+                by_cover.max(by_extent).clamp(PRIOR_MIN_SCALE * PRIOR_MIN_SCALE, 1.0).sqrt()
+            })
             .collect()
     }
 
