@@ -1155,14 +1155,15 @@ impl<'m> Fitter<'m> {
         }
     }
 
-    /// Per canonical part: the fraction of its anchors (at the current fit `out`) with a
+    /// Per canonical part: the fraction of its centroid vertices (at the current fit `out`) with a
     /// prepared point of the part within `radius_m` — how much of the part the cameras saw.
     fn part_coverage(&self, prep: &Prepared, out: &BodyOutput, radius_m: f64) -> [f64; NUM_PARTS] {
         let mut cov = [0.0; NUM_PARTS];
         let by_part = &prep.cover_pts;
         let r2 = radius_m * radius_m;
         for p in 1..NUM_PARTS {
-            let a = &self.anchors[p];
+            // The part's centroid vertices: 48–96 anchors spread over the part.
+            let a = &self.centroid_vertices[p];
             if a.is_empty() || by_part[p].is_empty() {
                 continue;
             }
