@@ -627,3 +627,27 @@ fn pose_prior_places_an_unseen_forearm() {
         "median wrist error: rest-pose prior {a:.0} mm, learned prior {b:.0} mm"
     );
 }
+
+/// Where the cameras see every limb, the data decides: the learned prior (whose poses differ
+/// from these random ones) costs little accuracy, because its share falls with coverage.
+#[test]
+fn pose_prior_does_not_override_seen_limbs() {
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let samples = bodyfuse::sim::people::sample_poses(m, &Default::default(), 600, 3).unwrap();
+    let prior = fit::PosePrior::learn(&samples, &joints, 0.15).unwrap();
+    let cfg = FitConfig::default();
+    let plain = fit::Fitter::new(m, cfg.clone()).unwrap();
+    let with_prior = fit::Fitter::new(m, cfg).unwrap().with_pose_prior(prior).unwrap();
+    let persons = synth::persons(m, &joints, &synth::SynthConfig::default(), 6, 21);
+    let v2v = |f: &fit::Fitter| -> f64 {
+        let e: Vec<f64> = persons
+            .iter()
+            .map(|sp| metrics::v2v_mm(&f.fit(&sp.points, None, &[], 0).unwrap().output.vertices, &sp.gt.vertices).unwrap())
+            .collect();
+        metrics::median(&e).unwrap()
+    };
+    let (a, b) = (v2v(&plain), v2v(&with_prior));
+    eprintln!("random poses, every limb seen: V2V median {a:.1} mm without the prior, {b:.1} mm with it");
+    assert!(b < a + 6.0 && b < 25.0, "V2V median {a:.1} mm without the prior, {b:.1} mm with it");
+}
