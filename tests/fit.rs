@@ -651,3 +651,53 @@ fn pose_prior_does_not_override_seen_limbs() {
     eprintln!("random poses, every limb seen: V2V median {a:.1} mm without the prior, {b:.1} mm with it");
     assert!(b < a + 6.0 && b < 25.0, "V2V median {a:.1} mm without the prior, {b:.1} mm with it");
 }
+
+// The learned pose prior's statistics.
+fn prior_params(nj: usize, f: impl Fn(usize) -> Vector3) -> BodyParams {
+    BodyParams {
+        betas: vec![],
+        pose: (0..nj).map(f).collect(),
+        transl: Vector3::zeros(),
+    }
+}
+
+#[test]
+fn pose_prior_learns_mean_and_spread() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let s: Vec<BodyParams> = (0..400)
+        .map(|_| {
+            let (t, u): (f64, f64) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            prior_params(3, |j| {
+                if j == 1 {
+                    Vector3::new(0.5 + 0.2 * t, 0.0, 0.0)
+                } else {
+                    Vector3::new(0.0, 0.1 * u, 0.0)
+                }
+            })
+        })
+        .collect();
+    let p = fit::PosePrior::learn(&s, &[0, 1, 2], 0.01).unwrap();
+    assert_eq!(p.joints, vec![1, 2]);
+    assert!((p.mean_of(1).unwrap().x - 0.5).abs() < 0.02, "{:?}", p.mean);
+    // One standard deviation along joint 1's x is ~1 in Mahalanobis units; the same angle on
+    // an axis the samples never move is far less likely.
+    let sd = (s.iter().map(|q| (q.pose[1].x - 0.5).powi(2)).sum::<f64>() / 399.0).sqrt();
+    let mut a = p.mean.clone();
+    a.insert(0, Vector3::zeros());
+    let mut b = a.clone();
+    a[1].x += sd;
+    b[1].z += sd;
+    let (ma, mb) = (p.mahalanobis2(&a), p.mahalanobis2(&b));
+    assert!((ma - 1.0).abs() < 0.15, "{ma}");
+    assert!(mb > 50.0 * ma, "{ma} {mb}");
+}
+
+#[test]
+fn pose_prior_rejects_degenerate_input() {
+    assert!(fit::PosePrior::learn(&[], &[1], 0.1).is_err());
+    let s = vec![prior_params(2, |_| Vector3::zeros()); 3];
+    assert!(fit::PosePrior::learn(&s, &[1], 0.0).is_err());
+    // Constant samples are fine: the floor makes the covariance invertible.
+    assert!(fit::PosePrior::learn(&s, &[1], 0.1).is_ok());
+}
