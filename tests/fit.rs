@@ -584,21 +584,27 @@ fn cli_fits_a_cloud_and_writes_everything() {
     assert!(d < 0.1, "transl off by {d} m");
 }
 
+/// 600 poses of the simulator's sampler, and the default fitter without and with the pose
+/// prior learned from them.
+fn fitters_with_and_without_prior() -> (Vec<BodyParams>, fit::Fitter<'static>, fit::Fitter<'static>) {
+    let m = model();
+    let samples = bodyfuse::sim::people::sample_poses(m, &Default::default(), 600, 3).unwrap();
+    let prior = fit::PosePrior::learn(&samples, &fit::body_joint_indices(m), 0.15).unwrap();
+    assert_eq!(prior.samples, 600);
+    let plain = fit::Fitter::new(m, FitConfig::default()).unwrap();
+    let with_prior = fit::Fitter::new(m, FitConfig::default()).unwrap().with_pose_prior(prior).unwrap();
+    (samples, plain, with_prior)
+}
+
 /// A forearm and hand no camera sees: the learned pose prior holds them where people hold
 /// them (the sampler's poses), the rest-pose regulariser alone leaves them far off.
 #[test]
 fn pose_prior_places_an_unseen_forearm() {
     use rand::SeedableRng;
     let m = model();
-    let joints = fit::body_joint_indices(m);
-    let samples = bodyfuse::sim::people::sample_poses(m, &Default::default(), 600, 3).unwrap();
-    let prior = fit::PosePrior::learn(&samples, &joints, 0.15).unwrap();
-    assert_eq!(prior.samples, 600);
+    let (samples, plain, with_prior) = fitters_with_and_without_prior();
     let wrist = m.joint_index("wrist.L").unwrap();
     let elbow = m.joint_index("lowerarm01.L").unwrap();
-    let cfg = FitConfig::default();
-    let plain = fit::Fitter::new(m, cfg.clone()).unwrap();
-    let with_prior = fit::Fitter::new(m, cfg).unwrap().with_pose_prior(prior).unwrap();
     let scfg = synth::SynthConfig::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let (mut err_plain, mut err_prior) = (Vec::new(), Vec::new());
@@ -634,11 +640,7 @@ fn pose_prior_places_an_unseen_forearm() {
 fn pose_prior_does_not_override_seen_limbs() {
     let m = model();
     let joints = fit::body_joint_indices(m);
-    let samples = bodyfuse::sim::people::sample_poses(m, &Default::default(), 600, 3).unwrap();
-    let prior = fit::PosePrior::learn(&samples, &joints, 0.15).unwrap();
-    let cfg = FitConfig::default();
-    let plain = fit::Fitter::new(m, cfg.clone()).unwrap();
-    let with_prior = fit::Fitter::new(m, cfg).unwrap().with_pose_prior(prior).unwrap();
+    let (_, plain, with_prior) = fitters_with_and_without_prior();
     let persons = synth::persons(m, &joints, &synth::SynthConfig::default(), 6, 21);
     let v2v = |f: &fit::Fitter| -> f64 {
         let e: Vec<f64> = persons
