@@ -819,7 +819,7 @@ pub fn sample_poses(model: &BodyModel, cfg: &PeopleConfig, count: usize, seed: u
     } else {
         cfg.poses.clone()
     };
-    let per_person = 8;
+    let per_person = 25;
     let mut out = Vec::with_capacity(count);
     let mut k = 0;
     while out.len() < count {
