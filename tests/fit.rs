@@ -586,14 +586,17 @@ fn cli_fits_a_cloud_and_writes_everything() {
 
 /// 600 poses of the simulator's sampler, and the default fitter without and with the pose
 /// prior learned from them.
-fn fitters_with_and_without_prior() -> (Vec<BodyParams>, fit::Fitter<'static>, fit::Fitter<'static>) {
+fn fitters_with_and_without_prior() -> (Vec<BodyParams>, Vec<usize>, fit::Fitter<'static>, fit::Fitter<'static>) {
     let m = model();
-    let samples = bodyfuse::sim::people::sample_poses(m, &Default::default(), 600, 3).unwrap();
-    let prior = fit::PosePrior::learn(&samples, &fit::body_joint_indices(m), 0.15).unwrap();
+    let (samples, labels): (Vec<BodyParams>, Vec<usize>) = bodyfuse::sim::people::sample_poses(m, &Default::default(), 600, 3)
+        .unwrap()
+        .into_iter()
+        .unzip();
+    let prior = fit::PosePrior::learn_mixture(&samples, &labels, &fit::body_joint_indices(m), 0.15).unwrap();
     assert_eq!(prior.samples, 600);
     let plain = fit::Fitter::new(m, FitConfig::default()).unwrap();
     let with_prior = fit::Fitter::new(m, FitConfig::default()).unwrap().with_pose_prior(prior).unwrap();
-    (samples, plain, with_prior)
+    (samples, labels, plain, with_prior)
 }
 
 /// A forearm and hand no camera sees: the learned pose prior holds them where people hold
@@ -602,15 +605,25 @@ fn fitters_with_and_without_prior() -> (Vec<BodyParams>, fit::Fitter<'static>, f
 fn pose_prior_places_an_unseen_forearm() {
     use rand::SeedableRng;
     let m = model();
-    let (samples, plain, with_prior) = fitters_with_and_without_prior();
+    let (samples, labels, plain, with_prior) = fitters_with_and_without_prior();
     let wrist = m.joint_index("wrist.L").unwrap();
     let elbow = m.joint_index("lowerarm01.L").unwrap();
     let scfg = synth::SynthConfig::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let (mut err_plain, mut err_prior) = (Vec::new(), Vec::new());
-    // Standing and walking people (every 5th sample is the same pose kind).
-    for k in [0usize, 1, 5, 6, 10, 11] {
-        let mut gt = samples[k * 8].clone();
+    // Three standing and three walking people, different persons and instants.
+    let standing = bodyfuse::sim::people::pose_label_of(bodyfuse::sim::PoseKind::Standing, false);
+    let walking = bodyfuse::sim::people::pose_label_of(bodyfuse::sim::PoseKind::Walking, false);
+    let picks: Vec<usize> = [standing, walking]
+        .iter()
+        .flat_map(|&l| {
+            let labels = &labels;
+            (0..samples.len()).filter(move |&i| labels[i] == l).step_by(9).take(3)
+        })
+        .collect();
+    assert_eq!(picks.len(), 6);
+    for (k, &i) in picks.iter().enumerate() {
+        let mut gt = samples[i].clone();
         gt.pose[0] = Vector3::new(0.0, 0.0, 0.4 * k as f64);
         let sp = synth::render(m, &gt, &scfg, &mut rng, 0);
         let seen: Vec<LabelledPoint> = sp
@@ -629,7 +642,7 @@ fn pose_prior_places_an_unseen_forearm() {
     let (a, b) = (metrics::median(&err_plain).unwrap(), metrics::median(&err_prior).unwrap());
     eprintln!("unseen wrist error (mm): rest-pose prior {err_plain:.0?}, learned prior {err_prior:.0?}");
     assert!(
-        b < 0.8 * a && b < 90.0,
+        b < 0.5 * a && b < 50.0,
         "median wrist error: rest-pose prior {a:.0} mm, learned prior {b:.0} mm"
     );
 }
@@ -640,7 +653,7 @@ fn pose_prior_places_an_unseen_forearm() {
 fn pose_prior_does_not_override_seen_limbs() {
     let m = model();
     let joints = fit::body_joint_indices(m);
-    let (_, plain, with_prior) = fitters_with_and_without_prior();
+    let (_, _, plain, with_prior) = fitters_with_and_without_prior();
     let persons = synth::persons(m, &joints, &synth::SynthConfig::default(), 6, 21);
     let v2v = |f: &fit::Fitter| -> f64 {
         let e: Vec<f64> = persons
@@ -702,4 +715,35 @@ fn pose_prior_rejects_degenerate_input() {
     assert!(fit::PosePrior::learn(&s, &[1], 0.0).is_err());
     // Constant samples are fine: the floor makes the covariance invertible.
     assert!(fit::PosePrior::learn(&s, &[1], 0.1).is_ok());
+}
+
+#[test]
+fn pose_prior_mixture_picks_the_family_the_seen_joints_show() {
+    use rand::{Rng, SeedableRng};
+    // Two families: joint 1 at +0.5 rad with joint 2 at +0.3, or joint 1 at −0.5 with joint 2 at −0.3.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let mut samples = Vec::new();
+    let mut labels = Vec::new();
+    for i in 0..400 {
+        let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+        let (e1, e2): (f64, f64) = (rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05));
+        samples.push(prior_params(3, |j| match j {
+            1 => Vector3::new(0.5 * s + e1, 0.0, 0.0),
+            2 => Vector3::new(0.0, 0.3 * s + e2, 0.0),
+            _ => Vector3::zeros(),
+        }));
+        labels.push(i % 2);
+    }
+    let p = fit::PosePrior::learn_mixture(&samples, &labels, &[1, 2], 0.02).unwrap();
+    assert_eq!(p.components.len(), 2);
+    // The single Gaussian's mean is between the families.
+    assert!(p.mean_of(2).unwrap().y.abs() < 0.05);
+    // Joint 1 seen at −0.5, joint 2 unseen (still at zero): the "−" family, whose joint 2 is at −0.3.
+    let pose = vec![Vector3::zeros(), Vector3::new(-0.5, 0.0, 0.0), Vector3::zeros()];
+    let k = p.select_seen(&pose, &[true, false]).unwrap();
+    assert!((p.components[k].mean[1].y + 0.3).abs() < 0.02, "{:?}", p.components[k].mean);
+    let (r, _, constant) = p.term(Some(k), &pose);
+    assert!((r[4] - 0.3).abs() < 0.02 && constant >= 0.0, "{r:?} {constant}");
+    // Mismatched labels are refused.
+    assert!(fit::PosePrior::learn_mixture(&samples, &labels[1..], &[1, 2], 0.02).is_err());
 }

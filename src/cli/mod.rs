@@ -48,7 +48,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 /// The fitter for `model` with the pose prior learned from the simulator's pose sampler when
-/// `pose_prior_weight` > 0 (2000 poses, fixed seed: deterministic). A model the sampler cannot
+/// `pose_prior_weight` > 0 (2000 poses, fixed seed: deterministic; a mixture with one
+/// component per pose family). A model the sampler cannot
 /// pose (joint names it does not know) is fitted without the prior, with a note on stderr.
 pub fn fitter_with_prior<'m>(model: &'m crate::body::BodyModel, cfg: &crate::fit::FitConfig) -> anyhow::Result<crate::fit::Fitter<'m>> {
     let fitter = crate::fit::Fitter::new(model, cfg.clone())?;
@@ -62,6 +63,8 @@ pub fn fitter_with_prior<'m>(model: &'m crate::body::BodyModel, cfg: &crate::fit
             return Ok(fitter);
         }
     };
-    let prior = crate::fit::PosePrior::learn(&samples, &crate::fit::body_joint_indices(model), 0.15)?;
+    let (poses, labels): (Vec<_>, Vec<_>) = samples.into_iter().unzip();
+    let joints = crate::fit::body_joint_indices(model);
+    let prior = crate::fit::PosePrior::learn_mixture(&poses, &labels, &joints, 0.15)?;
     Ok(fitter.with_pose_prior(prior)?)
 }

@@ -6,6 +6,12 @@
 //! such joints to where people usually hold them, and, through its covariance, lets the seen
 //! joints inform the unseen ones. Its cost is `(θ − μ)ᵀ P (θ − μ)` over the covered joints
 //! (P = (Σ + σ₀² I)⁻¹; σ₀ keeps joints the samples never move from being pinned).
+//!
+//! With labelled samples (the sampler's pose kinds) it is a mixture, as SMPLify's prior
+//! (Bogo et al. 2016, a Gaussian mixture learned from mocap, the best component per pose): the
+//! component with the highest likelihood of the whole current pose is used — a standing
+//! person's seen legs and arm say "standing", and the hidden forearm then hangs instead of
+//! taking the average of every pose kind.
 
 use crate::body::BodyParams;
 use crate::geom::Vector3;
@@ -22,6 +28,23 @@ pub struct PosePrior {
     pub precision: DMatrix<f64>,
     /// Number of samples it was learned from.
     pub samples: usize,
+    /// Mixture components (empty: the single Gaussian above is the prior).
+    pub components: Vec<PriorComponent>,
+}
+
+/// One Gaussian of a mixture prior.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PriorComponent {
+    pub mean: Vec<Vector3>,
+    pub precision: DMatrix<f64>,
+    /// Its covariance (for the marginals over the seen joints).
+    pub covariance: DMatrix<f64>,
+    /// Its weight (share of the samples).
+    pub weight: f64,
+    /// ½ log det Σ − log(weight), less the smallest over the components (≥ 0): the
+    /// component's constant in the negative log-likelihood.
+    pub neg_log_norm: f64,
+    pub samples: usize,
 }
 
 /// Why a prior could not be learned.
@@ -35,6 +58,57 @@ impl PosePrior {
     /// Learns mean and covariance of `joints` (root excluded) from `samples`; `floor_rad` is
     /// added to every standard deviation (in quadrature) before inverting.
     pub fn learn(samples: &[BodyParams], joints: &[usize], floor_rad: f64) -> Result<PosePrior, PriorError> {
+        Self::gaussian(samples, joints, floor_rad).map(|(p, _)| p)
+    }
+
+    /// A mixture: one Gaussian per label (labels with fewer than `3·|joints|/4` samples are
+    /// left out), weighted by their counts, plus the overall Gaussian (for the mean pose).
+    pub fn learn_mixture(samples: &[BodyParams], labels: &[usize], joints: &[usize], floor_rad: f64) -> Result<PosePrior, PriorError> {
+        if labels.len() != samples.len() {
+            return Err(PriorError::Invalid {
+                message: format!("{} labels for {} samples", labels.len(), samples.len()),
+            });
+        }
+        let mut prior = Self::learn(samples, joints, floor_rad)?;
+        let mut ids: Vec<usize> = labels.to_vec();
+        ids.sort_unstable();
+        ids.dedup();
+        let min = (3 * prior.joints.len() / 4).max(10);
+        for id in ids {
+            let group: Vec<BodyParams> = samples
+                .iter()
+                .zip(labels)
+                .filter(|(_, &l)| l == id)
+                .map(|(p, _)| p.clone())
+                .collect();
+            if group.len() < min {
+                continue;
+            }
+            let (g, log_det) = Self::gaussian(&group, joints, floor_rad)?;
+            let covariance = g
+                .precision
+                .clone()
+                .try_inverse()
+                .unwrap_or_else(|| DMatrix::identity(g.precision.nrows(), g.precision.ncols()));
+            prior.components.push(PriorComponent {
+                mean: g.mean,
+                precision: g.precision,
+                covariance,
+                weight: g.samples as f64 / samples.len() as f64,
+                neg_log_norm: 0.5 * log_det - (g.samples as f64 / samples.len() as f64).ln(),
+                samples: g.samples,
+            });
+        }
+        // Constants relative to the most likely component: the cost stays non-negative.
+        let lo = prior.components.iter().map(|c| c.neg_log_norm).fold(f64::INFINITY, f64::min);
+        for c in &mut prior.components {
+            c.neg_log_norm -= lo;
+        }
+        Ok(prior)
+    }
+
+    /// The Gaussian and the log-determinant of its covariance.
+    fn gaussian(samples: &[BodyParams], joints: &[usize], floor_rad: f64) -> Result<(PosePrior, f64), PriorError> {
         let joints: Vec<usize> = joints.iter().copied().filter(|&j| j != 0).collect();
         if samples.len() < 2 || joints.is_empty() {
             return Err(PriorError::Invalid {
@@ -76,17 +150,87 @@ impl PosePrior {
         for i in 0..d {
             cov[(i, i)] += floor_rad * floor_rad;
         }
-        let precision = cov.cholesky().map(|c| c.inverse()).ok_or_else(|| PriorError::Invalid {
+        let chol = cov.cholesky().ok_or_else(|| PriorError::Invalid {
             message: "the covariance is not positive definite".into(),
         })?;
-        Ok(PosePrior {
-            mean: (0..joints.len())
-                .map(|k| Vector3::new(mean[3 * k], mean[3 * k + 1], mean[3 * k + 2]))
-                .collect(),
-            joints,
-            precision,
-            samples: rows.len(),
-        })
+        let log_det = 2.0 * chol.l_dirty().diagonal().iter().map(|x| x.ln()).sum::<f64>();
+        let precision = chol.inverse();
+        Ok((
+            PosePrior {
+                mean: (0..joints.len())
+                    .map(|k| Vector3::new(mean[3 * k], mean[3 * k + 1], mean[3 * k + 2]))
+                    .collect(),
+                joints,
+                precision,
+                samples: rows.len(),
+                components: Vec::new(),
+            },
+            log_det,
+        ))
+    }
+
+    /// The mixture component that explains `pose` best (highest likelihood over all covered
+    /// joints); `None` for a single Gaussian.
+    pub fn select(&self, pose: &[Vector3]) -> Option<usize> {
+        self.components
+            .iter()
+            .map(|c| {
+                let r = Self::stacked(&self.joints, &c.mean, pose);
+                0.5 * r.dot(&(&c.precision * &r)) + c.neg_log_norm
+            })
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(k, _)| k)
+    }
+
+    /// The mixture component that explains the `seen` covered joints (in `joints` order) of
+    /// `pose` best, by their marginal likelihood (the unseen ones do not vote: they are where
+    /// the prior put them); all joints when none is seen. `None` for a single Gaussian.
+    pub fn select_seen(&self, pose: &[Vector3], seen: &[bool]) -> Option<usize> {
+        let idx: Vec<usize> = (0..self.joints.len())
+            .filter(|&k| seen.get(k).copied().unwrap_or(false))
+            .flat_map(|k| 3 * k..3 * k + 3)
+            .collect();
+        if idx.is_empty() || self.components.is_empty() {
+            return self.select(pose);
+        }
+        self.components
+            .iter()
+            .map(|c| {
+                let r = Self::stacked(&self.joints, &c.mean, pose);
+                let rs = DVector::from_iterator(idx.len(), idx.iter().map(|&i| r[i]));
+                let sub = DMatrix::from_fn(idx.len(), idx.len(), |a, b| c.covariance[(idx[a], idx[b])]);
+                match sub.cholesky() {
+                    Some(ch) => {
+                        let log_det = 2.0 * ch.l_dirty().diagonal().iter().map(|x| x.ln()).sum::<f64>();
+                        0.5 * rs.dot(&ch.solve(&rs)) + 0.5 * log_det - c.weight.ln()
+                    }
+                    None => f64::INFINITY,
+                }
+            })
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(k, _)| k)
+    }
+
+    /// θ − μ and the precision of component `k` (`None`: the single Gaussian), and the
+    /// component's constant (2·`neg_log_norm`, 0 for the single Gaussian) in the same units as
+    /// the squared Mahalanobis distance.
+    pub fn term(&self, k: Option<usize>, pose: &[Vector3]) -> (DVector<f64>, &DMatrix<f64>, f64) {
+        match k.and_then(|k| self.components.get(k)) {
+            Some(c) => (Self::stacked(&self.joints, &c.mean, pose), &c.precision, 2.0 * c.neg_log_norm),
+            None => (self.residual(pose), &self.precision, 0.0),
+        }
+    }
+
+    fn stacked(joints: &[usize], mean: &[Vector3], pose: &[Vector3]) -> DVector<f64> {
+        let mut r = DVector::zeros(3 * joints.len());
+        for (k, &j) in joints.iter().enumerate() {
+            if let Some(a) = pose.get(j) {
+                r.fixed_rows_mut::<3>(3 * k).copy_from(&(a - mean[k]));
+            }
+        }
+        r
     }
 
     /// The mean pose's axis-angle of model joint `j`, if covered.
@@ -102,12 +246,6 @@ impl PosePrior {
 
     /// θ − μ stacked over the covered joints (joints missing from `pose` count as at the mean).
     pub fn residual(&self, pose: &[Vector3]) -> DVector<f64> {
-        let mut r = DVector::zeros(3 * self.joints.len());
-        for (k, &j) in self.joints.iter().enumerate() {
-            if let Some(a) = pose.get(j) {
-                r.fixed_rows_mut::<3>(3 * k).copy_from(&(a - self.mean[k]));
-            }
-        }
-        r
+        Self::stacked(&self.joints, &self.mean, pose)
     }
 }

@@ -157,6 +157,14 @@ pub struct Fitter<'m> {
     segment_ends: Vec<Vec<usize>>,
 }
 
+/// The pose prior's state for one correspondence round.
+struct PriorTerm {
+    /// Residual scale per free joint (see [`Fitter::prior_scale`]).
+    scale: Vec<f64>,
+    /// The mixture component in use (`None`: the single Gaussian).
+    component: Option<usize>,
+}
+
 /// One data/penalty row: model vertex `vertex` against `target`.
 #[derive(Clone, Copy, Debug)]
 struct Corr {
@@ -180,6 +188,8 @@ struct Prepared {
     /// Per canonical part: up to `COVER_POINTS` of its points, to measure how much of the part
     /// the cameras saw (see [`Fitter::prior_scale`]).
     cover_pts: Vec<Vec<Vector3>>,
+    /// Use the prior's mixture components (else its single Gaussian).
+    mixture: bool,
 }
 
 impl<'m> Fitter<'m> {
@@ -327,29 +337,35 @@ impl<'m> Fitter<'m> {
         self.prior.as_ref().and_then(|p| p.mean_of(j)).unwrap_or_else(Vector3::zeros)
     }
 
-    /// Adds the prior's cost `w (θ−μ)ᵀP(θ−μ)`, and with `hg` its gradient and Gauss-Newton block.
-    /// `scale` (per free joint, see [`Prepared::prior_scale`]) multiplies each joint's θ − μ.
-    fn add_pose_prior(&self, p: &BodyParams, scale: &[f64], hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>, cost: &mut f64) {
-        let (Some(prior), w) = (&self.prior, self.cfg.pose_prior_weight) else {
-            return;
-        };
-        if w <= 0.0 {
-            return;
-        }
-        let mut r = prior.residual(&p.pose);
+    /// Per covered joint of the prior: the residual scale of its free joint (1 if not free).
+    fn slot_scale(&self, prior: &PosePrior, scale: &[f64]) -> Vec<f64> {
         let mut slot_scale = vec![1.0; prior.joints.len()];
         for (q, s) in self.prior_slots.iter().enumerate() {
             if let Some(k) = *s {
                 slot_scale[k] = scale.get(q).copied().unwrap_or(1.0);
             }
         }
+        slot_scale
+    }
+
+    /// Adds the prior's cost `w (θ−μ)ᵀP(θ−μ)`, and with `hg` its gradient and Gauss-Newton block.
+    /// `scale` (per free joint, see [`Prepared::prior_scale`]) multiplies each joint's θ − μ.
+    fn add_pose_prior(&self, p: &BodyParams, term: &PriorTerm, hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>, cost: &mut f64) {
+        let (Some(prior), w) = (&self.prior, self.cfg.pose_prior_weight) else {
+            return;
+        };
+        if w <= 0.0 {
+            return;
+        }
+        let (mut r, precision, constant) = prior.term(term.component, &p.pose);
+        let slot_scale = self.slot_scale(prior, &term.scale);
         for (k, f) in slot_scale.iter().enumerate() {
             for a in 0..3 {
                 r[3 * k + a] *= f;
             }
         }
-        let pr = &prior.precision * &r;
-        *cost += w * r.dot(&pr);
+        let pr = precision * &r;
+        *cost += w * (r.dot(&pr) + constant);
         if let Some((h, g)) = hg {
             for (q1, s1) in self.prior_slots.iter().enumerate() {
                 let Some(k1) = *s1 else { continue };
@@ -362,7 +378,7 @@ impl<'m> Fitter<'m> {
                     let f = w * f1 * slot_scale[k2];
                     for a in 0..3 {
                         for b in 0..3 {
-                            h[(3 * q1 + a, 3 * q2 + b)] += f * prior.precision[(3 * k1 + a, 3 * k2 + b)];
+                            h[(3 * q1 + a, 3 * q2 + b)] += f * precision[(3 * k1 + a, 3 * k2 + b)];
                         }
                     }
                 }
@@ -453,7 +469,11 @@ impl<'m> Fitter<'m> {
                 cover_pts[t].extend(ix.iter().take(COVER_POINTS).map(|&i| pts[i]));
             }
         }
-        Prepared { pts: out, cover_pts }
+        Prepared {
+            pts: out,
+            cover_pts,
+            mixture: false,
+        }
     }
 
     /// Fits one person. `others` are fixed bodies for the penetration penalty; `person` only
@@ -465,12 +485,15 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
     ) -> Result<FitResult, FitError> {
-        let first = self.fit_rounds(points, warm, others, person, self.cfg.outer_iterations)?;
+        let first = self.fit_stage(points, warm, others, person, self.cfg.outer_iterations, false)?;
         self.refit_relabelled(points, first, others, person)
     }
 
-    /// SegFit's refinement fed back (§3.6 → §3.5): when the refinement changed many labels (a
-    /// noisy parser), the person is fitted once more, warm, on the refined labels.
+    /// The second stage, warm from the first: SegFit's refinement fed back (§3.6 → §3.5) —
+    /// when the refinement changed many labels (a noisy parser) the re-fit is on the refined
+    /// labels — and the pose prior's mixture component that the seen joints of the first fit
+    /// point to (the first stage uses the prior's single Gaussian: a family picked from a rough
+    /// or mislabelled pose would hold the hidden limbs in the wrong one).
     fn refit_relabelled(
         &self,
         points: &[LabelledPoint],
@@ -478,22 +501,32 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
     ) -> Result<FitResult, FitError> {
-        if first.report.relabelled_fraction < self.cfg.relabel_refit_min_fraction || first.refined_labels.len() != points.len() {
+        let relabel = first.report.relabelled_fraction >= self.cfg.relabel_refit_min_fraction && first.refined_labels.len() == points.len();
+        let mixture = self.cfg.pose_prior_weight > 0.0
+            && self.cfg.ablation != Ablation::CentroidOnly
+            && self.prior.as_ref().is_some_and(|p| !p.components.is_empty());
+        if !relabel && !mixture {
             return Ok(first);
         }
-        let relabelled: Vec<LabelledPoint> = points
-            .iter()
-            .zip(&first.refined_labels)
-            .map(|(p, &part)| LabelledPoint { part, ..*p })
-            .collect();
-        let Ok(mut second) = self.fit_rounds(&relabelled, Some(&first.params), others, person, self.cfg.contact_outer_iterations) else {
+        let relabelled: Vec<LabelledPoint>;
+        let input = if relabel {
+            relabelled = points
+                .iter()
+                .zip(&first.refined_labels)
+                .map(|(p, &part)| LabelledPoint { part, ..*p })
+                .collect();
+            &relabelled[..]
+        } else {
+            points
+        };
+        let Ok(mut second) = self.fit_rounds(input, Some(&first.params), others, person, self.cfg.contact_outer_iterations) else {
             return Ok(first);
         };
         let changed = second.refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let r = &mut second.report;
         r.follows(&first.report);
         r.relabelled_fraction = changed as f64 / points.len().max(1) as f64;
-        r.relabel_refits += 1;
+        r.relabel_refits += usize::from(relabel);
         Ok(second)
     }
 
@@ -511,6 +544,19 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
         outer: usize,
+    ) -> Result<FitResult, FitError> {
+        self.fit_stage(points, warm, others, person, outer, true)
+    }
+
+    /// [`Fitter::fit_rounds`]; `mixture`: use the pose prior's mixture components.
+    fn fit_stage(
+        &self,
+        points: &[LabelledPoint],
+        warm: Option<&BodyParams>,
+        others: &[OtherBody],
+        person: usize,
+        outer: usize,
+        mixture: bool,
     ) -> Result<FitResult, FitError> {
         let t0 = Instant::now();
         let cpu0 = thread_cpu_ns();
@@ -546,7 +592,8 @@ impl<'m> Fitter<'m> {
                 }
             })
             .collect();
-        let prep = self.prepare(&pts, &classes, use_parts);
+        let mut prep = self.prepare(&pts, &classes, use_parts);
+        prep.mixture = mixture;
         let ti = Instant::now();
         let mut centroid_iterations = 0;
         let mut inits: Vec<BodyParams> = if let Some(w) = warm {
@@ -639,7 +686,7 @@ impl<'m> Fitter<'m> {
         );
         let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
-        let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &self.prior_scale(&prep, &output), &corr);
+        let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &self.prior_term(&prep, &output, &params), &corr);
         let report = FitReport {
             residual_rms_m: rms,
             residual_median_m: med,
@@ -982,7 +1029,7 @@ impl<'m> Fitter<'m> {
         cost
     }
 
-    fn prior_cost(&self, p: &BodyParams, p0: &BodyParams, ps: &[f64]) -> f64 {
+    fn prior_cost(&self, p: &BodyParams, p0: &BodyParams, ps: &PriorTerm) -> f64 {
         let mut cost = 0.0;
         for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
             cost += self.cfg.pose_reg_weight * (p.pose[j] - p0.pose[j]).norm_squared();
@@ -1041,7 +1088,7 @@ impl<'m> Fitter<'m> {
         }
     }
 
-    fn cost_only(&self, p: &BodyParams, p0: &BodyParams, ps: &[f64], corr: &[Corr]) -> f64 {
+    fn cost_only(&self, p: &BodyParams, p0: &BodyParams, ps: &PriorTerm, corr: &[Corr]) -> f64 {
         let (verts, rows) = Self::unique_vertices(corr);
         let pos = self.subset_positions(p, &verts);
         self.rows_cost(corr, &|r| pos[rows[r]]) + self.prior_cost(p, p0, ps)
@@ -1055,7 +1102,7 @@ impl<'m> Fitter<'m> {
     }
 
     /// Linearises the objective at `p`: (cost, H, g) with H = JᵀWJ + priors, g = JᵀWr + priors.
-    fn linearise(&self, p: &BodyParams, p0: &BodyParams, ps: &[f64], corr: &[Corr]) -> (f64, DMatrix<f64>, DVector<f64>) {
+    fn linearise(&self, p: &BodyParams, p0: &BodyParams, ps: &PriorTerm, corr: &[Corr]) -> (f64, DMatrix<f64>, DVector<f64>) {
         let (verts, rows) = Self::unique_vertices(corr);
         let tj = mark();
         let (out, jac) = self.model.forward_with_jacobian(p, &self.request(verts.clone(), true));
@@ -1186,6 +1233,17 @@ impl<'m> Fitter<'m> {
     /// (b) its points reach the far end of the segment the joint rotates (90th percentile of
     /// their position along the bone): the top half of an upper arm, seen above an occluder,
     /// fixes the shoulder's position but not where the elbow points.
+    /// The prior's per-joint scales at the fit and, for a mixture, the component that the seen
+    /// joints (weight share below ¼) point to: held for one correspondence round.
+    fn prior_term(&self, prep: &Prepared, out: &BodyOutput, p: &BodyParams) -> PriorTerm {
+        let scale = self.prior_scale(prep, out);
+        let component = self.prior.as_ref().filter(|_| prep.mixture).and_then(|prior| {
+            let seen: Vec<bool> = self.slot_scale(prior, &scale).iter().map(|&f| f < 0.5).collect();
+            prior.select_seen(&p.pose, &seen)
+        });
+        PriorTerm { scale, component }
+    }
+
     fn prior_scale(&self, prep: &Prepared, out: &BodyOutput) -> Vec<f64> {
         if self.prior.is_none() {
             return vec![1.0; self.free_joints.len()];
@@ -1247,7 +1305,7 @@ impl<'m> Fitter<'m> {
                 if corr.is_empty() {
                     break;
                 }
-                let ps = self.prior_scale(prep, &out);
+                let ps = self.prior_term(prep, &out, &p);
                 let (c, mut h, mut g) = self.linearise(&p, &p0, &ps, &corr);
                 cost = c;
                 let cost_at_round_start = c;
@@ -1290,7 +1348,7 @@ impl<'m> Fitter<'m> {
         for _ in 0..outer.max(1) {
             let out = self.model.forward(&p);
             corr = self.correspondences(prep, others, &out, 1.0);
-            let ps = self.prior_scale(prep, &out);
+            let ps = self.prior_term(prep, &out, &p);
             for _ in 0..self.cfg.inner_iterations {
                 t += 1;
                 let (c, _h, g) = self.linearise(&p, &p0, &ps, &corr);

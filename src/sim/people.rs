@@ -808,9 +808,10 @@ pub fn clothed_mesh(model: &BodyModel, state: &PersonState, dressing: &Dressing,
 }
 
 /// `count` poses from the sampler (every pose kind in turn, random shapes, phases and instants
-/// over 10 s): the training set of the fitter's learned pose prior
+/// over 10 s), each with its label (pose kind, and for reaching the arm: see
+/// [`pose_label`]): the training set of the fitter's learned pose prior
 /// ([`crate::fit::PosePrior`]). The root rotation (facing) is included but not meaningful.
-pub fn sample_poses(model: &BodyModel, cfg: &PeopleConfig, count: usize, seed: u64) -> Result<Vec<BodyParams>, SimError> {
+pub fn sample_poses(model: &BodyModel, cfg: &PeopleConfig, count: usize, seed: u64) -> Result<Vec<(BodyParams, usize)>, SimError> {
     use rand::SeedableRng;
     let skel = Skeleton::from_model(model)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -831,8 +832,19 @@ pub fn sample_poses(model: &BodyModel, cfg: &PeopleConfig, count: usize, seed: u
         let rest_joints = model.forward(&rest).joints;
         for _ in 0..per_person.min(count - out.len()) {
             let t_s = rng.random_range(0.0..10.0);
-            out.push(pose_at(model, &skel, &plan, &rest_joints, t_s));
+            out.push((pose_at(model, &skel, &plan, &rest_joints, t_s), pose_label(&plan)));
         }
     }
     Ok(out)
+}
+
+/// A plan's pose family: the pose kind's index, reaching split by the reaching arm.
+pub fn pose_label(plan: &PersonPlan) -> usize {
+    pose_label_of(plan.pose, plan.reach_right)
+}
+
+/// The label of a pose kind (`reach_right` only counts for reaching).
+pub fn pose_label_of(kind: PoseKind, reach_right: bool) -> usize {
+    let k = PoseKind::ALL.iter().position(|x| *x == kind).unwrap_or(0);
+    2 * k + usize::from(kind == PoseKind::Reaching && reach_right)
 }
