@@ -329,6 +329,9 @@ pub struct FitReport {
     pub penetrating_vertices: usize,
     /// Re-fits on the refined labels (see [`FitConfig::relabel_refit_min_fraction`]).
     pub relabel_refits: usize,
+    /// Body joints whose segment the cameras saw poorly (the pose prior's share ≥ ¼ at the
+    /// end of the fit): their pose comes mostly from the prior.
+    pub unseen_joints: usize,
 }
 
 impl FitReport {

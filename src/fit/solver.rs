@@ -686,7 +686,18 @@ impl<'m> Fitter<'m> {
         );
         let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
-        let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &self.prior_term(&prep, &output, &params), &corr);
+        let final_term = self.prior_term(&prep, &output, &params);
+        let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &final_term, &corr);
+        let unseen_joints = if self.prior.is_some() {
+            final_term
+                .scale
+                .iter()
+                .zip(&self.prior_slots)
+                .filter(|(&f, slot)| slot.is_some() && f * f >= 0.25)
+                .count()
+        } else {
+            0
+        };
         let report = FitReport {
             residual_rms_m: rms,
             residual_median_m: med,
@@ -707,6 +718,7 @@ impl<'m> Fitter<'m> {
             warm_started: warm.is_some(),
             relabelled_fraction: changed as f64 / points.len().max(1) as f64,
             penetrating_vertices: penetrating,
+            unseen_joints,
             relabel_refits: 0,
         };
         Ok(FitResult {
