@@ -349,7 +349,7 @@ impl<'m> Fitter<'m> {
     }
 
     /// Adds the prior's cost `w (θ−μ)ᵀP(θ−μ)`, and with `hg` its gradient and Gauss-Newton block.
-    /// `scale` (per free joint, see [`Prepared::prior_scale`]) multiplies each joint's θ − μ.
+    /// `term.scale` (per free joint, see [`Fitter::prior_scale`]) multiplies each joint's θ − μ.
     fn add_pose_prior(&self, p: &BodyParams, term: &PriorTerm, hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>, cost: &mut f64) {
         let (Some(prior), w) = (&self.prior, self.cfg.pose_prior_weight) else {
             return;
@@ -486,7 +486,7 @@ impl<'m> Fitter<'m> {
         person: usize,
     ) -> Result<FitResult, FitError> {
         let first = self.fit_stage(points, warm, others, person, self.cfg.outer_iterations, false)?;
-        self.refit_relabelled(points, first, others, person)
+        self.second_stage(points, first, others, person)
     }
 
     /// The second stage, warm from the first: SegFit's refinement fed back (§3.6 → §3.5) —
@@ -494,7 +494,7 @@ impl<'m> Fitter<'m> {
     /// labels — and the pose prior's mixture component that the seen joints of the first fit
     /// point to (the first stage uses the prior's single Gaussian: a family picked from a rough
     /// or mislabelled pose would hold the hidden limbs in the wrong one).
-    fn refit_relabelled(
+    fn second_stage(
         &self,
         points: &[LabelledPoint],
         first: FitResult,
