@@ -494,13 +494,7 @@ impl<'m> Fitter<'m> {
     /// labels — and the pose prior's mixture component that the seen joints of the first fit
     /// point to (the first stage uses the prior's single Gaussian: a family picked from a rough
     /// or mislabelled pose would hold the hidden limbs in the wrong one).
-    fn second_stage(
-        &self,
-        points: &[LabelledPoint],
-        first: FitResult,
-        others: &[OtherBody],
-        person: usize,
-    ) -> Result<FitResult, FitError> {
+    fn second_stage(&self, points: &[LabelledPoint], first: FitResult, others: &[OtherBody], person: usize) -> Result<FitResult, FitError> {
         let relabel = first.report.relabelled_fraction >= self.cfg.relabel_refit_min_fraction && first.refined_labels.len() == points.len();
         let mixture = self.cfg.pose_prior_weight > 0.0
             && self.cfg.ablation != Ablation::CentroidOnly
