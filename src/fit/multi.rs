@@ -116,6 +116,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     &others,
                     i,
                     config.contact_outer_iterations,
+                    true,
                 ))
             })
             .collect();

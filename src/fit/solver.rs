@@ -485,7 +485,7 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
     ) -> Result<FitResult, FitError> {
-        let first = self.fit_stage(points, warm, others, person, self.cfg.outer_iterations, false)?;
+        let first = self.fit_rounds(points, warm, others, person, self.cfg.outer_iterations, false)?;
         self.second_stage(points, first, others, person)
     }
 
@@ -513,7 +513,7 @@ impl<'m> Fitter<'m> {
         } else {
             points
         };
-        let Ok(mut second) = self.fit_rounds(input, Some(&first.params), others, person, self.cfg.contact_outer_iterations) else {
+        let Ok(mut second) = self.fit_rounds(input, Some(&first.params), others, person, self.cfg.contact_outer_iterations, true) else {
             return Ok(first);
         };
         let changed = second.refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
@@ -529,21 +529,10 @@ impl<'m> Fitter<'m> {
         count_penetrating(vertices, &self.anchors[0], others)
     }
 
-    /// [`Fitter::fit`] with `outer` correspondence rounds in the full stage (e.g. fewer for a
-    /// warm-started contact re-fit).
+    /// One stage of [`Fitter::fit`] with `outer` correspondence rounds in the full stage (e.g.
+    /// fewer for a warm-started contact re-fit); `mixture`: use the pose prior's mixture
+    /// components (else its single Gaussian).
     pub fn fit_rounds(
-        &self,
-        points: &[LabelledPoint],
-        warm: Option<&BodyParams>,
-        others: &[OtherBody],
-        person: usize,
-        outer: usize,
-    ) -> Result<FitResult, FitError> {
-        self.fit_stage(points, warm, others, person, outer, true)
-    }
-
-    /// [`Fitter::fit_rounds`]; `mixture`: use the pose prior's mixture components.
-    fn fit_stage(
         &self,
         points: &[LabelledPoint],
         warm: Option<&BodyParams>,
