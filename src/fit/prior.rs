@@ -47,6 +47,18 @@ pub struct PriorComponent {
     pub samples: usize,
 }
 
+/// A learned Gaussian before it becomes a prior or a mixture component.
+struct Gaussian {
+    prior: PosePrior,
+    covariance: DMatrix<f64>,
+    log_det: f64,
+}
+
+/// log det A from A's Cholesky factor.
+fn log_det(chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>) -> f64 {
+    2.0 * chol.l_dirty().diagonal().iter().map(|x| x.ln()).sum::<f64>()
+}
+
 /// Why a prior could not be learned.
 #[derive(Debug, thiserror::Error)]
 pub enum PriorError {
@@ -58,7 +70,7 @@ impl PosePrior {
     /// Learns mean and covariance of `joints` (root excluded) from `samples`; `floor_rad` is
     /// added to every standard deviation (in quadrature) before inverting.
     pub fn learn(samples: &[BodyParams], joints: &[usize], floor_rad: f64) -> Result<PosePrior, PriorError> {
-        Self::gaussian(samples, joints, floor_rad).map(|(p, _)| p)
+        Self::gaussian(samples, joints, floor_rad).map(|g| g.prior)
     }
 
     /// A mixture: one Gaussian per label (labels with fewer than `3·|joints|/4` samples are
@@ -84,18 +96,18 @@ impl PosePrior {
             if group.len() < min {
                 continue;
             }
-            let (g, log_det) = Self::gaussian(&group, joints, floor_rad)?;
-            let covariance = g
-                .precision
-                .clone()
-                .try_inverse()
-                .unwrap_or_else(|| DMatrix::identity(g.precision.nrows(), g.precision.ncols()));
+            let Gaussian {
+                prior: g,
+                covariance,
+                log_det,
+            } = Self::gaussian(&group, joints, floor_rad)?;
+            let weight = g.samples as f64 / samples.len() as f64;
             prior.components.push(PriorComponent {
                 mean: g.mean,
                 precision: g.precision,
                 covariance,
-                weight: g.samples as f64 / samples.len() as f64,
-                neg_log_norm: 0.5 * log_det - (g.samples as f64 / samples.len() as f64).ln(),
+                weight,
+                neg_log_norm: 0.5 * log_det - weight.ln(),
                 samples: g.samples,
             });
         }
@@ -107,8 +119,8 @@ impl PosePrior {
         Ok(prior)
     }
 
-    /// The Gaussian and the log-determinant of its covariance.
-    fn gaussian(samples: &[BodyParams], joints: &[usize], floor_rad: f64) -> Result<(PosePrior, f64), PriorError> {
+    /// The Gaussian, with its covariance and the covariance's log-determinant.
+    fn gaussian(samples: &[BodyParams], joints: &[usize], floor_rad: f64) -> Result<Gaussian, PriorError> {
         let joints: Vec<usize> = joints.iter().copied().filter(|&j| j != 0).collect();
         if samples.len() < 2 || joints.is_empty() {
             return Err(PriorError::Invalid {
@@ -150,13 +162,13 @@ impl PosePrior {
         for i in 0..d {
             cov[(i, i)] += floor_rad * floor_rad;
         }
-        let chol = cov.cholesky().ok_or_else(|| PriorError::Invalid {
+        let chol = cov.clone().cholesky().ok_or_else(|| PriorError::Invalid {
             message: "the covariance is not positive definite".into(),
         })?;
-        let log_det = 2.0 * chol.l_dirty().diagonal().iter().map(|x| x.ln()).sum::<f64>();
+        let log_det = log_det(&chol);
         let precision = chol.inverse();
-        Ok((
-            PosePrior {
+        Ok(Gaussian {
+            prior: PosePrior {
                 mean: (0..joints.len())
                     .map(|k| Vector3::new(mean[3 * k], mean[3 * k + 1], mean[3 * k + 2]))
                     .collect(),
@@ -165,8 +177,9 @@ impl PosePrior {
                 samples: rows.len(),
                 components: Vec::new(),
             },
+            covariance: cov,
             log_det,
-        ))
+        })
     }
 
     /// The mixture component that explains `pose` best (highest likelihood over all covered
@@ -201,10 +214,7 @@ impl PosePrior {
                 let rs = DVector::from_iterator(idx.len(), idx.iter().map(|&i| r[i]));
                 let sub = DMatrix::from_fn(idx.len(), idx.len(), |a, b| c.covariance[(idx[a], idx[b])]);
                 match sub.cholesky() {
-                    Some(ch) => {
-                        let log_det = 2.0 * ch.l_dirty().diagonal().iter().map(|x| x.ln()).sum::<f64>();
-                        0.5 * rs.dot(&ch.solve(&rs)) + 0.5 * log_det - c.weight.ln()
-                    }
+                    Some(ch) => 0.5 * rs.dot(&ch.solve(&rs)) + 0.5 * log_det(&ch) - c.weight.ln(),
                     None => f64::INFINITY,
                 }
             })

@@ -262,14 +262,7 @@ impl Simulator {
             materials.extend_from_slice(&p.look.materials);
         }
         let dressings = people.iter().map(|p| people::dress(&model, &skel, p)).collect();
-        let rest_joints = people
-            .iter()
-            .map(|p| {
-                let mut params = crate::body::BodyParams::zeros(&model);
-                params.betas = p.betas.clone();
-                model.forward(&params).joints
-            })
-            .collect();
+        let rest_joints = people.iter().map(|p| people::rest_joints(&model, &p.betas)).collect();
         let rays = rig
             .cameras
             .iter()

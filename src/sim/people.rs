@@ -522,6 +522,13 @@ fn axis_angle(r: &Matrix3) -> Vector3 {
     Rotation3::from_matrix_unchecked(*r).scaled_axis()
 }
 
+/// The joints of a body with these shape coefficients at zero pose (what [`pose_at`] needs).
+pub fn rest_joints(model: &BodyModel, betas: &[f64]) -> Vec<Point3> {
+    let mut params = BodyParams::zeros(model);
+    params.betas = betas.to_vec();
+    model.forward(&params).joints
+}
+
 /// The person's body parameters at time `t_s` (translation not yet set: see [`place_on_floor`]).
 /// `rest_joints` are the joints of this person's shape at zero pose.
 pub fn pose_at(model: &BodyModel, skel: &Skeleton, plan: &PersonPlan, rest_joints: &[Point3], t_s: f64) -> BodyParams {
@@ -827,9 +834,7 @@ pub fn sample_poses(model: &BodyModel, cfg: &PeopleConfig, count: usize, seed: u
         let mut plan = sample_people(model, &skel, cfg, 1, &mut rng).remove(0);
         plan.pose = kinds[k % kinds.len()];
         k += 1;
-        let mut rest = BodyParams::zeros(model);
-        rest.betas = plan.betas.clone();
-        let rest_joints = model.forward(&rest).joints;
+        let rest_joints = rest_joints(model, &plan.betas);
         for _ in 0..per_person.min(count - out.len()) {
             let t_s = rng.random_range(0.0..10.0);
             out.push((pose_at(model, &skel, &plan, &rest_joints, t_s), pose_label(&plan)));
