@@ -111,6 +111,32 @@ impl Part {
             _ => Side::Centre,
         }
     }
+    /// The part this one hangs from in the body's kinematic tree (torso: none; head, upper arms
+    /// and upper legs hang from the torso).
+    pub fn parent(self) -> Option<Part> {
+        use Part::*;
+        match self {
+            Background | Torso => None,
+            Head | UpperArmLeft | UpperArmRight | UpperLegLeft | UpperLegRight => Some(Torso),
+            LowerArmLeft => Some(UpperArmLeft),
+            LowerArmRight => Some(UpperArmRight),
+            HandLeft => Some(LowerArmLeft),
+            HandRight => Some(LowerArmRight),
+            LowerLegLeft => Some(UpperLegLeft),
+            LowerLegRight => Some(UpperLegRight),
+            FootLeft => Some(LowerLegLeft),
+            FootRight => Some(LowerLegRight),
+        }
+    }
+    /// Whether one body's surface passes from part `a` to part `b` without crossing another part:
+    /// the same body part, or a part and the one it hangs from (a knee joins an upper and a lower
+    /// leg; a foot never touches its own upper leg, nor a left part a right one).
+    pub fn joins(a: u8, b: u8) -> bool {
+        match (Part::from_u8(a), Part::from_u8(b)) {
+            (Some(Part::Background), _) | (_, Some(Part::Background)) | (None, _) | (_, None) => false,
+            (Some(x), Some(y)) => x == y || x.parent() == Some(y) || y.parent() == Some(x),
+        }
+    }
     /// The same part on the other side of the body (identity for centre parts).
     pub fn mirrored(self) -> Part {
         use Part::*;

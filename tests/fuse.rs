@@ -354,6 +354,52 @@ fn pca_ellipsoid_of_a_box_is_aligned_with_it() {
     assert_eq!(c[0].p_world, Point3::new(1.0, 0.0, 0.0));
 }
 
+#[test]
+fn depth_pieces_cut_at_depth_jumps_and_between_parts_one_body_does_not_join() {
+    // A depth image of four labelled strips side by side: a torso at 2.0 m in front of a torso
+    // at 2.5 m (a column of flying pixels between them, at depths in between), an upper leg and
+    // then a foot continuing the far torso at 2.5 m.
+    use bodyfuse::fuse::pieces::{depth_pieces, NO_PIECE};
+    use bodyfuse::fuse::synthetic::look_at_camera;
+    let cam = look_at_camera("c", Point3::new(0.0, -3.0, 1.0), Point3::new(0.0, 0.0, 1.0), 100, 40);
+    let mut pts: Vec<LabelledPoint> = Vec::new();
+    let mut strip = Vec::new();
+    let mut seed = 12345u64;
+    for y in 5..35u32 {
+        for x in 5..85u32 {
+            let (z, part, s) = match x {
+                5..=24 => (2.0, Part::Torso, 0),
+                25 => {
+                    seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    (2.0 + 0.5 * ((seed >> 33) as f64 / (1u64 << 31) as f64), Part::Torso, 4)
+                }
+                26..=45 => (2.5, Part::Torso, 1),
+                46..=65 => (2.5 + 0.002 * (x - 46) as f64, Part::UpperLegLeft, 2),
+                _ => (2.54, Part::FootLeft, 3),
+            };
+            let p = cam.world_from_depth() * cam.depth.unproject(&bodyfuse::geom::Point2::new(x as f64, y as f64), z);
+            pts.push(lp([p.x as f32, p.y as f32, p.z as f32], part as u8));
+            strip.push(s);
+        }
+    }
+    let body: Vec<u32> = (0..pts.len() as u32).collect();
+    let pieces = depth_pieces(&cam, &pts, &body);
+    assert!(pieces.iter().all(|&p| p != NO_PIECE));
+    let of = |s: usize| -> Vec<u32> {
+        let mut v: Vec<u32> = pieces.iter().zip(&strip).filter(|(_, &t)| t == s).map(|(&p, _)| p).collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    let (near, far, leg, foot) = (of(0), of(1), of(2), of(3));
+    assert_eq!(near.len(), 1, "one surface is one piece: {near:?}");
+    assert_eq!(far.len(), 1, "{far:?}");
+    assert_ne!(near, far, "a 0.5 m jump in depth cuts the pieces (flying pixels between them included)");
+    assert_eq!(leg, far, "an upper leg joins the torso it touches at the same depth");
+    assert_eq!(foot.len(), 1);
+    assert_ne!(foot, leg, "a foot touching an upper leg is not one body's surface");
+}
+
 // ---------------------------------------------------------------- metrics
 
 #[test]

@@ -503,6 +503,14 @@ struct PersonsSummary {
     visible: usize,
     /// Frames where found == true.
     frames_exact: usize,
+    /// Of the truly-body points (ground-truth part and person), the fraction fusion gave to the
+    /// found person matched to their true person (a person fusion missed or split counts
+    /// wrong): how well overlapping people are told apart.
+    assignment_recall: f64,
+    /// Of the points fusion gave to a matched person, the fraction that truly belong to it.
+    assignment_precision: f64,
+    #[serde(skip)]
+    assign_counts: [usize; 3],
     centroid_error_m: CentroidSummary,
 }
 
@@ -962,6 +970,23 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             .collect();
         let matches = match_persons(&found.iter().map(|f| f.body).collect::<Vec<_>>(), &tc, 0.5);
         m.persons.matched += matches.len();
+        // Person assignment: (true body points, of them given to their matched person, points
+        // given to a matched person).
+        let person_of_true: std::collections::HashMap<u16, u16> = matches.iter().map(|&(fi, k)| (k, fi as u16)).collect();
+        let matched_found: std::collections::HashSet<u16> = matches.iter().map(|&(fi, _)| fi as u16).collect();
+        let c = &mut m.persons.assign_counts;
+        for (f, t) in fused.points.iter().zip(&truth) {
+            let Some((part, person)) = t else { continue };
+            if *part != 0 && *person != crate::cloud::NO_PERSON {
+                c[0] += 1;
+                if person_of_true.get(person) == Some(&f.person) {
+                    c[1] += 1;
+                }
+            }
+            if matched_found.contains(&f.person) {
+                c[2] += 1;
+            }
+        }
         for (fi, k) in matches {
             cerr.add(&found[fi], &tc[&k]);
         }
@@ -992,6 +1017,9 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         fit_m.fit_cpu_ms_median = med(&fit_acc.cpu_ms);
         m.fit = Some(fit_m);
     }
+    let c = m.persons.assign_counts;
+    m.persons.assignment_recall = c[1] as f64 / c[0].max(1) as f64;
+    m.persons.assignment_precision = c[1] as f64 / c[2].max(1) as f64;
     let (per_part, body) = cerr.summary();
     m.persons.centroid_error_m = CentroidSummary { body, per_part };
     let mp = job.out.join("metrics.json");

@@ -1,5 +1,6 @@
 //! Seed 003 Algorithm 1 (single-view box creator) and the merging of boxes across views.
 
+use super::pieces::NO_PIECE;
 use super::{FuseConfig, OverlapRule, ViewInput, ViewNote};
 use crate::cv::contour::{self, Contour};
 use crate::geom::{Point2, Point3};
@@ -201,6 +202,40 @@ pub fn mean_depth(samples: &[PixelDepth], centre: [f64; 2], radius_px: u32) -> O
     None
 }
 
+/// The piece most of the part's samples around `centre` belong to (those within the radius
+/// [`mean_depth`] settles on and within a depth step of `z_m`); [`NO_PIECE`] when none has one.
+pub fn centre_piece(samples: &[PixelDepth], pieces: &[u32], centre: [f64; 2], z_m: f32, radius_px: u32) -> u32 {
+    if pieces.len() != samples.len() {
+        return NO_PIECE;
+    }
+    let (cx, cy) = (centre[0] as f32, centre[1] as f32);
+    let step = super::pieces::max_depth_step_m(z_m);
+    let mut r = radius_px.max(1) as f32;
+    for _ in 0..4 {
+        let mut votes: Vec<u32> = samples
+            .iter()
+            .zip(pieces)
+            .filter(|(p, &q)| q != NO_PIECE && (p.u - cx).abs() <= r && (p.v - cy).abs() <= r && (p.z_m - z_m).abs() < step)
+            .map(|(_, &q)| q)
+            .collect();
+        if !votes.is_empty() {
+            votes.sort_unstable();
+            let mut best = (0usize, NO_PIECE);
+            let mut k = 0;
+            while k < votes.len() {
+                let n = votes[k..].iter().take_while(|&&q| q == votes[k]).count();
+                if n > best.0 {
+                    best = (n, votes[k]);
+                }
+                k += n;
+            }
+            return best.1;
+        }
+        r *= 2.0;
+    }
+    NO_PIECE
+}
+
 fn median_f32(v: &mut [f32]) -> f32 {
     let n = v.len();
     let (_, m, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
@@ -376,24 +411,32 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
     }
     // The label image's part bounds and the body points as the colour camera sees them
     // (bucketed by part), side by side.
+    // With each sample, its depth-continuous piece (`cfg.pieces`, several detections).
     let samples_of = || {
         let proj = super::proj32::Projector32::new(&view.camera.color, &view.camera.color_from_world());
         let mut samples: Vec<Vec<PixelDepth>> = vec![Vec::new(); NUM_PARTS];
+        let mut pieces: Vec<Vec<u32>> = vec![Vec::new(); NUM_PARTS];
         if view.detections.is_empty() {
-            return samples;
+            return (samples, pieces);
         }
-        for &i in body {
+        let piece_of = if cfg.pieces && view.detections.len() > 1 {
+            super::pieces::depth_pieces(view.camera, view.points, body)
+        } else {
+            Vec::new()
+        };
+        for (k, &i) in body.iter().enumerate() {
             let Some(p) = view.points.get(i as usize) else { continue };
             if p.part == 0 || p.part as usize >= NUM_PARTS {
                 continue;
             }
             if let Some((u, v, z_m)) = proj.project(&p.p_world) {
                 samples[p.part as usize].push(PixelDepth { u, v, z_m });
+                pieces[p.part as usize].push(piece_of.get(k).copied().unwrap_or(NO_PIECE));
             }
         }
-        samples
+        (samples, pieces)
     };
-    let (bounds, samples) = rayon::join(|| label_bounds(labels), samples_of);
+    let (bounds, (samples, pieces)) = rayon::join(|| label_bounds(labels), samples_of);
     if !(1..NUM_PARTS).any(|p| bounds[p].is_some()) {
         note(&mut notes, "no body part in the part labels (nobody in view)".into());
         return (out, notes);
@@ -409,6 +452,9 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
     let mut per_detection: Vec<Vec<PartCentre>> = vec![Vec::new(); view.detections.len()];
     let mut depths: Vec<Vec<f32>> = vec![Vec::new(); view.detections.len()];
     let mut ambiguous: Vec<(PartCentre, f64, Vec<usize>)> = Vec::new();
+    let mut ambiguous_piece: Vec<u32> = Vec::new();
+    // Per piece: the detections that unambiguous part centres of the piece went to.
+    let mut piece_dets: std::collections::HashMap<u32, Vec<usize>> = std::collections::HashMap::new();
     let (w, h) = (labels.width as i32, labels.height as i32);
     /// What one part's regions gave (the parts run in parallel; merged in part order).
     #[derive(Default)]
@@ -417,8 +463,8 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
         without_depth: usize,
         without_detection: usize,
         note: Option<String>,
-        assigned: Vec<(usize, PartCentre, f32)>,
-        ambiguous: Vec<(PartCentre, f64, Vec<usize>)>,
+        assigned: Vec<(usize, PartCentre, f32, u32)>,
+        ambiguous: Vec<(PartCentre, f64, Vec<usize>, u32)>,
     }
     let one_part = |part: u8| -> PartResult {
         let mut r = PartResult::default();
@@ -456,6 +502,13 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
                 r.without_depth += 1;
                 continue;
             };
+            let piece = centre_piece(
+                &samples[part as usize],
+                &pieces[part as usize],
+                centre,
+                z as f32,
+                cfg.mean_depth_radius_px,
+            );
             let p_cam = view.camera.color.unproject(&Point2::new(centre[0], centre[1]), z);
             let pc = PartCentre {
                 part,
@@ -482,11 +535,11 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
                     None => continue,
                 },
                 (OverlapRule::PartAware, _) => {
-                    r.ambiguous.push((pc, z, holders));
+                    r.ambiguous.push((pc, z, holders, piece));
                     continue;
                 }
             };
-            r.assigned.push((det, PartCentre { detection: det, ..pc }, z as f32));
+            r.assigned.push((det, PartCentre { detection: det, ..pc }, z as f32, piece));
         }
         r
     };
@@ -499,11 +552,17 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
         if let Some(m) = r.note {
             note(&mut notes, m);
         }
-        for (det, pc, z) in r.assigned {
+        for (det, pc, z, piece) in r.assigned {
             per_detection[det].push(pc);
             depths[det].push(z);
+            if piece != NO_PIECE {
+                piece_dets.entry(piece).or_default().push(det);
+            }
         }
-        ambiguous.extend(r.ambiguous);
+        for (pc, z, h, piece) in r.ambiguous {
+            ambiguous.push((pc, z, h));
+            ambiguous_piece.push(piece);
+        }
     }
     // Part centres inside several detections (PartAware): scored by the part-layout term of
     // `find_detection` (which decides between people side by side) plus a depth term — who is in
@@ -512,6 +571,12 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
     // reaching or seen side-on; at 0.3 m depth overrode a clear layout for two people side by
     // side, seed 21 simple scene). The medians start from the unambiguous centres (or, for a detection
     // with none, the layout-only assignment) and the assignment is refined three times.
+    // With `cfg.pieces`, a piece term: the share of the unambiguous centres of the centre's
+    // depth-continuous piece ([`super::pieces`]) that went to another detection (weight 1: a
+    // piece whose unambiguous centres agree outweighs layout and depth; a piece split between
+    // detections by its unambiguous centres, as where two people touch, weighs each side by
+    // its share). Seed 21 occlusions with ground-truth masks: 79.8 → 83.8 % of the body points
+    // given to the right person; every dev recording at least as good (README).
     if !ambiguous.is_empty() {
         let layout = |d: usize, pc: &PartCentre| {
             let b = &view.detections[d];
@@ -519,8 +584,17 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
             let (x, y) = (pc.pixel[0] as f32, pc.pixel[1] as f32);
             ((x - b[0]) / bw - 0.5).powi(2) + ((y - b[1]) / bh - part_layout_v(pc.part)).powi(2)
         };
-        let pick = |pc: &PartCentre, z: f64, holders: &[usize], med: &[Option<f32>]| -> usize {
-            let score = |d: usize| layout(d, pc) + med[d].map(|m| ((z as f32 - m) / 1.0).powi(2)).unwrap_or(0.0);
+        let piece_term = |k: usize, d: usize| -> f32 {
+            match ambiguous_piece.get(k).and_then(|q| piece_dets.get(q)) {
+                Some(dets) if cfg.pieces => dets.iter().filter(|&&e| e != d).count() as f32 / dets.len() as f32,
+                _ => 0.0,
+            }
+        };
+        let pick = |k: usize, med: &[Option<f32>]| -> usize {
+            let (pc, z, holders) = &ambiguous[k];
+            let score = |d: usize| {
+                layout(d, pc) + med[d].map(|m| ((*z as f32 - m) / 1.0).powi(2)).unwrap_or(0.0) + piece_term(k, d)
+            };
             holders
                 .iter()
                 .copied()
@@ -529,7 +603,7 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
         };
         let fixed: Vec<Option<f32>> = depths.iter_mut().map(|d| (!d.is_empty()).then(|| median_f32(d))).collect();
         let none = vec![None; view.detections.len()];
-        let mut choice: Vec<usize> = ambiguous.iter().map(|(pc, z, h)| pick(pc, *z, h, &none)).collect();
+        let mut choice: Vec<usize> = (0..ambiguous.len()).map(|k| pick(k, &none)).collect();
         for _ in 0..3 {
             let mut all: Vec<Vec<f32>> = depths.clone();
             for ((_, z, _), &c) in ambiguous.iter().zip(&choice) {
@@ -540,7 +614,7 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
                 .zip(&fixed)
                 .map(|(d, f)| f.or_else(|| (!d.is_empty()).then(|| median_f32(d))))
                 .collect();
-            choice = ambiguous.iter().map(|(pc, z, h)| pick(pc, *z, h, &med)).collect();
+            choice = (0..ambiguous.len()).map(|k| pick(k, &med)).collect();
         }
         for ((pc, _, _), det) in ambiguous.into_iter().zip(choice) {
             per_detection[det].push(PartCentre { detection: det, ..pc });
@@ -689,7 +763,6 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
                 .collect()
         })
         .collect();
-    let debug = std::env::var_os("BF_DEBUG_MERGE").is_some();
     loop {
         let mut best: Option<(u8, f64, usize, usize)> = None;
         for i in (0..n).filter(|&i| alive[i]) {
@@ -701,11 +774,7 @@ pub fn merge_boxes(views: &[ViewBoxes], cfg: &FuseConfig) -> Vec<PersonBox3> {
                 }
             }
         }
-        let Some((rule, d, i, j)) = best else { break };
-        if debug {
-            let desc = |c: &(PersonBox3, Vec<usize>)| format!("{:?} n{} mean {:.2?}", c.1, c.0.centres.len(), c.0.p_mean);
-            eprintln!("merge rule {rule} d {d:.2}: {} + {}", desc(&clusters[i]), desc(&clusters[j]));
-        }
+        let Some((_, _, i, j)) = best else { break };
         alive[j] = false;
         let bj = std::mem::take(&mut clusters[j].0.centres);
         let vj = std::mem::take(&mut clusters[j].1);

@@ -55,6 +55,7 @@
 pub mod boxes;
 pub mod label;
 pub mod outlier;
+pub mod pieces;
 pub mod person;
 pub mod proj32;
 pub mod synthetic;
@@ -142,6 +143,9 @@ pub struct FuseConfig {
     pub merge_part_distance_m: f64,
     /// How points inside several persons' boxes are assigned.
     pub overlap: OverlapRule,
+    /// Part-aware rule only: a part region inside several detection boxes goes to the detection
+    /// that the rest of its depth-continuous piece of the view went to ([`pieces`]).
+    pub pieces: bool,
     /// Voxel edge for the per-person down-sampling; 0 disables it.
     pub voxel_size_m: f64,
     /// Statistical outlier filter on each person's (down-sampled) cloud.
@@ -175,6 +179,7 @@ impl Default for FuseConfig {
             merge_distance_m: 0.6,
             merge_part_distance_m: 0.35,
             overlap: OverlapRule::PartAware,
+            pieces: true,
             voxel_size_m: 0.01,
             outlier: OutlierConfig::default(),
             min_person_points: 50,
