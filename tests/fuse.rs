@@ -394,7 +394,10 @@ fn depth_pieces_cut_at_depth_jumps_and_between_parts_one_body_does_not_join() {
     let (near, far, leg, foot) = (of(0), of(1), of(2), of(3));
     assert_eq!(near.len(), 1, "one surface is one piece: {near:?}");
     assert_eq!(far.len(), 1, "{far:?}");
-    assert_ne!(near, far, "a 0.5 m jump in depth cuts the pieces (flying pixels between them included)");
+    assert_ne!(
+        near, far,
+        "a 0.5 m jump in depth cuts the pieces (flying pixels between them included)"
+    );
     assert_eq!(leg, far, "an upper leg joins the torso it touches at the same depth");
     assert_eq!(foot.len(), 1);
     assert_ne!(foot, leg, "a foot touching an upper leg is not one body's surface");

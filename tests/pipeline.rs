@@ -127,6 +127,48 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
 }
 
 #[test]
+fn depth_pieces_tell_apart_people_whose_boxes_overlap_in_a_simulated_crowd() {
+    // Three people close together (simulator crowd scene, seed 31, one frame, ground-truth part
+    // masks and boxes): with the depth-continuous pieces, Algorithm 1 hands the part regions
+    // that several detections hold to the detection the rest of their piece went to. Measured:
+    // 97.2 % of the body points go to the right person (70.6 % without the pieces).
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("crowd");
+    let r = rec.to_str().unwrap();
+    bodyfuse(&[
+        "simulate",
+        "--scene",
+        "crowd",
+        "--seed",
+        "31",
+        "--persons",
+        "3",
+        "--cameras",
+        "3",
+        "--frames",
+        "1",
+        "--out",
+        r,
+    ]);
+    let off_cfg = tmp.path().join("no_pieces.yaml");
+    std::fs::write(&off_cfg, "fusion:\n  pieces: false\n").unwrap();
+    let recall = |name: &str, extra: &[&str]| -> f64 {
+        let out = tmp.path().join(name);
+        let mut args = vec!["eval", r, "--parser", "masks", "--no-fit", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        bodyfuse(&args);
+        let m = json(&out.join("metrics.json"));
+        assert_eq!(m["persons"]["found"], 3, "{name}: {}", m["persons"]);
+        m["persons"]["assignment_recall"].as_f64().unwrap()
+    };
+    let on = recall("on", &[]);
+    let off = recall("off", &["--config", off_cfg.to_str().unwrap()]);
+    eprintln!("person assignment recall: pieces {on:.3}, without {off:.3}");
+    assert!(on >= 0.95, "with pieces only {on:.3} of the body points went to the right person");
+    assert!(on > off + 0.1, "pieces {on:.3} vs without {off:.3}: the scene no longer tests them");
+}
+
+#[test]
 fn run_reports_a_missing_recording_clearly() {
     let out = Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
         .args(["run", "/nonexistent/recording", "--no-fit"])

@@ -592,9 +592,7 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
         };
         let pick = |k: usize, med: &[Option<f32>]| -> usize {
             let (pc, z, holders) = &ambiguous[k];
-            let score = |d: usize| {
-                layout(d, pc) + med[d].map(|m| ((*z as f32 - m) / 1.0).powi(2)).unwrap_or(0.0) + piece_term(k, d)
-            };
+            let score = |d: usize| layout(d, pc) + med[d].map(|m| ((*z as f32 - m) / 1.0).powi(2)).unwrap_or(0.0) + piece_term(k, d);
             holders
                 .iter()
                 .copied()

@@ -55,8 +55,8 @@
 pub mod boxes;
 pub mod label;
 pub mod outlier;
-pub mod pieces;
 pub mod person;
+pub mod pieces;
 pub mod proj32;
 pub mod synthetic;
 pub mod voxel;

@@ -78,10 +78,7 @@ pub fn depth_pieces(camera: &RgbdCamera, points: &[LabelledPoint], body: &[u32])
             let z = depth[c];
             // Right, down-left, down, down-right: each pair once.
             let mut link = |d: usize| {
-                if holder[d] != u32::MAX
-                    && (depth[d] - z).abs() < max_depth_step_m(z.min(depth[d]))
-                    && Part::joins(part[c], part[d])
-                {
+                if holder[d] != u32::MAX && (depth[d] - z).abs() < max_depth_step_m(z.min(depth[d])) && Part::joins(part[c], part[d]) {
                     let (a, b) = (find(&mut parent, c as u32), find(&mut parent, d as u32));
                     if a != b {
                         parent[a.max(b) as usize] = a.min(b);
