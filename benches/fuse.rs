@@ -4,6 +4,7 @@
 //! default, in its own line).
 //! Target (issue 6): ≤ 10 ms per frame set.
 //!
+//! `single_view_boxes_x3_without_pieces` and `depth_pieces_x3` price the depth-continuous pieces.
 //! `cargo bench --bench fuse` (add `-- --quick` for a short run). `fuse_views_1_thread` runs
 //! the same call in a one-thread rayon pool (the single-core figure).
 
@@ -108,6 +109,25 @@ fn bench(c: &mut Criterion) {
             b.iter(|| {
                 for (k, vi) in inp.iter().enumerate() {
                     black_box(single_view_boxes(k, vi, &cfg));
+                }
+            })
+        });
+        g.bench_function(format!("single_view_boxes_x3_without_pieces/{n}_persons"), |b| {
+            let off = FuseConfig {
+                pieces: false,
+                ..cfg.clone()
+            };
+            b.iter(|| {
+                for (k, vi) in inp.iter().enumerate() {
+                    black_box(single_view_boxes(k, vi, &off));
+                }
+            })
+        });
+        g.bench_function(format!("depth_pieces_x3/{n}_persons"), |b| {
+            let body: Vec<Vec<u32>> = inp.iter().map(|v| bodyfuse::fuse::boxes::body_indices(v.points)).collect();
+            b.iter(|| {
+                for (vi, body) in inp.iter().zip(&body) {
+                    black_box(bodyfuse::fuse::pieces::depth_pieces(vi.camera, vi.points, body));
                 }
             })
         });

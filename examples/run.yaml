@@ -36,6 +36,10 @@ fusion:
   # bottom); a point inside several 3D person boxes goes, of the persons whose detections in its
   # own view hold its pixel, to the one whose centroid of the same part is nearest. nearest_box_centre: seed 003's rule (nearest box centre) for both.
   overlap: part_aware
+  # part_aware only: a part region inside several detection boxes also weighs the detection that
+  # the rest of its depth-continuous piece of the view went to (pixels linked where their depth
+  # steps by < 2 cm + 1.5 % and their parts could be one body's surface). See README.
+  pieces: true
   # Per-person voxel down-sampling edge; 0 disables it.
   voxel_size_m: 0.01
   # Statistical outlier filter on each person's cloud: drop points whose mean distance to their

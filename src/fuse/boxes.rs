@@ -183,42 +183,35 @@ pub struct PixelDepth {
 /// parser's labels bleed past the silhouette onto whatever is behind, and a mean mixes the
 /// person's depth with the wall's (the median does not while most of the window is on the part).
 pub fn mean_depth(samples: &[PixelDepth], centre: [f64; 2], radius_px: u32) -> Option<f64> {
-    let (cx, cy) = (centre[0] as f32, centre[1] as f32);
-    let mut r = radius_px.max(1) as f32;
-    let mut zs: Vec<f32> = Vec::new();
-    for _ in 0..4 {
-        zs.clear();
-        zs.extend(
-            samples
-                .iter()
-                .filter(|p| (p.u - cx).abs() <= r && (p.v - cy).abs() <= r)
-                .map(|p| p.z_m),
-        );
-        if !zs.is_empty() {
-            return Some(median_f32(&mut zs) as f64);
-        }
-        r *= 2.0;
-    }
-    None
+    mean_depth_and_piece(samples, &[], centre, radius_px).map(|(z, _)| z)
 }
 
-/// The piece most of the part's samples around `centre` belong to (those within the radius
-/// [`mean_depth`] settles on and within a depth step of `z_m`); [`NO_PIECE`] when none has one.
-pub fn centre_piece(samples: &[PixelDepth], pieces: &[u32], centre: [f64; 2], z_m: f32, radius_px: u32) -> u32 {
-    if pieces.len() != samples.len() {
-        return NO_PIECE;
-    }
+/// [`mean_depth`] and, from the same window, the piece most of the part's samples there belong
+/// to among those within a depth step ([`super::pieces::max_depth_step_m`]) of that depth
+/// (`pieces`: the piece of each sample; [`NO_PIECE`] when empty or none has one).
+pub fn mean_depth_and_piece(samples: &[PixelDepth], pieces: &[u32], centre: [f64; 2], radius_px: u32) -> Option<(f64, u32)> {
     let (cx, cy) = (centre[0] as f32, centre[1] as f32);
-    let step = super::pieces::max_depth_step_m(z_m);
     let mut r = radius_px.max(1) as f32;
+    let mut window: Vec<(f32, u32)> = Vec::new();
+    let with_pieces = pieces.len() == samples.len();
     for _ in 0..4 {
-        let mut votes: Vec<u32> = samples
-            .iter()
-            .zip(pieces)
-            .filter(|(p, &q)| q != NO_PIECE && (p.u - cx).abs() <= r && (p.v - cy).abs() <= r && (p.z_m - z_m).abs() < step)
-            .map(|(_, &q)| q)
-            .collect();
-        if !votes.is_empty() {
+        window.clear();
+        window.extend(
+            samples
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| (p.u - cx).abs() <= r && (p.v - cy).abs() <= r)
+                .map(|(k, p)| (p.z_m, if with_pieces { pieces[k] } else { NO_PIECE })),
+        );
+        if !window.is_empty() {
+            let mut zs: Vec<f32> = window.iter().map(|w| w.0).collect();
+            let z = median_f32(&mut zs);
+            let step = super::pieces::max_depth_step_m(z);
+            let mut votes: Vec<u32> = window
+                .iter()
+                .filter(|(wz, q)| *q != NO_PIECE && (wz - z).abs() < step)
+                .map(|w| w.1)
+                .collect();
             votes.sort_unstable();
             let mut best = (0usize, NO_PIECE);
             let mut k = 0;
@@ -229,11 +222,11 @@ pub fn centre_piece(samples: &[PixelDepth], pieces: &[u32], centre: [f64; 2], z_
                 }
                 k += n;
             }
-            return best.1;
+            return Some((z as f64, best.1));
         }
         r *= 2.0;
     }
-    NO_PIECE
+    None
 }
 
 fn median_f32(v: &mut [f32]) -> f32 {
@@ -411,7 +404,7 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
     }
     // The label image's part bounds and the body points as the colour camera sees them
     // (bucketed by part), side by side.
-    // With each sample, its depth-continuous piece (`cfg.pieces`, several detections).
+    // With each sample, its depth-continuous piece (`cfg.pieces`, overlapping detections).
     let samples_of = || {
         let proj = super::proj32::Projector32::new(&view.camera.color, &view.camera.color_from_world());
         let mut samples: Vec<Vec<PixelDepth>> = vec![Vec::new(); NUM_PARTS];
@@ -419,7 +412,13 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
         if view.detections.is_empty() {
             return (samples, pieces);
         }
-        let piece_of = if cfg.pieces && view.detections.len() > 1 {
+        // Only where detection boxes overlap can a region be held by several.
+        let overlapping = view.detections.iter().enumerate().any(|(i, a)| {
+            view.detections[i + 1..]
+                .iter()
+                .any(|b| a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3])
+        });
+        let piece_of = if cfg.pieces && cfg.overlap == OverlapRule::PartAware && overlapping {
             super::pieces::depth_pieces(view.camera, view.points, body)
         } else {
             Vec::new()
@@ -498,17 +497,11 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
                     None => continue,
                 }
             };
-            let Some(z) = mean_depth(&samples[part as usize], centre, cfg.mean_depth_radius_px) else {
+            let Some((z, piece)) = mean_depth_and_piece(&samples[part as usize], &pieces[part as usize], centre, cfg.mean_depth_radius_px)
+            else {
                 r.without_depth += 1;
                 continue;
             };
-            let piece = centre_piece(
-                &samples[part as usize],
-                &pieces[part as usize],
-                centre,
-                z as f32,
-                cfg.mean_depth_radius_px,
-            );
             let p_cam = view.camera.color.unproject(&Point2::new(centre[0], centre[1]), z);
             let pc = PartCentre {
                 part,

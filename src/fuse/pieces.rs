@@ -43,31 +43,55 @@ fn find(parent: &mut [u32], mut i: u32) -> u32 {
 /// [`NO_PIECE`].
 pub fn depth_pieces(camera: &RgbdCamera, points: &[LabelledPoint], body: &[u32]) -> Vec<u32> {
     let proj = Projector32::new(&camera.depth, &camera.world_from_depth().inverse());
-    let (w, h) = (proj.width as usize, proj.height as usize);
+    let (w_img, h_img) = (proj.width as i64, proj.height as i64);
     let mut out = vec![NO_PIECE; body.len()];
-    if w == 0 || h == 0 || body.is_empty() {
+    // Each point's pixel and depth, and the pixels' bounding box (the grid covers only that).
+    let mut at: Vec<(u32, u32, f32)> = Vec::with_capacity(body.len());
+    let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+    for &i in body {
+        let px = points.get(i as usize).and_then(|p| proj.project(&p.p_world)).and_then(|(u, v, z)| {
+            // Nearest pixel (`as` truncates: `+ 0.5` rounds the non-negative coordinates kept).
+            let inside = u >= -0.5 && v >= -0.5;
+            let (u, v) = ((u + 0.5) as i64, (v + 0.5) as i64);
+            (inside && u < w_img && v < h_img).then_some((u, v, z))
+        });
+        match px {
+            Some((u, v, z)) => {
+                (x0, y0, x1, y1) = (x0.min(u), y0.min(v), x1.max(u), y1.max(v));
+                at.push((u as u32, v as u32, z));
+            }
+            None => at.push((u32::MAX, u32::MAX, f32::NAN)),
+        }
+    }
+    if x0 > x1 {
         return out;
     }
-    let mut cell_of = vec![u32::MAX; body.len()];
+    let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+    let cell = |u: u32, v: u32| (v as usize - y0 as usize) * w + (u as usize - x0 as usize);
     let mut holder = vec![u32::MAX; w * h];
     let mut depth = vec![f32::INFINITY; w * h];
     let mut part = vec![0u8; w * h];
-    for (k, &i) in body.iter().enumerate() {
-        let Some(p) = points.get(i as usize) else { continue };
-        let Some((u, v, z)) = proj.project(&p.p_world) else { continue };
-        let (u, v) = (u.round(), v.round());
-        if u < 0.0 || v < 0.0 || u >= w as f32 || v >= h as f32 {
+    for (k, &(u, v, z)) in at.iter().enumerate() {
+        if u == u32::MAX {
             continue;
         }
-        let c = v as usize * w + u as usize;
-        cell_of[k] = c as u32;
+        let c = cell(u, v);
         if z < depth[c] {
             depth[c] = z;
             holder[c] = k as u32;
-            part[c] = p.part;
+            part[c] = points[body[k] as usize].part;
         }
     }
-    // Union-find over the filled pixels (parent indices are pixel indices).
+    // Which parts one body's surface joins, as a table.
+    let mut joins = [[false; 16]; 16];
+    for (a, row) in joins.iter_mut().enumerate() {
+        for (b, j) in row.iter_mut().enumerate() {
+            *j = Part::joins(a as u8, b as u8);
+        }
+    }
+    let joined = |a: u8, b: u8| joins[(a & 15) as usize][(b & 15) as usize];
+    // One scan with union-find (parent indices are cell indices): each filled pixel links to its
+    // filled neighbours already scanned (left, up-left, up, up-right).
     let mut parent: Vec<u32> = (0..(w * h) as u32).collect();
     for y in 0..h {
         for x in 0..w {
@@ -75,39 +99,41 @@ pub fn depth_pieces(camera: &RgbdCamera, points: &[LabelledPoint], body: &[u32])
             if holder[c] == u32::MAX {
                 continue;
             }
-            let z = depth[c];
-            // Right, down-left, down, down-right: each pair once.
-            let mut link = |d: usize| {
-                if holder[d] != u32::MAX && (depth[d] - z).abs() < max_depth_step_m(z.min(depth[d])) && Part::joins(part[c], part[d]) {
-                    let (a, b) = (find(&mut parent, c as u32), find(&mut parent, d as u32));
-                    if a != b {
-                        parent[a.max(b) as usize] = a.min(b);
-                    }
+            let (z, pc) = (depth[c], part[c]);
+            let mut root = c as u32;
+            let mut link = |parent: &mut Vec<u32>, d: usize| {
+                if holder[d] == u32::MAX || !joined(pc, part[d]) || (depth[d] - z).abs() >= max_depth_step_m(z.min(depth[d])) {
+                    return;
+                }
+                let r = find(parent, d as u32);
+                if r != root {
+                    let (lo, hi) = (r.min(root), r.max(root));
+                    parent[hi as usize] = lo;
+                    root = lo;
                 }
             };
-            if x + 1 < w {
-                link(c + 1);
+            if x > 0 {
+                link(&mut parent, c - 1);
             }
-            if y + 1 < h {
+            if y > 0 {
                 if x > 0 {
-                    link(c + w - 1);
+                    link(&mut parent, c - w - 1);
                 }
-                link(c + w);
+                link(&mut parent, c - w);
                 if x + 1 < w {
-                    link(c + w + 1);
+                    link(&mut parent, c - w + 1);
                 }
             }
         }
     }
     let mut number = vec![NO_PIECE; w * h];
     let mut next = 0u32;
-    for (k, &c) in cell_of.iter().enumerate() {
-        if c == u32::MAX {
+    for (k, &(u, v, z)) in at.iter().enumerate() {
+        if u == u32::MAX {
             continue;
         }
-        let c = c as usize;
-        let z_point = points.get(body[k] as usize).map(|p| proj.depth(&p.p_world)).unwrap_or(f32::NAN);
-        if holder[c] as usize != k && !((z_point - depth[c]).abs() < max_depth_step_m(depth[c])) {
+        let c = cell(u, v);
+        if holder[c] as usize != k && !((z - depth[c]).abs() < max_depth_step_m(depth[c])) {
             continue;
         }
         let root = find(&mut parent, c as u32) as usize;
