@@ -29,6 +29,13 @@ bidirectional_max_m: 0.05
 penetration_weight: 1.0
 contact_min_vertices: 10
 contact_outer_iterations: 3
+# Multi-person frames: points of a limb part that the person holding them does not explain
+# (farther than limb_unexplained_m from the fitted part) go to another person who has none of
+# that part, when their centroid is within limb_claim_reach_m of that person's parent part and
+# nearer to it than to the holder's; that person is fitted again from its part centroids.
+# Where two people touch, fusion can give one person's shin to the other. 0 disables.
+limb_claim_reach_m: 0.35
+limb_unexplained_m: 0.08
 
 # Optimiser.
 optimiser: levenberg_marquardt  # levenberg_marquardt | adam (SegFit's)

@@ -747,3 +747,68 @@ fn pose_prior_mixture_picks_the_family_the_seen_joints_show() {
     // Mismatched labels are refused.
     assert!(fit::PosePrior::learn_mixture(&samples, &labels[1..], &[1, 2], 0.02).is_err());
 }
+
+/// Where two people touch, fusion can give one person's shin and foot to the other: the
+/// holder's fit leaves them unexplained, the person without that limb claims them and is fitted
+/// again (`limb_claim_reach_m`); without the claim its shin is left where the prior puts it.
+#[test]
+fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let scfg = synth::SynthConfig::default();
+    let ankle = m.joint_index("foot.R").unwrap();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(77);
+    let mut gts = Vec::new();
+    let mut clouds = Vec::new();
+    for k in 0..2u16 {
+        let mut p = synth::sample_params(m, &joints, &scfg, &mut rng);
+        p.transl = Vector3::new(0.7 * k as f64, 0.0, 0.0);
+        let sp = synth::render(m, &p, &scfg, &mut rng, k);
+        clouds.push(sp.points.clone());
+        gts.push(sp);
+    }
+    // Person 0's right shin and foot went to person 1.
+    let moved = |p: &LabelledPoint| p.part == Part::LowerLegRight as u8 || p.part == Part::FootRight as u8;
+    let (gone, kept): (Vec<LabelledPoint>, Vec<LabelledPoint>) = clouds[0].iter().partition(|p| moved(p));
+    assert!(gone.len() > 100, "the test needs a visible shin: {}", gone.len());
+    clouds[0] = kept;
+    clouds[1].extend(gone.iter().map(|p| LabelledPoint { person: 1, ..*p }));
+    let inputs: Vec<fit::PersonInput> = clouds
+        .into_iter()
+        .enumerate()
+        .map(|(k, points)| fit::PersonInput {
+            person: k as u16,
+            points,
+            warm_start: None,
+        })
+        .collect();
+    let run = |reach: f64| {
+        let cfg = FitConfig {
+            limb_claim_reach_m: reach,
+            ..Default::default()
+        };
+        let frame = fit::fit_frame(m, &inputs, &cfg).unwrap();
+        let fits: Vec<&fit::FitResult> = frame.persons.iter().map(|(_, r)| r.as_ref().unwrap()).collect();
+        let ankle_mm = (fits[0].output.joints[ankle] - gts[0].gt.joints[ankle]).norm() * 1e3;
+        let v2v1 = metrics::v2v_mm(&fits[1].output.vertices, &gts[1].gt.vertices).unwrap();
+        (frame.claims, ankle_mm, v2v1)
+    };
+    let (claims, with, v2v1) = run(FitConfig::default().limb_claim_reach_m);
+    let (none, without, v2v1_without) = run(0.0);
+    eprintln!(
+        "person 0 right ankle: {with:.0} mm with claims {claims:?}, {without:.0} mm without; person 1 V2V {v2v1:.1} / {v2v1_without:.1} mm"
+    );
+    assert!(none.is_empty());
+    assert!(
+        claims
+            .iter()
+            .any(|c| c.from == 1 && c.to == 0 && c.part == Part::LowerLegRight as u8),
+        "{claims:?}"
+    );
+    assert!(claims.iter().all(|c| c.from == 1 && c.to == 0), "{claims:?}");
+    assert!(
+        with < 60.0 && with < 0.5 * without,
+        "ankle {with:.0} mm with claims, {without:.0} without"
+    );
+    assert!(v2v1 < v2v1_without + 5.0, "the donor's fit: {v2v1:.1} vs {v2v1_without:.1} mm");
+}

@@ -112,6 +112,12 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
     let body_iou = m["segmentation"]["with_mvr"]["body_iou"].as_f64().unwrap();
     assert!(body_iou >= 90.0, "Body IoU with ground-truth masks {body_iou} < 90 %");
     assert_eq!(m["persons"]["true"], m["persons"]["found"]);
+    // Measured 96.8 % of the body points given to the right person (precision 99.5 %).
+    let (recall, precision) = (
+        m["persons"]["assignment_recall"].as_f64().unwrap(),
+        m["persons"]["assignment_precision"].as_f64().unwrap(),
+    );
+    assert!(recall >= 0.93 && precision >= 0.97, "person assignment {recall} / {precision}");
     assert_eq!(m["parser"], "masks");
     let fit = &m["fit"];
     assert!(fit["persons_fitted"].as_u64().unwrap() >= 2);

@@ -130,11 +130,21 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
     let frame = fit::fit_frame_with(&super::fitter_with_prior(model, cfg)?, &inputs);
     let mut refined = LabelledCloud::default();
     let mut summary = Vec::new();
-    for (input, (person, res)) in inputs.iter().zip(&frame.persons) {
+    for c in &frame.claims {
+        println!(
+            "{} points of person {}'s {} given to person {} (unexplained by its fit; person {} had none)",
+            c.points.len(),
+            c.from,
+            part_name(c.part),
+            c.to,
+            c.to
+        );
+    }
+    for (i, (person, res)) in frame.persons.iter().enumerate() {
         match res {
             Ok(r) => {
                 write_person(model, &args.out, *person, r, args.completed_samples)?;
-                for (p, &l) in input.points.iter().zip(&r.refined_labels) {
+                for (p, &l) in frame.points_of(i, &inputs).iter().zip(&r.refined_labels) {
                     refined.points.push(LabelledPoint { part: l, ..*p });
                 }
                 let gt = match &args.gt_bodies {
@@ -431,4 +441,8 @@ fn fit_synthetic(model: &BodyModel, n: usize, cfg: &FitConfig, args: &FitArgs) -
     println!("{}", serde_json::to_string_pretty(&summary)?);
     let _ = NO_PERSON;
     Ok(())
+}
+
+fn part_name(part: u8) -> &'static str {
+    crate::parts::Part::from_u8(part).map(|p| p.name()).unwrap_or("?")
 }

@@ -186,7 +186,23 @@ fn warm_starts(persons: &[crate::fuse::PersonOutput], fits: &FrameFit) -> Vec<(P
         .collect()
 }
 
+/// A limb claim in words.
+fn claim_note(c: &crate::fit::LimbClaim) -> String {
+    format!(
+        "fit: {} points of person {}'s {} given to person {} (unexplained by person {}'s fit; person {} had none of that part)",
+        c.points.len(),
+        c.from,
+        crate::parts::Part::from_u8(c.part).map(|p| p.name()).unwrap_or("?"),
+        c.to,
+        c.from,
+        c.to
+    )
+}
+
 fn print_fits(fits: &FrameFit) {
+    for c in &fits.claims {
+        println!("    {}", claim_note(c));
+    }
     for (k, r) in &fits.persons {
         match r {
             Ok(f) => println!(
@@ -351,6 +367,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         let fits = match (&job.fit, &fitter) {
             (Some(stage), Some(fitter)) => {
                 let fits = stage.fit(fitter, &r.fusion.persons, &mut previous)?;
+                r.report.notes.extend(fits.claims.iter().map(claim_note));
                 let dir = frames_dir.join(format!("{i:06}_fits"));
                 std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
                 for (k, res) in &fits.persons {
@@ -671,6 +688,27 @@ fn refined_labels(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &
 /// the person who claimed them.
 fn refined_cloud(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &FrameFit) -> crate::cloud::LabelledCloud {
     let mut cloud = fused.clone();
+    // Limb points the fit moved between persons: the full-resolution points of the same person
+    // and part within a down-sampling voxel of a moved point move with it.
+    for c in &fits.claims {
+        let inv = 1.0 / 0.015f32;
+        let key = |p: &[f32; 3]| {
+            [
+                (p[0] * inv).floor() as i32,
+                (p[1] * inv).floor() as i32,
+                (p[2] * inv).floor() as i32,
+            ]
+        };
+        let cells: std::collections::HashSet<[i32; 3]> = c.points.iter().map(key).collect();
+        for p in cloud.points.iter_mut().filter(|p| p.person == c.from && p.part == c.part) {
+            let k = key(&p.p_world);
+            let near = (-1..=1).any(|dx| (-1..=1).any(|dy| (-1..=1).any(|dz| cells.contains(&[k[0] + dx, k[1] + dy, k[2] + dz]))));
+            if near {
+                p.person = c.to;
+            }
+        }
+    }
+    let fused = &cloud.clone();
     for (k, r) in &fits.persons {
         let Ok(f) = r else { continue };
         let idx: Vec<usize> = (0..fused.points.len()).filter(|&i| fused.points[i].person == *k).collect();
@@ -822,8 +860,15 @@ fn table(m: &Metrics) -> String {
     ));
     let p = &m.persons;
     s.push_str(&format!(
-        "\nPersons: {} found / {} true ({} visible), {} matched; frames with the right count: {}/{}\n",
-        p.found, p.true_, p.visible, p.matched, p.frames_exact, m.frames
+        "\nPersons: {} found / {} true ({} visible), {} matched; frames with the right count: {}/{}; body points given to the right person {:.1} % (precision {:.1} %)\n",
+        p.found,
+        p.true_,
+        p.visible,
+        p.matched,
+        p.frames_exact,
+        m.frames,
+        100.0 * p.assignment_recall,
+        100.0 * p.assignment_precision
     ));
     s.push_str("\nCentroid error (m), matched persons (seed 003 Table IV analogue; 3D distance to the centroid of the true visible points):\n\n| centroid | mean | std | n |\n|---|---|---|---|\n");
     s.push_str(&format!(

@@ -20,7 +20,7 @@ pub mod sides;
 mod solver;
 pub mod synth;
 
-pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, PersonInput};
+pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, LimbClaim, PersonInput};
 pub use prior::{PosePrior, PriorError};
 pub use robust::RobustKernel;
 pub use solver::{claim_background, gram_block_sparse, refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
@@ -123,6 +123,14 @@ pub struct FitConfig {
     pub contact_min_vertices: usize,
     /// Correspondence rounds of that warm-started contact re-fit.
     pub contact_outer_iterations: usize,
+    /// Multi-person frames: a limb part's points that the person holding them does not explain
+    /// (farther than `limb_unexplained_m` from its fitted part) go to another person who has
+    /// none of that part, when their centroid is within this distance of that person's parent
+    /// part (and nearer to it than to the holder's); 0 disables. Where two people touch,
+    /// fusion can give one person's shin to the other.
+    pub limb_claim_reach_m: f64,
+    /// See `limb_claim_reach_m`.
+    pub limb_unexplained_m: f64,
     /// Correspondence updates (ICP rounds) of the full fit.
     pub outer_iterations: usize,
     /// Correspondence updates of the short fit that screens several starts (four facing
@@ -187,6 +195,8 @@ impl Default for FitConfig {
             penetration_weight: 1.0,
             contact_min_vertices: 10,
             contact_outer_iterations: 3,
+            limb_claim_reach_m: 0.35,
+            limb_unexplained_m: 0.08,
             outer_iterations: 6,
             screen_outer_iterations: 6,
             inner_iterations: 2,
@@ -270,6 +280,12 @@ impl FitConfig {
         }
         if !nonneg(self.refine_claim_distance_m) {
             return bad("refine_claim_distance_m", "must be a non-negative length");
+        }
+        if !nonneg(self.limb_claim_reach_m) || !self.limb_claim_reach_m.is_finite() {
+            return bad("limb_claim_reach_m", "must be a non-negative finite length (0 disables)");
+        }
+        if !pos(self.limb_unexplained_m) {
+            return bad("limb_unexplained_m", "must be a positive length");
         }
         if !nonneg(self.refine_keep_radius_m) {
             return bad("refine_keep_radius_m", "must be a non-negative length");

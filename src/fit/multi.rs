@@ -7,6 +7,7 @@ use super::{FitConfig, FitError, FitResult, Fitter, OtherBody};
 use crate::body::{BodyModel, BodyParams};
 use crate::cloud::LabelledPoint;
 use crate::geom::{Point3, Vector3};
+use crate::parts::Part;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -21,6 +22,19 @@ pub struct PersonInput {
     pub warm_start: Option<BodyParams>,
 }
 
+/// Limb points moved from the person fusion gave them to (`from`) to another (`to`) before the
+/// final fits: points of a limb part that `from`'s fit leaves unexplained and that `to`, who has
+/// none of that part, reaches (see [`fit_frame_with`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LimbClaim {
+    pub from: u16,
+    pub to: u16,
+    /// Canonical part id.
+    pub part: u8,
+    /// The moved points (world frame).
+    pub points: Vec<[f32; 3]>,
+}
+
 /// The fits of one frame.
 #[derive(Debug)]
 pub struct FrameFit {
@@ -28,7 +42,22 @@ pub struct FrameFit {
     pub persons: Vec<(u16, Result<FitResult, FitError>)>,
     /// Persons re-fitted with the penetration penalty.
     pub refitted_for_contact: usize,
+    /// Limb points moved between persons (the fits are of the clouds after the moves).
+    pub claims: Vec<LimbClaim>,
+    /// Per person (input order): its points after the claims, where they changed.
+    moved: Vec<Option<Vec<LabelledPoint>>>,
     pub time_ms: f64,
+}
+
+impl FrameFit {
+    /// The points the fit of person `i` (input order) used, in the order of its
+    /// `refined_labels`: `inputs[i]`'s, or the set after the limb claims.
+    pub fn points_of<'a>(&'a self, i: usize, inputs: &'a [PersonInput]) -> &'a [LabelledPoint] {
+        match self.moved.get(i) {
+            Some(Some(p)) => p,
+            _ => inputs.get(i).map(|p| p.points.as_slice()).unwrap_or(&[]),
+        }
+    }
 }
 
 /// Groups a cloud's points by person id (points of no person are dropped).
@@ -56,6 +85,125 @@ fn overlap(a: &(Vector3, Vector3), b: &(Vector3, Vector3), margin: f64) -> bool 
     (0..3).all(|k| a.0[k] - margin <= b.1[k] && b.0[k] - margin <= a.1[k])
 }
 
+/// Limb parts in the order a chain is claimed (a lower leg's claim can anchor its foot's).
+const LIMB_ORDER: [Part; 12] = [
+    Part::UpperArmLeft,
+    Part::UpperArmRight,
+    Part::UpperLegLeft,
+    Part::UpperLegRight,
+    Part::LowerArmLeft,
+    Part::LowerArmRight,
+    Part::LowerLegLeft,
+    Part::LowerLegRight,
+    Part::HandLeft,
+    Part::HandRight,
+    Part::FootLeft,
+    Part::FootRight,
+];
+
+/// Fewer points of a part than this and a person has not been seen to have it.
+const UNSEEN_PART_POINTS: usize = 20;
+
+/// The limb claims of a frame: (claimant, donor, part, indices into the donor's points). A
+/// donor's points of limb part p that lie farther than `limb_unexplained_m` from the donor's
+/// fitted part p, at least [`UNSEEN_PART_POINTS`] of them, go to a claimant that has fewer than
+/// that many points of p, when their centroid is within `limb_claim_reach_m` of the
+/// claimant's parent part (its points, or its fitted vertices when it has none) and nearer to
+/// it than to the donor's fitted parent part.
+fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResult, FitError>]) -> Vec<(usize, usize, u8, Vec<usize>)> {
+    let cfg = fitter.config();
+    let vparts = fitter.model().vertex_parts();
+    let n = persons.len();
+    if n < 2 {
+        return Vec::new();
+    }
+    let count = |i: usize, p: Part| persons[i].points.iter().filter(|q| q.part == p as u8).count();
+    let verts_of = |i: usize, p: Part| -> Vec<Point3> {
+        match &fits[i] {
+            Ok(f) => f
+                .output
+                .vertices
+                .iter()
+                .zip(vparts)
+                .filter(|(_, vp)| **vp == p)
+                .map(|(v, _)| *v)
+                .collect(),
+            Err(_) => Vec::new(),
+        }
+    };
+    let nearest = |set: &[Point3], q: &Point3| set.iter().map(|v| (v - q).norm_squared()).fold(f64::INFINITY, f64::min).sqrt();
+    let mut out: Vec<(usize, usize, u8, Vec<usize>)> = Vec::new();
+    // Per claimant: the points it has claimed so far, by part (anchors for the next parts).
+    let mut claimed: Vec<Vec<(Part, Point3)>> = vec![Vec::new(); n];
+    let mut used: Vec<Vec<bool>> = persons.iter().map(|p| vec![false; p.points.len()]).collect();
+    for part in LIMB_ORDER {
+        let Some(parent) = part.parent() else { continue };
+        for j in 0..n {
+            if fits[j].is_err() {
+                continue;
+            }
+            let idx: Vec<usize> = (0..persons[j].points.len())
+                .filter(|&k| persons[j].points[k].part == part as u8 && !used[j][k])
+                .collect();
+            if idx.len() < UNSEEN_PART_POINTS {
+                continue;
+            }
+            let own = verts_of(j, part);
+            if own.is_empty() {
+                continue;
+            }
+            let far: Vec<usize> = idx
+                .into_iter()
+                .filter(|&k| nearest(&own, &persons[j].points[k].point()) > cfg.limb_unexplained_m)
+                .collect();
+            if far.len() < UNSEEN_PART_POINTS {
+                continue;
+            }
+            let centroid = Point3::from(far.iter().map(|&k| persons[j].points[k].point().coords).sum::<Vector3>() / far.len() as f64);
+            let donor_parent = verts_of(j, parent);
+            let best = (0..n)
+                .filter(|&i| {
+                    i != j && fits[i].is_ok() && count(i, part) + claimed[i].iter().filter(|c| c.0 == part).count() < UNSEEN_PART_POINTS
+                })
+                .filter_map(|i| {
+                    let mut anchor: Vec<Point3> = persons[i]
+                        .points
+                        .iter()
+                        .filter(|q| q.part == parent as u8)
+                        .map(|q| q.point())
+                        .collect();
+                    anchor.extend(claimed[i].iter().filter(|c| c.0 == parent).map(|c| c.1));
+                    if anchor.len() < UNSEEN_PART_POINTS {
+                        anchor = verts_of(i, parent);
+                    }
+                    let d = nearest(&anchor, &centroid);
+                    (d <= cfg.limb_claim_reach_m && d < nearest(&donor_parent, &centroid)).then_some((i, d, anchor))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((i, _, anchor)) = best {
+                // Of the unexplained points, those nearer the claimant's parent part than the
+                // donor's (a few of the donor's own stray labels stay).
+                let take: Vec<usize> = far
+                    .into_iter()
+                    .filter(|&k| {
+                        let q = persons[j].points[k].point();
+                        nearest(&anchor, &q) < nearest(&donor_parent, &q)
+                    })
+                    .collect();
+                if take.len() < UNSEEN_PART_POINTS {
+                    continue;
+                }
+                for &k in &take {
+                    used[j][k] = true;
+                    claimed[i].push((part, persons[j].points[k].point()));
+                }
+                out.push((i, j, part as u8, take));
+            }
+        }
+    }
+    out
+}
+
 /// Fits every person of a frame in parallel, then re-fits those in contact with a penetration
 /// penalty. Only a bad configuration fails the whole frame; a person's failure is per person.
 pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig) -> Result<FrameFit, FitError> {
@@ -73,6 +221,69 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
         .enumerate()
         .map(|(i, p)| fitter.fit(&p.points, p.warm_start.as_ref(), &[], i))
         .collect();
+    // Unexplained limb points claimed by a person without that limb: the claimant is fitted
+    // again from its part centroids (its limb must travel to the points, which a robust kernel
+    // of a few centimetres would ignore from a warm start), the donor from its first fit.
+    let moves = if config.limb_claim_reach_m > 0.0 {
+        claim_limbs(fitter, persons, &first)
+    } else {
+        Vec::new()
+    };
+    let mut claims = Vec::new();
+    let mut owned: Vec<Option<Vec<LabelledPoint>>> = vec![None; persons.len()];
+    let mut first = first;
+    if !moves.is_empty() {
+        let mut take: Vec<Vec<usize>> = vec![Vec::new(); persons.len()];
+        let mut give: Vec<Vec<LabelledPoint>> = vec![Vec::new(); persons.len()];
+        for (to, from, part, idx) in &moves {
+            let pts: Vec<LabelledPoint> = idx.iter().map(|&k| persons[*from].points[k]).collect();
+            claims.push(LimbClaim {
+                from: persons[*from].person,
+                to: persons[*to].person,
+                part: *part,
+                points: pts.iter().map(|p| p.p_world).collect(),
+            });
+            give[*to].extend(pts.iter().map(|p| LabelledPoint {
+                person: persons[*to].person,
+                ..*p
+            }));
+            take[*from].extend(idx.iter().copied());
+        }
+        for i in 0..persons.len() {
+            if take[i].is_empty() && give[i].is_empty() {
+                continue;
+            }
+            take[i].sort_unstable();
+            let mut pts: Vec<LabelledPoint> = persons[i]
+                .points
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| take[i].binary_search(k).is_err())
+                .map(|(_, p)| *p)
+                .collect();
+            pts.append(&mut give[i]);
+            owned[i] = Some(pts);
+        }
+        let claimant: Vec<bool> = (0..persons.len()).map(|i| moves.iter().any(|m| m.0 == i)).collect();
+        let refits: Vec<Option<Result<FitResult, FitError>>> = (0..persons.len())
+            .into_par_iter()
+            .map(|i| {
+                let pts = owned[i].as_ref()?;
+                Some(if claimant[i] {
+                    fitter.fit(pts, None, &[], i)
+                } else {
+                    let warm = first[i].as_ref().ok().map(|f| f.params.clone());
+                    fitter.fit_rounds(pts, warm.as_ref(), &[], i, config.contact_outer_iterations, true)
+                })
+            })
+            .collect();
+        for (f, r) in first.iter_mut().zip(refits) {
+            if let Some(r) = r {
+                *f = r;
+            }
+        }
+    }
+    let points_of = |i: usize| -> &[LabelledPoint] { owned[i].as_deref().unwrap_or(&persons[i].points) };
     let boxes: Vec<Option<(Vector3, Vector3)>> = first.iter().map(|r| r.as_ref().ok().map(|f| aabb(&f.output.vertices))).collect();
     let bodies: Vec<Option<OtherBody>> = first
         .iter()
@@ -111,7 +322,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                 let first_fit = first[i].as_ref().ok()?;
                 let others: Vec<OtherBody> = contacts[i].iter().filter_map(|&j| bodies[j].clone()).collect();
                 Some(fitter.fit_rounds(
-                    &persons[i].points,
+                    points_of(i),
                     Some(&first_fit.params),
                     &others,
                     i,
@@ -140,6 +351,8 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
     FrameFit {
         persons: persons.iter().map(|p| p.person).zip(results).collect(),
         refitted_for_contact: refitted,
+        claims,
+        moved: owned,
         time_ms: t0.elapsed().as_secs_f64() * 1e3,
     }
 }
