@@ -104,12 +104,18 @@ const LIMB_ORDER: [Part; 12] = [
 /// Fewer points of a part than this and a person has not been seen to have it.
 const UNSEEN_PART_POINTS: usize = 20;
 
+/// A claim moves at least this many points (~100 cm² of surface at the fusion's 1 cm voxels):
+/// a wrong claim costs a cold re-fit of a person, a small right one gains little. Measured on
+/// the simulator's seeds 21/31 against 20 and 50: fewer wrong claims on BodyPix labels.
+const MIN_CLAIM_POINTS: usize = 100;
+
 /// The limb claims of a frame: (claimant, donor, part, indices into the donor's points). A
 /// donor's points of limb part p that lie farther than `limb_unexplained_m` from the donor's
-/// fitted part p, at least [`UNSEEN_PART_POINTS`] of them, go to a claimant that has fewer than
-/// that many points of p, when their centroid is within `limb_claim_reach_m` of the
-/// claimant's parent part (its points, or its fitted vertices when it has none) and nearer to
-/// it than to the donor's fitted parent part.
+/// fitted part p go to a claimant that has fewer than [`UNSEEN_PART_POINTS`] points of p, when
+/// their centroid is within `limb_claim_reach_m` of the claimant's parent part (its points, or
+/// its fitted vertices when it has none) and nearer to it than to the donor's fitted parent
+/// part; of them, those nearer the claimant's parent part than the donor's, at least
+/// [`MIN_CLAIM_POINTS`].
 fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResult, FitError>]) -> Vec<(usize, usize, u8, Vec<usize>)> {
     let cfg = fitter.config();
     let vparts = fitter.model().vertex_parts();
@@ -190,7 +196,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
                         nearest(&anchor, &q) < nearest(&donor_parent, &q)
                     })
                     .collect();
-                if take.len() < UNSEEN_PART_POINTS {
+                if take.len() < MIN_CLAIM_POINTS {
                     continue;
                 }
                 for &k in &take {
