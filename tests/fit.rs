@@ -433,25 +433,34 @@ fn warm_start_from_the_truth_stays_at_the_truth() {
     assert!(v2v < 15.0, "{v2v}");
 }
 
-#[test]
-fn fits_two_persons_of_a_frame() {
+/// Two synthetic persons (random shape and pose, default noise) `spacing_m` apart along x.
+fn two_synthetic_persons(seed: u64, spacing_m: f64) -> Vec<synth::SynthPerson> {
     let m = model();
     let joints = fit::body_joint_indices(m);
     let scfg = synth::SynthConfig::default();
-    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(51);
-    let mut inputs = Vec::new();
-    let mut gts = Vec::new();
-    for k in 0..2u16 {
-        let mut p = synth::sample_params(m, &joints, &scfg, &mut rng);
-        p.transl = Vector3::new(0.9 * k as f64, 0.0, 0.0);
-        let sp = synth::render(m, &p, &scfg, &mut rng, k);
-        inputs.push(fit::PersonInput {
-            person: k,
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+    (0..2u16)
+        .map(|k| {
+            let mut p = synth::sample_params(m, &joints, &scfg, &mut rng);
+            p.transl = Vector3::new(spacing_m * k as f64, 0.0, 0.0);
+            synth::render(m, &p, &scfg, &mut rng, k)
+        })
+        .collect()
+}
+
+#[test]
+fn fits_two_persons_of_a_frame() {
+    let m = model();
+    let gts = two_synthetic_persons(51, 0.9);
+    let inputs: Vec<fit::PersonInput> = gts
+        .iter()
+        .enumerate()
+        .map(|(k, sp)| fit::PersonInput {
+            person: k as u16,
             points: sp.points.clone(),
             warm_start: None,
-        });
-        gts.push(sp);
-    }
+        })
+        .collect();
     let frame = fit::fit_frame(m, &inputs, &FitConfig::default()).unwrap();
     assert_eq!(frame.persons.len(), 2);
     for ((id, r), gt) in frame.persons.iter().zip(&gts) {
@@ -754,19 +763,9 @@ fn pose_prior_mixture_picks_the_family_the_seen_joints_show() {
 #[test]
 fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
     let m = model();
-    let joints = fit::body_joint_indices(m);
-    let scfg = synth::SynthConfig::default();
     let ankle = m.joint_index("foot.R").unwrap();
-    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(77);
-    let mut gts = Vec::new();
-    let mut clouds = Vec::new();
-    for k in 0..2u16 {
-        let mut p = synth::sample_params(m, &joints, &scfg, &mut rng);
-        p.transl = Vector3::new(0.7 * k as f64, 0.0, 0.0);
-        let sp = synth::render(m, &p, &scfg, &mut rng, k);
-        clouds.push(sp.points.clone());
-        gts.push(sp);
-    }
+    let gts = two_synthetic_persons(77, 0.7);
+    let mut clouds: Vec<Vec<LabelledPoint>> = gts.iter().map(|sp| sp.points.clone()).collect();
     // Person 0's right shin and foot went to person 1.
     let moved = |p: &LabelledPoint| p.part == Part::LowerLegRight as u8 || p.part == Part::FootRight as u8;
     let (gone, kept): (Vec<LabelledPoint>, Vec<LabelledPoint>) = clouds[0].iter().partition(|p| moved(p));
