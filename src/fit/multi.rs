@@ -123,7 +123,15 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
     if n < 2 {
         return Vec::new();
     }
+    // A parser without sides labels both limbs with the left part: a limb's points are then
+    // explained by either side's fitted part.
+    let unsided = persons.iter().all(|p| {
+        p.points
+            .iter()
+            .all(|q| Part::from_u8(q.part).is_none_or(|x| x.side() != crate::parts::Side::Right))
+    });
     let count = |i: usize, p: Part| persons[i].points.iter().filter(|q| q.part == p as u8).count();
+    // A part's fitted vertices.
     let verts_of = |i: usize, p: Part| -> Vec<Point3> {
         match &fits[i] {
             Ok(f) => f
@@ -131,7 +139,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
                 .vertices
                 .iter()
                 .zip(vparts)
-                .filter(|(_, vp)| **vp == p)
+                .filter(|(_, vp)| **vp == p || (unsided && **vp == p.mirrored()))
                 .map(|(v, _)| *v)
                 .collect(),
             Err(_) => Vec::new(),
@@ -144,6 +152,12 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
     let mut used: Vec<Vec<bool>> = persons.iter().map(|p| vec![false; p.points.len()]).collect();
     for part in LIMB_ORDER {
         let Some(parent) = part.parent() else { continue };
+        let lacking = |i: usize, claimed: &[Vec<(Part, Point3)>]| {
+            fits[i].is_ok() && count(i, part) + claimed[i].iter().filter(|c| c.0 == part).count() < UNSEEN_PART_POINTS
+        };
+        if !(0..n).any(|i| lacking(i, &claimed)) {
+            continue;
+        }
         for j in 0..n {
             if fits[j].is_err() {
                 continue;
@@ -168,9 +182,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
             let centroid = Point3::from(far.iter().map(|&k| persons[j].points[k].point().coords).sum::<Vector3>() / far.len() as f64);
             let donor_parent = verts_of(j, parent);
             let best = (0..n)
-                .filter(|&i| {
-                    i != j && fits[i].is_ok() && count(i, part) + claimed[i].iter().filter(|c| c.0 == part).count() < UNSEEN_PART_POINTS
-                })
+                .filter(|&i| i != j && lacking(i, &claimed))
                 .filter_map(|i| {
                     let mut anchor: Vec<Point3> = persons[i]
                         .points
