@@ -708,10 +708,10 @@ fn refined_cloud(stage: &FitStage, fused: &crate::cloud::LabelledCloud, fits: &F
             }
         }
     }
-    let fused = &cloud.clone();
+    // Persons from `cloud` (after the claims), parts and positions from `fused`.
     for (k, r) in &fits.persons {
         let Ok(f) = r else { continue };
-        let idx: Vec<usize> = (0..fused.points.len()).filter(|&i| fused.points[i].person == *k).collect();
+        let idx: Vec<usize> = (0..fused.points.len()).filter(|&i| cloud.points[i].person == *k).collect();
         let pts: Vec<crate::geom::Vector3> = idx.iter().map(|&i| fused.points[i].point().coords).collect();
         let input: Vec<u8> = idx.iter().map(|&i| fused.points[i].part).collect();
         let rule = stage.cfg.refinement(f.report.sides_resolved);
