@@ -568,7 +568,7 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
     // depth-continuous piece ([`super::pieces`]) that went to another detection (weight 1: a
     // piece whose unambiguous centres agree outweighs layout and depth; a piece split between
     // detections by its unambiguous centres, as where two people touch, weighs each side by
-    // its share). Seed 21 occlusions with ground-truth masks: 79.8 → 83.8 % of the body points
+    // its share). Seed 21 occlusions with ground-truth masks: 79.8 → 83.6 % of the body points
     // given to the right person; every dev recording at least as good (README).
     if !ambiguous.is_empty() {
         let layout = |d: usize, pc: &PartCentre| {
