@@ -130,7 +130,19 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
             .iter()
             .all(|q| Part::from_u8(q.part).is_none_or(|x| x.side() != crate::parts::Side::Right))
     });
-    let count = |i: usize, p: Part| persons[i].points.iter().filter(|q| q.part == p as u8).count();
+    // Points per person and part, counted once.
+    let counts: Vec<[usize; crate::parts::NUM_PARTS]> = persons
+        .iter()
+        .map(|p| {
+            let mut c = [0usize; crate::parts::NUM_PARTS];
+            for q in &p.points {
+                if let Some(e) = c.get_mut(q.part as usize) {
+                    *e += 1;
+                }
+            }
+            c
+        })
+        .collect();
     // A part's fitted vertices.
     let verts_of = |i: usize, p: Part| -> Vec<Point3> {
         match &fits[i] {
@@ -153,7 +165,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
     for part in LIMB_ORDER {
         let Some(parent) = part.parent() else { continue };
         let lacking = |i: usize, claimed: &[Vec<(Part, Point3)>]| {
-            fits[i].is_ok() && count(i, part) + claimed[i].iter().filter(|c| c.0 == part).count() < UNSEEN_PART_POINTS
+            fits[i].is_ok() && counts[i][part as usize] + claimed[i].iter().filter(|c| c.0 == part).count() < UNSEEN_PART_POINTS
         };
         if !(0..n).any(|i| lacking(i, &claimed)) {
             continue;
