@@ -434,6 +434,14 @@ fn metrics_match_hand_computed_values() {
     let m2 = seg_metrics(&c2);
     assert_eq!(m2.per_class_iou["upper_arm_left"], 0.0);
     assert_eq!(m2.pascal.per_class_iou["upper_arms"], 100.0);
+    assert_eq!(m2.side_swapped_percent, 100.0);
+    // Side swaps: of the limb points labelled as their part on either side (4 here: three right,
+    // one swapped), the swapped share; a point given another part or background does not count.
+    let truth = [3u8, 3, 11, 12, 12, 5];
+    let pred = [3u8, 4, 11, 12, 0, 7];
+    let m3 = seg_metrics(&confusion_of(pred.into_iter(), truth.into_iter()));
+    assert!((m3.side_swapped_percent - 25.0).abs() < 1e-9);
+    assert_eq!(m.side_swapped_percent, 0.0);
     assert_eq!(seg_metrics(&Confusion::new(15)).miou, 0.0);
 }
 

@@ -118,6 +118,12 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
         m["persons"]["assignment_precision"].as_f64().unwrap(),
     );
     assert!(recall >= 0.93 && precision >= 0.97, "person assignment {recall} / {precision}");
+    // Ground-truth labels never swap sides (measured 0.04 % on the sample).
+    let swapped = m["segmentation"]["with_mvr"]["side_swapped_percent"].as_f64().unwrap();
+    assert!(
+        swapped < 0.5,
+        "ground-truth masks: {swapped} % of the limb points on the wrong side"
+    );
     assert_eq!(m["parser"], "masks");
     let fit = &m["fit"];
     assert!(fit["persons_fitted"].as_u64().unwrap() >= 2);
@@ -130,6 +136,36 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
         assert!(fit[k].as_f64().is_some(), "fit.{k} missing");
     }
     assert!(out.join("metrics.md").is_file());
+}
+
+#[test]
+fn the_fit_puts_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
+    // BodyPix decides left and right per image and swaps them for whole limbs in some views;
+    // the fit (one body explains both sides) and the labels refined from it undo that. Measured
+    // on the sample: 7.7 % of BodyPix's limb points on the wrong side after fusion, 0.3 % refined.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("eval_bodypix");
+    let sample = repo().join("examples/sample");
+    bodyfuse(&[
+        "eval",
+        sample.to_str().unwrap(),
+        "--parser",
+        "bodypix",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let m = json(&out.join("metrics.json"));
+    let swapped = |key: &str| m["segmentation"][key]["side_swapped_percent"].as_f64().unwrap();
+    let (fused, refined) = (swapped("with_mvr"), swapped("refined"));
+    assert!(
+        fused > 3.0,
+        "BodyPix swapped only {fused:.1} % of the limb points: the sample no longer tests this"
+    );
+    assert!(
+        refined < 1.5,
+        "after the fit {refined:.1} % of the limb points are on the wrong side (fused: {fused:.1} %)"
+    );
+    assert_eq!(m["persons"]["true"], m["persons"]["found"]);
 }
 
 #[test]

@@ -882,8 +882,8 @@ fn table(m: &Metrics) -> String {
     }
     if let Some(r) = &m.segmentation.refined {
         s.push_str(&format!(
-            "\nAfter the body-model fit (labels refined from the fitted mesh): canonical mIoU {:.2} (vs {:.2} with MVR), Body IoU {:.2}, Pascal mIoU {:.2}\n",
-            r.miou, m.segmentation.with_mvr.miou, r.body_iou, r.pascal.miou
+            "\nAfter the body-model fit (labels refined from the fitted mesh): canonical mIoU {:.2} (vs {:.2} with MVR), Body IoU {:.2}, Pascal mIoU {:.2}, limb points on the wrong side {:.1} % (vs {:.1} %)\n",
+            r.miou, m.segmentation.with_mvr.miou, r.body_iou, r.pascal.miou, r.side_swapped_percent, m.segmentation.with_mvr.side_swapped_percent
         ));
     }
     if let Some(fm) = &m.fit {

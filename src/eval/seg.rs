@@ -9,6 +9,10 @@
 //!   occurs in the truth but is never predicted): the per-class precision averaged, which is what
 //!   a segmentation "AP" means in seed 003;
 //! - F1 = mean over occurring classes of 2·P·R / (P + R);
+//! - side swaps: of the points whose true and predicted labels are the same limb part on either
+//!   side (upper arm, lower arm, hand, upper leg, lower leg, foot), the share predicted on the
+//!   wrong side (`C[left][right] + C[right][left]` over those) — the error seed 000 names the
+//!   main failure of part-based fitting, and that the mIoU mixes with every other;
 //! - Body / Background IoU: the binary view of Table II (all body parts one class); the binary
 //!   GA / AP / F1 / mIoU are reported too (Table II's columns).
 //!
@@ -156,6 +160,9 @@ pub struct SegMetrics {
     pub pascal: Scores,
     /// Table II's binary columns.
     pub binary: BinaryScores,
+    /// Of the limb points given their own limb part on either side, the share on the wrong side
+    /// (%): [`side_swapped_percent`].
+    pub side_swapped_percent: f64,
     /// Points evaluated.
     pub points: u64,
 }
@@ -183,7 +190,29 @@ pub fn seg_metrics(c: &Confusion) -> SegMetrics {
             f1: bs.f1,
             miou: bs.miou,
         },
+        side_swapped_percent: side_swapped_percent(c),
         points: c.total(),
+    }
+}
+
+/// Of the points whose true and predicted labels are the same limb part on either side, the
+/// share predicted on the wrong side (%; 0 without such points).
+pub fn side_swapped_percent(c: &Confusion) -> f64 {
+    let n = c.num_classes;
+    let (mut swapped, mut limb) = (0u64, 0u64);
+    for p in Part::ALL {
+        let q = p.mirrored();
+        let (g, m) = (p as usize, q as usize);
+        if p == q || g >= n || m >= n {
+            continue;
+        }
+        limb += c.counts[g * n + g] + c.counts[g * n + m];
+        swapped += c.counts[g * n + m];
+    }
+    if limb == 0 {
+        0.0
+    } else {
+        100.0 * swapped as f64 / limb as f64
     }
 }
 
