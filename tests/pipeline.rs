@@ -88,20 +88,21 @@ fn run_on_the_sample_writes_clouds_fits_and_a_valid_rrd() {
     assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
 }
 
-#[test]
-fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
+/// `bodyfuse eval` of the shipped sample with `parser` into `<tmp>/eval`: the folder and its
+/// `metrics.json`.
+fn eval_sample(parser: &str) -> (tempfile::TempDir, serde_json::Value) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
     let sample = repo().join("examples/sample");
-    bodyfuse(&[
-        "eval",
-        sample.to_str().unwrap(),
-        "--parser",
-        "masks",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    bodyfuse(&["eval", sample.to_str().unwrap(), "--parser", parser, "--out", out.to_str().unwrap()]);
     let m = json(&out.join("metrics.json"));
+    (tmp, m)
+}
+
+#[test]
+fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
+    let (tmp, m) = eval_sample("masks");
+    let out = tmp.path().join("eval");
     for key in ["with_mvr", "without_mvr", "refined"] {
         let s = &m["segmentation"][key];
         for f in ["miou", "global_accuracy", "average_precision", "f1", "body_iou", "background_iou"] {
@@ -143,18 +144,7 @@ fn the_fit_puts_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
     // BodyPix decides left and right per image and swaps them for whole limbs in some views;
     // the fit (one body explains both sides) and the labels refined from it undo that. Measured
     // on the sample: 7.7 % of BodyPix's limb points on the wrong side after fusion, 0.3 % refined.
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("eval_bodypix");
-    let sample = repo().join("examples/sample");
-    bodyfuse(&[
-        "eval",
-        sample.to_str().unwrap(),
-        "--parser",
-        "bodypix",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let m = json(&out.join("metrics.json"));
+    let (_tmp, m) = eval_sample("bodypix");
     let swapped = |key: &str| m["segmentation"][key]["side_swapped_percent"].as_f64().unwrap();
     let (fused, refined) = (swapped("with_mvr"), swapped("refined"));
     assert!(
