@@ -50,6 +50,7 @@ rel_tolerance: 0.0001
 # Method switches (seed 000 Table 2 ablations: full | no_parts | no_centroid_init | centroid_only).
 ablation: full
 sides: auto                   # auto (resolve when the labels have no right side) | as_labelled | resolve
+robust_start_m: 0.05          # cold fits: also start from the parts' median centroids when a part's mean is this far from its median (m); 0 = off
 fit_betas: true
 free_joints: null             # null = the model's body joints; or a list of joint names
 

@@ -811,3 +811,65 @@ fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
     );
     assert!(v2v1 < v2v1_without + 5.0, "the donor's fit: {v2v1:.1} vs {v2v1_without:.1} mm");
 }
+
+#[test]
+fn a_stray_limb_triggers_the_median_centroid_start_and_the_better_fit_is_kept() {
+    // Two thirds of a copy of the left leg's points 50 cm in front of it (an occluder the parser
+    // took for a leg, a neighbour's leg): the leg parts' mean centroids move off their medians,
+    // and a cold fit also starts from the medians (`robust_start_m`); the fit with the lower
+    // data cost is kept. The robust kernel alone already copes with this one person (measured
+    // left ankle 20.9–26.6 mm with the second start, 24.2–31.7 without); the simulated
+    // two-person scene where the second start matters is in tests/pipeline.rs.
+    let m = model();
+    let ankle = m.joint_index("foot.L").unwrap();
+    let joints = fit::body_joint_indices(m);
+    let scfg = synth::SynthConfig::default();
+    const STRAY_M: f32 = 0.5;
+    let mut rows = Vec::new();
+    for seed in [3u64, 5, 8] {
+        let sp = &synth::persons(m, &joints, &scfg, 1, seed)[0];
+        let mut points = sp.points.clone();
+        let leg = [Part::UpperLegLeft, Part::LowerLegLeft, Part::FootLeft].map(|p| p as u8);
+        let shin: Vec<LabelledPoint> = points.iter().filter(|p| leg.contains(&p.part)).copied().collect();
+        assert!(shin.len() > 100, "seed {seed}: the test needs a visible leg ({})", shin.len());
+        points.extend(shin.iter().enumerate().filter(|(i, _)| i % 3 != 0).map(|(_, p)| {
+            let mut q = *p;
+            q.p_world[1] -= STRAY_M;
+            q
+        }));
+        let fit = |robust_start_m: f64| {
+            let cfg = FitConfig {
+                robust_start_m,
+                ..Default::default()
+            };
+            let r = fit::Fitter::new(m, cfg).unwrap().fit(&points, None, &[], 0).unwrap();
+            let v2v = metrics::v2v_mm(&r.output.vertices, &sp.gt.vertices).unwrap();
+            let ankle_mm = (r.output.joints[ankle] - sp.gt.joints[ankle]).norm() * 1e3;
+            (v2v, ankle_mm, r.report.hypotheses)
+        };
+        rows.push((seed, fit(FitConfig::default().robust_start_m), fit(0.0)));
+    }
+    eprintln!("seed, (V2V mm, left ankle mm, starts) with / without the median start: {rows:?}");
+    for (seed, with, without) in &rows {
+        assert_eq!(with.2, 2, "seed {seed}: the median start was not tried");
+        assert_eq!(without.2, 1);
+        assert!(with.0 < 25.0 && with.0 <= without.0 + 1.0, "seed {seed}: {with:?} vs {without:?}");
+    }
+    // Clean clouds do not trigger it.
+    let sp = &synth::persons(
+        m,
+        &joints,
+        &synth::SynthConfig {
+            wrong_label_fraction: 0.0,
+            outlier_fraction: 0.0,
+            ..scfg
+        },
+        1,
+        3,
+    )[0];
+    let r = fit::Fitter::new(m, FitConfig::default())
+        .unwrap()
+        .fit(&sp.points, None, &[], 0)
+        .unwrap();
+    assert_eq!(r.report.hypotheses, 1);
+}

@@ -159,6 +159,52 @@ fn the_fit_puts_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
 }
 
 #[test]
+fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_person_scene() {
+    // Two people, one reaching a leg across the other's (simulator, simple scene, seed 21,
+    // 4 frames, ground-truth masks): fusion gives most of the reaching leg to the other person,
+    // and the cold fits' part centroids are pulled off the parts. A cold fit whose part means
+    // lie > 5 cm from their medians is also fitted from the medians (`robust_start_m`), and the
+    // lower data cost picks the median start in all three cold fits here. Measured: V2V median
+    // 24.2 mm with the second start (default), 39.1 without.
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("simple");
+    let r = rec.to_str().unwrap();
+    bodyfuse(&[
+        "simulate",
+        "--scene",
+        "simple",
+        "--seed",
+        "21",
+        "--persons",
+        "2",
+        "--cameras",
+        "3",
+        "--frames",
+        "4",
+        "--out",
+        r,
+    ]);
+    let off_cfg = tmp.path().join("no_robust_start.yaml");
+    std::fs::write(&off_cfg, "robust_start_m: 0.0\n").unwrap();
+    let v2v = |name: &str, extra: &[&str]| -> f64 {
+        let out = tmp.path().join(name);
+        let mut args = vec!["eval", r, "--parser", "masks", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        bodyfuse(&args);
+        let m = json(&out.join("metrics.json"));
+        m["fit"]["v2v_mm_median"].as_f64().unwrap()
+    };
+    let on = v2v("on", &[]);
+    let off = v2v("off", &["--fit-config", off_cfg.to_str().unwrap()]);
+    eprintln!("V2V median: {on:.1} mm with the median start, {off:.1} without");
+    assert!(on < 30.0, "V2V {on:.1} mm with the median start");
+    assert!(
+        on < off - 5.0,
+        "with {on:.1} vs without {off:.1}: the scene no longer tests the median start"
+    );
+}
+
+#[test]
 fn depth_pieces_tell_apart_people_whose_boxes_overlap_in_a_simulated_crowd() {
     // Three people close together (simulator crowd scene, seed 31, one frame, ground-truth part
     // masks and boxes): with the depth-continuous pieces, Algorithm 1 hands the part regions

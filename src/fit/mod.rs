@@ -147,6 +147,11 @@ pub struct FitConfig {
     pub adam_lr: f64,
     pub ablation: Ablation,
     pub sides: SideMode,
+    /// Cold fits (no warm start, full ablation): when some part's mean and coordinate-wise
+    /// median centroids are farther apart than this (m) — stray labels, a neighbour's limb or an
+    /// occluder, pull the mean off the part — a second start from the median centroids is
+    /// fitted too and the fit with the lower data cost is kept; 0 = off.
+    pub robust_start_m: f64,
     /// Fit the shape coefficients (else they stay at the warm start / zero).
     pub fit_betas: bool,
     /// Free joints by name (global orient is always the root); `None` = the model's body joints.
@@ -206,6 +211,7 @@ impl Default for FitConfig {
             adam_lr: 0.02,
             ablation: Ablation::Full,
             sides: SideMode::Auto,
+            robust_start_m: 0.05,
             fit_betas: true,
             free_joints: None,
             refine_keep_radius_m: 0.03,
@@ -264,6 +270,7 @@ impl FitConfig {
             ("penetration_weight", self.penetration_weight),
             ("centroid_pose_reg_weight", self.centroid_pose_reg_weight),
             ("rel_tolerance", self.rel_tolerance),
+            ("robust_start_m", self.robust_start_m),
         ] {
             if !nonneg(v) {
                 return bad(f, "must be finite and non-negative");

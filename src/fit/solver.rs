@@ -27,6 +27,16 @@ use std::time::Instant;
 
 type Tree = ImmutableKdTree<f64, u64, 3, 32>;
 
+/// Whether some part's mean centroid lies more than `min_shift_m` from its coordinate-wise
+/// median (`FitConfig::robust_start_m`).
+fn means_off_medians(pts: &[Vector3], classes: &[usize], min_shift_m: f64) -> bool {
+    let mean = Fitter::part_centroids(pts, classes, false);
+    let median = Fitter::part_centroids(pts, classes, true);
+    mean.iter()
+        .zip(&median)
+        .any(|(a, b)| matches!((a, b), (Some(a), Some(b)) if (a.0 - b.0).norm() > min_shift_m))
+}
+
 /// Points per part for measuring its coverage.
 const COVER_POINTS: usize = 400;
 /// A model anchor counts as seen with a point of its part this close (m).
@@ -579,6 +589,7 @@ impl<'m> Fitter<'m> {
         prep.mixture = mixture;
         let ti = Instant::now();
         let mut centroid_iterations = 0;
+        let mut robust_pair = false;
         let mut inits: Vec<BodyParams> = if let Some(w) = warm {
             vec![w.clone()]
         } else {
@@ -586,9 +597,24 @@ impl<'m> Fitter<'m> {
                 Ablation::NoParts => self.orientation_starts(&prep),
                 Ablation::NoCentroidInit => vec![self.centroid_translation_only(&prep)],
                 Ablation::Full | Ablation::CentroidOnly => {
-                    let (p, it) = self.centroid_init(&pts, &classes, person)?;
+                    let (p, it) = self.centroid_init(&pts, &classes, person, false)?;
                     centroid_iterations += it;
-                    vec![p]
+                    let mut v = vec![p];
+                    robust_pair = false;
+                    // A second start from the parts' median centroids where stray labels pull
+                    // a part's mean away from its median (`robust_start_m`): both are fitted
+                    // in full and the fit with the lower data cost is kept.
+                    if self.cfg.robust_start_m > 0.0 && !unsided {
+                        let moved = means_off_medians(&pts, &classes, self.cfg.robust_start_m);
+                        if moved {
+                            if let Ok((q, it)) = self.centroid_init(&pts, &classes, person, true) {
+                                centroid_iterations += it;
+                                v.push(q);
+                                robust_pair = true;
+                            }
+                        }
+                    }
+                    v
                 }
             }
         };
@@ -607,11 +633,16 @@ impl<'m> Fitter<'m> {
         let centroid_only = self.cfg.ablation == Ablation::CentroidOnly && warm.is_none();
         // Screen several starts with a short fit; the best one continues.
         let mut chosen = 0;
+        // Robust pair: each start is fitted in full and the better fit is kept as it is.
+        let full_screen = robust_pair && !centroid_only;
+        let mut screened: Option<(BodyParams, Vec<Corr>)> = None;
         let start = if inits.len() > 1 {
-            let mut best: Option<(f64, usize, BodyParams)> = None;
+            let mut best: Option<(f64, usize, BodyParams, Vec<Corr>)> = None;
             for (h, init) in inits.iter().enumerate() {
                 let (p, _, it, corr) = if centroid_only {
                     (init.clone(), 0.0, 0, Vec::new())
+                } else if full_screen {
+                    self.full_fit(init, &prep, others, outer)
                 } else {
                     self.full_fit(init, &prep, others, self.cfg.screen_outer_iterations.min(outer))
                 };
@@ -623,16 +654,21 @@ impl<'m> Fitter<'m> {
                 };
                 let dc = self.data_cost(&p, &corr);
                 if finite_params(&p) && best.as_ref().is_none_or(|b| dc < b.0) {
-                    best = Some((dc, h, p));
+                    best = Some((dc, h, p, corr));
                 }
             }
-            let (_, h, p) = best.ok_or(FitError::Diverged { person })?;
+            let (_, h, p, corr) = best.ok_or(FitError::Diverged { person })?;
             chosen = h;
+            if full_screen {
+                screened = Some((p.clone(), corr));
+            }
             p
         } else {
             inits.swap_remove(0)
         };
-        let (params, corr) = if centroid_only {
+        let (params, corr) = if let Some(done) = screened {
+            done
+        } else if centroid_only {
             let corr = self.correspondences(&prep, &[], &self.model.forward(&start), 1.0);
             (start, corr)
         } else {
@@ -724,7 +760,34 @@ impl<'m> Fitter<'m> {
         q
     }
 
-    fn part_centroids(pts: &[Vector3], classes: &[usize]) -> Vec<Option<(Vector3, usize)>> {
+    /// Per match class: the centroid of its points and their count (≥ 5 points). `robust`: the
+    /// coordinate-wise median instead of the mean (a limb's centroid that stray labels — a
+    /// neighbour's shin, an occluder — pull away from the limb).
+    fn part_centroids(pts: &[Vector3], classes: &[usize], robust: bool) -> Vec<Option<(Vector3, usize)>> {
+        if robust {
+            let mut by: Vec<[Vec<f64>; 3]> = vec![[Vec::new(), Vec::new(), Vec::new()]; NUM_CLASSES];
+            for (p, &k) in pts.iter().zip(classes) {
+                for (d, c) in by[k].iter_mut().enumerate() {
+                    c.push(p[d]);
+                }
+            }
+            return by
+                .into_iter()
+                .enumerate()
+                .map(|(k, mut c)| {
+                    let n = c[0].len();
+                    if k == 0 || n < 5 {
+                        return None;
+                    }
+                    let mut m = Vector3::zeros();
+                    for (d, v) in c.iter_mut().enumerate() {
+                        v.sort_by(f64::total_cmp);
+                        m[d] = v[n / 2];
+                    }
+                    Some((m, n))
+                })
+                .collect();
+        }
         let mut sum = vec![(Vector3::zeros(), 0usize); NUM_CLASSES];
         for (p, &k) in pts.iter().zip(classes) {
             sum[k].0 += p;
@@ -753,8 +816,8 @@ impl<'m> Fitter<'m> {
 
     /// §3.4: Kabsch on part centroids for R₀, t₀, then LM on the centroid residuals alone for a
     /// rough pose (shape held).
-    fn centroid_init(&self, pts: &[Vector3], classes: &[usize], person: usize) -> Result<(BodyParams, usize), FitError> {
-        let cents = Self::part_centroids(pts, classes);
+    fn centroid_init(&self, pts: &[Vector3], classes: &[usize], person: usize, robust: bool) -> Result<(BodyParams, usize), FitError> {
+        let cents = Self::part_centroids(pts, classes, robust);
         let present: Vec<usize> = (1..NUM_CLASSES)
             .filter(|&k| cents[k].is_some() && !self.centroid_vertices[k].is_empty())
             .collect();
