@@ -131,7 +131,7 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
     let v2v = fit["v2v_mm_median"].as_f64().unwrap();
     let j2j = fit["j2j_mm_median"].as_f64().unwrap();
     // Ground-truth labels, clothed bodies: a correct fit is within a few cm of the naked truth
-    // (measured 38.9 mm V2V / 31.8 mm J2J on this sample); a wrong side or orientation is > 100 mm.
+    // (measured 17.3 mm V2V / 14.7 mm J2J on this sample); a wrong side or orientation is > 100 mm.
     assert!(v2v < 60.0 && j2j < 50.0, "fit V2V {v2v} mm, J2J {j2j} mm");
     for k in ["pa_mpjpe_mm_median", "fit_ms_median", "v2v_mm_mean", "completed_p2v_mm_median"] {
         assert!(fit[k].as_f64().is_some(), "fit.{k} missing");
