@@ -88,6 +88,44 @@ fn run_on_the_sample_writes_clouds_fits_and_a_valid_rrd() {
     assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
 }
 
+/// `bodyfuse simulate` of a 3-camera recording into `dir/<scene>`.
+fn simulate(dir: &Path, scene: &str, seed: u32, persons: u32, frames: u32) -> PathBuf {
+    let rec = dir.join(scene);
+    let (seed, persons, frames) = (seed.to_string(), persons.to_string(), frames.to_string());
+    bodyfuse(&[
+        "simulate",
+        "--scene",
+        scene,
+        "--seed",
+        &seed,
+        "--persons",
+        &persons,
+        "--cameras",
+        "3",
+        "--frames",
+        &frames,
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    rec
+}
+
+/// `bodyfuse eval` of `rec` with ground-truth masks (and `args`) as it is, and with `off_yaml`
+/// given by `flag` (`--config` or `--fit-config`): the two `metrics.json`.
+fn eval_on_and_off(dir: &Path, rec: &Path, args: &[&str], flag: &str, off_yaml: &str) -> (serde_json::Value, serde_json::Value) {
+    let off_cfg = dir.join("off.yaml");
+    std::fs::write(&off_cfg, off_yaml).unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let mut a = vec!["eval", rec.to_str().unwrap(), "--parser", "masks", "--out", out.to_str().unwrap()];
+        a.extend_from_slice(args);
+        a.extend_from_slice(extra);
+        bodyfuse(&a);
+        json(&out.join("metrics.json"))
+    };
+    (run("on", &[]), run("off", &[flag, off_cfg.to_str().unwrap()]))
+}
+
 /// `bodyfuse eval` of the shipped sample with `parser` into `<tmp>/eval`: the folder and its
 /// `metrics.json`.
 fn eval_sample(parser: &str) -> (tempfile::TempDir, serde_json::Value) {
@@ -167,35 +205,10 @@ fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_perso
     // lower data cost picks the median start in all three cold fits here. Measured: V2V median
     // 24.2 mm with the second start (default), 39.1 without.
     let tmp = tempfile::tempdir().unwrap();
-    let rec = tmp.path().join("simple");
-    let r = rec.to_str().unwrap();
-    bodyfuse(&[
-        "simulate",
-        "--scene",
-        "simple",
-        "--seed",
-        "21",
-        "--persons",
-        "2",
-        "--cameras",
-        "3",
-        "--frames",
-        "4",
-        "--out",
-        r,
-    ]);
-    let off_cfg = tmp.path().join("no_robust_start.yaml");
-    std::fs::write(&off_cfg, "robust_start_m: 0.0\n").unwrap();
-    let v2v = |name: &str, extra: &[&str]| -> f64 {
-        let out = tmp.path().join(name);
-        let mut args = vec!["eval", r, "--parser", "masks", "--out", out.to_str().unwrap()];
-        args.extend_from_slice(extra);
-        bodyfuse(&args);
-        let m = json(&out.join("metrics.json"));
-        m["fit"]["v2v_mm_median"].as_f64().unwrap()
-    };
-    let on = v2v("on", &[]);
-    let off = v2v("off", &["--fit-config", off_cfg.to_str().unwrap()]);
+    let rec = simulate(tmp.path(), "simple", 21, 2, 4);
+    let (on, off) = eval_on_and_off(tmp.path(), &rec, &[], "--fit-config", "robust_start_m: 0.0\n");
+    let v2v = |m: &serde_json::Value| m["fit"]["v2v_mm_median"].as_f64().unwrap();
+    let (on, off) = (v2v(&on), v2v(&off));
     eprintln!("V2V median: {on:.1} mm with the median start, {off:.1} without");
     assert!(on < 30.0, "V2V {on:.1} mm with the median start");
     assert!(
@@ -211,36 +224,13 @@ fn depth_pieces_tell_apart_people_whose_boxes_overlap_in_a_simulated_crowd() {
     // that several detections hold to the detection the rest of their piece went to. Measured:
     // 97.2 % of the body points go to the right person (70.6 % without the pieces).
     let tmp = tempfile::tempdir().unwrap();
-    let rec = tmp.path().join("crowd");
-    let r = rec.to_str().unwrap();
-    bodyfuse(&[
-        "simulate",
-        "--scene",
-        "crowd",
-        "--seed",
-        "31",
-        "--persons",
-        "3",
-        "--cameras",
-        "3",
-        "--frames",
-        "1",
-        "--out",
-        r,
-    ]);
-    let off_cfg = tmp.path().join("no_pieces.yaml");
-    std::fs::write(&off_cfg, "fusion:\n  pieces: false\n").unwrap();
-    let recall = |name: &str, extra: &[&str]| -> f64 {
-        let out = tmp.path().join(name);
-        let mut args = vec!["eval", r, "--parser", "masks", "--no-fit", "--out", out.to_str().unwrap()];
-        args.extend_from_slice(extra);
-        bodyfuse(&args);
-        let m = json(&out.join("metrics.json"));
-        assert_eq!(m["persons"]["found"], 3, "{name}: {}", m["persons"]);
+    let rec = simulate(tmp.path(), "crowd", 31, 3, 1);
+    let (on, off) = eval_on_and_off(tmp.path(), &rec, &["--no-fit"], "--config", "fusion:\n  pieces: false\n");
+    let recall = |m: &serde_json::Value| -> f64 {
+        assert_eq!(m["persons"]["found"], 3, "{}", m["persons"]);
         m["persons"]["assignment_recall"].as_f64().unwrap()
     };
-    let on = recall("on", &[]);
-    let off = recall("off", &["--config", off_cfg.to_str().unwrap()]);
+    let (on, off) = (recall(&on), recall(&off));
     eprintln!("person assignment recall: pieces {on:.3}, without {off:.3}");
     assert!(on >= 0.95, "with pieces only {on:.3} of the body points went to the right person");
     assert!(on > off + 0.1, "pieces {on:.3} vs without {off:.3}: the scene no longer tests them");
