@@ -29,11 +29,9 @@ type Tree = ImmutableKdTree<f64, u64, 3, 32>;
 
 /// Whether some part's mean centroid lies more than `min_shift_m` from its coordinate-wise
 /// median (`FitConfig::robust_start_m`).
-fn means_off_medians(pts: &[Vector3], classes: &[usize], min_shift_m: f64) -> bool {
-    let mean = Fitter::part_centroids(pts, classes, false);
-    let median = Fitter::part_centroids(pts, classes, true);
+fn means_off_medians(mean: &[Option<(Vector3, usize)>], median: &[Option<(Vector3, usize)>], min_shift_m: f64) -> bool {
     mean.iter()
-        .zip(&median)
+        .zip(median)
         .any(|(a, b)| matches!((a, b), (Some(a), Some(b)) if (a.0 - b.0).norm() > min_shift_m))
 }
 
@@ -597,17 +595,17 @@ impl<'m> Fitter<'m> {
                 Ablation::NoParts => self.orientation_starts(&prep),
                 Ablation::NoCentroidInit => vec![self.centroid_translation_only(&prep)],
                 Ablation::Full | Ablation::CentroidOnly => {
-                    let (p, it) = self.centroid_init(&pts, &classes, person, false)?;
+                    let mean = Self::part_centroids(&pts, &classes, false);
+                    let (p, it) = self.centroid_init(&pts, &mean, person)?;
                     centroid_iterations += it;
                     let mut v = vec![p];
-                    robust_pair = false;
                     // A second start from the parts' median centroids where stray labels pull
                     // a part's mean away from its median (`robust_start_m`): both are fitted
                     // in full and the fit with the lower data cost is kept.
-                    if self.cfg.robust_start_m > 0.0 && !unsided {
-                        let moved = means_off_medians(&pts, &classes, self.cfg.robust_start_m);
-                        if moved {
-                            if let Ok((q, it)) = self.centroid_init(&pts, &classes, person, true) {
+                    if self.cfg.robust_start_m > 0.0 && self.cfg.ablation == Ablation::Full && !unsided {
+                        let median = Self::part_centroids(&pts, &classes, true);
+                        if means_off_medians(&mean, &median, self.cfg.robust_start_m) {
+                            if let Ok((q, it)) = self.centroid_init(&pts, &median, person) {
                                 centroid_iterations += it;
                                 v.push(q);
                                 robust_pair = true;
@@ -633,15 +631,15 @@ impl<'m> Fitter<'m> {
         let centroid_only = self.cfg.ablation == Ablation::CentroidOnly && warm.is_none();
         // Screen several starts with a short fit; the best one continues.
         let mut chosen = 0;
-        // Robust pair: each start is fitted in full and the better fit is kept as it is.
-        let full_screen = robust_pair && !centroid_only;
+        // The robust pair (full ablation only): each start is fitted in full and the better fit
+        // is kept as it is.
         let mut screened: Option<(BodyParams, Vec<Corr>)> = None;
         let start = if inits.len() > 1 {
             let mut best: Option<(f64, usize, BodyParams, Vec<Corr>)> = None;
             for (h, init) in inits.iter().enumerate() {
                 let (p, _, it, corr) = if centroid_only {
                     (init.clone(), 0.0, 0, Vec::new())
-                } else if full_screen {
+                } else if robust_pair {
                     self.full_fit(init, &prep, others, outer)
                 } else {
                     self.full_fit(init, &prep, others, self.cfg.screen_outer_iterations.min(outer))
@@ -659,7 +657,7 @@ impl<'m> Fitter<'m> {
             }
             let (_, h, p, corr) = best.ok_or(FitError::Diverged { person })?;
             chosen = h;
-            if full_screen {
+            if robust_pair {
                 screened = Some((p.clone(), corr));
             }
             p
@@ -816,8 +814,7 @@ impl<'m> Fitter<'m> {
 
     /// §3.4: Kabsch on part centroids for R₀, t₀, then LM on the centroid residuals alone for a
     /// rough pose (shape held).
-    fn centroid_init(&self, pts: &[Vector3], classes: &[usize], person: usize, robust: bool) -> Result<(BodyParams, usize), FitError> {
-        let cents = Self::part_centroids(pts, classes, robust);
+    fn centroid_init(&self, pts: &[Vector3], cents: &[Option<(Vector3, usize)>], person: usize) -> Result<(BodyParams, usize), FitError> {
         let present: Vec<usize> = (1..NUM_CLASSES)
             .filter(|&k| cents[k].is_some() && !self.centroid_vertices[k].is_empty())
             .collect();
