@@ -131,14 +131,7 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
     let mut refined = LabelledCloud::default();
     let mut summary = Vec::new();
     for c in &frame.claims {
-        println!(
-            "{} points of person {}'s {} given to person {} (unexplained by its fit; person {} had none)",
-            c.points.len(),
-            c.from,
-            part_name(c.part),
-            c.to,
-            c.to
-        );
+        println!("{c}");
     }
     for (i, (person, res)) in frame.persons.iter().enumerate() {
         match res {
@@ -441,8 +434,4 @@ fn fit_synthetic(model: &BodyModel, n: usize, cfg: &FitConfig, args: &FitArgs) -
     println!("{}", serde_json::to_string_pretty(&summary)?);
     let _ = NO_PERSON;
     Ok(())
-}
-
-fn part_name(part: u8) -> &'static str {
-    crate::parts::Part::from_u8(part).map(|p| p.name()).unwrap_or("?")
 }

@@ -186,17 +186,9 @@ fn warm_starts(persons: &[crate::fuse::PersonOutput], fits: &FrameFit) -> Vec<(P
         .collect()
 }
 
-/// A limb claim in words.
+/// A limb claim as a run-report note.
 fn claim_note(c: &crate::fit::LimbClaim) -> String {
-    format!(
-        "fit: {} points of person {}'s {} given to person {} (unexplained by person {}'s fit; person {} had none of that part)",
-        c.points.len(),
-        c.from,
-        crate::parts::Part::from_u8(c.part).map(|p| p.name()).unwrap_or("?"),
-        c.to,
-        c.from,
-        c.to
-    )
+    format!("fit: {c}")
 }
 
 fn print_fits(fits: &FrameFit) {

@@ -35,6 +35,22 @@ pub struct LimbClaim {
     pub points: Vec<[f32; 3]>,
 }
 
+impl std::fmt::Display for LimbClaim {
+    /// The claim in words (run reports, `bodyfuse fit`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} points of person {}'s {} given to person {} (unexplained by person {}'s fit; person {} had none of that part)",
+            self.points.len(),
+            self.from,
+            Part::from_u8(self.part).map(|p| p.name()).unwrap_or("?"),
+            self.to,
+            self.from,
+            self.to
+        )
+    }
+}
+
 /// The fits of one frame.
 #[derive(Debug)]
 pub struct FrameFit {
