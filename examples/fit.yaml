@@ -19,6 +19,7 @@ clothing_rounds: 2
 # Priors (the data term is a mean of squared distances, so weights read as m² per unit).
 pose_reg_weight: 2.0e-5       # ‖θ − θ₀‖², θ₀ = initialisation or warm start
 pose_prior_weight: 1.0e-5     # (θ − μ)ᵀP(θ − μ), the pose prior learned from the simulator's sampler, per joint scaled down as its part is seen (0 = off)
+hold_unseen_weight: 1.0e-3    # warm fits: ‖θ − θ_previous‖² per joint, times the prior's share for it (1 = no camera sees the segment): a lost limb keeps its last pose (0 = off)
 shape_reg_weight: 1.0e-6      # ‖β‖²
 joint_limit_weight: 0.01      # hinge on joint-angle magnitudes beyond per-joint limits
 bidirectional_weight: 0.0     # model-to-cloud term (seed 001 eq. 9); 0 = one-sided

@@ -656,6 +656,48 @@ fn pose_prior_places_an_unseen_forearm() {
     );
 }
 
+/// Tracking: a forearm seen in the last frame (the warm start, bent off the prior's usual pose)
+/// and lost in this one is held near its last pose: it drifts towards the prior's pose much
+/// less than without the hold (measured: wrist 105 mm median off its last place, 191 mm
+/// without; a stronger hold costs accuracy on the simulated recordings, whose poses come from
+/// the prior's own sampler).
+#[test]
+fn a_forearm_the_cameras_lose_is_held_near_its_last_pose() {
+    use rand::SeedableRng;
+    let m = model();
+    let (samples, _, _, held) = fitters_with_and_without_prior();
+    let cfg = FitConfig {
+        hold_unseen_weight: 0.0,
+        ..FitConfig::default()
+    };
+    let prior = held.pose_prior().unwrap().clone();
+    let free = fit::Fitter::new(m, cfg).unwrap().with_pose_prior(prior).unwrap();
+    let elbow = m.joint_index("lowerarm01.L").unwrap();
+    let wrist = m.joint_index("wrist.L").unwrap();
+    let scfg = synth::SynthConfig::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let (mut err_held, mut err_free) = (Vec::new(), Vec::new());
+    for k in 0..4 {
+        let mut gt = samples[40 * k].clone();
+        gt.pose[0] = Vector3::new(0.0, 0.0, 0.5 * k as f64);
+        gt.pose[elbow] += Vector3::new(0.0, 1.1, 0.0);
+        let sp = synth::render(m, &gt, &scfg, &mut rng, 0);
+        let lost: Vec<LabelledPoint> = sp
+            .points
+            .iter()
+            .filter(|p| p.part != Part::LowerArmLeft as u8 && p.part != Part::HandLeft as u8)
+            .copied()
+            .collect();
+        for (fitter, errs) in [(&held, &mut err_held), (&free, &mut err_free)] {
+            let r = fitter.fit(&lost, Some(&gt), &[], 0).unwrap();
+            errs.push((r.output.joints[wrist] - sp.gt.joints[wrist]).norm() * 1e3);
+        }
+    }
+    let (a, b) = (metrics::median(&err_free).unwrap(), metrics::median(&err_held).unwrap());
+    eprintln!("lost forearm, wrist error (mm): free {err_free:.0?}, held {err_held:.0?}");
+    assert!(b < 0.7 * a && b < 150.0, "median wrist error: free {a:.0} mm, held {b:.0} mm");
+}
+
 /// Where the cameras see every limb, the data decides: the learned prior (whose poses differ
 /// from these random ones) costs little accuracy, because its share falls with coverage.
 #[test]

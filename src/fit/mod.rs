@@ -107,6 +107,11 @@ pub struct FitConfig {
     /// share falls with the coverage of its part (to 0.1 for a fully seen part): the data
     /// decides where it exists.
     pub pose_prior_weight: f64,
+    /// Fits warm-started from the previous frame: extra weight of ‖θ_j − θ_j,previous‖² per body
+    /// joint, times the learned pose prior's share for that joint (1 for a joint whose segment
+    /// no camera sees, 0.01 for a fully seen one): a limb the cameras lost keeps its last pose
+    /// instead of drifting to the prior's; 0 = off (only with a pose prior).
+    pub hold_unseen_weight: f64,
     /// Weight of ‖β‖² (weak: a strong shape prior shrinks the body, see FINDINGS).
     pub shape_reg_weight: f64,
     /// Weight of the joint-limit hinge (‖θ_j‖ beyond its limit, squared).
@@ -193,6 +198,7 @@ impl Default for FitConfig {
             clothing_rounds: 2,
             pose_reg_weight: 2e-5,
             pose_prior_weight: 1e-5,
+            hold_unseen_weight: 1e-3,
             shape_reg_weight: 1e-6,
             joint_limit_weight: 1e-2,
             bidirectional_weight: 0.0,
@@ -264,6 +270,7 @@ impl FitConfig {
         for (f, v) in [
             ("pose_reg_weight", self.pose_reg_weight),
             ("pose_prior_weight", self.pose_prior_weight),
+            ("hold_unseen_weight", self.hold_unseen_weight),
             ("shape_reg_weight", self.shape_reg_weight),
             ("joint_limit_weight", self.joint_limit_weight),
             ("bidirectional_weight", self.bidirectional_weight),

@@ -319,7 +319,8 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     fitter.fit(pts, None, &[], i)
                 } else {
                     let warm = first[i].as_ref().ok().map(|f| f.params.clone());
-                    fitter.fit_rounds(pts, warm.as_ref(), &[], i, config.contact_outer_iterations, true)
+                    let hold = first[i].as_ref().is_ok_and(|f| f.report.warm_started);
+                    fitter.fit_rounds(pts, warm.as_ref(), &[], i, config.contact_outer_iterations, true, hold)
                 })
             })
             .collect();
@@ -374,6 +375,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     i,
                     config.contact_outer_iterations,
                     true,
+                    first_fit.report.warm_started,
                 ))
             })
             .collect();

@@ -171,6 +171,9 @@ struct PriorTerm {
     scale: Vec<f64>,
     /// The mixture component in use (`None`: the single Gaussian).
     component: Option<usize>,
+    /// Per free joint when holding (else empty): its share of the hold, the prior's (see
+    /// [`FitConfig::hold_unseen_weight`]).
+    hold: Vec<f64>,
 }
 
 /// One data/penalty row: model vertex `vertex` against `target`.
@@ -198,6 +201,8 @@ struct Prepared {
     cover_pts: Vec<Vec<Vector3>>,
     /// Use the prior's mixture components (else its single Gaussian).
     mixture: bool,
+    /// The warm start is the previous frame's fit: joints the cameras do not see hold it.
+    hold: bool,
 }
 
 impl<'m> Fitter<'m> {
@@ -481,6 +486,7 @@ impl<'m> Fitter<'m> {
             pts: out,
             cover_pts,
             mixture: false,
+            hold: false,
         }
     }
 
@@ -493,8 +499,9 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
     ) -> Result<FitResult, FitError> {
-        let first = self.fit_rounds(points, warm, others, person, self.cfg.outer_iterations, false)?;
-        self.second_stage(points, first, others, person)
+        let hold = warm.is_some();
+        let first = self.fit_rounds(points, warm, others, person, self.cfg.outer_iterations, false, hold)?;
+        self.second_stage(points, first, others, person, hold)
     }
 
     /// The second stage, warm from the first: SegFit's refinement fed back (§3.6 → §3.5) —
@@ -502,7 +509,14 @@ impl<'m> Fitter<'m> {
     /// labels — and the pose prior's mixture component that the seen joints of the first fit
     /// point to (the first stage uses the prior's single Gaussian: a family picked from a rough
     /// or mislabelled pose would hold the hidden limbs in the wrong one).
-    fn second_stage(&self, points: &[LabelledPoint], first: FitResult, others: &[OtherBody], person: usize) -> Result<FitResult, FitError> {
+    fn second_stage(
+        &self,
+        points: &[LabelledPoint],
+        first: FitResult,
+        others: &[OtherBody],
+        person: usize,
+        hold: bool,
+    ) -> Result<FitResult, FitError> {
         let relabel = first.report.relabelled_fraction >= self.cfg.relabel_refit_min_fraction && first.refined_labels.len() == points.len();
         let mixture = self.cfg.pose_prior_weight > 0.0
             && self.cfg.ablation != Ablation::CentroidOnly
@@ -521,7 +535,15 @@ impl<'m> Fitter<'m> {
         } else {
             points
         };
-        let Ok(mut second) = self.fit_rounds(input, Some(&first.params), others, person, self.cfg.contact_outer_iterations, true) else {
+        let Ok(mut second) = self.fit_rounds(
+            input,
+            Some(&first.params),
+            others,
+            person,
+            self.cfg.contact_outer_iterations,
+            true,
+            hold,
+        ) else {
             return Ok(first);
         };
         let changed = second.refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
@@ -539,7 +561,8 @@ impl<'m> Fitter<'m> {
 
     /// One stage of [`Fitter::fit`] with `outer` correspondence rounds in the full stage (e.g.
     /// fewer for a warm-started contact re-fit); `mixture`: use the pose prior's mixture
-    /// components (else its single Gaussian).
+    /// components (else its single Gaussian); `hold`: `warm` stems from the previous frame, and
+    /// joints the cameras do not see stay near it (see [`FitConfig::hold_unseen_weight`]).
     pub fn fit_rounds(
         &self,
         points: &[LabelledPoint],
@@ -548,6 +571,7 @@ impl<'m> Fitter<'m> {
         person: usize,
         outer: usize,
         mixture: bool,
+        hold: bool,
     ) -> Result<FitResult, FitError> {
         let t0 = Instant::now();
         let cpu0 = thread_cpu_ns();
@@ -585,6 +609,7 @@ impl<'m> Fitter<'m> {
             .collect();
         let mut prep = self.prepare(&pts, &classes, use_parts);
         prep.mixture = mixture;
+        prep.hold = hold && warm.is_some();
         let ti = Instant::now();
         let mut centroid_iterations = 0;
         let mut robust_pair = false;
@@ -1084,10 +1109,17 @@ impl<'m> Fitter<'m> {
         cost
     }
 
+    /// The weight of ‖θ_j − θ₀_j‖² for free joint `q`: `pose_reg_weight`, plus, when holding,
+    /// `hold_unseen_weight` times the joint's prior share (its residual scale squared).
+    fn joint_reg_weight(&self, q: usize, ps: &PriorTerm) -> f64 {
+        let hold = self.cfg.hold_unseen_weight * ps.hold.get(q).copied().unwrap_or(0.0);
+        self.cfg.pose_reg_weight + hold
+    }
+
     fn prior_cost(&self, p: &BodyParams, p0: &BodyParams, ps: &PriorTerm) -> f64 {
         let mut cost = 0.0;
         for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
-            cost += self.cfg.pose_reg_weight * (p.pose[j] - p0.pose[j]).norm_squared();
+            cost += self.joint_reg_weight(q, ps) * (p.pose[j] - p0.pose[j]).norm_squared();
             let n = p.pose[j].norm();
             if n > self.limits[q] {
                 cost += self.cfg.joint_limit_weight * (n - self.limits[q]).powi(2);
@@ -1229,9 +1261,10 @@ impl<'m> Fitter<'m> {
         let nf = self.free_joints.len();
         for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
             let dth = p.pose[j] - p0.pose[j];
+            let wq = self.joint_reg_weight(q, ps);
             for k in 0..3 {
-                h[(3 * q + k, 3 * q + k)] += self.cfg.pose_reg_weight;
-                g[3 * q + k] += self.cfg.pose_reg_weight * dth[k];
+                h[(3 * q + k, 3 * q + k)] += wq;
+                g[3 * q + k] += wq * dth[k];
             }
         }
         for bi in 0..self.n_betas {
@@ -1296,7 +1329,13 @@ impl<'m> Fitter<'m> {
             let seen: Vec<bool> = self.slot_scale(prior, &scale).iter().map(|&f| f < 0.5).collect();
             prior.select_seen(&p.pose, &seen)
         });
-        PriorTerm { scale, component }
+        // The hold's share per joint is the prior's (see `hold_unseen_weight`).
+        let hold = if prep.hold && self.prior.is_some() && self.cfg.hold_unseen_weight > 0.0 {
+            scale.iter().map(|s| s * s).collect()
+        } else {
+            Vec::new()
+        };
+        PriorTerm { scale, component, hold }
     }
 
     fn prior_scale(&self, prep: &Prepared, out: &BodyOutput) -> Vec<f64> {
