@@ -223,7 +223,7 @@ impl Default for FitConfig {
             refine_keep_radius_m: 0.03,
             refine_trust_agreement: 0.9,
             refine_claim_distance_m: 0.03,
-            relabel_refit_min_fraction: 0.2,
+            relabel_refit_min_fraction: 0.1,
             refine_max_distance_m: 0.10,
             rel_tolerance: 1e-4,
             seed: 7,
