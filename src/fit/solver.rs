@@ -517,7 +517,10 @@ impl<'m> Fitter<'m> {
         person: usize,
         hold: bool,
     ) -> Result<FitResult, FitError> {
-        let relabel = first.report.relabelled_fraction >= self.cfg.relabel_refit_min_fraction && first.refined_labels.len() == points.len();
+        // The centroid-only ablation has no full fit, so no re-fit either.
+        let relabel = self.cfg.ablation != Ablation::CentroidOnly
+            && first.report.relabelled_fraction >= self.cfg.relabel_refit_min_fraction
+            && first.refined_labels.len() == points.len();
         let mixture = self.cfg.pose_prior_weight > 0.0
             && self.cfg.ablation != Ablation::CentroidOnly
             && self.prior.as_ref().is_some_and(|p| !p.components.is_empty());
