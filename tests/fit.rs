@@ -608,6 +608,15 @@ fn fitters_with_and_without_prior() -> (Vec<BodyParams>, Vec<usize>, fit::Fitter
     (samples, labels, plain, with_prior)
 }
 
+/// The points of a cloud but those of the left forearm and hand (a forearm no camera sees).
+fn without_left_forearm(points: &[LabelledPoint]) -> Vec<LabelledPoint> {
+    points
+        .iter()
+        .filter(|p| p.part != Part::LowerArmLeft as u8 && p.part != Part::HandLeft as u8)
+        .copied()
+        .collect()
+}
+
 /// A forearm and hand no camera sees: the learned pose prior holds them where people hold
 /// them (the sampler's poses), the rest-pose regulariser alone leaves them far off.
 #[test]
@@ -635,12 +644,7 @@ fn pose_prior_places_an_unseen_forearm() {
         let mut gt = samples[i].clone();
         gt.pose[0] = Vector3::new(0.0, 0.0, 0.4 * k as f64);
         let sp = synth::render(m, &gt, &scfg, &mut rng, 0);
-        let seen: Vec<LabelledPoint> = sp
-            .points
-            .iter()
-            .filter(|p| p.part != Part::LowerArmLeft as u8 && p.part != Part::HandLeft as u8)
-            .copied()
-            .collect();
+        let seen = without_left_forearm(&sp.points);
         for (fitter, errs) in [(&plain, &mut err_plain), (&with_prior, &mut err_prior)] {
             let r = fitter.fit(&seen, None, &[], 0).unwrap();
             let e = (r.output.joints[wrist] - sp.gt.joints[wrist]).norm() * 1e3;
@@ -682,12 +686,7 @@ fn a_forearm_the_cameras_lose_is_held_near_its_last_pose() {
         gt.pose[0] = Vector3::new(0.0, 0.0, 0.5 * k as f64);
         gt.pose[elbow] += Vector3::new(0.0, 1.1, 0.0);
         let sp = synth::render(m, &gt, &scfg, &mut rng, 0);
-        let lost: Vec<LabelledPoint> = sp
-            .points
-            .iter()
-            .filter(|p| p.part != Part::LowerArmLeft as u8 && p.part != Part::HandLeft as u8)
-            .copied()
-            .collect();
+        let lost = without_left_forearm(&sp.points);
         for (fitter, errs) in [(&held, &mut err_held), (&free, &mut err_free)] {
             let r = fitter.fit(&lost, Some(&gt), &[], 0).unwrap();
             errs.push((r.output.joints[wrist] - sp.gt.joints[wrist]).norm() * 1e3);
