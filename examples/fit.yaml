@@ -58,6 +58,7 @@ free_joints: null             # null = the model's body joints; or a list of joi
 # Label refinement (§3.6).
 refine_keep_radius_m: 0.03    # a point keeps its label when a vertex of that part is this much farther than its nearest vertex
 refine_max_distance_m: 0.1    # points farther from the body become 0 (unless their class is trusted)
+refine_explain_distance_m: 0.05  # a point farther from the body whose label the fit does not confirm keeps it (the fit does not explain it); .inf = nearest vertex (SegFit)
 refine_trust_agreement: 0.9   # classes agreeing with the fit this often keep their labels
 refine_claim_distance_m: 0.03 # run/eval: background points this near a fitted body take its part (m); 0 = off
 relabel_refit_min_fraction: 0.1  # re-fit, warm, on the refined labels when this fraction changed (a noisy parser such as BodyPix; > 1: never)

@@ -295,6 +295,7 @@ fn refinement_trusts_a_reliable_class_and_corrects_a_noisy_one() {
     let rule = fit::Refinement {
         keep_radius_m: 0.03,
         max_distance_m: 0.1,
+        explain_distance_m: f64::INFINITY,
         trust_agreement: 0.9,
         unsided: false,
     };
@@ -313,6 +314,16 @@ fn refinement_trusts_a_reliable_class_and_corrects_a_noisy_one() {
         ..rule
     };
     assert_eq!(fit::refine_labels(&vertices, &parts, &pts, &input, &segfit)[20], h);
+    // A head label 6 cm off the torso, where the fit confirms nothing: the fit does not explain
+    // it, so it keeps its label (SegFit's rule gives it the nearest part); 2 cm off, the fit
+    // explains it and relabels it.
+    let off = [Vector3::new(0.5, 0.06, 0.0), Vector3::new(0.5, 0.02, 0.0)];
+    let explain = fit::Refinement {
+        explain_distance_m: 0.05,
+        ..segfit
+    };
+    assert_eq!(fit::refine_labels(&vertices, &parts, &off, &[h, h], &explain), vec![h, t]);
+    assert_eq!(fit::refine_labels(&vertices, &parts, &off, &[h, h], &segfit), vec![t, t]);
 }
 
 #[test]

@@ -173,6 +173,10 @@ pub struct FitConfig {
     /// Label refinement: points farther than this from the fitted body are relabelled 0 (m),
     /// except those of trusted classes.
     pub refine_max_distance_m: f64,
+    /// Label refinement: a point farther than this from the fitted body (m) whose label the fit
+    /// does not confirm keeps it rather than take the nearest vertex's part (see
+    /// [`Refinement::explain_distance_m`]); infinite = SegFit's nearest-vertex rule.
+    pub refine_explain_distance_m: f64,
     /// Label refinement: input classes that agree with the fit at least this often keep their
     /// labels where the fit disagrees (see [`Refinement::trust_agreement`]); > 1 trusts none.
     pub refine_trust_agreement: f64,
@@ -225,6 +229,7 @@ impl Default for FitConfig {
             refine_claim_distance_m: 0.03,
             relabel_refit_min_fraction: 0.1,
             refine_max_distance_m: 0.10,
+            refine_explain_distance_m: 0.05,
             rel_tolerance: 1e-4,
             seed: 7,
         }
@@ -237,6 +242,7 @@ impl FitConfig {
         Refinement {
             keep_radius_m: self.refine_keep_radius_m,
             max_distance_m: self.refine_max_distance_m,
+            explain_distance_m: self.refine_explain_distance_m,
             trust_agreement: self.refine_trust_agreement,
             unsided,
         }
@@ -303,6 +309,9 @@ impl FitConfig {
         }
         if !nonneg(self.refine_keep_radius_m) {
             return bad("refine_keep_radius_m", "must be a non-negative length");
+        }
+        if !(self.refine_explain_distance_m > 0.0) {
+            return bad("refine_explain_distance_m", "must be a positive length (may be infinite)");
         }
         if !(self.refine_max_distance_m > 0.0) {
             return bad("refine_max_distance_m", "must be a positive length (may be infinite)");

@@ -1607,6 +1607,11 @@ pub struct Refinement {
     pub keep_radius_m: f64,
     /// Points farther than this from the fitted body become 0 (not the body; m).
     pub max_distance_m: f64,
+    /// A point farther than this from its nearest fitted vertex (m) that the fit does not
+    /// confirm keeps its input label instead of taking the nearest vertex's part: the fit does
+    /// not explain it (a limb fitted off its points), so the nearest part is a guess. Infinite =
+    /// always the nearest part (SegFit).
+    pub explain_distance_m: f64,
     /// An input class whose points agree with the fit (as for `keep_radius_m`) at least this often is trusted: its points keep their label where the
     /// fit disagrees or is far (the disagreement is then the fit's error, e.g. at a badly
     /// fitted hand).
@@ -1676,6 +1681,8 @@ pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]
             } else if let Some(p) = same {
                 p as u8
             } else if trusted[want as usize] && !rule.unsided {
+                want as u8
+            } else if d > rule.explain_distance_m && !rule.unsided {
                 want as u8
             } else {
                 nearest as u8
