@@ -862,6 +862,24 @@ fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
         "ankle {with:.0} mm with claims, {without:.0} without"
     );
     assert!(v2v1 < v2v1_without + 5.0, "the donor's fit: {v2v1:.1} vs {v2v1_without:.1} mm");
+    // The next frame, warm from this one, fusion again giving the shin away: the claimant is
+    // fitted from its last fit too (which holds the shin where the claim put it) and keeps
+    // the better, so the track does not restart cold every frame.
+    let first = fit::fit_frame(m, &inputs, &FitConfig::default()).unwrap();
+    let next: Vec<fit::PersonInput> = inputs
+        .iter()
+        .zip(&first.persons)
+        .map(|(p, (_, r))| fit::PersonInput {
+            warm_start: Some(r.as_ref().unwrap().params.clone()),
+            ..p.clone()
+        })
+        .collect();
+    let frame = fit::fit_frame(m, &next, &FitConfig::default()).unwrap();
+    let claimant = frame.persons[0].1.as_ref().unwrap();
+    let ankle_next = (claimant.output.joints[ankle] - gts[0].gt.joints[ankle]).norm() * 1e3;
+    eprintln!("next frame: ankle {ankle_next:.0} mm, warm {}", claimant.report.warm_started);
+    assert!(frame.claims.iter().any(|c| c.to == 0 && c.part == Part::LowerLegRight as u8));
+    assert!(claimant.report.warm_started && ankle_next < 60.0, "ankle {ankle_next:.0} mm");
 }
 
 #[test]

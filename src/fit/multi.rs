@@ -268,8 +268,9 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
         .map(|(i, p)| fitter.fit(&p.points, p.warm_start.as_ref(), &[], i))
         .collect();
     // Unexplained limb points claimed by a person without that limb: the claimant is fitted
-    // again from its part centroids (its limb must travel to the points, which a robust kernel
-    // of a few centimetres would ignore from a warm start), the donor from its first fit.
+    // again from the previous frame's fit, or, in a person's first frame, from its part
+    // centroids (its limb must travel to the points, which a robust kernel of a few
+    // centimetres would ignore from this frame's first fit), the donor from its first fit.
     let moves = if config.limb_claim_reach_m > 0.0 {
         claim_limbs(fitter, persons, &first)
     } else {
@@ -316,7 +317,13 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
             .map(|i| {
                 let pts = owned[i].as_ref()?;
                 Some(if claimant[i] {
-                    fitter.fit(pts, None, &[], i)
+                    // From the previous frame's fit where there is one (it holds the limb where
+                    // the last frame's claim put it), else from the part centroids.
+                    let cold = fitter.fit(pts, None, &[], i);
+                    match persons[i].warm_start.as_ref().map(|w| fitter.fit(pts, Some(w), &[], i)) {
+                        Some(Ok(warm)) if cold.as_ref().map_or(true, |c| warm.report.final_cost < c.report.final_cost) => Ok(warm),
+                        _ => cold,
+                    }
                 } else {
                     let warm = first[i].as_ref().ok().map(|f| f.params.clone());
                     let hold = first[i].as_ref().is_ok_and(|f| f.report.warm_started);
