@@ -317,8 +317,9 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
             .map(|i| {
                 let pts = owned[i].as_ref()?;
                 Some(if claimant[i] {
-                    // From the previous frame's fit where there is one (it holds the limb where
-                    // the last frame's claim put it), else from the part centroids.
+                    // From the part centroids and, where there is one, from the previous
+                    // frame's fit (it holds the limb where the last frame's claim put it); the
+                    // lower final objective is kept.
                     let cold = fitter.fit(pts, None, &[], i);
                     match persons[i].warm_start.as_ref().map(|w| fitter.fit(pts, Some(w), &[], i)) {
                         Some(Ok(warm)) if cold.as_ref().map_or(true, |c| warm.report.final_cost < c.report.final_cost) => Ok(warm),
