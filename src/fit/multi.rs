@@ -268,9 +268,9 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
         .map(|(i, p)| fitter.fit(&p.points, p.warm_start.as_ref(), &[], i))
         .collect();
     // Unexplained limb points claimed by a person without that limb: the claimant is fitted
-    // again from the previous frame's fit, or, in a person's first frame, from its part
-    // centroids (its limb must travel to the points, which a robust kernel of a few
-    // centimetres would ignore from this frame's first fit), the donor from its first fit.
+    // again from its part centroids (its limb must travel to the points, which a robust kernel
+    // of a few centimetres would ignore from this frame's first fit) and, where there is one,
+    // from the previous frame's fit, the lower objective kept; the donor from its first fit.
     let moves = if config.limb_claim_reach_m > 0.0 {
         claim_limbs(fitter, persons, &first)
     } else {
