@@ -107,7 +107,7 @@ fn per_person<M: Measurement>(c: &mut Criterion<M>, group: &str, s: &Setup) {
     ];
     for (name, cfg, warm) in configs {
         // As the product runs it: with the pose prior learned from the simulator's sampler.
-        let fitter = bodyfuse::cli::fitter_with_prior(&s.model, &cfg).unwrap_or_else(|e| panic!("{e}"));
+        let fitter = bodyfuse::cli::fitter(&s.model, &cfg).unwrap_or_else(|e| panic!("{e}"));
         let mut k = 0;
         g.bench_function(name, |b| {
             b.iter(|| {
@@ -143,7 +143,7 @@ fn main() {
     let mut g = wall.benchmark_group("fit_wall");
     g.sample_size(10);
     // The fitter is built once per job in `run`/`eval`; a frame costs the fits alone.
-    let fitter = bodyfuse::cli::fitter_with_prior(&s.model, &FitConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+    let fitter = bodyfuse::cli::fitter(&s.model, &FitConfig::default()).unwrap_or_else(|e| panic!("{e}"));
     g.bench_function("fit_frame_2_persons", |b| {
         b.iter(|| fit::fit_frame_with(&fitter, &inputs).persons.len())
     });

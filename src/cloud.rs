@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// `person` value of a point that belongs to no person.
 pub const NO_PERSON: u16 = u16::MAX;
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LabelledPoint {
     pub p_world: [f32; 3],
     pub rgb: [u8; 3],

@@ -14,7 +14,9 @@
 //! `calib` (rigs) → `recording` (frames on disk) → `parse` (2D parsing + detection, the only
 //! `ort` user) → `project` (back-projection) → `fuse` (multi-view fusion, seed 003) → `body`
 //! (body model + LBS) → `fit` (SegFit-style fitting, seed 000) → `eval` (metrics) → `viz` (the
-//! only `rerun` user) → `pipeline` (the per-frame job). `cv` is the OpenCV adapter; `sim` the
+//! only `rerun` user) → `pipeline` (the per-frame job: camera stage | fusion stage) → `service`
+//! (jobs, the pipelined run loop, outputs, the long-running service). `io` holds the output
+//! writers. `cv` is the OpenCV adapter; `sim` the
 //! ground-truth simulator.
 
 pub mod body;
@@ -27,10 +29,12 @@ pub mod fit;
 pub mod fuse;
 pub mod geom;
 pub mod image;
+pub mod io;
 pub mod parse;
 pub mod parts;
 pub mod pipeline;
 pub mod project;
 pub mod recording;
+pub mod service;
 pub mod sim;
 pub mod viz;

@@ -33,6 +33,8 @@ pub enum VizSink {
     Connect(String),
     /// Spawn a viewer (`rerun` executable on PATH, or the given path).
     Spawn(Option<PathBuf>),
+    /// Host a gRPC server in-process that viewers connect to (`bind`: address or port).
+    Serve { bind: String },
     /// Log nothing.
     Disabled,
 }
@@ -106,9 +108,106 @@ fn transform(iso: &Isometry3) -> rerun::Transform3D {
     )
 }
 
+/// One frame set for the viewer, in plain types.
+pub struct VizFrame<'a> {
+    pub frame: usize,
+    pub timestamp_s: Option<f64>,
+    pub views: Vec<VizView<'a>>,
+    pub scene_cloud: &'a [LabelledPoint],
+    pub persons: Vec<VizPerson<'a>>,
+    pub scalars: Vec<(&'a str, f64)>,
+    pub notes: Vec<VizNote>,
+}
+pub struct VizView<'a> {
+    pub camera_id: &'a str,
+    pub color: Option<&'a RgbImage>,
+    pub labels: Option<&'a LabelImage>,
+    pub depth: Option<&'a DepthImage>,
+    pub depth_units_per_m: f64,
+    pub boxes: Vec<VizBox2d>,
+}
+pub struct VizBox2d {
+    pub box_px: [f32; 4],
+    pub track_id: Option<u32>,
+    pub score: f32,
+}
+pub struct VizPerson<'a> {
+    pub track_id: u32,
+    pub cloud: &'a [LabelledPoint],
+    pub centroids: Vec<(Part, Point3)>,
+    pub ellipsoids: Vec<VizEllipsoid>,
+    pub box_min: Point3,
+    pub box_max: Point3,
+    pub mesh: Option<VizMesh<'a>>,
+    pub skeleton: Option<VizSkeleton>,
+}
+pub struct VizMesh<'a> {
+    pub vertices: &'a [Point3],
+    pub faces: &'a [[u32; 3]],
+    pub vertex_parts: &'a [Part],
+}
+pub struct VizSkeleton {
+    pub joints: Vec<Point3>,
+    pub parents: Vec<Option<usize>>,
+}
+pub struct VizNote {
+    pub text: String,
+    pub warn: bool,
+}
+
 impl Viz {
-    /// Opens a recording stream to `sink`.
-    pub fn new(app_id: &'static str, sink: &VizSink) -> Result<Viz, VizError> {
+    /// Opens a recording stream to `sinks` (interim: the first sink only).
+    pub fn new(app_id: &'static str, sinks: &[VizSink]) -> Result<Viz, VizError> {
+        Self::new_one(app_id, sinks.first().unwrap_or(&VizSink::Disabled))
+    }
+
+    pub fn log_setup(&self, rig: &Rig, _world_up: [f64; 3]) -> Result<(), VizError> {
+        self.log_rig(rig)
+    }
+
+    pub fn serve_url(&self) -> Option<String> {
+        None
+    }
+
+    pub fn close(self) -> Result<(), VizError> {
+        self.flush()
+    }
+
+    pub fn log_frame(&self, f: &VizFrame) -> Result<(), VizError> {
+        self.set_frame(f.frame, f.timestamp_s);
+        for v in &f.views {
+            let base = format!("world/cameras/{}", v.camera_id);
+            if let Some(img) = v.color {
+                let e = format!("{base}/image");
+                self.rec
+                    .log(e.as_str(), &rerun::Image::from_rgb24(img.data.clone(), [img.width, img.height]))
+                    .map_err(|err| log_err(&e, err))?;
+            }
+        }
+        self.log_cloud("world/cloud", f.scene_cloud, CloudColour::Part, 0.008)?;
+        self.clear("world/persons")?;
+        for p in &f.persons {
+            let base = format!("world/persons/{}", p.track_id);
+            self.log_cloud(&format!("{base}/cloud"), p.cloud, CloudColour::Person, 0.006)?;
+            self.log_centroids(&format!("{base}/centroids"), &p.centroids)?;
+            self.log_ellipsoids(&format!("{base}/ellipsoids"), &p.ellipsoids)?;
+            self.log_box(
+                &format!("{base}/box"),
+                &p.box_min,
+                &p.box_max,
+                &format!("person {}", p.track_id),
+                person_colour(p.track_id as u16),
+            )?;
+            if let Some(m) = &p.mesh {
+                self.log_mesh(&format!("{base}/mesh"), m.vertices, m.faces, Some(m.vertex_parts))?;
+            }
+        }
+        let text: Vec<&str> = f.notes.iter().map(|n| n.text.as_str()).collect();
+        self.log_text("report", &text.join("\n"), f.notes.iter().any(|n| n.warn))
+    }
+
+    /// Opens a recording stream to one sink.
+    fn new_one(app_id: &'static str, sink: &VizSink) -> Result<Viz, VizError> {
         let b = RecordingStreamBuilder::new(app_id);
         let err = |s: &str, e: rerun::RecordingStreamError| VizError::Sink {
             sink: s.to_owned(),
@@ -124,7 +223,7 @@ impl Viz {
                 }
                 b.spawn_opts(&opts).map_err(|e| err("spawned viewer", e))?
             }
-            VizSink::Disabled => b.enabled(false).buffered().map_err(|e| err("disabled", e))?,
+            VizSink::Disabled | VizSink::Serve { .. } => b.enabled(false).buffered().map_err(|e| err("disabled", e))?,
         };
         let viz = Viz { rec };
         viz.log_part_annotations()?;
@@ -133,7 +232,7 @@ impl Viz {
 
     /// Convenience: an `.rrd` file sink.
     pub fn to_file(app_id: &'static str, path: &Path) -> Result<Viz, VizError> {
-        Self::new(app_id, &VizSink::File(path.to_owned()))
+        Self::new(app_id, &[VizSink::File(path.to_owned())])
     }
 
     fn log_part_annotations(&self) -> Result<(), VizError> {

@@ -791,8 +791,8 @@ mod pipeline {
     use bodyfuse::calib::Rig;
     use bodyfuse::cv::{write_depth, write_labels, write_rgb};
     use bodyfuse::image::RgbImage;
-    use bodyfuse::parse::MaskParser;
-    use bodyfuse::pipeline::{boxes_from_instances, process_frame, DetectorSource, PipelineConfig};
+    use bodyfuse::parse::{boxes_from_instances, InstanceBoxDetector, MaskParser};
+    use bodyfuse::pipeline::{Pipeline, PipelineConfig, RecordingSource, TruthInputs};
     use bodyfuse::recording::Recording;
     use std::path::Path;
 
@@ -845,8 +845,18 @@ mod pipeline {
         );
         let rec = Recording::open(dir.path()).unwrap();
         let parser = MaskParser::new();
-        let cfg = PipelineConfig::default();
-        let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
+        let detector = InstanceBoxDetector;
+        let truth = TruthInputs {
+            part_masks: true,
+            instances: true,
+        };
+        let source = RecordingSource::new(&rec, truth);
+        // A fresh pipeline per call (no tracks carried over: each call is frame 0 again).
+        let step = || {
+            let mut p = Pipeline::new(rec.rig(), &parser, &detector, PipelineConfig::default(), None).unwrap();
+            p.step(source.frame(0).unwrap()).unwrap()
+        };
+        let r = step();
         assert_eq!(r.report.persons, 1, "{:#?}", r.report);
         assert!(
             r.report
@@ -856,11 +866,11 @@ mod pipeline {
             "{:#?}",
             r.report.cameras
         );
-        let cloud = r.labelled_cloud(&rec.rig().cameras);
+        let cloud = &r.cloud;
         assert_eq!(cloud.len(), r.raw_cloud().len());
         assert!(cloud.points.iter().any(|p| p.person == 0));
         // The scene cloud: background down-sampled, the person's points kept.
-        let scene_cloud = r.scene_cloud(&rec.rig().cameras, 0.05);
+        let scene_cloud = r.scene_cloud(0.05);
         assert!(scene_cloud.len() < cloud.len());
         assert_eq!(
             scene_cloud.points.iter().filter(|p| p.person == 0).count(),
@@ -868,7 +878,7 @@ mod pipeline {
         );
         // Remove camera 1's depth: reported, the others go on.
         std::fs::remove_file(dir.path().join("cam1/depth/000000.png")).unwrap();
-        let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
+        let r = step();
         assert_eq!(r.report.persons, 1);
         let c1 = &r.report.cameras[1];
         assert_eq!(c1.points, 0);
@@ -876,7 +886,7 @@ mod pipeline {
         // Remove camera 2's masks and ground truth: no labels, a note, still one person.
         std::fs::remove_file(dir.path().join("cam2/masks/000000.png")).unwrap();
         std::fs::remove_file(dir.path().join("ground_truth/cam2/parts/000000.png")).unwrap();
-        let r = process_frame(&rec, rec.frame(0).unwrap(), &parser, &DetectorSource::GroundTruth, &cfg, &[]).unwrap();
+        let r = step();
         assert_eq!(r.report.persons, 1);
         assert!(
             r.report.cameras[2]

@@ -82,7 +82,9 @@ fn run_on_the_sample_writes_clouds_fits_and_a_valid_rrd() {
     ]);
     assert!(posed.is_file());
     let report = json(&out.join("report.json"));
-    assert_eq!(report.as_array().map(|a| a.len()), Some(2));
+    assert_eq!(report["frames"].as_array().map(|a| a.len()), Some(2));
+    assert_eq!(report["summary"]["stop"]["kind"], "end_of_source");
+    assert_eq!(report["summary"]["stats"]["frames_done"], 2);
     let rrd = out.join("bodyfuse.rrd");
     let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(&rrd).output().unwrap();
     assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));

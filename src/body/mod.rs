@@ -44,7 +44,7 @@ pub mod synthetic;
 pub use arrays::ModelArrays;
 pub use jacobian::{BodyJacobian, JacobianRequest};
 pub use lbs::VertexSet;
-pub use params::SmplxParams;
+pub use params::{pose_blocks, SmplxParams};
 pub use posedirs::{PoseDirs, PosePrecision};
 
 use crate::geom::{Isometry3, Point3, Vector3};

@@ -94,7 +94,7 @@ pub fn pose_blocks(model: &BodyModel) -> Vec<(&'static str, usize)> {
 }
 
 impl SmplxParams {
-    fn block(&self, name: &str) -> &[f64] {
+    pub fn block(&self, name: &str) -> &[f64] {
         match name {
             "global_orient" => &self.global_orient,
             "body_pose" => &self.body_pose,

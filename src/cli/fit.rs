@@ -2,7 +2,7 @@
 //! with `--synthetic N` — to N ground-truth-first synthetic clouds, reporting V2V/J2J/PA-MPJPE,
 //! completed-cloud distances, segmentation before/after refinement and fit times.
 
-use crate::body::{BodyModel, BodyParams};
+use crate::body::BodyModel;
 use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
 use crate::eval::body as metrics;
 use crate::fit::{self, synth, Ablation, FitConfig, FitResult, Optimiser, PersonInput};
@@ -10,7 +10,6 @@ use crate::geom::Point3;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde_json::json;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -127,7 +126,7 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
             warm_start: None,
         })
         .collect();
-    let frame = fit::fit_frame_with(&super::fitter_with_prior(model, cfg)?, &inputs);
+    let frame = fit::fit_frame_with(&super::fitter(model, cfg)?, &inputs);
     let mut refined = LabelledCloud::default();
     let mut summary = Vec::new();
     for c in &frame.claims {
@@ -136,7 +135,7 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
     for (i, (person, res)) in frame.persons.iter().enumerate() {
         match res {
             Ok(r) => {
-                write_person(model, &args.out, *person, r, args.completed_samples)?;
+                crate::io::write_person_fit(model, &args.out, *person, r, args.completed_samples)?;
                 for (p, &l) in frame.points_of(i, &inputs).iter().zip(&r.refined_labels) {
                     refined.points.push(LabelledPoint { part: l, ..*p });
                 }
@@ -207,107 +206,8 @@ fn compare_with_truth(model: &BodyModel, path: &Path, person: u16, r: &FitResult
     }))
 }
 
-/// The SMPL-X-named parameter arrays: `global_orient` (3), `body_pose` ((J−1)×3, every
-/// non-root joint in model order), `betas` (B), `transl` (3).
-fn smplx_arrays(p: &BodyParams) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
-    let go = p.pose.first().map(|v| vec![v.x, v.y, v.z]).unwrap_or_else(|| vec![0.0; 3]);
-    let bp = p.pose.iter().skip(1).flat_map(|v| [v.x, v.y, v.z]).collect();
-    (go, bp, p.betas.clone(), vec![p.transl.x, p.transl.y, p.transl.z])
-}
-
-pub fn write_person(model: &BodyModel, out: &Path, person: u16, r: &FitResult, completed_samples: usize) -> Result<()> {
-    let stem = out.join(format!("person_{person}"));
-    let (go, bp, betas, transl) = smplx_arrays(&r.params);
-    let nj = r.params.pose.len();
-    let params_json = json!({
-        "model": "bodyfuse-fit",
-        "global_orient": go,
-        "body_pose": bp.chunks(3).collect::<Vec<_>>(),
-        "betas": betas,
-        "transl": transl,
-        "joint_names": model.joint_names(),
-    });
-    write_json(&stem.with_extension("params.json"), &params_json)?;
-    {
-        let path = stem.with_extension("params.npz");
-        let f = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        let mut z = ndarray_npy::NpzWriter::new(f);
-        z.add_array("global_orient", &ndarray::Array2::from_shape_vec((1, 3), go)?)?;
-        z.add_array("body_pose", &ndarray::Array2::from_shape_vec((nj.saturating_sub(1), 3), bp)?)?;
-        z.add_array("betas", &ndarray::Array2::from_shape_vec((1, betas.len()), betas)?)?;
-        z.add_array("transl", &ndarray::Array2::from_shape_vec((1, 3), transl)?)?;
-        z.finish()?;
-    }
-    write_mesh_ply(&stem.with_extension("mesh.ply"), &r.output.vertices, model.faces())?;
-    write_mesh_obj(&stem.with_extension("mesh.obj"), &r.output.vertices, model.faces())?;
-    let samples = fit::sample::sample_surface(
-        &r.output.vertices,
-        model.faces(),
-        model.vertex_parts(),
-        completed_samples,
-        person as u64,
-    );
-    let completed = LabelledCloud {
-        points: samples
-            .iter()
-            .map(|s| LabelledPoint {
-                p_world: [s.p.x as f32, s.p.y as f32, s.p.z as f32],
-                rgb: s.part.colour(),
-                part: s.part as u8,
-                person,
-                camera: 0,
-            })
-            .collect(),
-    };
-    completed.write_ply(&stem.with_extension("completed.ply"))?;
-    write_json(&stem.with_extension("report.json"), &json!(r.report))?;
-    Ok(())
-}
-
 fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
-    let text = serde_json::to_string_pretty(v)?;
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
-}
-
-/// Binary PLY mesh (float x y z, uchar-count int vertex_indices faces).
-pub fn write_mesh_ply(path: &Path, vertices: &[Point3], faces: &[[u32; 3]]) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(f);
-    write!(
-        w,
-        "ply\nformat binary_little_endian 1.0\ncomment bodyfuse fitted body, world frame, metres\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
-        vertices.len(),
-        faces.len()
-    )?;
-    let mut buf = Vec::with_capacity(vertices.len() * 12 + faces.len() * 13);
-    for v in vertices {
-        for c in [v.x as f32, v.y as f32, v.z as f32] {
-            buf.extend_from_slice(&c.to_le_bytes());
-        }
-    }
-    for f in faces {
-        buf.push(3);
-        for &i in f {
-            buf.extend_from_slice(&(i as i32).to_le_bytes());
-        }
-    }
-    w.write_all(&buf)?;
-    w.flush()?;
-    Ok(())
-}
-
-pub fn write_mesh_obj(path: &Path, vertices: &[Point3], faces: &[[u32; 3]]) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(f);
-    writeln!(w, "# bodyfuse fitted body, world frame, metres")?;
-    for v in vertices {
-        writeln!(w, "v {:.6} {:.6} {:.6}", v.x, v.y, v.z)?;
-    }
-    for f in faces {
-        writeln!(w, "f {} {} {}", f[0] + 1, f[1] + 1, f[2] + 1)?;
-    }
-    w.flush()?;
-    Ok(())
+    Ok(crate::io::write_json(path, v)?)
 }
 
 /// Metrics of one synthetic person's fit.
@@ -336,7 +236,7 @@ pub fn evaluate_synthetic(
     n: usize,
     seed: u64,
 ) -> Result<Vec<Result<SynthEval, String>>> {
-    let fitter = super::fitter_with_prior(model, cfg)?;
+    let fitter = super::fitter(model, cfg)?;
     let joints = fit::body_joint_indices(model);
     let persons = synth::persons(model, &joints, scfg, n, seed);
     let mut out = Vec::new();

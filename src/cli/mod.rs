@@ -25,6 +25,12 @@ pub enum Command {
     Run(run::RunArgs),
     /// Evaluate fusion against a recording's ground truth (seed 003 metrics, with and without MVR).
     Eval(run::EvalArgs),
+    /// Time the pipeline on a recording: per-stage latency (median, p95) and frame sets/s.
+    Bench(run::BenchArgs),
+    /// Run as a service until SIGINT/SIGTERM (see `bodyfuse config --print-default`).
+    Serve(run::ServeArgs),
+    /// Service configuration: print the defaults.
+    Config(run::ConfigArgs),
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
     /// Parse and detect people in photos: label masks, overlays, boxes.
@@ -40,6 +46,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calib(a) => calib::run(a),
         Command::Run(a) => run::run(a),
         Command::Eval(a) => run::eval(a),
+        Command::Bench(a) => run::bench(a),
+        Command::Serve(a) => run::serve(a),
+        Command::Config(a) => run::config(a),
         Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
         Command::Simulate(a) => sim::run(a),
@@ -47,24 +56,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-/// The fitter for `model` with the pose prior learned from the simulator's pose sampler when
-/// `pose_prior_weight` > 0 (2000 poses, fixed seed: deterministic; a mixture with one
-/// component per pose family). A model the sampler cannot
-/// pose (joint names it does not know) is fitted without the prior, with a note on stderr.
-pub fn fitter_with_prior<'m>(model: &'m crate::body::BodyModel, cfg: &crate::fit::FitConfig) -> anyhow::Result<crate::fit::Fitter<'m>> {
-    let fitter = crate::fit::Fitter::new(model, cfg.clone())?;
-    if cfg.pose_prior_weight <= 0.0 {
-        return Ok(fitter);
+/// The production fitter ([`crate::fit::production_fitter`]), its note on stderr.
+pub fn fitter<'m>(model: &'m crate::body::BodyModel, cfg: &crate::fit::FitConfig) -> anyhow::Result<crate::fit::Fitter<'m>> {
+    let (fitter, note) = crate::fit::production_fitter(model, cfg)?;
+    if let Some(n) = note {
+        eprintln!("note: {n}");
     }
-    let samples = match crate::sim::people::sample_poses(model, &crate::sim::config::PeopleConfig::default(), 2000, 17) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("note: fitting without the learned pose prior: {e}");
-            return Ok(fitter);
-        }
-    };
-    let (poses, labels): (Vec<_>, Vec<_>) = samples.into_iter().unzip();
-    let joints = crate::fit::body_joint_indices(model);
-    let prior = crate::fit::PosePrior::learn_mixture(&poses, &labels, &joints, 0.15)?;
-    Ok(fitter.with_pose_prior(prior)?)
+    Ok(fitter)
 }

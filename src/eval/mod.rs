@@ -1,4 +1,7 @@
-//! Evaluation metrics.
+//! Evaluation metrics, and the evaluator of a run against ground truth ([`run`]).
 
 pub mod body;
+pub mod run;
 pub mod seg;
+
+pub use run::{table, Evaluator, FrameTruth, Metrics};

@@ -14,6 +14,7 @@
 
 mod multi;
 pub mod prior;
+pub mod relabel;
 pub mod robust;
 pub mod sample;
 pub mod sides;
@@ -22,6 +23,7 @@ pub mod synth;
 
 pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, LimbClaim, PersonInput};
 pub use prior::{PosePrior, PriorError};
+pub use relabel::refine_frame_cloud;
 pub use robust::RobustKernel;
 pub use solver::{claim_background, gram_block_sparse, refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
 
@@ -433,4 +435,26 @@ pub fn fit_person(
 /// also the natural set for J2J (fingers, toes, eyes and jaw are held at rest).
 pub fn body_joint_indices(model: &BodyModel) -> Vec<usize> {
     solver::default_free_joints(model)
+}
+
+/// The production fitter for `model`: with the pose prior learned from the simulator's pose
+/// sampler when `pose_prior_weight` > 0 (2000 poses, fixed seed: deterministic; a mixture with
+/// one component per pose family). A model the sampler cannot pose (joint names it does not
+/// know) is fitted without the prior; the second value then says why.
+pub fn production_fitter<'m>(model: &'m BodyModel, cfg: &FitConfig) -> Result<(Fitter<'m>, Option<String>), FitError> {
+    let fitter = Fitter::new(model, cfg.clone())?;
+    if cfg.pose_prior_weight <= 0.0 {
+        return Ok((fitter, None));
+    }
+    let samples = match crate::sim::people::sample_poses(model, &crate::sim::config::PeopleConfig::default(), 2000, 17) {
+        Ok(s) => s,
+        Err(e) => return Ok((fitter, Some(format!("fitting without the learned pose prior: {e}")))),
+    };
+    let (poses, labels): (Vec<_>, Vec<_>) = samples.into_iter().unzip();
+    let joints = body_joint_indices(model);
+    let prior = PosePrior::learn_mixture(&poses, &labels, &joints, 0.15).map_err(|e| FitError::Config {
+        field: "pose_prior_weight",
+        message: format!("cannot learn the pose prior: {e}"),
+    })?;
+    Ok((fitter.with_pose_prior(prior)?, None))
 }

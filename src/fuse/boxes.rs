@@ -6,10 +6,10 @@ use crate::cv::contour::{self, Contour};
 use crate::geom::{Point2, Point3};
 use crate::image::LabelImage;
 use crate::parts::{Part, NUM_PARTS};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// One part region's centre (Algorithm 1's `point`): `[x, y, z, label, id]` plus where it came from.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PartCentre {
     /// Canonical part id.
     pub part: u8,
@@ -24,7 +24,7 @@ pub struct PartCentre {
 /// A 3D person box `[p_min, p_max, p_mean]` over the person's part centres (seed 003:
 /// `p_mean = (p_min + p_max) / 2`). Membership tests grow it by a margin (see
 /// [`PersonBox3::contains`]).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PersonBox3 {
     pub p_min: Point3,
     pub p_max: Point3,
@@ -71,7 +71,7 @@ impl PersonBox3 {
 }
 
 /// Algorithm 1's output for one view.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ViewBoxes {
     pub camera_index: u8,
     /// One box per detection that got part centres.

@@ -272,14 +272,14 @@ pub struct ViewInput<'a> {
 }
 
 /// Something about one view worth telling the user (not an error: fusion went on).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ViewNote {
     pub camera_index: u8,
     pub message: String,
 }
 
 /// Counts of what fusion did (for reports and tests).
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FusionStats {
     pub input_points: usize,
     pub body_points_in: usize,
@@ -340,9 +340,42 @@ impl FusionOutput {
     }
 }
 
-/// Fuses one frame set of views (see the module docs). `views` may be empty, hold views without
-/// labels or points, or see nobody: the result is then empty with notes saying why.
+/// Fuses one frame set of views (see the module docs): [`view_boxes`] on every view, then
+/// [`fuse_with_view_boxes`]. `views` may be empty, hold views without labels or points, or see
+/// nobody: the result is then empty with notes saying why.
 pub fn fuse_views(views: &[ViewInput], cfg: &FuseConfig) -> Result<FusionOutput, FuseError> {
+    cfg.validate()?;
+    use rayon::prelude::*;
+    if !cfg.mvr {
+        return fuse_with_view_boxes(views, Vec::new(), cfg);
+    }
+    let t = std::time::Instant::now();
+    let local: Vec<ViewBoxResult> = views.par_iter().map(|v| view_boxes(v, cfg)).collect();
+    let boxes_ms = t.elapsed().as_secs_f64() * 1e3;
+    let mut out = fuse_with_view_boxes(views, local, cfg)?;
+    out.stats.boxes_ms = boxes_ms;
+    Ok(out)
+}
+
+/// Stage 1 of one view on its own (Algorithm 1): the view's single-view person boxes and the
+/// notes they raised. Needs nothing from the other views, so it runs where the camera is (the
+/// camera stage of [`crate::pipeline`]); the result is serialisable.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ViewBoxResult {
+    pub boxes: ViewBoxes,
+    pub notes: Vec<ViewNote>,
+}
+
+/// Algorithm 1 on one view (see [`ViewBoxResult`]). `cfg` must be validated.
+pub fn view_boxes(view: &ViewInput, cfg: &FuseConfig) -> ViewBoxResult {
+    let body = boxes::body_indices(view.points);
+    let (boxes, notes) = boxes::single_view_boxes_indexed(view, &body, cfg);
+    ViewBoxResult { boxes, notes }
+}
+
+/// Stages 2–4 (merging, point labels, persons) given each view's stage-1 result, in view order
+/// (`view_boxes` is ignored without MVR). A view without a stage-1 result makes no boxes.
+pub fn fuse_with_view_boxes(views: &[ViewInput], view_boxes: Vec<ViewBoxResult>, cfg: &FuseConfig) -> Result<FusionOutput, FuseError> {
     cfg.validate()?;
     let mut out = FusionOutput::default();
     out.stats.input_points = views.iter().map(|v| v.points.len()).sum();
@@ -352,32 +385,36 @@ pub fn fuse_views(views: &[ViewInput], cfg: &FuseConfig) -> Result<FusionOutput,
         out.stats.body_points_out = out.stats.body_points_in;
         return Ok(out);
     }
-    // 1. Algorithm 1 per view (in parallel), after the one full pass over each view's points.
     let ms = |t: std::time::Instant| t.elapsed().as_secs_f64() * 1e3;
-    let t = std::time::Instant::now();
+    // The one full pass over each view's points: body points and points no colour camera saw.
     let transfer = cfg.label_transfer_cell_m > 0.0;
-    let per_view: Vec<(ViewBoxes, Vec<ViewNote>, Vec<u32>, Vec<u32>)> = views
+    let indices: Vec<(Vec<u32>, Vec<u32>)> = views
         .par_iter()
         .map(|v| {
-            let (body, unseen) = if transfer {
+            if transfer {
                 boxes::body_and_unseen_indices(v.points)
             } else {
                 (boxes::body_indices(v.points), Vec::new())
-            };
-            let (vb, notes) = boxes::single_view_boxes_indexed(v, &body, cfg);
-            (vb, notes, body, unseen)
+            }
         })
         .collect();
+    let mut local = view_boxes.into_iter();
     let mut body_idx = Vec::with_capacity(views.len());
     let mut unseen_idx = Vec::with_capacity(views.len());
-    for (vb, notes, body, unseen) in per_view {
-        out.view_boxes.push(vb);
-        out.notes.extend(notes);
+    for (v, (body, unseen)) in views.iter().zip(indices) {
+        let r = local.next().unwrap_or_else(|| ViewBoxResult {
+            boxes: ViewBoxes {
+                camera_index: v.camera_index,
+                ..Default::default()
+            },
+            notes: Vec::new(),
+        });
+        out.view_boxes.push(r.boxes);
+        out.notes.extend(r.notes);
         out.stats.body_points_in += body.len();
         body_idx.push(body);
         unseen_idx.push(unseen);
     }
-    out.stats.boxes_ms = ms(t);
     // 2. Merge across views.
     let t = std::time::Instant::now();
     out.boxes = boxes::merge_boxes(&out.view_boxes, cfg);

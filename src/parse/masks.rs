@@ -2,7 +2,7 @@
 //! ground-truth `parts/`, or another tool's output), supplied by the caller per image.
 
 use crate::image::{LabelImage, RgbImage};
-use crate::parse::{ParseError, Parser};
+use crate::parse::{Detector, ParseError, Parser, PersonBox};
 use crate::parts::NUM_PARTS;
 
 /// Passes caller-supplied label images through, checked (size, ids) and optionally remapped.
@@ -80,4 +80,40 @@ impl Parser for MaskParser {
         let m = masks.ok_or(ParseError::MissingMasks)?;
         self.labels(m, Some((image.width, image.height)))
     }
+}
+
+/// The `gt` detector: the box of each person's pixels in the view's instance mask (value k+1 =
+/// person k), score 1. For upper-bound evaluations on recordings with ground truth, where the
+/// frame source supplies the instance masks.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct InstanceBoxDetector;
+
+impl Detector for InstanceBoxDetector {
+    fn name(&self) -> &str {
+        "gt"
+    }
+    fn detect(&self, _image: &RgbImage) -> Result<Vec<PersonBox>, ParseError> {
+        Err(ParseError::MissingInstances)
+    }
+    fn detect_view(&self, _image: &RgbImage, instances: Option<&LabelImage>) -> Result<Vec<PersonBox>, ParseError> {
+        instances.map(boxes_from_instances).ok_or(ParseError::MissingInstances)
+    }
+}
+
+/// Person boxes from an instance mask: the pixel bounds of each instance k+1 → box k.
+pub fn boxes_from_instances(instances: &LabelImage) -> Vec<PersonBox> {
+    let mut b: Vec<Option<[f32; 4]>> = vec![None; 256];
+    let w = instances.width.max(1);
+    for (i, &k) in instances.data.iter().enumerate() {
+        if k == 0 {
+            continue;
+        }
+        let (x, y) = ((i as u32 % w) as f32, (i as u32 / w) as f32);
+        let e = &mut b[k as usize];
+        *e = Some(match e {
+            None => [x, y, x + 1.0, y + 1.0],
+            Some(q) => [q[0].min(x), q[1].min(y), q[2].max(x + 1.0), q[3].max(y + 1.0)],
+        });
+    }
+    b.into_iter().flatten().map(|box_px| PersonBox { box_px, score: 1.0 }).collect()
 }

@@ -29,7 +29,7 @@ pub mod runtime;
 pub mod spec;
 pub mod tensor;
 
-pub use masks::MaskParser;
+pub use masks::{boxes_from_instances, InstanceBoxDetector, MaskParser};
 pub use model::{SpecDetector, SpecParser};
 pub use runtime::{ExecutionProvider, RuntimeConfig};
 pub use spec::{DetectorSpec, ParserSpec};
@@ -72,6 +72,8 @@ pub enum ParseError {
     BadImage { message: String },
     #[error("the `masks` parser needs a label mask for this image, and none was given")]
     MissingMasks,
+    #[error("the `gt` detector needs a person-instance mask for this image, and none was given")]
+    MissingInstances,
     #[error("bad label mask: {message}")]
     MaskFormat { message: String },
     #[error("cannot find {name}; looked at: {}", fmt_paths(.searched))]
@@ -98,6 +100,13 @@ pub trait Parser: Send + Sync {
 pub trait Detector: Send + Sync {
     fn name(&self) -> &str;
     fn detect(&self, image: &RgbImage) -> Result<Vec<PersonBox>, ParseError>;
+    /// [`Self::detect`] on one camera's view, given the view's person-instance mask when the
+    /// frame source has one (a recording's ground truth). Model detectors ignore the mask;
+    /// [`InstanceBoxDetector`] needs it.
+    fn detect_view(&self, image: &RgbImage, instances: Option<&LabelImage>) -> Result<Vec<PersonBox>, ParseError> {
+        let _ = instances;
+        self.detect(image)
+    }
 }
 
 /// Which parser to run: the default BodyPix spec, a spec file, or the `masks` backend.

@@ -1,0 +1,237 @@
+//! The fusion stage: the view results of one frame set → multi-view fusion (stages 2–4 of
+//! [`crate::fuse`]) → tracking (every person gets its track id) → the body-model fit of every
+//! person, warm-started from its track → the fused cloud's labels refined from the fitted
+//! bodies. It needs the rig (for the cameras' poses) and the body model; nothing else.
+
+use super::camera::{CameraNote, ViewImages, ViewResult};
+use super::track::{TrackId, Tracker};
+use super::{CameraReport, FrameReport, FrameResult, PersonFitSummary, PipelineConfig, PipelineError};
+use crate::body::BodyModel;
+use crate::calib::{RgbdCamera, Rig};
+use crate::cloud::NO_PERSON;
+use crate::fit::{FitConfig, FitError, Fitter, PersonInput};
+use crate::fuse::{fuse_with_view_boxes, FusionOutput, ViewBoxResult, ViewInput};
+use std::time::Instant;
+
+/// The body-model fit of the fusion stage: the model, its fitter (built once) and the config.
+pub struct FitStage<'m> {
+    pub model: &'m BodyModel,
+    pub fitter: Fitter<'m>,
+    /// Why the fitter runs without its learned pose prior, when it does.
+    pub note: Option<String>,
+}
+
+impl<'m> FitStage<'m> {
+    /// The production fitter for `model` (see [`crate::fit::production_fitter`]).
+    pub fn new(model: &'m BodyModel, cfg: FitConfig) -> Result<FitStage<'m>, FitError> {
+        cfg.validate()?;
+        let (fitter, note) = crate::fit::production_fitter(model, &cfg)?;
+        Ok(FitStage { model, fitter, note })
+    }
+
+    pub fn config(&self) -> &FitConfig {
+        self.fitter.config()
+    }
+}
+
+/// The fusion stage of a pipeline (one per rig; it keeps the tracks between frame sets).
+pub struct FusionStage<'m> {
+    rig: Rig,
+    cfg: PipelineConfig,
+    fit: Option<FitStage<'m>>,
+    tracker: Tracker,
+}
+
+impl<'m> FusionStage<'m> {
+    /// `cfg` must be validated ([`PipelineConfig::validate`]).
+    pub fn new(rig: Rig, cfg: PipelineConfig, fit: Option<FitStage<'m>>) -> FusionStage<'m> {
+        let tracker = Tracker::new(cfg.tracking.clone());
+        FusionStage { rig, cfg, fit, tracker }
+    }
+
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+
+    pub fn fit_stage(&self) -> Option<&FitStage<'m>> {
+        self.fit.as_ref()
+    }
+
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    /// Fuses, tracks, fits and refines one frame set. `views` may miss cameras (a camera that
+    /// failed or was late) or be empty; `images` (same order, may be empty) are carried into
+    /// the result for the viewer. Only a bad configuration is an error.
+    pub fn step(
+        &mut self,
+        frame: usize,
+        timestamp_s: Option<f64>,
+        views: Vec<ViewResult>,
+        images: Vec<ViewImages>,
+    ) -> Result<FrameResult, PipelineError> {
+        let t0 = Instant::now();
+        let mut report = FrameReport {
+            frame,
+            timestamp_s,
+            ..Default::default()
+        };
+        for v in &views {
+            report.cameras.push(CameraReport::of(v));
+            report.times.parse_ms = report.times.parse_ms.max(v.times.parse_ms);
+            report.times.backproject_ms = report.times.backproject_ms.max(v.times.backproject_ms);
+            report.times.boxes_ms = report.times.boxes_ms.max(v.times.boxes_ms);
+            report.times.camera_ms = report.times.camera_ms.max(v.times.total_ms);
+        }
+        // 1. Fusion (the views' Algorithm 1 boxes came with them).
+        let tf = Instant::now();
+        let mut fusion = self.fuse(&views)?;
+        report.times.fuse_ms = ms(tf);
+        route_fusion_notes(&fusion, &mut report);
+        // 2. Tracking: fused person ids become track ids.
+        let centroids: Vec<_> = fusion.persons.iter().map(|p| p.centroid).collect();
+        let assigned = self.tracker.assign(&centroids);
+        let ids: Vec<TrackId> = assigned.iter().map(|a| a.0).collect();
+        relabel_persons(&mut fusion, &ids);
+        report.persons = fusion.persons.len();
+        report.tracks = ids.clone();
+        report.fusion = fusion.stats.clone();
+        if fusion.persons.is_empty() {
+            report.notes.push("no person found in this frame".into());
+        }
+        let mut result = FrameResult {
+            report,
+            views,
+            images,
+            fusion,
+            ..Default::default()
+        };
+        result.cloud = {
+            let inputs = inputs(&self.rig, &result.views);
+            result.fusion.labelled_cloud(&inputs)
+        };
+        // 3. Fit, warm-started from the tracks; 4. labels refined from the fits.
+        if let Some(stage) = &self.fit {
+            let tfit = Instant::now();
+            let persons: Vec<PersonInput> = result
+                .fusion
+                .persons
+                .iter()
+                .zip(assigned)
+                .map(|(p, (track, warm))| PersonInput {
+                    person: track,
+                    points: p.cloud.points.clone(),
+                    warm_start: warm,
+                })
+                .collect();
+            let fits = crate::fit::fit_frame_with(&stage.fitter, &persons);
+            for (k, r) in &fits.persons {
+                self.tracker.set_fit(*k, r.as_ref().ok().map(|f| f.params.clone()));
+            }
+            result.report.times.fit_ms = ms(tfit);
+            result.report.notes.extend(fits.claims.iter().map(|c| format!("fit: {c}")));
+            result.report.fits = fits.persons.iter().map(|(k, r)| PersonFitSummary::of(*k, r)).collect();
+            if self.cfg.refine_labels {
+                let tr = Instant::now();
+                let cell = self.cfg.fusion.voxel_size_m;
+                result.refined = Some(crate::fit::refine_frame_cloud(
+                    stage.model,
+                    stage.config(),
+                    &result.cloud,
+                    &fits,
+                    cell,
+                ));
+                result.report.times.refine_ms = ms(tr);
+            }
+            result.fits = Some(fits);
+        }
+        result.report.times.fusion_stage_ms = ms(t0);
+        result.report.times.total_ms = result.report.times.camera_ms + result.report.times.fusion_stage_ms;
+        Ok(result)
+    }
+
+    fn fuse(&self, views: &[ViewResult]) -> Result<FusionOutput, PipelineError> {
+        let detections: Vec<Vec<[f32; 4]>> = views.iter().map(|v| v.detections.iter().map(|d| d.box_px).collect()).collect();
+        let mut inputs = Vec::with_capacity(views.len());
+        let mut local = Vec::with_capacity(views.len());
+        for (v, d) in views.iter().zip(&detections) {
+            let Some(camera) = self.rig.cameras.get(v.camera_index) else {
+                continue;
+            };
+            inputs.push(view_input(v, camera, d));
+            local.push(v.boxes.clone().unwrap_or_else(|| ViewBoxResult {
+                boxes: crate::fuse::ViewBoxes {
+                    camera_index: camera_u8(v.camera_index),
+                    ..Default::default()
+                },
+                notes: Vec::new(),
+            }));
+        }
+        Ok(fuse_with_view_boxes(&inputs, local, &self.cfg.fusion)?)
+    }
+}
+
+fn view_input<'a>(v: &'a ViewResult, camera: &'a RgbdCamera, detections: &'a [[f32; 4]]) -> ViewInput<'a> {
+    ViewInput {
+        camera_index: camera_u8(v.camera_index),
+        camera,
+        labels: None,
+        detections,
+        points: &v.points,
+    }
+}
+
+/// The fusion inputs of a frame's views, in view order (views of cameras not in the rig skipped).
+pub(super) fn inputs<'a>(rig: &'a Rig, views: &'a [ViewResult]) -> Vec<ViewInput<'a>> {
+    views
+        .iter()
+        .filter_map(|v| rig.cameras.get(v.camera_index).map(|c| view_input(v, c, &[])))
+        .collect()
+}
+
+pub(super) fn camera_u8(i: usize) -> u8 {
+    i.min(u8::MAX as usize) as u8
+}
+
+/// Fusion's notes go to the camera they are about, or to the frame.
+fn route_fusion_notes(fusion: &FusionOutput, report: &mut FrameReport) {
+    for n in &fusion.notes {
+        let note = CameraNote::Fusion {
+            message: n.message.clone(),
+        };
+        match report.cameras.iter_mut().find(|c| camera_u8(c.camera_index) == n.camera_index) {
+            Some(c) => c.notes.push(note.to_string()),
+            None => report.notes.push(n.message.clone()),
+        }
+    }
+    for vb in &fusion.view_boxes {
+        if let Some(c) = report.cameras.iter_mut().find(|c| camera_u8(c.camera_index) == vb.camera_index) {
+            c.boxes = vb.boxes.len();
+        }
+    }
+}
+
+/// Replaces fusion's per-frame person indices by track ids everywhere they appear.
+fn relabel_persons(fusion: &mut FusionOutput, ids: &[TrackId]) {
+    let map = |k: u16| -> u16 {
+        if k == NO_PERSON {
+            k
+        } else {
+            ids.get(k as usize).copied().unwrap_or(NO_PERSON)
+        }
+    };
+    for p in &mut fusion.persons {
+        p.id = map(p.id);
+        for q in &mut p.cloud.points {
+            q.person = map(q.person);
+        }
+    }
+    for a in &mut fusion.assignments {
+        a.person = map(a.person);
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

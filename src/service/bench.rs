@@ -1,0 +1,145 @@
+//! `bodyfuse bench`: per-stage latency (median, p95) over a run and the end-to-end rate in frame
+//! sets per second, with the stages pipelined (as `run` and `serve` run them) and, for
+//! comparison, one after the other.
+
+use crate::pipeline::{FrameReport, FrameResult};
+use serde::Serialize;
+
+/// Median and 95th percentile of one stage's milliseconds.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct StageStat {
+    pub stage: String,
+    pub median_ms: f64,
+    pub p95_ms: f64,
+    pub n: usize,
+}
+
+/// The figures of one bench run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct BenchReport {
+    pub mode: String,
+    pub frames: usize,
+    pub wall_s: f64,
+    pub frame_sets_per_s: f64,
+    pub persons_mean: f64,
+    pub stages: Vec<StageStat>,
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[k.min(sorted.len() - 1)]
+}
+
+/// Stage statistics of frame reports.
+pub fn stage_stats(reports: &[FrameReport]) -> Vec<StageStat> {
+    let stages: [(&str, fn(&FrameReport) -> f64); 9] = [
+        ("parse+detect (slowest camera)", |r| r.times.parse_ms),
+        ("back-project (slowest camera)", |r| r.times.backproject_ms),
+        ("algorithm 1 boxes (slowest camera)", |r| r.times.boxes_ms),
+        ("camera stage (slowest camera)", |r| r.times.camera_ms),
+        ("fuse", |r| r.times.fuse_ms),
+        ("fit (all persons)", |r| r.times.fit_ms),
+        ("refine labels", |r| r.times.refine_ms),
+        ("fusion stage", |r| r.times.fusion_stage_ms),
+        ("latency camera + fusion", |r| r.times.total_ms),
+    ];
+    stages
+        .iter()
+        .map(|(name, f)| {
+            let mut v: Vec<f64> = reports.iter().map(f).collect();
+            v.sort_by(f64::total_cmp);
+            StageStat {
+                stage: name.to_string(),
+                median_ms: percentile(&v, 0.5),
+                p95_ms: percentile(&v, 0.95),
+                n: v.len(),
+            }
+        })
+        .collect()
+}
+
+/// Collects frame reports during a run.
+#[derive(Default)]
+pub struct BenchCollector {
+    pub reports: Vec<FrameReport>,
+}
+
+impl BenchCollector {
+    pub fn add(&mut self, r: &FrameResult) {
+        self.reports.push(r.report.clone());
+    }
+
+    /// The report of a run of `wall_s` seconds; the first `warmup` frame sets are left out of
+    /// the stage statistics (they include lazy initialisation).
+    pub fn finish(&self, mode: &str, wall_s: f64, warmup: usize) -> BenchReport {
+        let timed = &self.reports[warmup.min(self.reports.len())..];
+        BenchReport {
+            mode: mode.into(),
+            frames: self.reports.len(),
+            wall_s,
+            frame_sets_per_s: self.reports.len() as f64 / wall_s.max(1e-9),
+            persons_mean: self.reports.iter().map(|r| r.persons as f64).sum::<f64>() / self.reports.len().max(1) as f64,
+            stages: stage_stats(timed),
+        }
+    }
+}
+
+impl std::fmt::Display for BenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "{}: {} frame sets in {:.2} s = {:.2} frame sets/s end to end ({:.1} persons per frame set)",
+            self.mode, self.frames, self.wall_s, self.frame_sets_per_s, self.persons_mean
+        )?;
+        writeln!(f, "  {:<36} {:>10} {:>10}", "stage", "median ms", "p95 ms")?;
+        for s in &self.stages {
+            writeln!(f, "  {:<36} {:>10.1} {:>10.1}", s.stage, s.median_ms, s.p95_ms)?;
+        }
+        Ok(())
+    }
+}
+
+/// Times `job` over `n` frame sets (its selection repeated): pipelined, and also one stage after
+/// the other when `sequential`. One frame set runs first, untimed, to warm up.
+pub fn bench_job(job: &super::Job, n: usize, sequential: bool) -> anyhow::Result<Vec<BenchReport>> {
+    let mut out = Vec::new();
+    let stop = super::StopFlag::new();
+    {
+        let mut pipeline = job.pipeline()?;
+        for f in job.source(1).take(1) {
+            pipeline.step(f.map_err(anyhow::Error::msg)?)?;
+        }
+        let mut c = BenchCollector::default();
+        let t = std::time::Instant::now();
+        let reps = n.div_ceil(job.frames.len().max(1));
+        super::run_stream(
+            &mut pipeline,
+            job.source(reps).take(n),
+            super::Pace::AsFastAsPossible,
+            &stop,
+            |r, _| {
+                c.add(r);
+                Ok(())
+            },
+        )?;
+        out.push(c.finish("pipelined", t.elapsed().as_secs_f64(), 0));
+    }
+    if sequential {
+        let mut pipeline = job.pipeline()?;
+        for f in job.source(1).take(1) {
+            pipeline.step(f.map_err(anyhow::Error::msg)?)?;
+        }
+        let mut c = BenchCollector::default();
+        let t = std::time::Instant::now();
+        let reps = n.div_ceil(job.frames.len().max(1));
+        for f in job.source(reps).take(n) {
+            let r = pipeline.step(f.map_err(anyhow::Error::msg)?)?;
+            c.add(&r);
+        }
+        out.push(c.finish("sequential", t.elapsed().as_secs_f64(), 0));
+    }
+    Ok(out)
+}

@@ -1,0 +1,499 @@
+//! bodyfuse as a job and a service: opening a recording with its parser, detector, body model
+//! and configs ([`Job::open`]), running the pipeline over it with the stages pipelined
+//! ([`run::run_stream`]) while writing the per-frame outputs ([`outputs`]), streaming to Rerun
+//! ([`viewer`] → [`crate::viz`]) and writing the report as it goes; evaluating against ground
+//! truth ([`crate::eval::Evaluator`]); timing the stages ([`bench`]). The CLI commands are
+//! argument parsing plus calls into this module.
+
+pub mod bench;
+pub mod config;
+pub mod outputs;
+pub mod run;
+pub mod viewer;
+
+pub use run::{run_stream, Pace, RunStats, RunSummary, StopFlag, StopReason};
+
+use crate::body::BodyModel;
+use crate::fit::FitConfig;
+use crate::parse::{open_detector, open_parser, Detector, InstanceBoxDetector, Parser, ParserChoice, RuntimeConfig};
+use crate::pipeline::{FitStage, FrameInput, Pipeline, PipelineConfig, RecordingSource, TruthInputs};
+use crate::recording::Recording;
+use anyhow::{bail, Context};
+use std::path::{Path, PathBuf};
+
+/// What a job runs on and with (the options `run`, `eval`, `bench` and `serve` share).
+#[derive(Clone, Debug, Default)]
+pub struct JobSpec {
+    pub recording: PathBuf,
+    /// Pipeline config YAML (None: defaults).
+    pub config: Option<PathBuf>,
+    /// `bodypix`, `masks` or a parser spec YAML.
+    pub parser: String,
+    /// `yolox`, `gt` or a detector spec YAML (None: `gt` with `masks` on a recording with
+    /// ground truth, else `yolox`).
+    pub detector: Option<String>,
+    /// Frame selection (`all`, `N`, `A..B`, `A..=B`, `a,b,c`).
+    pub frames: String,
+    pub ort_library: Option<PathBuf>,
+    /// Body model npz (None: the shipped Anny model or $BODYFUSE_MODEL).
+    pub model: Option<PathBuf>,
+    pub fit_config: Option<PathBuf>,
+    pub no_fit: bool,
+}
+
+/// A job opened: the recording, the models and the validated configs.
+pub struct Job {
+    pub rec: Recording,
+    pub cfg: PipelineConfig,
+    pub parser: Box<dyn Parser>,
+    pub parser_name: String,
+    pub detector: Box<dyn Detector>,
+    pub detector_name: String,
+    /// The ground truth the frame source hands the views (for `masks` and `gt`).
+    pub truth: TruthInputs,
+    pub frames: Vec<usize>,
+    /// The body model and its file name (None: no fit).
+    pub model: Option<(BodyModel, String)>,
+    pub fit_cfg: FitConfig,
+}
+
+/// The most frames a selection may name (a typo such as `0..1000000000000` is an error, not an
+/// allocation).
+const MAX_SELECTED_FRAMES: usize = 10_000_000;
+
+/// Parses a frame selection against `n` frames.
+pub fn parse_frames(spec: &str, n: usize) -> anyhow::Result<Vec<usize>> {
+    let s = spec.trim();
+    let num = |t: &str| {
+        t.trim()
+            .parse::<usize>()
+            .with_context(|| format!("--frames: '{t}' is not a frame index"))
+    };
+    let check = |last: usize| -> anyhow::Result<()> {
+        if last >= n {
+            bail!("--frames: frame {last} is past the recording's last frame ({n} frames)");
+        }
+        Ok(())
+    };
+    let v: Vec<usize> = if s == "all" {
+        (0..n.min(MAX_SELECTED_FRAMES)).collect()
+    } else if let Some((a, b)) = s.split_once("..=") {
+        let (a, b) = (num(a)?, num(b)?);
+        check(b)?;
+        (a..=b).collect()
+    } else if let Some((a, b)) = s.split_once("..") {
+        let a = if a.trim().is_empty() { 0 } else { num(a)? };
+        let b = if b.trim().is_empty() { n } else { num(b)? };
+        if b > 0 {
+            check(b - 1)?;
+        }
+        (a..b).collect()
+    } else {
+        let v = s.split(',').map(num).collect::<Result<Vec<_>, _>>()?;
+        if let Some(&bad) = v.iter().find(|&&f| f >= n) {
+            check(bad)?;
+        }
+        v
+    };
+    if v.is_empty() {
+        bail!("--frames: '{spec}' selects no frame");
+    }
+    Ok(v)
+}
+
+fn read_yaml<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {what} {}", path.display()))?;
+    serde_norway::from_str(&text).with_context(|| format!("{what} {}", path.display()))
+}
+
+impl Job {
+    pub fn open(a: &JobSpec) -> anyhow::Result<Job> {
+        let rec = Recording::open(&a.recording).with_context(|| format!("opening recording {}", a.recording.display()))?;
+        let cfg: PipelineConfig = match &a.config {
+            Some(p) => read_yaml(p, "config")?,
+            None => PipelineConfig::default(),
+        };
+        cfg.validate()
+            .with_context(|| format!("config {}", a.config.as_deref().unwrap_or(Path::new("(defaults)")).display()))?;
+        let runtime = RuntimeConfig {
+            ort_library: a.ort_library.clone(),
+            ..Default::default()
+        };
+        let choice: ParserChoice = a.parser.parse().unwrap_or(ParserChoice::BodyPix);
+        let parser = open_parser(&choice, &runtime).with_context(|| format!("opening parser '{}'", a.parser))?;
+        let has_gt = rec.has_ground_truth();
+        let det = a.detector.clone().unwrap_or_else(|| {
+            if choice == ParserChoice::Masks && has_gt {
+                "gt".into()
+            } else {
+                "yolox".into()
+            }
+        });
+        let detector: Box<dyn Detector> = match det.as_str() {
+            "gt" => {
+                if !has_gt {
+                    bail!("--detector gt needs a recording with ground_truth/");
+                }
+                Box::new(InstanceBoxDetector)
+            }
+            "yolox" => Box::new(open_detector(None, &runtime).context("opening the YOLOX detector")?),
+            p => Box::new(open_detector(Some(Path::new(p)), &runtime).with_context(|| format!("opening detector spec {p}"))?),
+        };
+        let truth = TruthInputs {
+            part_masks: choice == ParserChoice::Masks && has_gt,
+            instances: det == "gt",
+        };
+        let frames = parse_frames(&a.frames, rec.num_frames())?;
+        let (model, fit_cfg) = if a.no_fit {
+            (None, FitConfig::default())
+        } else {
+            let model = match &a.model {
+                Some(p) => (
+                    BodyModel::load_npz(p).with_context(|| format!("loading body model {}", p.display()))?,
+                    p.display().to_string(),
+                ),
+                None => (
+                    BodyModel::load_default().context("loading the default body model (models/anny/anny.npz; pass --model)")?,
+                    crate::body::default_model_path().display().to_string(),
+                ),
+            };
+            let fit_cfg: FitConfig = match &a.fit_config {
+                Some(p) => read_yaml(p, "fit config")?,
+                None => FitConfig::default(),
+            };
+            fit_cfg.validate().context("fit config")?;
+            (Some(model), fit_cfg)
+        };
+        Ok(Job {
+            rec,
+            cfg,
+            parser_name: a.parser.clone(),
+            parser,
+            detector_name: det,
+            detector,
+            truth,
+            frames,
+            model,
+            fit_cfg,
+        })
+    }
+
+    /// The pipeline of this job (the fitter's pose prior is learned here: ~1 s).
+    pub fn pipeline(&self) -> anyhow::Result<Pipeline<'_>> {
+        let fit = match &self.model {
+            Some((m, _)) => {
+                let stage = FitStage::new(m, self.fit_cfg.clone())?;
+                if let Some(n) = &stage.note {
+                    eprintln!("note: {n}");
+                }
+                Some(stage)
+            }
+            None => None,
+        };
+        Ok(Pipeline::new(
+            self.rec.rig(),
+            self.parser.as_ref(),
+            self.detector.as_ref(),
+            self.cfg.clone(),
+            fit,
+        )?)
+    }
+
+    /// The job's frame sets, read as they are asked for: the selection `times` times over
+    /// (`usize::MAX`: until the consumer stops).
+    pub fn source(&self, times: usize) -> impl Iterator<Item = Result<FrameInput, String>> + Send + '_ {
+        let src = RecordingSource::new(&self.rec, self.truth);
+        let frames = &self.frames;
+        let n = frames.len().saturating_mul(times);
+        (0..n).map(move |k| {
+            let i = frames[k % frames.len()];
+            src.frame(i).map_err(|e| format!("frame {i}: {e}"))
+        })
+    }
+
+    /// Frame sets of the recording folder as they appear: frame set k is taken once every
+    /// camera's colour and depth image for k exist and have been unchanged for `settle_s`; the
+    /// folder is looked at every `poll_interval_s`. Ends when `stop` is set.
+    pub fn folder_source(
+        &self,
+        poll_interval_s: f64,
+        settle_s: f64,
+        stop: StopFlag,
+    ) -> impl Iterator<Item = Result<FrameInput, String>> + Send + '_ {
+        let root = self.rec.root().to_owned();
+        let truth = self.truth;
+        let mut k = self.frames.first().copied().unwrap_or(0);
+        let mut rec: Option<Recording> = None;
+        std::iter::from_fn(move || loop {
+            if stop.signal().is_some() {
+                return None;
+            }
+            if rec.as_ref().is_none_or(|r| k >= r.num_frames()) {
+                rec = Recording::open(&root).ok();
+            }
+            if let Some(r) = rec.as_ref().filter(|r| k < r.num_frames() && frame_settled(r, k, settle_s)) {
+                let f = RecordingSource::new(r, truth).frame(k).map_err(|e| format!("frame {k}: {e}"));
+                k += 1;
+                return Some(f);
+            }
+            std::thread::sleep(std::time::Duration::from_secs_f64(poll_interval_s));
+        })
+    }
+
+    pub fn body_model(&self) -> Option<&BodyModel> {
+        self.model.as_ref().map(|m| &m.0)
+    }
+
+    /// The recording's frame rate (recording.yaml `fps`, else from timestamps, else 30).
+    pub fn fps(&self) -> f64 {
+        self.rec.info().fps.unwrap_or(30.0)
+    }
+
+    /// `out/<recording name>` unless given.
+    pub fn default_out(&self, out: Option<&Path>) -> PathBuf {
+        out.map(Path::to_owned).unwrap_or_else(|| {
+            PathBuf::from("out").join(
+                self.rec
+                    .root()
+                    .file_name()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "recording".into()),
+            )
+        })
+    }
+}
+
+/// Where [`run_job`]'s frame sets come from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SourceMode {
+    /// The job's frame selection, once.
+    Once,
+    /// The selection over and over, until stopped.
+    Loop,
+    /// The recording folder as a capture program fills it (see
+    /// [`config::SourceConfig::Folder`]), until stopped.
+    Folder { poll_interval_s: f64, settle_s: f64 },
+}
+
+/// How [`run_job`] runs and what it writes.
+pub struct RunOptions {
+    /// Output folder (report, per-frame files, metrics).
+    pub out: PathBuf,
+    /// Where the viewer data goes (empty: nowhere).
+    pub sinks: Vec<crate::viz::VizSink>,
+    pub pace: Pace,
+    /// Where the frame sets come from.
+    pub source: SourceMode,
+    /// Write the per-frame files (`frames/`).
+    pub write_frames: bool,
+    /// Evaluate against the recording's ground truth (`metrics.json`, `metrics.md`).
+    pub evaluate: bool,
+    pub stop: StopFlag,
+}
+
+/// What [`run_job`] did.
+pub struct RunOutcome {
+    pub summary: RunSummary,
+    pub metrics: Option<crate::eval::Metrics>,
+    /// Where a viewer can connect, with the `Serve` sink.
+    pub serve_url: Option<String>,
+    pub report_path: PathBuf,
+}
+
+#[derive(serde::Serialize)]
+struct ReportFile<'a> {
+    summary: &'a RunSummary,
+    parser: &'a str,
+    detector: &'a str,
+    /// Every frame's report (absent for repeated runs: see report.jsonl).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frames: Option<&'a [crate::pipeline::FrameReport]>,
+}
+
+/// Every camera's colour and depth image of frame `k` exist and were last modified at least
+/// `settle_s` ago (a capture program has finished writing them).
+fn frame_settled(rec: &Recording, k: usize, settle_s: f64) -> bool {
+    let settled = |p: Result<PathBuf, crate::recording::RecordingError>| {
+        p.ok()
+            .and_then(|p| std::fs::metadata(p).ok())
+            .and_then(|m| m.modified().ok())
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age.as_secs_f64() >= settle_s)
+    };
+    (0..rec.num_cameras()).all(|c| settled(rec.color_path(c, k)) && settled(rec.depth_path(c, k)))
+}
+
+/// The world's up direction for the viewer (a Panoptic rig is y-down, others z-up).
+fn world_up(rec: &Recording) -> [f64; 3] {
+    if rec.is_panoptic() {
+        [0.0, -1.0, 0.0]
+    } else {
+        [0.0, 0.0, 1.0]
+    }
+}
+
+/// Runs `job` (see [`RunOptions`]); `progress` is called after each frame set. The report
+/// (`report.jsonl`, a line per frame set as it finishes, and `report.json` at the end) says
+/// where the run stopped, also when it was interrupted.
+pub fn run_job(
+    job: &Job,
+    opts: &RunOptions,
+    progress: &mut dyn FnMut(&crate::pipeline::FrameResult, &RunStats),
+) -> anyhow::Result<RunOutcome> {
+    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    let mut pipeline = job.pipeline()?;
+    let model = job.body_model();
+    let writer = if opts.write_frames {
+        Some(outputs::FrameWriter::new(&opts.out, model, job.cfg.scene_voxel_size_m)?)
+    } else {
+        None
+    };
+    let viz = if opts.sinks.is_empty() {
+        None
+    } else {
+        let v = crate::viz::Viz::new("bodyfuse", &opts.sinks)?;
+        v.log_setup(job.rec.rig(), world_up(&job.rec))?;
+        Some(v)
+    };
+    let serve_url = viz.as_ref().and_then(|v| v.serve_url());
+    if let Some(u) = &serve_url {
+        println!("viewer stream served at {u} (e.g. `rerun --connect {u}`)");
+    }
+    let mut eval = opts.evaluate.then(|| {
+        let name = job.rec.root().display().to_string();
+        crate::eval::Evaluator::new(
+            &name,
+            &job.parser_name,
+            &job.detector_name,
+            job.model.as_ref().map(|(m, n)| (m, n.clone())),
+        )
+    });
+    let report_path = opts.out.join("report.json");
+    let mut lines = crate::io::JsonLines::create(&opts.out.join("report.jsonl"))?;
+    let mut reports = Vec::new();
+    let rig = job.rec.rig();
+    let margin = job.cfg.fusion.box_margin_m;
+    let keep_frames = opts.source == SourceMode::Once;
+    let on_frame = |r: &crate::pipeline::FrameResult, stats: &RunStats| -> anyhow::Result<()> {
+        let cloud = match &writer {
+            Some(w) => w.write(r)?,
+            None => r.scene_cloud(job.cfg.scene_voxel_size_m),
+        };
+        if let Some(v) = &viz {
+            v.log_frame(&viewer::viz_frame(r, rig, model, &cloud.points, margin, stats.frames_dropped))?;
+        }
+        if let Some(e) = &mut eval {
+            e.add(r, &crate::eval::FrameTruth::from_recording(&job.rec, r));
+        }
+        lines.append(&r.report)?;
+        if keep_frames {
+            reports.push(r.report.clone());
+        }
+        progress(r, stats);
+        Ok(())
+    };
+    let result = match opts.source {
+        SourceMode::Once => run_stream(&mut pipeline, job.source(1), opts.pace, &opts.stop, on_frame),
+        SourceMode::Loop => run_stream(&mut pipeline, job.source(usize::MAX), opts.pace, &opts.stop, on_frame),
+        SourceMode::Folder { poll_interval_s, settle_s } => run_stream(
+            &mut pipeline,
+            job.folder_source(poll_interval_s, settle_s, opts.stop.clone()),
+            Pace::AsFastAsPossible,
+            &opts.stop,
+            on_frame,
+        ),
+    };
+    // Whatever happened, close the viewer stream and write the report of what was done.
+    let closed = viz.map(|v| v.close());
+    let summary = match result {
+        Ok(s) => s,
+        Err(e) => {
+            return Err(e.context(format!("the run stopped; {} holds the frame sets done", lines.path().display())));
+        }
+    };
+    lines.append(&serde_json::json!({ "summary": &summary }))?;
+    crate::io::write_json(
+        &report_path,
+        &ReportFile {
+            summary: &summary,
+            parser: &job.parser_name,
+            detector: &job.detector_name,
+            frames: keep_frames.then_some(reports.as_slice()),
+        },
+    )?;
+    if let Some(c) = closed {
+        c?;
+    }
+    let metrics = eval.map(|e| e.finish());
+    if let Some(m) = &metrics {
+        crate::io::write_json(&opts.out.join("metrics.json"), m)?;
+        crate::io::write_bytes(&opts.out.join("metrics.md"), crate::eval::table(m).as_bytes())?;
+    }
+    Ok(RunOutcome {
+        summary,
+        metrics,
+        serve_url,
+        report_path,
+    })
+}
+
+/// `bodyfuse serve`: the service of `cfg` until its source ends or `stop` is set.
+pub fn serve(
+    cfg: &config::ServiceConfig,
+    stop: &StopFlag,
+    progress: &mut dyn FnMut(&crate::pipeline::FrameResult, &RunStats),
+) -> anyhow::Result<RunOutcome> {
+    use config::SourceConfig;
+    let path = match &cfg.source {
+        SourceConfig::Recording { path, .. } | SourceConfig::Folder { path, .. } => path.clone(),
+    };
+    let job = Job::open(&JobSpec {
+        recording: path,
+        config: cfg.pipeline_config.clone(),
+        parser: cfg.parser.clone(),
+        detector: cfg.detector.clone(),
+        frames: "all".into(),
+        ort_library: cfg.ort_library.clone(),
+        model: cfg.model.clone(),
+        fit_config: cfg.fit_config.clone(),
+        no_fit: cfg.no_fit,
+    })?;
+    let source = match &cfg.source {
+        SourceConfig::Recording { r#loop: true, .. } => SourceMode::Loop,
+        SourceConfig::Recording { .. } => SourceMode::Once,
+        SourceConfig::Folder {
+            poll_interval_s, settle_s, ..
+        } => SourceMode::Folder {
+            poll_interval_s: *poll_interval_s,
+            settle_s: *settle_s,
+        },
+    };
+    let v = &cfg.viewer;
+    let mut sinks = Vec::new();
+    if v.spawn {
+        sinks.push(crate::viz::VizSink::Spawn(None));
+    }
+    if let Some(u) = &v.connect {
+        sinks.push(crate::viz::VizSink::Connect(u.clone()));
+    }
+    if let Some(b) = &v.serve {
+        sinks.push(crate::viz::VizSink::Serve { bind: b.clone() });
+    }
+    if let Some(p) = &v.save {
+        sinks.push(crate::viz::VizSink::File(p.clone()));
+    }
+    let opts = RunOptions {
+        out: cfg.out.clone(),
+        sinks,
+        pace: if cfg.realtime {
+            Pace::Realtime { fps: job.fps() }
+        } else {
+            Pace::AsFastAsPossible
+        },
+        source,
+        write_frames: cfg.write_frames,
+        evaluate: false,
+        stop: stop.clone(),
+    };
+    run_job(&job, &opts, progress)
+}
