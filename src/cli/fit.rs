@@ -96,6 +96,8 @@ fn load_config(args: &FitArgs) -> Result<FitConfig> {
 
 pub fn run(args: FitArgs) -> Result<()> {
     let cfg = load_config(&args)?;
+    // The summary reports where the fit's time goes.
+    fit::set_profiling(true);
     let model = match &args.model {
         Some(p) => BodyModel::load_npz(p).with_context(|| format!("loading body model {}", p.display()))?,
         None => BodyModel::load_default().context("loading the default body model (models/anny/anny.npz; pass --model)")?,

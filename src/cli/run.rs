@@ -104,6 +104,10 @@ pub struct BenchArgs {
     /// Also time the stages one after the other (no pipelining), for comparison.
     #[arg(long)]
     pub sequential: bool,
+    /// Include the refinement of the fused cloud's labels from the fits (what `run` does for
+    /// `<frame>_refined.ply`; the live service without frame files skips it).
+    #[arg(long)]
+    pub refine: bool,
 }
 
 #[derive(Args, Debug)]
@@ -311,16 +315,17 @@ pub fn bench(a: BenchArgs) -> anyhow::Result<()> {
     let job = Job::open(&a.job.spec())?;
     let n = job.frames.len() * a.repeat.max(1);
     println!(
-        "bench {}: {} camera(s), {} frame set(s) × {}; parser {}, detector {}, fit {}",
+        "bench {}: {} camera(s), {} frame set(s) × {}; parser {}, detector {}, fit {}, label refinement {}",
         job.rec.root().display(),
         job.rec.rig().cameras.len(),
         job.frames.len(),
         a.repeat.max(1),
         job.parser_name,
         job.detector_name,
-        if job.model.is_some() { "on" } else { "off" }
+        if job.model.is_some() { "on" } else { "off" },
+        if a.refine { "on" } else { "off" }
     );
-    let report = crate::service::bench::bench_job(&job, n, a.sequential)?;
+    let report = crate::service::bench::bench_job(&job, n, a.sequential, a.refine)?;
     for r in &report {
         println!("{r}");
     }

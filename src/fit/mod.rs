@@ -25,7 +25,7 @@ pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, LimbClaim,
 pub use prior::{PosePrior, PriorError};
 pub use relabel::refine_frame_cloud;
 pub use robust::RobustKernel;
-pub use solver::{claim_background, gram_block_sparse, refine_labels, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
+pub use solver::{claim_background, gram_block_sparse, refine_labels, set_profiling, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
 
 use crate::body::{BodyModel, BodyOutput, BodyParams};
 use crate::cloud::LabelledPoint;

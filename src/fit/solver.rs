@@ -1052,7 +1052,7 @@ impl<'m> Fitter<'m> {
                     let nn = tree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]);
                     let b = nn.item as usize;
                     let n = o.normals.get(b).copied().unwrap_or_default();
-                    if nn.distance < 0.01 && (x - opos[b]).dot(&n) < 0.0 {
+                    if nn.distance < PENETRATION_NEAREST_M * PENETRATION_NEAREST_M && (x - opos[b]).dot(&n) < 0.0 {
                         rows.push(Corr {
                             vertex: a,
                             target: opos[b],
@@ -1518,8 +1518,25 @@ pub fn thread_cpu_ns() -> Option<u64> {
     s.split_whitespace().next()?.parse().ok()
 }
 
+/// A vertex penetrates another body when that body's nearest vertex lies within this distance
+/// (m) and the vertex is behind that vertex's surface normal. kiddo's distances are squared.
+const PENETRATION_NEAREST_M: f64 = 0.01;
+
 thread_local! {
     static PROFILE: std::cell::RefCell<[f64; 4]> = const { std::cell::RefCell::new([0.0; 4]) };
+}
+
+/// Whether the fitter profiles its rounds (off by default: each mark reads /proc).
+static PROFILING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Switches the per-round profiling of [`take_profile`] on or off (process-wide; `bodyfuse fit`
+/// switches it on to print where the time goes).
+pub fn set_profiling(on: bool) {
+    PROFILING.store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
+fn profiling() -> bool {
+    PROFILING.load(std::sync::atomic::Ordering::Relaxed)
 }
 
 /// A profiling mark: thread CPU ns when available, else wall.
@@ -1527,10 +1544,13 @@ thread_local! {
 struct Mark(Option<u64>, Instant);
 
 fn mark() -> Mark {
-    Mark(thread_cpu_ns(), Instant::now())
+    Mark(if profiling() { thread_cpu_ns() } else { None }, Instant::now())
 }
 
 fn prof(slot: usize, since: Mark) {
+    if !profiling() {
+        return;
+    }
     let ms = match (since.0, thread_cpu_ns()) {
         (Some(a), Some(b)) => b.saturating_sub(a) as f64 / 1e6,
         _ => since.1.elapsed().as_secs_f64() * 1e3,
@@ -1637,8 +1657,9 @@ pub fn refine_labels(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vector3]
     let tree = tree_of(&vpos);
     let part_of = |i: u64| vertex_parts.get(i as usize).copied().unwrap_or(Part::Background);
     // Pass 1: the nearest vertex of each point and whether its input part is near.
+    use rayon::prelude::*;
     let near: Vec<(Part, f64, Option<Part>, Part)> = pts
-        .iter()
+        .par_iter()
         .enumerate()
         .map(|(k, q)| {
             let qa = [q.x, q.y, q.z];
@@ -1711,7 +1732,8 @@ pub fn claim_background(vertices: &[Point3], vertex_parts: &[Part], pts: &[Vecto
     let (lo, hi) = (lo - grow, hi + grow);
     let tree = tree_of(&vpos);
     let r2 = max_distance_m * max_distance_m;
-    pts.iter()
+    use rayon::prelude::*;
+    pts.par_iter()
         .map(|q| {
             if (0..3).any(|k| q[k] < lo[k] || q[k] > hi[k]) {
                 return None;
@@ -1742,7 +1764,7 @@ fn count_penetrating(vertices: &[Point3], anchors: &[usize], others: &[OtherBody
             let x = vertices[a].coords;
             let nn = tree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]);
             let b = nn.item as usize;
-            if nn.distance < 0.01 && (x - opos[b]).dot(&o.normals.get(b).copied().unwrap_or_default()) < 0.0 {
+            if nn.distance < PENETRATION_NEAREST_M * PENETRATION_NEAREST_M && (x - opos[b]).dot(&o.normals.get(b).copied().unwrap_or_default()) < 0.0 {
                 n += 1;
             }
         }

@@ -104,11 +104,13 @@ impl std::fmt::Display for BenchReport {
 
 /// Times `job` over `n` frame sets (its selection repeated): pipelined, and also one stage after
 /// the other when `sequential`. One frame set runs first, untimed, to warm up.
-pub fn bench_job(job: &super::Job, n: usize, sequential: bool) -> anyhow::Result<Vec<BenchReport>> {
+/// `refine`: include the refinement of the fused cloud's labels (what `run` does to write
+/// `<frame>_refined.ply`; the live service without frame files skips it).
+pub fn bench_job(job: &super::Job, n: usize, sequential: bool, refine: bool) -> anyhow::Result<Vec<BenchReport>> {
     let mut out = Vec::new();
     let stop = super::StopFlag::new();
     {
-        let mut pipeline = job.pipeline()?;
+        let mut pipeline = job.pipeline_with(refine)?;
         for f in job.source(1).take(1) {
             pipeline.step(f.map_err(anyhow::Error::msg)?)?;
         }
@@ -128,7 +130,7 @@ pub fn bench_job(job: &super::Job, n: usize, sequential: bool) -> anyhow::Result
         out.push(c.finish("pipelined", t.elapsed().as_secs_f64(), 0));
     }
     if sequential {
-        let mut pipeline = job.pipeline()?;
+        let mut pipeline = job.pipeline_with(refine)?;
         for f in job.source(1).take(1) {
             pipeline.step(f.map_err(anyhow::Error::msg)?)?;
         }

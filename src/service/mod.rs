@@ -180,6 +180,16 @@ impl Job {
 
     /// The pipeline of this job (the fitter's pose prior is learned here: ~1 s).
     pub fn pipeline(&self) -> anyhow::Result<Pipeline<'_>> {
+        self.pipeline_with(self.cfg.refine_labels)
+    }
+
+    /// [`Self::pipeline`], with the refinement of the fused cloud's labels on or off (nothing
+    /// needs it when no frame files are written and nothing is evaluated).
+    pub fn pipeline_with(&self, refine_labels: bool) -> anyhow::Result<Pipeline<'_>> {
+        let cfg = PipelineConfig {
+            refine_labels,
+            ..self.cfg.clone()
+        };
         let fit = match &self.model {
             Some((m, _)) => {
                 let stage = FitStage::new(m, self.fit_cfg.clone())?;
@@ -341,7 +351,7 @@ pub fn run_job(
     progress: &mut dyn FnMut(&crate::pipeline::FrameResult, &RunStats),
 ) -> anyhow::Result<RunOutcome> {
     std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
-    let mut pipeline = job.pipeline()?;
+    let mut pipeline = job.pipeline_with(job.cfg.refine_labels && (opts.write_frames || opts.evaluate))?;
     let model = job.body_model();
     let writer = if opts.write_frames {
         Some(outputs::FrameWriter::new(&opts.out, model, job.cfg.scene_voxel_size_m)?)

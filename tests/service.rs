@@ -1,0 +1,286 @@
+//! bodyfuse as users run it live: the built binary interrupted mid-run (every file it wrote is
+//! valid, the report says where it stopped), real-time replay that drops and counts, the
+//! service on a folder a capture program fills, a camera that fails mid-run, tracking ids in
+//! the outputs, and the bench command's figures. Real ONNX Runtime, Rerun SDK and CLI.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_bodyfuse"));
+    c.current_dir(repo());
+    c
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = bin().args(args).output().expect("run bodyfuse");
+    assert!(
+        out.status.success(),
+        "bodyfuse {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn rerun_cli() -> PathBuf {
+    let p = repo().join(".py/rerun_sdk/rerun_cli/rerun");
+    assert!(p.is_file(), "{} is missing: run `bash tools/setup.sh` first", p.display());
+    p
+}
+
+fn signal(child: &Child, sig: &str) {
+    let s = Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap();
+    assert!(s.success());
+}
+
+/// Lines of `report.jsonl` written so far.
+fn report_lines(out: &Path) -> usize {
+    std::fs::read_to_string(out.join("report.jsonl")).map(|t| t.lines().count()).unwrap_or(0)
+}
+
+fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !f() {
+        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn wait_exit(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
+    let t = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if t.elapsed() > timeout {
+            let _ = child.kill();
+            panic!("bodyfuse did not exit within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Every file under `dir` is complete: PLYs read back, JSONs parse, no temporary file is left.
+fn assert_all_files_valid(dir: &Path) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(!name.ends_with(".partial"), "left behind: {}", p.display());
+        if p.is_dir() {
+            assert_all_files_valid(&p);
+        } else if name.ends_with(".ply") {
+            bodyfuse::cloud::LabelledCloud::read_ply(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        } else if name.ends_with(".json") {
+            json(&p);
+        }
+    }
+}
+
+#[test]
+fn sigint_mid_run_finishes_the_frame_in_hand_and_leaves_valid_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let mut child = bin()
+        .args(["run", "examples/sample", "--loop", "--out"])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_until("two frame sets", Duration::from_secs(120), || report_lines(&out) >= 2);
+    signal(&child, "-INT");
+    let status = wait_exit(&mut child, Duration::from_secs(60));
+    assert_eq!(status.code(), Some(130), "exit status {status:?}");
+    let report = json(&out.join("report.json"));
+    assert_eq!(report["summary"]["stop"]["kind"], "signal");
+    assert_eq!(report["summary"]["stop"]["signal"], 2);
+    let done = report["summary"]["stats"]["frames_done"].as_u64().unwrap();
+    assert!(done >= 2, "{report}");
+    // The line report: one line per frame set done, then the summary.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("report.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len() as u64, done + 1);
+    assert!(lines.last().unwrap().get("summary").is_some());
+    assert_all_files_valid(&out);
+    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(out.join("bodyfuse.rrd")).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
+}
+
+#[test]
+fn realtime_replay_drops_and_counts_what_it_cannot_keep_up_with() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    // Ground-truth masks, no fit: each frame set still takes longer than the sample's 0.1 s.
+    let stdout = ok(&["run", "examples/sample", "--parser", "masks", "--realtime", "--no-rrd", "--out", out.to_str().unwrap()]);
+    let report = json(&out.join("report.json"));
+    let s = &report["summary"]["stats"];
+    let (done, dropped) = (s["frames_done"].as_u64().unwrap(), s["frames_dropped"].as_u64().unwrap());
+    assert_eq!(done + dropped, 3, "{report}");
+    assert!(done >= 1);
+    assert!(stdout.contains(&format!("{dropped} dropped")), "{stdout}");
+}
+
+/// Copies frame `k` of the sample (every camera's colour, depth and timestamps) into `dst`.
+fn copy_frame(dst: &Path, k: usize) {
+    let src = repo().join("examples/sample");
+    for cam in ["cam0", "cam1", "cam2"] {
+        for (sub, ext) in [("color", "jpg"), ("depth", "png")] {
+            let d = dst.join(cam).join(sub);
+            std::fs::create_dir_all(&d).unwrap();
+            let name = format!("{k:06}.{ext}");
+            std::fs::copy(src.join(cam).join(sub).join(&name), d.join(&name)).unwrap();
+        }
+    }
+}
+
+#[test]
+fn the_service_takes_frame_sets_as_they_appear_in_a_folder_and_stops_on_sigterm() {
+    let tmp = tempfile::tempdir().unwrap();
+    let live = tmp.path().join("live");
+    std::fs::create_dir_all(&live).unwrap();
+    std::fs::copy(repo().join("examples/sample/rig.yaml"), live.join("rig.yaml")).unwrap();
+    copy_frame(&live, 0);
+    let out = tmp.path().join("out");
+    let cfg = tmp.path().join("service.yaml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "source: {{kind: folder, path: {}, poll_interval_s: 0.05, settle_s: 0.1}}\nno_fit: true\nout: {}\nwrite_frames: true\n",
+            live.display(),
+            out.display()
+        ),
+    )
+    .unwrap();
+    let mut child = bin()
+        .args(["serve", "--config"])
+        .arg(&cfg)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_until("frame 0", Duration::from_secs(120), || report_lines(&out) >= 1);
+    copy_frame(&live, 1);
+    wait_until("frame 1", Duration::from_secs(60), || report_lines(&out) >= 2);
+    signal(&child, "-TERM");
+    let status = wait_exit(&mut child, Duration::from_secs(60));
+    assert_eq!(status.code(), Some(143), "exit status {status:?}");
+    let report = json(&out.join("report.json"));
+    assert_eq!(report["summary"]["stats"]["frames_done"], 2, "{report}");
+    assert_eq!(report["summary"]["stop"]["signal"], 15);
+    // A live source keeps no frame list in report.json (it would grow without bound): the
+    // frames are in report.jsonl.
+    assert!(report.get("frames").is_none());
+    let frames: Vec<serde_json::Value> = std::fs::read_to_string(out.join("report.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(frames[1]["frame"], 1);
+    assert!(frames[1]["persons"].as_u64().unwrap() >= 1, "{report}");
+    assert!(out.join("frames/000001.ply").is_file());
+    assert_all_files_valid(&out);
+}
+
+#[test]
+fn a_camera_that_loses_its_images_mid_run_is_reported_and_the_others_fused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("rec");
+    std::fs::create_dir_all(&rec).unwrap();
+    for f in ["rig.yaml", "recording.yaml"] {
+        std::fs::copy(repo().join("examples/sample").join(f), rec.join(f)).unwrap();
+    }
+    for k in 0..3 {
+        copy_frame(&rec, k);
+    }
+    // Camera 1 loses colour and depth from frame 1 on.
+    for k in 1..3 {
+        std::fs::remove_file(rec.join(format!("cam1/color/{k:06}.jpg"))).unwrap();
+        std::fs::remove_file(rec.join(format!("cam1/depth/{k:06}.png"))).unwrap();
+    }
+    let out = tmp.path().join("out");
+    ok(&["run", rec.to_str().unwrap(), "--no-fit", "--no-rrd", "--out", out.to_str().unwrap()]);
+    let report = json(&out.join("report.json"));
+    let frames = report["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 3);
+    let cam = |f: usize, c: usize| &frames[f]["cameras"][c];
+    assert!(cam(0, 1)["points"].as_u64().unwrap() > 1000);
+    assert!(cam(0, 1)["notes"].as_array().unwrap().is_empty(), "{}", cam(0, 1));
+    for f in 1..3 {
+        assert_eq!(cam(f, 1)["points"], 0);
+        let notes: Vec<&str> = cam(f, 1)["notes"].as_array().unwrap().iter().filter_map(|n| n.as_str()).collect();
+        assert!(notes.iter().any(|n| n.contains("no colour image") && n.contains("cam1")), "{notes:?}");
+        assert!(notes.iter().any(|n| n.contains("no depth image")), "{notes:?}");
+        for c in [0, 2] {
+            assert!(cam(f, c)["points"].as_u64().unwrap() > 1000, "{}", cam(f, c));
+        }
+        assert!(frames[f]["persons"].as_u64().unwrap() >= 1, "frame {f}: {}", frames[f]);
+    }
+}
+
+#[test]
+fn tracks_keep_their_ids_and_name_the_outputs_and_eval_counts_no_identity_switch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    ok(&["eval", "examples/sample", "--parser", "masks", "--no-fit", "--out", out.to_str().unwrap()]);
+    let m = json(&out.join("metrics.json"));
+    let p = &m["persons"];
+    assert_eq!(p["identity_switches"], 0, "{p}");
+    assert_eq!(p["tracks_matched"], 2, "{p}");
+    assert_eq!(p["true_persons_matched"], 2, "{p}");
+    let md = std::fs::read_to_string(out.join("metrics.md")).unwrap();
+    assert!(md.contains("0 identity switch(es); 2 track(s) for 2 true person(s)"), "{md}");
+    // The same tracks in every frame's outputs, the persons' files named by track id.
+    let run = tmp.path().join("run");
+    ok(&["run", "examples/sample", "--parser", "masks", "--no-rrd", "--out", run.to_str().unwrap()]);
+    let mut tracks = Vec::new();
+    for k in 0..3 {
+        let pj = json(&run.join(format!("frames/{k:06}_persons.json")));
+        let mut ids: Vec<u64> = pj["persons"].as_array().unwrap().iter().map(|p| p["track_id"].as_u64().unwrap()).collect();
+        ids.sort();
+        for id in &ids {
+            assert!(run.join(format!("frames/{k:06}_fits/person_{id}.mesh.ply")).is_file());
+        }
+        tracks.push(ids);
+    }
+    assert_eq!(tracks, vec![vec![0, 1]; 3]);
+}
+
+#[test]
+fn bench_prints_per_stage_latency_and_frame_sets_per_second() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stdout = ok(&["bench", "examples/sample", "--parser", "masks", "--no-fit", "--sequential", "--out", tmp.path().to_str().unwrap()]);
+    for mode in ["pipelined", "sequential"] {
+        assert!(stdout.contains(&format!("{mode}: 3 frame sets in ")), "{stdout}");
+    }
+    let b = json(&tmp.path().join("bench.json"));
+    for r in b.as_array().unwrap() {
+        assert!(r["frame_sets_per_s"].as_f64().unwrap() > 0.0);
+        let stages = r["stages"].as_array().unwrap();
+        let fuse = stages.iter().find(|s| s["stage"] == "fuse").unwrap();
+        assert!(fuse["median_ms"].as_f64().unwrap() > 0.0 && fuse["p95_ms"].as_f64().unwrap() >= fuse["median_ms"].as_f64().unwrap());
+        assert_eq!(fuse["n"], 3);
+    }
+}
+
+#[test]
+fn the_default_service_config_prints_and_reads_back() {
+    let text = ok(&["config", "--print-default"]);
+    let c = bodyfuse::service::config::ServiceConfig::from_yaml_str(&text).unwrap();
+    assert_eq!(c, bodyfuse::service::config::ServiceConfig::default());
+    let e = bodyfuse::service::config::ServiceConfig::from_yaml_str("realtme: true\n").unwrap_err();
+    assert!(e.contains("realtme"), "{e}");
+}
