@@ -14,6 +14,8 @@ use std::path::{Path, PathBuf};
 pub enum IoError {
     #[error("{path}: cannot write: {message}")]
     Write { path: PathBuf, message: String },
+    #[error("{path}: cannot read: {message}")]
+    Read { path: PathBuf, message: String },
 }
 
 fn werr(path: &Path, e: impl std::fmt::Display) -> IoError {
@@ -155,6 +157,36 @@ pub fn write_params_npz(path: &Path, model: &BodyModel, p: &crate::body::BodyPar
         z.finish().map_err(|e| werr(path, e))?;
     }
     write_bytes(path, &buf.into_inner())
+}
+
+/// Reads a parameter npz as written by [`write_params_npz`] (or by the `smplx` tooling with the
+/// same array names): every known array, flattened. Unknown arrays are ignored.
+pub fn read_params_npz(path: &Path) -> Result<SmplxParams, IoError> {
+    let rerr = |e: &dyn std::fmt::Display| IoError::Read {
+        path: path.to_owned(),
+        message: e.to_string(),
+    };
+    let f = std::fs::File::open(path).map_err(|e| rerr(&e))?;
+    let mut z = ndarray_npy::NpzReader::new(f).map_err(|e| rerr(&e))?;
+    let names: Vec<String> = z.names().map_err(|e| rerr(&e))?;
+    let mut out = SmplxParams::default();
+    for name in names {
+        let key = name.trim_end_matches(".npy").to_owned();
+        let a: ndarray::ArrayD<f64> = z.by_name(&name).map_err(|e| rerr(&format!("array `{key}`: {e}")))?;
+        let v: Vec<f64> = a.iter().copied().collect();
+        match key.as_str() {
+            "betas" => out.betas = v,
+            "expression" => out.expression = v,
+            "transl" => out.transl = v,
+            "full_pose" => out.full_pose = v,
+            k => {
+                if let Some(b) = out.block_mut(k) {
+                    *b = v;
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// A fitted person's files in `dir`, named by track id: `person_<id>.params.json` (SMPL-X-named

@@ -284,3 +284,56 @@ fn the_default_service_config_prints_and_reads_back() {
     let e = bodyfuse::service::config::ServiceConfig::from_yaml_str("realtme: true\n").unwrap_err();
     assert!(e.contains("realtme"), "{e}");
 }
+
+#[test]
+fn params_of_a_smplx_layout_model_are_written_in_the_smplx_layout_and_read_back() {
+    use bodyfuse::body::{BodyModel, BodyParams};
+    use bodyfuse::geom::Vector3;
+    let model_path = repo().join("tests/data/body/random_smplx.npz");
+    let m = BodyModel::load_npz(&model_path).unwrap();
+    assert_eq!(m.num_joints(), 55);
+    let nb = m.num_betas() + m.num_expression();
+    let p = BodyParams {
+        betas: (0..nb).map(|i| 0.1 * ((i % 7) as f64 - 3.0)).collect(),
+        pose: (0..55).map(|j| Vector3::new(0.01 * j as f64, -0.02, 0.03 * ((j % 5) as f64 - 2.0))).collect(),
+        transl: Vector3::new(0.4, -1.2, 0.9),
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let npz = tmp.path().join("p.params.npz");
+    let js = tmp.path().join("p.params.json");
+    bodyfuse::io::write_params_npz(&npz, &m, &p).unwrap();
+    bodyfuse::io::write_json(&js, &bodyfuse::io::params_json(&m, &p)).unwrap();
+    // The shapes the `smplx` package expects (use_pca=False).
+    let mut z = ndarray_npy::NpzReader::new(std::fs::File::open(&npz).unwrap()).unwrap();
+    for (name, shape) in [
+        ("global_orient", vec![1, 3]),
+        ("body_pose", vec![21, 3]),
+        ("jaw_pose", vec![1, 3]),
+        ("leye_pose", vec![1, 3]),
+        ("reye_pose", vec![1, 3]),
+        ("left_hand_pose", vec![15, 3]),
+        ("right_hand_pose", vec![15, 3]),
+        ("betas", vec![1, m.num_betas()]),
+        ("expression", vec![1, m.num_expression()]),
+        ("transl", vec![1, 3]),
+    ] {
+        let a: ndarray::ArrayD<f64> = z.by_name(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(a.shape(), shape.as_slice(), "{name}");
+    }
+    let lhand: ndarray::ArrayD<f64> = z.by_name("left_hand_pose").unwrap();
+    assert!((lhand[[0, 0]] - 0.01 * 25.0).abs() < 1e-12, "left hand starts at joint 25");
+    let expr: ndarray::ArrayD<f64> = z.by_name("expression").unwrap();
+    assert!((expr[[0, 0]] - p.betas[m.num_betas()]).abs() < 1e-12);
+    // `model forward --params` reads both files back to the same mesh.
+    let truth = m.forward(&p);
+    for params in [&npz, &js] {
+        let out = tmp.path().join("posed.npz");
+        ok(&["model", "forward", "--model", model_path.to_str().unwrap(), "--params", params.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        let mut r = ndarray_npy::NpzReader::new(std::fs::File::open(&out).unwrap()).unwrap();
+        let v: ndarray::Array2<f64> = r.by_name("vertices").unwrap();
+        let max = (0..truth.vertices.len())
+            .map(|i| (0..3).map(|c| (v[[i, c]] - truth.vertices[i][c]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        assert!(max < 1e-9, "{}: vertices off by {max} m", params.display());
+    }
+}

@@ -107,7 +107,7 @@ impl SmplxParams {
         }
     }
 
-    fn block_mut(&mut self, name: &str) -> Option<&mut Vec<f64>> {
+    pub fn block_mut(&mut self, name: &str) -> Option<&mut Vec<f64>> {
         Some(match name {
             "global_orient" => &mut self.global_orient,
             "body_pose" => &mut self.body_pose,

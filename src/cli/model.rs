@@ -24,7 +24,7 @@ pub enum ModelCommand {
     Forward {
         #[arg(long)]
         model: PathBuf,
-        /// JSON with SMPL-X-named arrays (`betas`, `expression`, `global_orient`, `body_pose`, ...,
+        /// JSON or npz with SMPL-X-named arrays (`betas`, `expression`, `global_orient`, `body_pose`, ...,
         /// `transl`, or `full_pose`); missing ones are zero.
         #[arg(long)]
         params: PathBuf,
@@ -145,8 +145,12 @@ fn write_info(m: &BodyModel, out: &mut String) -> std::fmt::Result {
 }
 
 fn forward(m: &BodyModel, params_path: &Path, out: &Path) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(params_path).with_context(|| format!("reading {}", params_path.display()))?;
-    let smplx: SmplxParams = serde_json::from_str(&text).with_context(|| format!("parsing {}", params_path.display()))?;
+    let smplx: SmplxParams = if params_path.extension().is_some_and(|e| e == "npz") {
+        crate::io::read_params_npz(params_path)?
+    } else {
+        let text = std::fs::read_to_string(params_path).with_context(|| format!("reading {}", params_path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", params_path.display()))?
+    };
     let params = smplx.to_body_params(m).with_context(|| format!("{}", params_path.display()))?;
     let body = m.forward(&params);
     let to_array = |pts: &[crate::geom::Point3]| ndarray::Array2::from_shape_fn((pts.len(), 3), |(i, c)| pts[i][c]);
