@@ -10,6 +10,20 @@ depth_limits:
 # Person detections scoring below this are ignored.
 min_detection_score: 0.3
 
+# Tracking persons across frame sets (track ids name the outputs and the Rerun entities).
+tracking:
+  # A person continues the live track whose last body centroid is nearest, within this (m).
+  max_distance_m: 0.5
+  # A track ends after this many frame sets without its person.
+  max_missed_frames: 15
+  # The fit is warm-started from the track's previous fit when the track was seen in the
+  # previous frame set and moved less than this (m).
+  warm_start_max_distance_m: 0.3
+
+# Relabel the fused cloud from the fitted bodies (frames/<frame>_refined.ply, eval's
+# segmentation.refined); skipped when nothing uses it (a service without frame files, bench).
+refine_labels: true
+
 # Voxel edge for the background of the written scene cloud (frames/<frame>.ply); 0 = all points.
 scene_voxel_size_m: 0.02
 

@@ -281,6 +281,9 @@ fn the_default_service_config_prints_and_reads_back() {
     let text = ok(&["config", "--print-default"]);
     let c = bodyfuse::service::config::ServiceConfig::from_yaml_str(&text).unwrap();
     assert_eq!(c, bodyfuse::service::config::ServiceConfig::default());
+    let shipped = std::fs::read_to_string(repo().join("examples/service.yaml")).unwrap();
+    let c = bodyfuse::service::config::ServiceConfig::from_yaml_str(&shipped).unwrap();
+    assert_eq!(c.viewer.serve.as_deref(), Some("127.0.0.1:9876"));
     let e = bodyfuse::service::config::ServiceConfig::from_yaml_str("realtme: true\n").unwrap_err();
     assert!(e.contains("realtme"), "{e}");
 }
