@@ -77,7 +77,7 @@ fn load_config(args: &FitArgs) -> Result<FitConfig> {
         None => FitConfig::default(),
     };
     if let Some(a) = args.ablation {
-        cfg.ablation = match a {
+        cfg.research.ablation = match a {
             AblationArg::Full => Ablation::Full,
             AblationArg::NoParts => Ablation::NoParts,
             AblationArg::NoCentroidInit => Ablation::NoCentroidInit,
@@ -85,7 +85,7 @@ fn load_config(args: &FitArgs) -> Result<FitConfig> {
         };
     }
     if let Some(o) = args.optimiser {
-        cfg.optimiser = match o {
+        cfg.optimiser.kind = match o {
             OptimiserArg::Lm => Optimiser::LevenbergMarquardt,
             OptimiserArg::Adam => Optimiser::Adam,
         };

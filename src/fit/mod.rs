@@ -79,11 +79,30 @@ pub enum SideMode {
     Resolve,
 }
 
-/// Fitter configuration. All weights refer to a data term that is the mean over points of the
-/// squared (robust) distance in m², so a weight reads as "m² per unit of the prior".
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Fitter configuration (`fit.yaml`, see `examples/fit.yaml`), in sections. All weights refer to
+/// a data term that is the mean over points of the squared (robust) distance in m², so a weight
+/// reads as "m² per unit of the prior".
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FitConfig {
+    /// The data term: which points, which residual, how robust, clothing.
+    pub data: DataTermConfig,
+    /// Priors and regularisers (weights in m² per unit of the prior; see [`FitConfig`]).
+    pub priors: PriorsConfig,
+    /// The optimiser and its iteration counts.
+    pub optimiser: OptimiserConfig,
+    /// Several persons in one frame: penetration between bodies, limbs fusion gave to the wrong person.
+    pub multi_person: MultiPersonConfig,
+    /// Label refinement from the fitted body (seed 000 §3.6), and the re-fit on refined labels.
+    pub refinement: RefinementConfig,
+    /// Switches for ablations and experiments (the defaults are the method).
+    pub research: ResearchConfig,
+}
+
+/// The data term: which points, which residual, how robust, clothing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataTermConfig {
     /// Cloud points kept per part for the data term (random, seeded).
     pub max_points_per_part: usize,
     /// Voxel size (m) for decimating each part's model vertices into correspondence candidates.
@@ -101,6 +120,34 @@ pub struct FitConfig {
     /// Correspondence rounds with the asymmetric weighting, after the symmetric rounds have
     /// converged (0 = symmetric only).
     pub clothing_rounds: usize,
+    /// Weight of the model-to-cloud direction (seed 001 eq. 9); 0 = one-sided (default).
+    pub bidirectional_weight: f64,
+    /// A model anchor only counts in the bidirectional term when its nearest same-part cloud
+    /// point is closer than this (m): the cloud is partial, unseen model surface must not pull.
+    pub bidirectional_max_m: f64,
+}
+
+impl Default for DataTermConfig {
+    fn default() -> Self {
+        DataTermConfig {
+            max_points_per_part: 64,
+            anchor_voxel_m: 0.015,
+            residual: ResidualKind::PointToPlane,
+            kernel: RobustKernel::GemanMcClure,
+            robust_scale_m: 0.04,
+            outside_weight: 0.3,
+            outside_band_m: 0.0,
+            clothing_rounds: 2,
+            bidirectional_weight: 0.0,
+            bidirectional_max_m: 0.05,
+        }
+    }
+}
+
+/// Priors and regularisers (weights in m² per unit of the prior; see [`FitConfig`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PriorsConfig {
     /// Weight of ‖θ − θ₀‖² over the body joints (θ₀ = the initialisation / warm start).
     pub pose_reg_weight: f64,
     /// Weight of the learned pose prior's squared Mahalanobis distance (see [`PosePrior`]; only
@@ -118,11 +165,64 @@ pub struct FitConfig {
     pub shape_reg_weight: f64,
     /// Weight of the joint-limit hinge (‖θ_j‖ beyond its limit, squared).
     pub joint_limit_weight: f64,
-    /// Weight of the model-to-cloud direction (seed 001 eq. 9); 0 = one-sided (default).
-    pub bidirectional_weight: f64,
-    /// A model anchor only counts in the bidirectional term when its nearest same-part cloud
-    /// point is closer than this (m): the cloud is partial, unseen model surface must not pull.
-    pub bidirectional_max_m: f64,
+    /// Weight of the rest-pose prior in the centroid stage.
+    pub centroid_pose_reg_weight: f64,
+}
+
+impl Default for PriorsConfig {
+    fn default() -> Self {
+        PriorsConfig {
+            pose_reg_weight: 2e-5,
+            pose_prior_weight: 1e-5,
+            hold_unseen_weight: 1e-3,
+            shape_reg_weight: 1e-6,
+            joint_limit_weight: 1e-2,
+            centroid_pose_reg_weight: 1e-3,
+        }
+    }
+}
+
+/// The optimiser and its iteration counts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OptimiserConfig {
+    /// Correspondence updates (ICP rounds) of the full fit.
+    pub outer_iterations: usize,
+    /// Correspondence updates of the short fit that screens several starts (four facing
+    /// directions without sides, four orientations without parts); the best start continues.
+    pub screen_outer_iterations: usize,
+    /// Optimiser iterations per correspondence update.
+    pub inner_iterations: usize,
+    /// Optimiser iterations of the centroid stage.
+    pub centroid_iterations: usize,
+    pub kind: Optimiser,
+    /// Adam's learning rate (Adam only).
+    pub adam_lr: f64,
+    /// Stop when a step changes the cost by less than this fraction.
+    pub rel_tolerance: f64,
+    /// Seed of the point subsampling.
+    pub seed: u64,
+}
+
+impl Default for OptimiserConfig {
+    fn default() -> Self {
+        OptimiserConfig {
+            outer_iterations: 6,
+            screen_outer_iterations: 6,
+            inner_iterations: 2,
+            centroid_iterations: 6,
+            kind: Optimiser::LevenbergMarquardt,
+            adam_lr: 0.02,
+            rel_tolerance: 1e-4,
+            seed: 7,
+        }
+    }
+}
+
+/// Several persons in one frame: penetration between bodies, limbs fusion gave to the wrong person.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MultiPersonConfig {
     /// Weight of the penetration penalty between persons (hinge on inside distance).
     pub penetration_weight: f64,
     /// A person is re-fitted with the penetration penalty when at least this many of its
@@ -138,20 +238,65 @@ pub struct FitConfig {
     pub limb_claim_reach_m: f64,
     /// See `limb_claim_reach_m`.
     pub limb_unexplained_m: f64,
-    /// Correspondence updates (ICP rounds) of the full fit.
-    pub outer_iterations: usize,
-    /// Correspondence updates of the short fit that screens several starts (four facing
-    /// directions without sides, four orientations without parts); the best start continues.
-    pub screen_outer_iterations: usize,
-    /// Optimiser iterations per correspondence update.
-    pub inner_iterations: usize,
-    /// Optimiser iterations of the centroid stage.
-    pub centroid_iterations: usize,
-    /// Weight of the rest-pose prior in the centroid stage.
-    pub centroid_pose_reg_weight: f64,
-    pub optimiser: Optimiser,
-    /// Adam's learning rate (Adam only).
-    pub adam_lr: f64,
+}
+
+impl Default for MultiPersonConfig {
+    fn default() -> Self {
+        MultiPersonConfig {
+            penetration_weight: 1.0,
+            contact_min_vertices: 10,
+            contact_outer_iterations: 3,
+            limb_claim_reach_m: 0.35,
+            limb_unexplained_m: 0.08,
+        }
+    }
+}
+
+/// Label refinement from the fitted body (seed 000 §3.6), and the re-fit on refined labels.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefinementConfig {
+    /// Label refinement: a point keeps its input label when a fitted vertex of that part lies
+    /// within this distance (m) beyond its nearest vertex (a point on clothing lies off the
+    /// naked body) and the point is within `max_distance_m` of the body; 0 = SegFit's
+    /// plain nearest-vertex relabelling.
+    pub keep_radius_m: f64,
+    /// Label refinement of a frame's cloud (`run`, `eval`; `fit` has no background points):
+    /// background points within this distance of a fitted body (m) take its nearest vertex's
+    /// part, the nearest body's when several claim one (see [`claim_background`]); 0 = off.
+    pub claim_distance_m: f64,
+    /// Label refinement: points farther than this from the fitted body are relabelled 0 (m),
+    /// except those of trusted classes.
+    pub max_distance_m: f64,
+    /// Label refinement: a point farther than this from the fitted body (m) whose label the fit
+    /// does not confirm keeps it rather than take the nearest vertex's part (see
+    /// [`Refinement::explain_distance_m`]); infinite = SegFit's nearest-vertex rule.
+    pub explain_distance_m: f64,
+    /// Label refinement: input classes that agree with the fit at least this often keep their
+    /// labels where the fit disagrees (see [`Refinement::trust_agreement`]); > 1 trusts none.
+    pub trust_agreement: f64,
+    /// Fit once more, warm, on the refined labels when the refinement changed at least this
+    /// fraction of the person's labels (a noisy parser); above 1 = never.
+    pub relabel_refit_min_fraction: f64,
+}
+
+impl Default for RefinementConfig {
+    fn default() -> Self {
+        RefinementConfig {
+            keep_radius_m: 0.03,
+            claim_distance_m: 0.03,
+            max_distance_m: 0.10,
+            explain_distance_m: 0.05,
+            trust_agreement: 0.9,
+            relabel_refit_min_fraction: 0.1,
+        }
+    }
+}
+
+/// Switches for ablations and experiments (the defaults are the method).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ResearchConfig {
     pub ablation: Ablation,
     pub sides: SideMode,
     /// Cold fits (no warm start, full ablation): when some part's mean and coordinate-wise
@@ -163,89 +308,28 @@ pub struct FitConfig {
     pub fit_betas: bool,
     /// Free joints by name (global orient is always the root); `None` = the model's body joints.
     pub free_joints: Option<Vec<String>>,
-    /// Label refinement: a point keeps its input label when a fitted vertex of that part lies
-    /// within this distance (m) beyond its nearest vertex (a point on clothing lies off the
-    /// naked body) and the point is within `refine_max_distance_m` of the body; 0 = SegFit's
-    /// plain nearest-vertex relabelling.
-    pub refine_keep_radius_m: f64,
-    /// Label refinement of a frame's cloud (`run`, `eval`; `fit` has no background points):
-    /// background points within this distance of a fitted body (m) take its nearest vertex's
-    /// part, the nearest body's when several claim one (see [`claim_background`]); 0 = off.
-    pub refine_claim_distance_m: f64,
-    /// Label refinement: points farther than this from the fitted body are relabelled 0 (m),
-    /// except those of trusted classes.
-    pub refine_max_distance_m: f64,
-    /// Label refinement: a point farther than this from the fitted body (m) whose label the fit
-    /// does not confirm keeps it rather than take the nearest vertex's part (see
-    /// [`Refinement::explain_distance_m`]); infinite = SegFit's nearest-vertex rule.
-    pub refine_explain_distance_m: f64,
-    /// Label refinement: input classes that agree with the fit at least this often keep their
-    /// labels where the fit disagrees (see [`Refinement::trust_agreement`]); > 1 trusts none.
-    pub refine_trust_agreement: f64,
-    /// Fit once more, warm, on the refined labels when the refinement changed at least this
-    /// fraction of the person's labels (a noisy parser); above 1 = never.
-    pub relabel_refit_min_fraction: f64,
-    /// Stop when a step changes the cost by less than this fraction.
-    pub rel_tolerance: f64,
-    /// Seed of the point subsampling.
-    pub seed: u64,
 }
 
-impl Default for FitConfig {
+impl Default for ResearchConfig {
     fn default() -> Self {
-        FitConfig {
-            max_points_per_part: 64,
-            anchor_voxel_m: 0.015,
-            residual: ResidualKind::PointToPlane,
-            kernel: RobustKernel::GemanMcClure,
-            robust_scale_m: 0.04,
-            outside_weight: 0.3,
-            outside_band_m: 0.0,
-            clothing_rounds: 2,
-            pose_reg_weight: 2e-5,
-            pose_prior_weight: 1e-5,
-            hold_unseen_weight: 1e-3,
-            shape_reg_weight: 1e-6,
-            joint_limit_weight: 1e-2,
-            bidirectional_weight: 0.0,
-            bidirectional_max_m: 0.05,
-            penetration_weight: 1.0,
-            contact_min_vertices: 10,
-            contact_outer_iterations: 3,
-            limb_claim_reach_m: 0.35,
-            limb_unexplained_m: 0.08,
-            outer_iterations: 6,
-            screen_outer_iterations: 6,
-            inner_iterations: 2,
-            centroid_iterations: 6,
-            centroid_pose_reg_weight: 1e-3,
-            optimiser: Optimiser::LevenbergMarquardt,
-            adam_lr: 0.02,
+        ResearchConfig {
             ablation: Ablation::Full,
             sides: SideMode::Auto,
             robust_start_m: 0.05,
             fit_betas: true,
             free_joints: None,
-            refine_keep_radius_m: 0.03,
-            refine_trust_agreement: 0.9,
-            refine_claim_distance_m: 0.03,
-            relabel_refit_min_fraction: 0.1,
-            refine_max_distance_m: 0.10,
-            refine_explain_distance_m: 0.05,
-            rel_tolerance: 1e-4,
-            seed: 7,
         }
     }
 }
 
 impl FitConfig {
     /// The label-refinement rule of this configuration (`unsided`: the input had no sides).
-    pub fn refinement(&self, unsided: bool) -> Refinement {
+    pub fn refinement_rule(&self, unsided: bool) -> Refinement {
         Refinement {
-            keep_radius_m: self.refine_keep_radius_m,
-            max_distance_m: self.refine_max_distance_m,
-            explain_distance_m: self.refine_explain_distance_m,
-            trust_agreement: self.refine_trust_agreement,
+            keep_radius_m: self.refinement.keep_radius_m,
+            max_distance_m: self.refinement.max_distance_m,
+            explain_distance_m: self.refinement.explain_distance_m,
+            trust_agreement: self.refinement.trust_agreement,
             unsided,
         }
     }
@@ -260,75 +344,75 @@ impl FitConfig {
         };
         let pos = |x: f64| x.is_finite() && x > 0.0;
         let nonneg = |x: f64| x.is_finite() && x >= 0.0;
-        if self.max_points_per_part == 0 {
-            return bad("max_points_per_part", "must be at least 1");
+        if self.data.max_points_per_part == 0 {
+            return bad("data.max_points_per_part", "must be at least 1");
         }
-        if !pos(self.anchor_voxel_m) {
-            return bad("anchor_voxel_m", "must be a positive length");
+        if !pos(self.data.anchor_voxel_m) {
+            return bad("data.anchor_voxel_m", "must be a positive length");
         }
-        if !(self.outside_weight > 0.0 && self.outside_weight <= 1.0) {
-            return bad("outside_weight", "must be in (0, 1]");
+        if !(self.data.outside_weight > 0.0 && self.data.outside_weight <= 1.0) {
+            return bad("data.outside_weight", "must be in (0, 1]");
         }
-        if !nonneg(self.outside_band_m) {
-            return bad("outside_band_m", "must be a non-negative length");
+        if !nonneg(self.data.outside_band_m) {
+            return bad("data.outside_band_m", "must be a non-negative length");
         }
-        if !pos(self.robust_scale_m) {
-            return bad("robust_scale_m", "must be a positive length");
+        if !pos(self.data.robust_scale_m) {
+            return bad("data.robust_scale_m", "must be a positive length");
         }
         for (f, v) in [
-            ("pose_reg_weight", self.pose_reg_weight),
-            ("pose_prior_weight", self.pose_prior_weight),
-            ("hold_unseen_weight", self.hold_unseen_weight),
-            ("shape_reg_weight", self.shape_reg_weight),
-            ("joint_limit_weight", self.joint_limit_weight),
-            ("bidirectional_weight", self.bidirectional_weight),
-            ("penetration_weight", self.penetration_weight),
-            ("centroid_pose_reg_weight", self.centroid_pose_reg_weight),
-            ("rel_tolerance", self.rel_tolerance),
-            ("robust_start_m", self.robust_start_m),
+            ("priors.pose_reg_weight", self.priors.pose_reg_weight),
+            ("priors.pose_prior_weight", self.priors.pose_prior_weight),
+            ("priors.hold_unseen_weight", self.priors.hold_unseen_weight),
+            ("priors.shape_reg_weight", self.priors.shape_reg_weight),
+            ("priors.joint_limit_weight", self.priors.joint_limit_weight),
+            ("data.bidirectional_weight", self.data.bidirectional_weight),
+            ("multi_person.penetration_weight", self.multi_person.penetration_weight),
+            ("priors.centroid_pose_reg_weight", self.priors.centroid_pose_reg_weight),
+            ("optimiser.rel_tolerance", self.optimiser.rel_tolerance),
+            ("research.robust_start_m", self.research.robust_start_m),
         ] {
             if !nonneg(v) {
                 return bad(f, "must be finite and non-negative");
             }
         }
-        if !nonneg(self.relabel_refit_min_fraction) {
-            return bad("relabel_refit_min_fraction", "must be a non-negative fraction (above 1: never)");
+        if !nonneg(self.refinement.relabel_refit_min_fraction) {
+            return bad("refinement.relabel_refit_min_fraction", "must be a non-negative fraction (above 1: never)");
         }
-        if !nonneg(self.refine_trust_agreement) {
+        if !nonneg(self.refinement.trust_agreement) {
             return bad(
-                "refine_trust_agreement",
+                "refinement.trust_agreement",
                 "must be a non-negative fraction (above 1: trust no class)",
             );
         }
-        if !nonneg(self.refine_claim_distance_m) {
-            return bad("refine_claim_distance_m", "must be a non-negative length");
+        if !nonneg(self.refinement.claim_distance_m) {
+            return bad("refinement.claim_distance_m", "must be a non-negative length");
         }
-        if !nonneg(self.limb_claim_reach_m) || !self.limb_claim_reach_m.is_finite() {
-            return bad("limb_claim_reach_m", "must be a non-negative finite length (0 disables)");
+        if !nonneg(self.multi_person.limb_claim_reach_m) || !self.multi_person.limb_claim_reach_m.is_finite() {
+            return bad("multi_person.limb_claim_reach_m", "must be a non-negative finite length (0 disables)");
         }
-        if !pos(self.limb_unexplained_m) {
-            return bad("limb_unexplained_m", "must be a positive length");
+        if !pos(self.multi_person.limb_unexplained_m) {
+            return bad("multi_person.limb_unexplained_m", "must be a positive length");
         }
-        if !nonneg(self.refine_keep_radius_m) {
-            return bad("refine_keep_radius_m", "must be a non-negative length");
+        if !nonneg(self.refinement.keep_radius_m) {
+            return bad("refinement.keep_radius_m", "must be a non-negative length");
         }
-        if !(self.refine_explain_distance_m > 0.0) {
-            return bad("refine_explain_distance_m", "must be a positive length (may be infinite)");
+        if !(self.refinement.explain_distance_m > 0.0) {
+            return bad("refinement.explain_distance_m", "must be a positive length (may be infinite)");
         }
-        if !(self.refine_max_distance_m > 0.0) {
-            return bad("refine_max_distance_m", "must be a positive length (may be infinite)");
+        if !(self.refinement.max_distance_m > 0.0) {
+            return bad("refinement.max_distance_m", "must be a positive length (may be infinite)");
         }
-        if !pos(self.bidirectional_max_m) {
-            return bad("bidirectional_max_m", "must be a positive length");
+        if !pos(self.data.bidirectional_max_m) {
+            return bad("data.bidirectional_max_m", "must be a positive length");
         }
-        if self.optimiser == Optimiser::Adam && !pos(self.adam_lr) {
-            return bad("adam_lr", "must be positive");
+        if self.optimiser.kind == Optimiser::Adam && !pos(self.optimiser.adam_lr) {
+            return bad("optimiser.adam_lr", "must be positive");
         }
-        if self.contact_outer_iterations == 0 {
-            return bad("contact_outer_iterations", "must be at least 1");
+        if self.multi_person.contact_outer_iterations == 0 {
+            return bad("multi_person.contact_outer_iterations", "must be at least 1");
         }
-        if self.inner_iterations == 0 {
-            return bad("inner_iterations", "must be at least 1");
+        if self.optimiser.inner_iterations == 0 {
+            return bad("optimiser.inner_iterations", "must be at least 1");
         }
         Ok(())
     }
@@ -443,7 +527,7 @@ pub fn body_joint_indices(model: &BodyModel) -> Vec<usize> {
 /// know) is fitted without the prior; the second value then says why.
 pub fn production_fitter<'m>(model: &'m BodyModel, cfg: &FitConfig) -> Result<(Fitter<'m>, Option<String>), FitError> {
     let fitter = Fitter::new(model, cfg.clone())?;
-    if cfg.pose_prior_weight <= 0.0 {
+    if cfg.priors.pose_prior_weight <= 0.0 {
         return Ok((fitter, None));
     }
     let samples = match crate::sim::people::sample_poses(model, &crate::sim::config::PeopleConfig::default(), 2000, 17) {

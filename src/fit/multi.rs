@@ -202,7 +202,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
             }
             let far: Vec<usize> = idx
                 .into_iter()
-                .filter(|&k| nearest(&own, &persons[j].points[k].point()) > cfg.limb_unexplained_m)
+                .filter(|&k| nearest(&own, &persons[j].points[k].point()) > cfg.multi_person.limb_unexplained_m)
                 .collect();
             if far.len() < UNSEEN_PART_POINTS {
                 continue;
@@ -223,7 +223,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
                         anchor = verts_of(i, parent);
                     }
                     let d = nearest(&anchor, &centroid);
-                    (d <= cfg.limb_claim_reach_m && d < nearest(&donor_parent, &centroid)).then_some((i, d, anchor))
+                    (d <= cfg.multi_person.limb_claim_reach_m && d < nearest(&donor_parent, &centroid)).then_some((i, d, anchor))
                 })
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             if let Some((i, _, anchor)) = best {
@@ -271,7 +271,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
     // again from its part centroids (its limb must travel to the points, which a robust kernel
     // of a few centimetres would ignore from this frame's first fit) and, where there is one,
     // from the previous frame's fit, the lower objective kept; the donor from its first fit.
-    let moves = if config.limb_claim_reach_m > 0.0 {
+    let moves = if config.multi_person.limb_claim_reach_m > 0.0 {
         claim_limbs(fitter, persons, &first)
     } else {
         Vec::new()
@@ -328,7 +328,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                 } else {
                     let warm = first[i].as_ref().ok().map(|f| f.params.clone());
                     let hold = first[i].as_ref().is_ok_and(|f| f.report.warm_started);
-                    fitter.fit_rounds(pts, warm.as_ref(), &[], i, config.contact_outer_iterations, true, hold)
+                    fitter.fit_rounds(pts, warm.as_ref(), &[], i, config.multi_person.contact_outer_iterations, true, hold)
                 })
             })
             .collect();
@@ -359,7 +359,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     j != i
                         && boxes[j].as_ref().is_some_and(|bj| overlap(bi, bj, 0.02))
                         && bodies[j].as_ref().is_some_and(|bj| {
-                            fitter.penetrating_vertices(&fi.output.vertices, std::slice::from_ref(bj)) >= config.contact_min_vertices
+                            fitter.penetrating_vertices(&fi.output.vertices, std::slice::from_ref(bj)) >= config.multi_person.contact_min_vertices
                         })
                 })
                 .collect(),
@@ -367,7 +367,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
         })
         .collect();
     let mut refitted = 0;
-    let results: Vec<Result<FitResult, FitError>> = if config.penetration_weight > 0.0 && contacts.iter().any(|c| !c.is_empty()) {
+    let results: Vec<Result<FitResult, FitError>> = if config.multi_person.penetration_weight > 0.0 && contacts.iter().any(|c| !c.is_empty()) {
         let second: Vec<Option<Result<FitResult, FitError>>> = (0..persons.len())
             .into_par_iter()
             .map(|i| {
@@ -381,7 +381,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     Some(&first_fit.params),
                     &others,
                     i,
-                    config.contact_outer_iterations,
+                    config.multi_person.contact_outer_iterations,
                     true,
                     first_fit.report.warm_started,
                 ))

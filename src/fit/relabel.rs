@@ -22,7 +22,7 @@ pub fn refine_frame_cloud(model: &BodyModel, cfg: &FitConfig, fused: &LabelledCl
         let idx: Vec<usize> = (0..fused.points.len()).filter(|&i| cloud.points[i].person == *k).collect();
         let pts: Vec<Vector3> = idx.iter().map(|&i| fused.points[i].point().coords).collect();
         let input: Vec<u8> = idx.iter().map(|&i| fused.points[i].part).collect();
-        let rule = cfg.refinement(f.report.sides_resolved);
+        let rule = cfg.refinement_rule(f.report.sides_resolved);
         let out = refine_labels(&f.output.vertices, model.vertex_parts(), &pts, &input, &rule);
         for (&i, l) in idx.iter().zip(out) {
             cloud.points[i].part = l;
@@ -64,7 +64,7 @@ fn claim_background_points(model: &BodyModel, cfg: &FitConfig, fused: &LabelledC
     let mut best: Vec<Option<(u8, f64, u16)>> = vec![None; bg.len()];
     for (k, r) in &fits.persons {
         let Ok(f) = r else { continue };
-        let claimed = claim_background(&f.output.vertices, model.vertex_parts(), &pts, cfg.refine_claim_distance_m);
+        let claimed = claim_background(&f.output.vertices, model.vertex_parts(), &pts, cfg.refinement.claim_distance_m);
         for (b, c) in best.iter_mut().zip(claimed) {
             if let Some((part, d)) = c {
                 if b.is_none_or(|(_, bd, _)| d < bd) {

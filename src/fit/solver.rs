@@ -213,7 +213,7 @@ impl<'m> Fitter<'m> {
                 message: "the model has no vertices or joints".into(),
             });
         }
-        let free_joints = match &cfg.free_joints {
+        let free_joints = match &cfg.research.free_joints {
             None => default_free_joints(model),
             Some(names) => {
                 let mut v = vec![0];
@@ -245,9 +245,9 @@ impl<'m> Fitter<'m> {
             }
             let key = (
                 p,
-                (v.x / cfg.anchor_voxel_m).floor() as i64,
-                (v.y / cfg.anchor_voxel_m).floor() as i64,
-                (v.z / cfg.anchor_voxel_m).floor() as i64,
+                (v.x / cfg.data.anchor_voxel_m).floor() as i64,
+                (v.y / cfg.data.anchor_voxel_m).floor() as i64,
+                (v.z / cfg.data.anchor_voxel_m).floor() as i64,
             );
             if seen.insert(key) {
                 anchors[p].push(i);
@@ -267,7 +267,7 @@ impl<'m> Fitter<'m> {
                 a.iter().step_by(step).copied().collect()
             })
             .collect();
-        let n_betas = if cfg.fit_betas { model.num_betas() } else { 0 };
+        let n_betas = if cfg.research.fit_betas { model.num_betas() } else { 0 };
         let n_params = 3 * free_joints.len() + n_betas + 3;
         let segment_ends: Vec<Vec<usize>> = free_joints
             .iter()
@@ -364,7 +364,7 @@ impl<'m> Fitter<'m> {
     /// Adds the prior's cost `w (θ−μ)ᵀP(θ−μ)`, and with `hg` its gradient and Gauss-Newton block.
     /// `term.scale` (per free joint, see [`Fitter::prior_scale`]) multiplies each joint's θ − μ.
     fn add_pose_prior(&self, p: &BodyParams, term: &PriorTerm, hg: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>, cost: &mut f64) {
-        let (Some(prior), w) = (&self.prior, self.cfg.pose_prior_weight) else {
+        let (Some(prior), w) = (&self.prior, self.cfg.priors.pose_prior_weight) else {
             return;
         };
         if w <= 0.0 {
@@ -444,7 +444,7 @@ impl<'m> Fitter<'m> {
     }
 
     fn prepare(&self, pts: &[Vector3], classes: &[usize], use_parts: bool) -> Prepared {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.cfg.seed);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.cfg.optimiser.seed);
         let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_CLASSES];
         for (i, &k) in classes.iter().enumerate() {
             if use_parts && (k == 0 || self.anchors[k].is_empty()) {
@@ -456,11 +456,11 @@ impl<'m> Fitter<'m> {
         for (k, ix) in by_part.iter_mut().enumerate() {
             ix.shuffle(&mut rng);
             let n = if !use_parts {
-                self.cfg.max_points_per_part * 14
+                self.cfg.data.max_points_per_part * 14
             } else if k >= NUM_PARTS {
-                self.cfg.max_points_per_part * 2
+                self.cfg.data.max_points_per_part * 2
             } else {
-                self.cfg.max_points_per_part
+                self.cfg.data.max_points_per_part
             };
             for &i in ix.iter().take(n) {
                 out.push((pts[i], k));
@@ -500,7 +500,7 @@ impl<'m> Fitter<'m> {
         person: usize,
     ) -> Result<FitResult, FitError> {
         let hold = warm.is_some();
-        let first = self.fit_rounds(points, warm, others, person, self.cfg.outer_iterations, false, hold)?;
+        let first = self.fit_rounds(points, warm, others, person, self.cfg.optimiser.outer_iterations, false, hold)?;
         self.second_stage(points, first, others, person, hold)
     }
 
@@ -518,11 +518,11 @@ impl<'m> Fitter<'m> {
         hold: bool,
     ) -> Result<FitResult, FitError> {
         // The centroid-only ablation has no full fit, so no re-fit either.
-        let relabel = self.cfg.ablation != Ablation::CentroidOnly
-            && first.report.relabelled_fraction >= self.cfg.relabel_refit_min_fraction
+        let relabel = self.cfg.research.ablation != Ablation::CentroidOnly
+            && first.report.relabelled_fraction >= self.cfg.refinement.relabel_refit_min_fraction
             && first.refined_labels.len() == points.len();
-        let mixture = self.cfg.pose_prior_weight > 0.0
-            && self.cfg.ablation != Ablation::CentroidOnly
+        let mixture = self.cfg.priors.pose_prior_weight > 0.0
+            && self.cfg.research.ablation != Ablation::CentroidOnly
             && self.prior.as_ref().is_some_and(|p| !p.components.is_empty());
         if !relabel && !mixture {
             return Ok(first);
@@ -543,7 +543,7 @@ impl<'m> Fitter<'m> {
             Some(&first.params),
             others,
             person,
-            self.cfg.contact_outer_iterations,
+            self.cfg.multi_person.contact_outer_iterations,
             true,
             hold,
         ) else {
@@ -580,7 +580,7 @@ impl<'m> Fitter<'m> {
         let cpu0 = thread_cpu_ns();
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
         let labels: Vec<Part> = points.iter().map(|p| Part::from_u8(p.part).unwrap_or(Part::Background)).collect();
-        let use_parts = self.cfg.ablation != Ablation::NoParts;
+        let use_parts = self.cfg.research.ablation != Ablation::NoParts;
         let labelled = labels.iter().filter(|p| **p != Part::Background).count();
         let usable = if use_parts { labelled } else { points.len() };
         if usable < 30 {
@@ -593,7 +593,7 @@ impl<'m> Fitter<'m> {
         let warm = warm.filter(|w| w.pose.len() == self.model.num_joints() && w.betas.len() == self.model.num_betas());
         // Without sides, limb points match either side's vertices of their Pascal group.
         let unsided = use_parts
-            && match self.cfg.sides {
+            && match self.cfg.research.sides {
                 SideMode::Auto => needs_side_resolution(&labels),
                 SideMode::Resolve => true,
                 SideMode::AsLabelled => false,
@@ -619,7 +619,7 @@ impl<'m> Fitter<'m> {
         let mut inits: Vec<BodyParams> = if let Some(w) = warm {
             vec![w.clone()]
         } else {
-            match self.cfg.ablation {
+            match self.cfg.research.ablation {
                 Ablation::NoParts => self.orientation_starts(&prep),
                 Ablation::NoCentroidInit => vec![self.centroid_translation_only(&prep)],
                 Ablation::Full | Ablation::CentroidOnly => {
@@ -630,9 +630,9 @@ impl<'m> Fitter<'m> {
                     // A second start from the parts' median centroids where stray labels pull
                     // a part's mean away from its median (`robust_start_m`): both are fitted
                     // in full and the fit with the lower data cost is kept.
-                    if self.cfg.robust_start_m > 0.0 && self.cfg.ablation == Ablation::Full && !unsided {
+                    if self.cfg.research.robust_start_m > 0.0 && self.cfg.research.ablation == Ablation::Full && !unsided {
                         let median = Self::part_centroids(&pts, &classes, true);
-                        if means_off_medians(&mean, &median, self.cfg.robust_start_m) {
+                        if means_off_medians(&mean, &median, self.cfg.research.robust_start_m) {
                             if let Ok((q, it)) = self.centroid_init(&pts, &median, person) {
                                 centroid_iterations += it;
                                 v.push(q);
@@ -656,7 +656,7 @@ impl<'m> Fitter<'m> {
         let init_ms = ti.elapsed().as_secs_f64() * 1e3;
         let mut iterations = 0;
         let hypotheses = inits.len();
-        let centroid_only = self.cfg.ablation == Ablation::CentroidOnly && warm.is_none();
+        let centroid_only = self.cfg.research.ablation == Ablation::CentroidOnly && warm.is_none();
         // Screen several starts with a short fit; the best one continues.
         let mut chosen = 0;
         // The robust pair (full ablation only): each start is fitted in full and the better fit
@@ -670,7 +670,7 @@ impl<'m> Fitter<'m> {
                 } else if robust_pair {
                     self.full_fit(init, &prep, others, outer)
                 } else {
-                    self.full_fit(init, &prep, others, self.cfg.screen_outer_iterations.min(outer))
+                    self.full_fit(init, &prep, others, self.cfg.optimiser.screen_outer_iterations.min(outer))
                 };
                 iterations += it;
                 let corr = if corr.is_empty() {
@@ -712,7 +712,7 @@ impl<'m> Fitter<'m> {
             .filter(|c| c.data)
             .map(|c| {
                 let d = output.vertices[c.vertex].coords - c.target;
-                match self.cfg.residual {
+                match self.cfg.data.residual {
                     ResidualKind::PointToPlane => c.normal.dot(&d).abs(),
                     ResidualKind::PointToVertex => d.norm(),
                 }
@@ -727,7 +727,7 @@ impl<'m> Fitter<'m> {
             self.model.vertex_parts(),
             &pts,
             &input,
-            &self.cfg.refinement(unsided),
+            &self.cfg.refinement_rule(unsided),
         );
         let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
@@ -912,10 +912,10 @@ impl<'m> Fitter<'m> {
             }
             for (q, &j) in self.free_joints.iter().enumerate().skip(1) {
                 let th = p.pose[j] - self.reference_pose(j);
-                cost += self.cfg.centroid_pose_reg_weight * th.norm_squared();
+                cost += self.cfg.priors.centroid_pose_reg_weight * th.norm_squared();
                 for a in 0..3 {
-                    h[(3 * q + a, 3 * q + a)] += self.cfg.centroid_pose_reg_weight;
-                    g[3 * q + a] += self.cfg.centroid_pose_reg_weight * th[a];
+                    h[(3 * q + a, 3 * q + a)] += self.cfg.priors.centroid_pose_reg_weight;
+                    g[3 * q + a] += self.cfg.priors.centroid_pose_reg_weight * th[a];
                 }
             }
             self.add_limits(p, &mut h, &mut g, &mut cost);
@@ -924,7 +924,7 @@ impl<'m> Fitter<'m> {
         let (mut cost, mut h, mut g) = lin(&params);
         let mut mu = 1e-3;
         let mut its = 0;
-        for _ in 0..self.cfg.centroid_iterations {
+        for _ in 0..self.cfg.optimiser.centroid_iterations {
             its += 1;
             let before = cost;
             let accepted = lm_step(&mut params, &mut cost, &mut h, &mut g, &mut mu, |p, dx| {
@@ -932,7 +932,7 @@ impl<'m> Fitter<'m> {
                 let (c, h, g) = lin(&q);
                 (q, c, Some((h, g)))
             });
-            if !accepted || before - cost < self.cfg.rel_tolerance * before {
+            if !accepted || before - cost < self.cfg.optimiser.rel_tolerance * before {
                 break;
             }
         }
@@ -1012,10 +1012,10 @@ impl<'m> Fitter<'m> {
                     outside_weight,
                 });
             }
-            if self.cfg.bidirectional_weight > 0.0 {
+            if self.cfg.data.bidirectional_weight > 0.0 {
                 let cloud: Vec<Vector3> = ix.iter().map(|&i| prep.pts[i].0).collect();
                 let ctree = tree_of(&cloud);
-                let max2 = self.cfg.bidirectional_max_m * self.cfg.bidirectional_max_m;
+                let max2 = self.cfg.data.bidirectional_max_m * self.cfg.data.bidirectional_max_m;
                 let mut rows = Vec::new();
                 for (ai, &a) in self.anchors[k].iter().enumerate() {
                     let x = anchor_pos[ai];
@@ -1034,12 +1034,12 @@ impl<'m> Fitter<'m> {
                 }
                 let nb = rows.len().max(1) as f64;
                 for mut r in rows {
-                    r.weight = self.cfg.bidirectional_weight / nb;
+                    r.weight = self.cfg.data.bidirectional_weight / nb;
                     corr.push(r);
                 }
             }
         }
-        if self.cfg.penetration_weight > 0.0 {
+        if self.cfg.multi_person.penetration_weight > 0.0 {
             for o in others {
                 if o.vertices.is_empty() {
                     continue;
@@ -1066,7 +1066,7 @@ impl<'m> Fitter<'m> {
                 }
                 let nr = rows.len().max(1) as f64;
                 for mut r in rows {
-                    r.weight = self.cfg.penetration_weight / nr.max(50.0);
+                    r.weight = self.cfg.multi_person.penetration_weight / nr.max(50.0);
                     corr.push(r);
                 }
             }
@@ -1079,7 +1079,7 @@ impl<'m> Fitter<'m> {
     /// hair and counts with `outside_weight`; a point inside the body (the body is too big there)
     /// or within the band (sensor noise) counts fully.
     fn side_factor(&self, c: &Corr, e_plane: f64) -> f64 {
-        if c.data && e_plane < -self.cfg.outside_band_m {
+        if c.data && e_plane < -self.cfg.data.outside_band_m {
             c.outside_weight
         } else {
             1.0
@@ -1093,7 +1093,7 @@ impl<'m> Fitter<'m> {
 
     /// Robust data + bidirectional + hinge cost at given vertex positions.
     fn rows_cost(&self, corr: &[Corr], pos: &dyn Fn(usize) -> Vector3) -> f64 {
-        let s = self.cfg.robust_scale_m;
+        let s = self.cfg.data.robust_scale_m;
         let mut cost = 0.0;
         for (r, c) in corr.iter().enumerate() {
             let (e_plane, d) = self.row_residual(c, &pos(r));
@@ -1103,11 +1103,11 @@ impl<'m> Fitter<'m> {
                 }
                 continue;
             }
-            let e = match self.cfg.residual {
+            let e = match self.cfg.data.residual {
                 ResidualKind::PointToPlane => e_plane.abs(),
                 ResidualKind::PointToVertex => d.norm(),
             };
-            cost += c.weight * self.side_factor(c, e_plane) * 2.0 * self.cfg.kernel.rho(e, s);
+            cost += c.weight * self.side_factor(c, e_plane) * 2.0 * self.cfg.data.kernel.rho(e, s);
         }
         cost
     }
@@ -1115,8 +1115,8 @@ impl<'m> Fitter<'m> {
     /// The weight of ‖θ_j − θ₀_j‖² for free joint `q`: `pose_reg_weight`, plus, when holding,
     /// `hold_unseen_weight` times the joint's prior share (its residual scale squared).
     fn joint_reg_weight(&self, q: usize, ps: &PriorTerm) -> f64 {
-        let hold = self.cfg.hold_unseen_weight * ps.hold.get(q).copied().unwrap_or(0.0);
-        self.cfg.pose_reg_weight + hold
+        let hold = self.cfg.priors.hold_unseen_weight * ps.hold.get(q).copied().unwrap_or(0.0);
+        self.cfg.priors.pose_reg_weight + hold
     }
 
     fn prior_cost(&self, p: &BodyParams, p0: &BodyParams, ps: &PriorTerm) -> f64 {
@@ -1125,11 +1125,11 @@ impl<'m> Fitter<'m> {
             cost += self.joint_reg_weight(q, ps) * (p.pose[j] - p0.pose[j]).norm_squared();
             let n = p.pose[j].norm();
             if n > self.limits[q] {
-                cost += self.cfg.joint_limit_weight * (n - self.limits[q]).powi(2);
+                cost += self.cfg.priors.joint_limit_weight * (n - self.limits[q]).powi(2);
             }
         }
         for b in 0..self.n_betas {
-            cost += self.cfg.shape_reg_weight * p.betas[b] * p.betas[b];
+            cost += self.cfg.priors.shape_reg_weight * p.betas[b] * p.betas[b];
         }
         self.add_pose_prior(p, ps, None, &mut cost);
         cost
@@ -1142,7 +1142,7 @@ impl<'m> Fitter<'m> {
             if n > self.limits[q] && n > 0.0 {
                 let r = n - self.limits[q];
                 let u = th / n;
-                let w = self.cfg.joint_limit_weight;
+                let w = self.cfg.priors.joint_limit_weight;
                 *cost += w * r * r;
                 for a in 0..3 {
                     g[3 * q + a] += w * r * u[a];
@@ -1208,8 +1208,8 @@ impl<'m> Fitter<'m> {
                 out.vertices[verts[i]].coords
             }
         };
-        let s = self.cfg.robust_scale_m;
-        let plane = self.cfg.residual == ResidualKind::PointToPlane;
+        let s = self.cfg.data.robust_scale_m;
+        let plane = self.cfg.data.residual == ResidualKind::PointToPlane;
         let n_rows: usize = corr.iter().map(|c| if plane || c.hinge { 1 } else { 3 }).sum();
         // Aᵀ (np × rows, column-major): each residual row is one contiguous column.
         let mut at = DMatrix::<f64>::zeros(np, n_rows);
@@ -1230,8 +1230,8 @@ impl<'m> Fitter<'m> {
                     (c.weight, e_plane)
                 } else {
                     let f = self.side_factor(c, e_plane);
-                    let w = f * self.cfg.kernel.weight(e_plane, s);
-                    cost += c.weight * f * 2.0 * self.cfg.kernel.rho(e_plane, s);
+                    let w = f * self.cfg.data.kernel.weight(e_plane, s);
+                    cost += c.weight * f * 2.0 * self.cfg.data.kernel.rho(e_plane, s);
                     (c.weight * w, e_plane)
                 };
                 let sw = w.sqrt();
@@ -1244,8 +1244,8 @@ impl<'m> Fitter<'m> {
             } else {
                 let dn = d.norm();
                 let f = self.side_factor(c, e_plane);
-                let w = c.weight * f * self.cfg.kernel.weight(dn, s);
-                cost += c.weight * f * 2.0 * self.cfg.kernel.rho(dn, s);
+                let w = c.weight * f * self.cfg.data.kernel.weight(dn, s);
+                cost += c.weight * f * 2.0 * self.cfg.data.kernel.rho(dn, s);
                 let sw = w.sqrt();
                 for k in 0..3 {
                     let col = at.column_mut(row);
@@ -1271,8 +1271,8 @@ impl<'m> Fitter<'m> {
             }
         }
         for bi in 0..self.n_betas {
-            h[(3 * nf + bi, 3 * nf + bi)] += self.cfg.shape_reg_weight;
-            g[3 * nf + bi] += self.cfg.shape_reg_weight * p.betas[bi];
+            h[(3 * nf + bi, 3 * nf + bi)] += self.cfg.priors.shape_reg_weight;
+            g[3 * nf + bi] += self.cfg.priors.shape_reg_weight * p.betas[bi];
         }
         let mut dummy = 0.0;
         self.add_limits(p, &mut h, &mut g, &mut dummy);
@@ -1287,7 +1287,7 @@ impl<'m> Fitter<'m> {
 
     /// §3.5: the full robust fit. Returns (params, cost, iterations, last correspondences).
     fn full_fit(&self, init: &BodyParams, prep: &Prepared, others: &[OtherBody], outer: usize) -> (BodyParams, f64, usize, Vec<Corr>) {
-        match self.cfg.optimiser {
+        match self.cfg.optimiser.kind {
             Optimiser::LevenbergMarquardt => self.full_fit_lm(init, prep, others, outer),
             Optimiser::Adam => self.full_fit_adam(init, prep, others, outer),
         }
@@ -1333,7 +1333,7 @@ impl<'m> Fitter<'m> {
             prior.select_seen(&p.pose, &seen)
         });
         // The hold's share per joint is the prior's (see `hold_unseen_weight`).
-        let hold = if prep.hold && self.prior.is_some() && self.cfg.hold_unseen_weight > 0.0 {
+        let hold = if prep.hold && self.prior.is_some() && self.cfg.priors.hold_unseen_weight > 0.0 {
             scale.iter().map(|s| s * s).collect()
         } else {
             Vec::new()
@@ -1385,12 +1385,12 @@ impl<'m> Fitter<'m> {
         // Symmetric rounds until converged, then the clothing rounds (points outside the body
         // down-weighted) from the converged fit: asymmetry from the start slows the alignment
         // while most points are still far from the body.
-        let clothing = if self.cfg.outside_weight < 1.0 {
-            self.cfg.clothing_rounds
+        let clothing = if self.cfg.data.outside_weight < 1.0 {
+            self.cfg.data.clothing_rounds
         } else {
             0
         };
-        for stage in [(outer.max(1), 1.0), (clothing, self.cfg.outside_weight)] {
+        for stage in [(outer.max(1), 1.0), (clothing, self.cfg.data.outside_weight)] {
             let (rounds, outside_weight) = stage;
             for _ in 0..rounds {
                 let tf = mark();
@@ -1406,7 +1406,7 @@ impl<'m> Fitter<'m> {
                 let (c, mut h, mut g) = self.linearise(&p, &p0, &ps, &corr);
                 cost = c;
                 let cost_at_round_start = c;
-                for inner in 0..self.cfg.inner_iterations {
+                for inner in 0..self.cfg.optimiser.inner_iterations {
                     its += 1;
                     // Trial steps are judged by their cost alone; the linearisation is only
                     // computed where another step of this round follows.
@@ -1418,14 +1418,14 @@ impl<'m> Fitter<'m> {
                     if !accepted {
                         break;
                     }
-                    if inner + 1 < self.cfg.inner_iterations {
+                    if inner + 1 < self.cfg.optimiser.inner_iterations {
                         let (c, h2, g2) = self.linearise(&p, &p0, &ps, &corr);
                         cost = c;
                         h = h2;
                         g = g2;
                     }
                 }
-                if (cost_at_round_start - cost).abs() < self.cfg.rel_tolerance * cost_at_round_start {
+                if (cost_at_round_start - cost).abs() < self.cfg.optimiser.rel_tolerance * cost_at_round_start {
                     break;
                 }
             }
@@ -1446,7 +1446,7 @@ impl<'m> Fitter<'m> {
             let out = self.model.forward(&p);
             corr = self.correspondences(prep, others, &out, 1.0);
             let ps = self.prior_term(prep, &out, &p);
-            for _ in 0..self.cfg.inner_iterations {
+            for _ in 0..self.cfg.optimiser.inner_iterations {
                 t += 1;
                 let (c, _h, g) = self.linearise(&p, &p0, &ps, &corr);
                 cost = c;
@@ -1456,7 +1456,7 @@ impl<'m> Fitter<'m> {
                 v = b2 * &v + (1.0 - b2) * grad.component_mul(&grad);
                 let mh = &m / (1.0 - b1.powi(t as i32));
                 let vh = &v / (1.0 - b2.powi(t as i32));
-                let dx = -self.cfg.adam_lr * mh.component_div(&vh.map(|x| x.sqrt() + eps));
+                let dx = -self.cfg.optimiser.adam_lr * mh.component_div(&vh.map(|x| x.sqrt() + eps));
                 p = self.apply_step(&p, &dx, true);
             }
         }

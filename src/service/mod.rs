@@ -204,7 +204,7 @@ impl Job {
             self.rec.rig(),
             self.parser.as_ref(),
             self.detector.as_ref(),
-            self.cfg.clone(),
+            cfg,
             fit,
         )?)
     }
