@@ -1,7 +1,7 @@
-//! Foundation tests: camera model and transforms (property tests), rig YAML validation,
-//! calibration importers, PLY, back-projection on analytically rendered scenes, the recording
-//! reader and the Panoptic extract reader. All inputs are written by the tests (or are the
-//! example files under `calib/`).
+//! Foundation tests: camera model and transforms (property tests, and lens distortion against
+//! OpenCV run in the test), rig YAML validation, calibration importers, PLY, back-projection on
+//! analytically rendered scenes, the recording reader and the Panoptic extract reader. All
+//! inputs are written by the tests (or are the example files under `calib/`).
 
 use bodyfuse::calib::{PinholeCamera, RgbdCamera, Rig};
 use bodyfuse::geom::{isometry_from_rt, Isometry3, Matrix3, Point2, Point3, UnitQuaternion, Vector3};
@@ -143,6 +143,205 @@ mod geometry {
             Err(bodyfuse::calib::ProjectionReject::OutsideImage)
         );
         assert!(cam.project(&Point3::new(0.0, 0.0, 1.0)).is_ok());
+    }
+}
+
+/// Lens distortion against an independent implementation: OpenCV's `projectPoints` and
+/// `undistortPoints` (the C++ library the crate links for image I/O), run inside the test on
+/// the same intrinsics, and the back-projection ray table against cases derived by hand.
+mod opencv_reference {
+    use super::*;
+    use bodyfuse::project::Backprojector;
+    use opencv::core::{Mat, Point2d, Point3d, TermCriteria, TermCriteria_Type, Vector};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn camera_matrix(cam: &PinholeCamera) -> Mat {
+        Mat::from_slice_2d(&[[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]]).unwrap()
+    }
+
+    /// OpenCV's projection of points given in the camera's optical frame (rvec = tvec = 0).
+    fn cv_project(cam: &PinholeCamera, coeffs: &[f64], points: &[Point3]) -> Vec<Point2> {
+        let obj: Vector<Point3d> = points.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
+        let zero: Vector<f64> = Vector::from_slice(&[0.0, 0.0, 0.0]);
+        let dist: Vector<f64> = Vector::from_slice(coeffs);
+        let mut img: Vector<Point2d> = Vector::new();
+        opencv::calib3d::project_points_def(&obj, &zero, &zero, &camera_matrix(cam), &dist, &mut img).unwrap();
+        img.iter().map(|q| Point2::new(q.x, q.y)).collect()
+    }
+
+    /// OpenCV's undistortion of pixels to normalised coordinates (x/z, y/z). OpenCV iterates a
+    /// fixed point a set number of times (5 by default); 300 iterations (count only, no early
+    /// stop) converge to double precision for the coefficients used here.
+    fn cv_undistort(cam: &PinholeCamera, coeffs: &[f64], pixels: &[Point2]) -> Vec<Point2> {
+        let src: Vector<Point2d> = pixels.iter().map(|q| Point2d::new(q.x, q.y)).collect();
+        let dist: Vector<f64> = Vector::from_slice(coeffs);
+        let mut dst: Vector<Point2d> = Vector::new();
+        let criteria = TermCriteria::new(TermCriteria_Type::COUNT as i32, 300, 0.0).unwrap();
+        opencv::calib3d::undistort_points_iter(&src, &mut dst, &camera_matrix(cam), &dist, &Mat::default(), &Mat::default(), criteria)
+            .unwrap();
+        dst.iter().map(|q| Point2::new(q.x, q.y)).collect()
+    }
+
+    /// A random camera of one of three families, with its OpenCV coefficient vector:
+    /// plumb bob with 4 or 5 coefficients (webcam/RealSense-like magnitudes), the 8-coefficient
+    /// rational model with mild coefficients, and the rational model with Azure Kinect-like
+    /// coefficients (large numerator and denominator terms that nearly cancel).
+    fn random_camera(rng: &mut ChaCha8Rng, family: usize) -> (PinholeCamera, Vec<f64>) {
+        let f = rng.random_range(300.0..1200.0);
+        let fy = f * rng.random_range(0.95..1.05);
+        let (cx, cy) = (319.5 + rng.random_range(-20.0..20.0), 239.5 + rng.random_range(-20.0..20.0));
+        let p1 = rng.random_range(-0.003..0.003);
+        let p2 = rng.random_range(-0.003..0.003);
+        let coeffs = match family {
+            0 => vec![rng.random_range(-0.3..0.2), rng.random_range(-0.1..0.1), p1, p2],
+            1 => vec![
+                rng.random_range(-0.3..0.2),
+                rng.random_range(-0.1..0.1),
+                p1,
+                p2,
+                rng.random_range(-0.05..0.05),
+            ],
+            2 => vec![
+                rng.random_range(-0.3..0.2),
+                rng.random_range(-0.1..0.1),
+                p1,
+                p2,
+                rng.random_range(-0.05..0.05),
+                rng.random_range(-0.1..0.1),
+                rng.random_range(-0.05..0.05),
+                rng.random_range(-0.02..0.02),
+            ],
+            _ => vec![
+                rng.random_range(0.4..0.6),
+                rng.random_range(-2.8..-2.4),
+                p1 * 0.2,
+                p2 * 0.2,
+                rng.random_range(1.4..1.7),
+                rng.random_range(0.3..0.5),
+                rng.random_range(-2.6..-2.2),
+                rng.random_range(1.3..1.6),
+            ],
+        };
+        (PinholeCamera::new(640, 480, f, fy, cx, cy).with_distortion(&coeffs), coeffs)
+    }
+
+    /// Projection and unprojection agree with OpenCV for 4-, 5- and 8-coefficient distortion:
+    /// 80 random cameras x 200 random points each within a 53° x 44° field of view.
+    /// Tolerances: pixels within 1e-8 px, normalised coordinates within 1e-10 of OpenCV's and of
+    /// the truth (both are double precision; measured worst 3.7e-13 px and 1.2e-15). Swapping
+    /// p1 and p2 on one side moves pixels by ~0.5 px.
+    #[test]
+    fn distortion_matches_opencv_project_and_undistort_points() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2112);
+        let (mut worst_px, mut worst_ray) = (0.0f64, 0.0f64);
+        for k in 0..80 {
+            let family = k % 4;
+            let (cam, coeffs) = random_camera(&mut rng, family);
+            let points: Vec<Point3> = (0..200)
+                .map(|_| {
+                    let z = rng.random_range(0.3..8.0);
+                    Point3::new(rng.random_range(-0.5..0.5) * z, rng.random_range(-0.4..0.4) * z, z)
+                })
+                .collect();
+            let cv_px = cv_project(&cam, &coeffs, &points);
+            let cv_rays = cv_undistort(&cam, &coeffs, &cv_px);
+            for ((p, uv_cv), ray_cv) in points.iter().zip(&cv_px).zip(&cv_rays) {
+                let uv = cam.project_unchecked(p).unwrap();
+                let d = (uv - uv_cv).norm();
+                worst_px = worst_px.max(d);
+                assert!(d < 1e-8, "family {family} {coeffs:?}: {p:?} -> {uv:?}, OpenCV {uv_cv:?}");
+                let truth = Point2::new(p.x / p.z, p.y / p.z);
+                assert!(
+                    (ray_cv - truth).norm() < 1e-10,
+                    "OpenCV's undistortion did not converge: {ray_cv:?} vs {truth:?} ({coeffs:?})"
+                );
+                let r = cam.ray(uv_cv);
+                let d = (Point2::new(r.x, r.y) - ray_cv).norm();
+                worst_ray = worst_ray.max(d);
+                assert!(d < 1e-10, "family {family} {coeffs:?}: ray at {uv_cv:?} is {r:?}, OpenCV {ray_cv:?}");
+                let q = cam.unproject(uv_cv, p.z);
+                assert!((q - p).norm() < 1e-9 * p.z, "{q:?} vs {p:?}");
+            }
+        }
+        eprintln!("worst pixel difference {worst_px:.2e} px, worst ray difference {worst_ray:.2e}");
+    }
+
+    /// Every entry of the back-projection's ray table (f32) matches OpenCV's undistortion of
+    /// that pixel, for an Azure Kinect-like rational camera and a plumb-bob one.
+    #[test]
+    fn backprojection_ray_table_matches_opencv() {
+        for coeffs in [
+            vec![0.52, -2.65, 0.0006, -0.0002, 1.55, 0.41, -2.48, 1.47],
+            vec![-0.28, 0.09, 0.0012, -0.0007, -0.02],
+        ] {
+            let cam = PinholeCamera::new(64, 48, 52.0, 51.5, 31.8, 23.1).with_distortion(&coeffs);
+            let rgbd = registered("c", cam.clone(), Isometry3::identity(), 1000.0);
+            let bp = Backprojector::new(&rgbd);
+            let pixels: Vec<Point2> = (0..48).flat_map(|v| (0..64).map(move |u| Point2::new(u as f64, v as f64))).collect();
+            let cv = cv_undistort(&cam, &coeffs, &pixels);
+            for (i, (uv, r_cv)) in pixels.iter().zip(&cv).enumerate() {
+                let r = bp.ray(i).unwrap();
+                // f32 storage: |x/z| < 1 here, so the rounding error is below 6e-8.
+                assert!(
+                    (r[0] as f64 - r_cv.x).abs() < 1e-7 && (r[1] as f64 - r_cv.y).abs() < 1e-7,
+                    "{coeffs:?}: pixel {uv:?}: table {r:?}, OpenCV {r_cv:?}"
+                );
+            }
+        }
+    }
+
+    /// Rays worked out by hand from OpenCV's distortion formulas for two cameras whose pixel
+    /// grid was chosen so that a known ray lands exactly on a pixel centre.
+    #[test]
+    fn ray_table_matches_hand_derived_rays() {
+        // Radial only, k1 = -0.2: the ray (x, y) = (0.2, 0.1) has r² = 0.05, radial factor
+        // 1 + k1 r² = 0.99, so it is distorted to (0.198, 0.099) and lands on
+        // u = 500 · 0.198 + 20 = 119, v = 500 · 0.099 + 10.5 = 60.
+        // Tangential only, p1 = 0.01: (0.2, 0.1) is distorted to
+        // x + 2 p1 x y = 0.2004, y + p1 (r² + 2 y²) = 0.1 + 0.01 · 0.07 = 0.1007, and lands on
+        // u = 1000 · 0.2004 + 99.6 = 300, v = 1000 · 0.1007 + 49.3 = 150.
+        // Rational, k1 = 0.5, k4 = 0.5: the radial factor is (1 + k1 r²) / (1 + k4 r²) = 1 for
+        // every ray, so each pixel's ray is the pinhole one: ((u - cx) / fx, (v - cy) / fy).
+        let cases = [
+            (PinholeCamera::new(160, 120, 500.0, 500.0, 20.0, 10.5).with_distortion(&[-0.2]), (119, 60)),
+            (
+                PinholeCamera::new(400, 200, 1000.0, 1000.0, 99.6, 49.3).with_distortion(&[0.0, 0.0, 0.01]),
+                (300, 150),
+            ),
+        ];
+        for (cam, (u, v)) in cases {
+            let i = (v * cam.width + u) as usize;
+            let table = cam.ray_table();
+            let rgbd = registered("c", cam.clone(), Isometry3::identity(), 1000.0);
+            let bp = Backprojector::new(&rgbd);
+            for r in [table[i], bp.ray(i).unwrap()] {
+                assert!(
+                    (r[0] as f64 - 0.2).abs() < 1e-7 && (r[1] as f64 - 0.1).abs() < 1e-7,
+                    "pixel ({u}, {v}) of {:?}: ray {r:?}, expected (0.2, 0.1)",
+                    cam.dist
+                );
+            }
+            // Back-projection at 2.5 m puts the point at 2.5 · (0.2, 0.1, 1).
+            let mut depth = bodyfuse::image::Image::new(cam.width, cam.height, 1);
+            depth.set(u, v, 2500);
+            let b = bp
+                .run(&depth, None, None, &bodyfuse::project::DepthLimits::default(), 0)
+                .unwrap();
+            assert_eq!(b.points.len(), 1);
+            let p = b.points[0].point();
+            assert!((p - Point3::new(0.5, 0.25, 2.5)).norm() < 1e-6, "{p:?}");
+        }
+        let cam = PinholeCamera::new(40, 30, 35.0, 36.0, 19.2, 14.7).with_distortion(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.5]);
+        let rgbd = registered("c", cam.clone(), Isometry3::identity(), 1000.0);
+        let bp = Backprojector::new(&rgbd);
+        for v in 0..30u32 {
+            for u in 0..40u32 {
+                let r = bp.ray((v * 40 + u) as usize).unwrap();
+                let (x, y) = ((u as f64 - 19.2) / 35.0, (v as f64 - 14.7) / 36.0);
+                assert!((r[0] as f64 - x).abs() < 1e-7 && (r[1] as f64 - y).abs() < 1e-7, "({u}, {v}): {r:?}");
+            }
+        }
     }
 }
 
