@@ -734,3 +734,153 @@ fn cli_names_outputs_uniquely_when_stems_repeat() {
         assert!(dir.path().join(format!("out/{cam}_color_000000_labels.png")).is_file(), "{cam}");
     }
 }
+
+// ------------------------------------------------ the binary as users run it (ONNX Runtime)
+
+/// The ONNX Runtime library that `tools/setup.sh` installed in the repository's `.ort/`.
+fn repo_ort_library() -> PathBuf {
+    let dir = root().join(bodyfuse::parse::runtime::REPO_ORT_DIR);
+    let mut libs: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e} (run tools/setup.sh)", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so")))
+        .collect();
+    libs.sort();
+    libs.pop().unwrap_or_else(|| panic!("no libonnxruntime.so.* in {}", dir.display()))
+}
+
+/// `bodyfuse parse` of one photo through the tiny NCHW model (the cheapest ONNX use), run by
+/// `exe` in `cwd` with ORT_DYLIB_PATH as given (None: unset) and `extra` arguments.
+fn parse_with(exe: &Path, cwd: &Path, ort_env: Option<&Path>, extra: &[&std::ffi::OsStr]) -> std::process::Output {
+    let spec = nchw_spec(cwd, "logits", CLS4, "");
+    let mut cmd = std::process::Command::new(exe);
+    cmd.current_dir(cwd)
+        .env_remove("ORT_DYLIB_PATH")
+        .args(["parse", "--no-detector", "--out", "out", "--spec"])
+        .arg(&spec)
+        .arg(data("pexels-karolina-grabowska-4378882.jpg"))
+        .args(extra);
+    if let Some(p) = ort_env {
+        cmd.env("ORT_DYLIB_PATH", p);
+    }
+    cmd.output().unwrap()
+}
+
+/// The parse succeeded and wrote the labels the same model gives in this process.
+fn assert_parsed(out: &std::process::Output, cwd: &Path, how: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{how}: {stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("parser tiny_nchw"), "{how}: {stdout}");
+    let written = cv::read_labels(&cwd.join("out/pexels-karolina-grabowska-4378882_labels.png")).unwrap();
+    let parser = SpecParser::from_spec_file(&cwd.join("tiny_nchw.yaml"), &RuntimeConfig::default()).unwrap();
+    let image = cv::read_rgb(&data("pexels-karolina-grabowska-4378882.jpg")).unwrap();
+    assert_eq!(written, parser.parse(&image, None).unwrap(), "{how}: labels differ from the in-process parse");
+}
+
+/// A copy of the built binary in a fresh folder with no `.ort/` in it or above it.
+fn binary_copy() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    for a in dir.path().ancestors() {
+        assert!(!a.join(".ort").exists(), "{} has a .ort/: the not-found case cannot be tested here", a.display());
+    }
+    let exe = dir.path().join("bin/bodyfuse");
+    std::fs::create_dir_all(exe.parent().unwrap()).unwrap();
+    std::fs::copy(env!("CARGO_BIN_EXE_bodyfuse"), &exe).unwrap();
+    (dir, exe)
+}
+
+#[test]
+fn binary_from_another_directory_finds_onnx_runtime_beside_itself() {
+    // target/release/bodyfuse run from a temporary folder, without ORT_DYLIB_PATH: the library
+    // is found in the repository's .ort/ above the executable.
+    let cwd = tempfile::tempdir().unwrap();
+    let out = parse_with(Path::new(env!("CARGO_BIN_EXE_bodyfuse")), cwd.path(), None, &[]);
+    assert_parsed(&out, cwd.path(), "no ORT_DYLIB_PATH, repository binary");
+}
+
+#[test]
+fn binary_copied_elsewhere_finds_onnx_runtime_by_env_and_by_flag_and_says_where_it_looked() {
+    let (dir, exe) = binary_copy();
+    let lib = repo_ort_library();
+    let cwd = dir.path().join("work");
+    std::fs::create_dir_all(&cwd).unwrap();
+
+    // ORT_DYLIB_PATH.
+    let out = parse_with(&exe, &cwd, Some(&lib), &[]);
+    assert_parsed(&out, &cwd, "ORT_DYLIB_PATH");
+    std::fs::remove_dir_all(cwd.join("out")).unwrap();
+
+    // --ort-library, which also wins over a wrong ORT_DYLIB_PATH.
+    let wrong = dir.path().join("no/libonnxruntime.so.1");
+    let out = parse_with(&exe, &cwd, Some(&wrong), &["--ort-library".as_ref(), lib.as_os_str()]);
+    assert_parsed(&out, &cwd, "--ort-library over a wrong ORT_DYLIB_PATH");
+    std::fs::remove_dir_all(cwd.join("out")).unwrap();
+
+    // Neither: a clear error naming every place searched (the working directory's .ort/, the
+    // executable's folder and its ancestors), and no panic.
+    let out = parse_with(&exe, &cwd, None, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.contains("ONNX Runtime library not found"), "{stderr}");
+    let capi = bodyfuse::parse::runtime::REPO_ORT_DIR;
+    let exe_dir = exe.parent().unwrap().canonicalize().unwrap();
+    for place in [cwd.canonicalize().unwrap(), exe_dir.clone(), exe_dir.parent().unwrap().to_owned()] {
+        let looked = place.join(capi);
+        assert!(stderr.contains(looked.to_str().unwrap()), "the error does not name {}: {stderr}", looked.display());
+    }
+    assert!(stderr.contains("ORT_DYLIB_PATH"), "the error does not say how to fix it: {stderr}");
+    assert!(!cwd.join("out").exists(), "a failed start left an output folder");
+}
+
+#[test]
+fn cli_detector_spec_replaces_the_default_detector() {
+    // The shipped YOLOX spec with the model path made absolute and at most one detection: the
+    // five-person photo gets exactly one box, where the default detector finds several.
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(root().join("models/yolox_nano.yaml")).unwrap();
+    let model = root().join("models/yolox/yolox_nano.onnx");
+    let text = text
+        .replace("model: yolox/yolox_nano.onnx", &format!("model: {}", model.display()))
+        .replace("max_detections: 100", "max_detections: 1")
+        .replace("name: yolox_nano", "name: yolox_one");
+    assert!(text.contains("max_detections: 1\n") && text.contains("yolox_one"), "the shipped spec changed:\n{text}");
+    let spec = dir.path().join("one.yaml");
+    std::fs::write(&spec, text).unwrap();
+    let photo = data("pexels-fauxels-3184419.jpg");
+    let run = |extra: &[&std::ffi::OsStr], out: &str| -> Vec<PersonBox> {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+            .current_dir(dir.path())
+            .args(["parse", "--out", out, "--spec"])
+            .arg(nchw_spec(dir.path(), "logits", CLS4, ""))
+            .arg(&photo)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let boxes: Vec<PersonBox> =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(out).join("pexels-fauxels-3184419_boxes.json")).unwrap()).unwrap();
+        assert!(stdout.contains(&format!("{} person box(es)", boxes.len())), "{stdout}");
+        boxes
+    };
+    let default = run(&[], "default");
+    let one = run(&["--detector-spec".as_ref(), spec.as_os_str()], "one");
+    assert!(default.len() >= 3, "the default detector found {} people in the five-person photo", default.len());
+    assert_eq!(one.len(), 1, "{one:?}");
+    // The one box kept is the default detector's best.
+    let best = default.iter().max_by(|a, b| a.score.total_cmp(&b.score)).unwrap();
+    let moved = one[0].box_px.iter().zip(&best.box_px).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(moved < 0.5, "kept {one:?}, the default's best {best:?}");
+    // A detector spec that does not exist is an error naming it.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .current_dir(dir.path())
+        .args(["parse", "--out", "x", "--detector-spec", "absent.yaml", "--spec"])
+        .arg(nchw_spec(dir.path(), "logits", CLS4, ""))
+        .arg(&photo)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("absent.yaml"), "{}", String::from_utf8_lossy(&o.stderr));
+}
