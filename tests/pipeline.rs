@@ -1,6 +1,8 @@
 //! End to end: the built binary on the shipped sample recording (`examples/sample`, made by the
 //! simulator), through the real BodyPix/YOLOX models, fusion, the body fit and the Rerun SDK; the
-//! `.rrd` is checked with the real Rerun CLI (installed by `tools/setup.sh`).
+//! `.rrd` is checked with the real Rerun CLI (installed by `tools/setup.sh`); `run`'s flags
+//! (`--no-rrd`, `--detector`, `--config`, `--model`, the `--frames` forms) by their effect on
+//! the outputs.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -148,10 +150,12 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
         }
         assert!(s["per_class_iou"]["head"].as_f64().is_some());
     }
+    // Measured 96.6 % (98.1 % refined); the bound leaves 2.6 points.
     let body_iou = m["segmentation"]["with_mvr"]["body_iou"].as_f64().unwrap();
-    assert!(body_iou >= 90.0, "Body IoU with ground-truth masks {body_iou} < 90 %");
+    assert!(body_iou >= 94.0, "Body IoU with ground-truth masks {body_iou} < 94 %");
     assert_eq!(m["persons"]["true"], m["persons"]["found"]);
-    // Measured 96.8 % of the body points given to the right person (precision 99.5 %).
+    // Measured 96.8 % of the body points given to the right person (precision 99.5 %); the
+    // bounds leave 3.8 and 2.5 points.
     let (recall, precision) = (
         m["persons"]["assignment_recall"].as_f64().unwrap(),
         m["persons"]["assignment_precision"].as_f64().unwrap(),
@@ -167,10 +171,17 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
     let fit = &m["fit"];
     assert!(fit["persons_fitted"].as_u64().unwrap() >= 2);
     let v2v = fit["v2v_mm_median"].as_f64().unwrap();
+    let v2v_mean = fit["v2v_mm_mean"].as_f64().unwrap();
     let j2j = fit["j2j_mm_median"].as_f64().unwrap();
-    // Ground-truth labels, clothed bodies: a correct fit is within a few cm of the naked truth
-    // (measured 17.3 mm V2V / 14.7 mm J2J on this sample); a wrong side or orientation is > 100 mm.
-    assert!(v2v < 60.0 && j2j < 50.0, "fit V2V {v2v} mm, J2J {j2j} mm");
+    // Ground-truth labels, clothed bodies (6 fits: 2 people x 3 frames). Measured V2V median
+    // 17.3 mm, mean 17.2 mm, J2J median 14.5 mm; the bounds leave about 4.5 mm (a quarter to a
+    // third). One fit with a limb on the wrong side or a wrong orientation (> 100 mm) moves the
+    // mean by > 15 mm; a drift of the clothing or shape handling of ~5 mm on every fit trips
+    // the medians.
+    assert!(
+        v2v < 22.0 && v2v_mean < 22.0 && j2j < 19.0,
+        "fit V2V median {v2v:.1} mm (mean {v2v_mean:.1}), J2J median {j2j:.1} mm"
+    );
     for k in ["pa_mpjpe_mm_median", "fit_ms_median", "v2v_mm_mean", "completed_p2v_mm_median"] {
         assert!(fit[k].as_f64().is_some(), "fit.{k} missing");
     }
@@ -181,7 +192,8 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
 fn the_fit_puts_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
     // BodyPix decides left and right per image and swaps them for whole limbs in some views;
     // the fit (one body explains both sides) and the labels refined from it undo that. Measured
-    // on the sample: 7.7 % of BodyPix's limb points on the wrong side after fusion, 0.3 % refined.
+    // on the sample: 7.7 % of BodyPix's limb points on the wrong side after fusion, 0.4 % refined
+    // (bounds: more than 3 % fused, under 1.5 % refined).
     let (_tmp, m) = eval_sample("bodypix");
     let swapped = |key: &str| m["segmentation"][key]["side_swapped_percent"].as_f64().unwrap();
     let (fused, refined) = (swapped("with_mvr"), swapped("refined"));
@@ -245,4 +257,216 @@ fn run_reports_a_missing_recording_clearly() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/recording"), "error does not name the path: {err}");
+}
+
+/// `bodyfuse <args>` run in `cwd`; the output whether or not it succeeded.
+fn bodyfuse_in(cwd: &Path, args: &[&std::ffi::OsStr]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("run bodyfuse")
+}
+
+fn ok_stdout(out: &std::process::Output, what: &str) -> String {
+    assert!(
+        out.status.success(),
+        "{what} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Every file under `dir` (recursively) whose name ends with `suffix`.
+fn files_ending(dir: &Path, suffix: &str) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let mut stack = vec![dir.to_owned()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().path()) {
+            if e.is_dir() {
+                stack.push(e);
+            } else if e.to_string_lossy().ends_with(suffix) {
+                found.push(e);
+            }
+        }
+    }
+    found.sort();
+    found
+}
+
+#[test]
+fn run_without_rrd_with_a_detector_spec_and_a_frame_list() {
+    // The shipped YOLOX spec allowed one detection per image (model path made absolute), on
+    // frames 0 and 2 of the sample, without the .rrd: each camera reports at most one detection
+    // (the sample shows two people to every camera).
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("models/yolox_nano.yaml")).unwrap();
+    let text = text
+        .replace("model: yolox/yolox_nano.onnx", &format!("model: {}", repo().join("models/yolox/yolox_nano.onnx").display()))
+        .replace("max_detections: 100", "max_detections: 1");
+    assert!(text.contains("max_detections: 1\n"), "the shipped spec changed:\n{text}");
+    let spec = tmp.path().join("yolox_one.yaml");
+    std::fs::write(&spec, text).unwrap();
+    let out = tmp.path().join("run");
+    let sample = repo().join("examples/sample");
+    let stdout = ok_stdout(
+        &bodyfuse_in(
+            tmp.path(),
+            &[
+                "run".as_ref(),
+                sample.as_os_str(),
+                "--parser".as_ref(),
+                "masks".as_ref(),
+                "--detector".as_ref(),
+                spec.as_os_str(),
+                "--frames".as_ref(),
+                "0,2".as_ref(),
+                "--no-fit".as_ref(),
+                "--no-rrd".as_ref(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ],
+        ),
+        "run --detector <spec> --no-rrd",
+    );
+    assert!(stdout.contains("2 frame(s) selected"), "{stdout}");
+    assert!(stdout.contains(&format!("detector {}", spec.display())), "{stdout}");
+    assert!(!out.join("bodyfuse.rrd").exists(), "--no-rrd wrote an .rrd");
+    assert!(!stdout.contains(".rrd"), "{stdout}");
+    let report = json(&out.join("report.json"));
+    let frames: Vec<u64> = report.as_array().unwrap().iter().map(|r| r["frame"].as_u64().unwrap()).collect();
+    assert_eq!(frames, [0, 2]);
+    let mut detections = 0;
+    for r in report.as_array().unwrap() {
+        for c in r["cameras"].as_array().unwrap() {
+            let d = c["detections"].as_u64().unwrap();
+            assert!(d <= 1, "frame {}, camera {}: {d} detections with max_detections 1", r["frame"], c["camera_id"]);
+            detections += d;
+        }
+    }
+    assert!(detections >= 4, "YOLOX found a person in only {detections} of 6 images");
+    let clouds: Vec<String> = files_ending(&out, ".ply")
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert!(clouds.contains(&"000000.ply".into()) && clouds.contains(&"000002.ply".into()), "{clouds:?}");
+    assert!(!clouds.iter().any(|c| c.starts_with("000001")), "frame 1 was not selected: {clouds:?}");
+}
+
+#[test]
+fn run_with_a_config_a_body_model_and_one_frame() {
+    // A pipeline config with a 2.5 m far depth limit: each camera back-projects exactly its
+    // depth pixels within [0.2, 2.5] m (counted here from the PNG); a different body model
+    // (the 300-vertex, 55-joint SMPL-X-layout test model) is the one fitted.
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("near.yaml");
+    std::fs::write(&cfg, "depth_limits:\n  min_depth_m: 0.2\n  max_depth_m: 2.5\n").unwrap();
+    let model_path = repo().join("tests/data/body/random_smplx.npz");
+    let out = tmp.path().join("run");
+    let sample = repo().join("examples/sample");
+    let stdout = ok_stdout(
+        &bodyfuse_in(
+            tmp.path(),
+            &[
+                "run".as_ref(),
+                sample.as_os_str(),
+                "--parser".as_ref(),
+                "masks".as_ref(),
+                "--config".as_ref(),
+                cfg.as_os_str(),
+                "--model".as_ref(),
+                model_path.as_os_str(),
+                "--frames".as_ref(),
+                "2".as_ref(),
+                "--no-rrd".as_ref(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ],
+        ),
+        "run --config --model",
+    );
+    assert!(stdout.contains("1 frame(s) selected"), "{stdout}");
+    let report = json(&out.join("report.json"));
+    let frame = &report.as_array().unwrap()[0];
+    assert_eq!(frame["frame"], 2);
+    let rig = bodyfuse::calib::Rig::load(&sample.join("rig.yaml")).unwrap();
+    for (c, cam) in frame["cameras"].as_array().unwrap().iter().zip(&rig.cameras) {
+        let depth = bodyfuse::cv::read_depth(&sample.join(&cam.id).join("depth/000002.png")).unwrap();
+        let (lo, hi) = (0.2 * cam.depth_units_per_m, 2.5 * cam.depth_units_per_m);
+        let within = depth.data.iter().filter(|&&d| d != 0 && d as f64 >= lo && d as f64 <= hi).count();
+        let all = depth.data.iter().filter(|&&d| d != 0).count();
+        assert_eq!(c["points"].as_u64().unwrap() as usize, within, "camera {}", cam.id);
+        assert!(within < all * 9 / 10, "camera {}: the limit removed too little ({within} of {all})", cam.id);
+    }
+    let model = bodyfuse::body::BodyModel::load_npz(&model_path).unwrap();
+    let params = files_ending(&out, ".params.json");
+    assert!(!params.is_empty(), "no fit written:\n{stdout}");
+    for p in &params {
+        let v = json(p);
+        let names: Vec<&str> = v["joint_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+        assert_eq!(names, model.joint_names(), "{}", p.display());
+        assert_eq!(v["body_pose"].as_array().unwrap().len(), model.num_joints() - 1);
+    }
+}
+
+#[test]
+fn run_frame_selections_name_the_bad_part() {
+    let sample = repo().join("examples/sample");
+    let tmp = tempfile::tempdir().unwrap();
+    for (frames, needle) in [
+        ("3", "frame 3 is past the recording's last frame (3 frames)"),
+        ("1..=3", "frame 3 is past"),
+        ("0..7", "frame 3 is past"),
+        ("x", "'x' is not a frame index"),
+        ("0,,1", "'' is not a frame index"),
+        ("1..b", "'b' is not a frame index"),
+    ] {
+        let out = bodyfuse_in(
+            tmp.path(),
+            &[
+                "run".as_ref(),
+                sample.as_os_str(),
+                "--parser".as_ref(),
+                "masks".as_ref(),
+                "--no-fit".as_ref(),
+                "--no-rrd".as_ref(),
+                "--frames".as_ref(),
+                frames.as_ref(),
+                "--out".as_ref(),
+                tmp.path().join("out").as_os_str(),
+            ],
+        );
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "--frames {frames} was accepted");
+        assert!(stderr.contains("--frames") && stderr.contains(needle), "--frames {frames}: {stderr}");
+        assert!(!tmp.path().join("out/report.json").exists(), "--frames {frames} wrote a report");
+    }
+}
+
+#[test]
+#[ignore = "bug: an empty range (`2..1`, `1..1`, `3..=2`) selects no frame and the run succeeds with an empty report; a repeated frame (`1,1`) is processed twice"]
+fn run_refuses_empty_and_repeated_frame_selections() {
+    let sample = repo().join("examples/sample");
+    let tmp = tempfile::tempdir().unwrap();
+    for frames in ["2..1", "1..1", "3..=2", "1,1"] {
+        let out = bodyfuse_in(
+            tmp.path(),
+            &[
+                "run".as_ref(),
+                sample.as_os_str(),
+                "--parser".as_ref(),
+                "masks".as_ref(),
+                "--no-fit".as_ref(),
+                "--no-rrd".as_ref(),
+                "--frames".as_ref(),
+                frames.as_ref(),
+                "--out".as_ref(),
+                tmp.path().join("out").as_os_str(),
+            ],
+        );
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "--frames {frames} was accepted");
+        assert!(stderr.contains("--frames") && stderr.contains(frames), "--frames {frames}: {stderr}");
+    }
 }
