@@ -1,5 +1,6 @@
 //! Fitter tests: pure pieces (kernels, Umeyama, metrics, sampling, side resolution) as property
-//! tests, then ground-truth-first fits on synthetic clouds of the shipped body model.
+//! tests, then ground-truth-first fits on synthetic clouds of the shipped body model, and the
+//! `fit` command (`--synthetic`, `--gt-bodies`) checked against figures computed here.
 
 use approx::assert_relative_eq;
 use bodyfuse::body::{BodyModel, BodyParams, JacobianRequest};
@@ -882,16 +883,37 @@ fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
     assert!(claimant.report.warm_started && ankle_next < 60.0, "ankle {ankle_next:.0} mm");
 }
 
+/// Data cost of a body against labelled points, of the fitter's form: the mean over the
+/// labelled points of 2 ρ(d) with the configured robust kernel and scale, where d is the
+/// distance to the nearest vertex of the point's own part. (The fitter's own figure uses a
+/// subsample and point-to-plane residuals and is not public.)
+fn part_data_cost(m: &BodyModel, vertices: &[Point3], points: &[LabelledPoint], cfg: &FitConfig) -> f64 {
+    let mut by_part: Vec<Vec<Point3>> = vec![Vec::new(); 256];
+    for (v, part) in vertices.iter().zip(m.vertex_parts()) {
+        by_part[*part as usize].push(*v);
+    }
+    let (mut sum, mut n) = (0.0, 0usize);
+    for p in points.iter().filter(|p| p.part != 0) {
+        let q = p.point();
+        let d = by_part[p.part as usize].iter().map(|v| (v - q).norm()).fold(f64::INFINITY, f64::min);
+        if d.is_finite() {
+            sum += 2.0 * cfg.kernel.rho(d, cfg.robust_scale_m);
+            n += 1;
+        }
+    }
+    sum / n.max(1) as f64
+}
+
 #[test]
-fn a_stray_limb_triggers_the_median_centroid_start_and_the_better_fit_is_kept() {
+fn a_stray_limb_triggers_the_median_centroid_start_and_the_lower_data_cost_is_kept() {
     // Two thirds of a copy of the left leg's points 50 cm in front of it (an occluder the parser
     // took for a leg, a neighbour's leg): the leg parts' mean centroids move off their medians,
-    // and a cold fit also starts from the medians (`robust_start_m`); the fit with the lower
-    // data cost is kept. The robust kernel alone already copes with this one person (measured
-    // left ankle 20.9–26.6 mm with the second start, 24.2–31.7 without); the simulated
+    // and a cold fit also starts from the medians (`robust_start_m`); each start is fitted in
+    // full and the fit with the lower data cost is kept. Checked on the first stage (where the
+    // rule acts; the second stage re-fits the kept one): the kept fit is the mean start's own
+    // fit, unchanged, or a fit whose data cost is lower than that one's. The simulated
     // two-person scene where the second start matters is in tests/pipeline.rs.
     let m = model();
-    let ankle = m.joint_index("foot.L").unwrap();
     let joints = fit::body_joint_indices(m);
     let scfg = synth::SynthConfig::default();
     const STRAY_M: f32 = 0.5;
@@ -907,26 +929,45 @@ fn a_stray_limb_triggers_the_median_centroid_start_and_the_better_fit_is_kept() 
             q.p_world[1] -= STRAY_M;
             q
         }));
-        let fit = |robust_start_m: f64| {
+        let first_stage = |robust_start_m: f64| {
             let cfg = FitConfig {
                 robust_start_m,
                 ..Default::default()
             };
-            let r = fit::Fitter::new(m, cfg).unwrap().fit(&points, None, &[], 0).unwrap();
-            let v2v = metrics::v2v_mm(&r.output.vertices, &sp.gt.vertices).unwrap();
-            let ankle_mm = (r.output.joints[ankle] - sp.gt.joints[ankle]).norm() * 1e3;
-            (v2v, ankle_mm, r.report.hypotheses)
+            let outer = cfg.outer_iterations;
+            let r = fit::Fitter::new(m, cfg.clone())
+                .unwrap()
+                .fit_rounds(&points, None, &[], 0, outer, false, false)
+                .unwrap();
+            let cost = part_data_cost(m, &r.output.vertices, &points, &cfg);
+            (r, cost)
         };
-        rows.push((seed, fit(FitConfig::default().robust_start_m), fit(0.0)));
+        let (pair, pair_cost) = first_stage(FitConfig::default().robust_start_m);
+        let (mean_only, mean_cost) = first_stage(0.0);
+        assert_eq!(pair.report.hypotheses, 2, "seed {seed}: the median start was not tried");
+        assert_eq!(mean_only.report.hypotheses, 1);
+        let chosen = pair.report.chosen_hypothesis;
+        match chosen {
+            // The mean start won: its fit is kept as it is.
+            0 => assert_eq!(pair.params, mean_only.params, "seed {seed}: the kept mean-start fit was changed"),
+            // The median start won: its fit explains the points better than the mean start's.
+            1 => assert!(
+                pair_cost < mean_cost,
+                "seed {seed}: kept the median start's fit (data cost {pair_cost:.3e}) over the mean start's ({mean_cost:.3e})"
+            ),
+            h => panic!("seed {seed}: hypothesis {h} of 2"),
+        }
+        let v2v = metrics::v2v_mm(&pair.output.vertices, &sp.gt.vertices).unwrap();
+        let v2v_mean = metrics::v2v_mm(&mean_only.output.vertices, &sp.gt.vertices).unwrap();
+        rows.push((seed, chosen, pair_cost, mean_cost, v2v, v2v_mean));
     }
-    eprintln!("seed, (V2V mm, left ankle mm, starts) with / without the median start: {rows:?}");
-    for (seed, with, without) in &rows {
-        assert_eq!(with.2, 2, "seed {seed}: the median start was not tried");
-        assert_eq!(without.2, 1);
-        // The start is chosen by the first stage's data cost; the second stage (re-fit on the
-        // refined labels, the prior's mixture) can move either by a few mm (measured: seed 8
-        // 12.1 with, 9.9 without; seeds 3 and 5 within 0.7 mm).
-        assert!(with.0 < 25.0 && with.0 <= without.0 + 3.0, "seed {seed}: {with:?} vs {without:?}");
+    eprintln!("seed, start kept, data cost kept / mean start's, V2V mm kept / mean start's: {rows:?}");
+    assert!(
+        rows.iter().any(|r| r.1 == 1),
+        "no seed kept the median start: the test no longer tests the rule"
+    );
+    for (seed, _, _, _, v2v, _) in &rows {
+        assert!(*v2v < 25.0, "seed {seed}: V2V {v2v:.1} mm");
     }
     // Clean clouds do not trigger it.
     let sp = &synth::persons(
@@ -945,4 +986,152 @@ fn a_stray_limb_triggers_the_median_centroid_start_and_the_better_fit_is_kept() 
         .fit(&sp.points, None, &[], 0)
         .unwrap();
     assert_eq!(r.report.hypotheses, 1);
+}
+
+// ---------------------------------------------------------------- the `fit` command
+
+fn bodyfuse(cwd: &std::path::Path, args: &[&std::ffi::OsStr]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .current_dir(cwd)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn read_json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+#[test]
+fn cli_fit_synthetic_fits_the_seeded_persons_and_summarises_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = bodyfuse(
+        dir.path(),
+        &[
+            "fit".as_ref(),
+            "--synthetic".as_ref(),
+            "2".as_ref(),
+            "--seed".as_ref(),
+            "4".as_ref(),
+            "--completed-samples".as_ref(),
+            "500".as_ref(),
+            "--out".as_ref(),
+            "syn".as_ref(),
+        ],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let m = read_json(&dir.path().join("syn/metrics.json"));
+    let persons = m["persons"].as_array().unwrap();
+    assert_eq!(persons.len(), 2);
+    assert_eq!((m["summary"]["persons"].as_u64(), m["summary"]["persons_fitted"].as_u64()), (Some(2), Some(2)));
+    // The persons fitted are the seed's: their input label accuracy is that of
+    // synth::persons(.., 2, seed 4) made here.
+    let truth = synth::persons(model(), &fit::body_joint_indices(model()), &synth::SynthConfig::default(), 2, 4);
+    for (p, sp) in persons.iter().zip(&truth) {
+        let pred: Vec<u8> = sp.points.iter().map(|q| q.part).collect();
+        let acc = metrics::point_segmentation(&pred, &sp.gt_labels).unwrap().accuracy;
+        assert_relative_eq!(p["accuracy_before"].as_f64().unwrap(), acc, epsilon = 1e-12);
+    }
+    // The summary is the statistics of the per-person figures, printed as written.
+    let v2v: Vec<f64> = persons.iter().map(|p| p["v2v_mm"].as_f64().unwrap()).collect();
+    let s = &m["summary"]["v2v_mm"];
+    assert_relative_eq!(s["mean"].as_f64().unwrap(), (v2v[0] + v2v[1]) / 2.0, epsilon = 1e-9);
+    assert_relative_eq!(s["max"].as_f64().unwrap(), v2v[0].max(v2v[1]), epsilon = 1e-9);
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(printed["v2v_mm"], m["summary"]["v2v_mm"]);
+    assert_eq!(printed["persons_fitted"], 2);
+    // Measured 11.4 and 15.7 mm V2V.
+    assert!(v2v.iter().all(|&v| v < 25.0), "V2V {v2v:?} mm");
+}
+
+/// Vertices of a binary little-endian PLY mesh as `fit` writes it (float x, y, z first).
+fn read_mesh_vertices(path: &std::path::Path) -> Vec<Point3> {
+    let bytes = std::fs::read(path).unwrap();
+    let end = b"end_header\n";
+    let at = bytes.windows(end.len()).position(|w| w == end).unwrap() + end.len();
+    let header = String::from_utf8_lossy(&bytes[..at]);
+    let n: usize = header
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let f = |i: usize| f32::from_le_bytes(bytes[at + 4 * i..at + 4 * i + 4].try_into().unwrap()) as f64;
+    (0..n).map(|k| Point3::new(f(3 * k), f(3 * k + 1), f(3 * k + 2))).collect()
+}
+
+fn npz_points(path: &std::path::Path, key: &str) -> ndarray::Array2<f64> {
+    let mut z = ndarray_npy::NpzReader::new(std::fs::File::open(path).unwrap()).unwrap();
+    z.by_name(key).unwrap()
+}
+
+#[test]
+fn cli_fit_compares_each_person_with_its_own_ground_truth_body() {
+    // The sample's ground-truth labelled cloud (two people) and bodies of frame 0.
+    let frames = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/sample/ground_truth/frames");
+    let (cloud, bodies) = (frames.join("000000_points.ply"), frames.join("000000_bodies.npz"));
+    let dir = tempfile::tempdir().unwrap();
+    let out = bodyfuse(
+        dir.path(),
+        &[
+            "fit".as_ref(),
+            cloud.as_os_str(),
+            "--gt-bodies".as_ref(),
+            bodies.as_os_str(),
+            "--completed-samples".as_ref(),
+            "500".as_ref(),
+            "--out".as_ref(),
+            "gt".as_ref(),
+        ],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let report = read_json(&dir.path().join("gt/report.json"));
+    let persons = report["persons"].as_array().unwrap();
+    assert_eq!(persons.len(), 2);
+    for p in persons {
+        let k = p["person"].as_u64().unwrap();
+        assert!(stdout.contains(&format!("person {k}: vs ground truth")), "{stdout}");
+        // The V2V reported is the one between this person's mesh and this person's truth.
+        let mesh = read_mesh_vertices(&dir.path().join(format!("gt/person_{k}.mesh.ply")));
+        let truth: Vec<Point3> = npz_points(&bodies, &format!("vertices_{k}"))
+            .rows()
+            .into_iter()
+            .map(|r| Point3::new(r[0], r[1], r[2]))
+            .collect();
+        let v2v = metrics::v2v_mm(&mesh, &truth).unwrap();
+        let reported = p["ground_truth"]["v2v_mm"].as_f64().unwrap();
+        assert!((reported - v2v).abs() < 0.01, "person {k}: reported V2V {reported} mm, mesh vs truth {v2v} mm");
+        // Measured 15.1 and 24.1 mm.
+        assert!(reported < 35.0, "person {k}: V2V {reported:.1} mm");
+        for key in ["j2j_mm", "pa_mpjpe_mm", "v2v_segfit_rms_per_coordinate_mm"] {
+            assert!(p["ground_truth"][key].as_f64().is_some_and(|x| x > 0.0 && x < 50.0), "person {k}: {key} {}", p["ground_truth"]);
+        }
+    }
+    // A truth file without person 1's joints is an error naming the array.
+    let partial = dir.path().join("partial.npz");
+    {
+        let mut w = ndarray_npy::NpzWriter::new(std::fs::File::create(&partial).unwrap());
+        for key in ["vertices_0", "joints_0", "vertices_1"] {
+            w.add_array(key, &npz_points(&bodies, key)).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let out = bodyfuse(
+        dir.path(),
+        &[
+            "fit".as_ref(),
+            cloud.as_os_str(),
+            "--gt-bodies".as_ref(),
+            partial.as_os_str(),
+            "--completed-samples".as_ref(),
+            "100".as_ref(),
+            "--out".as_ref(),
+            "partial".as_ref(),
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("joints_1") && stderr.contains("partial.npz"), "{stderr}");
 }
