@@ -1,5 +1,6 @@
 //! Simulator tests: analytic depth of known shapes, label/depth agreement, determinism, config
-//! validation, the depth error model, and the written recording.
+//! validation, the depth error model, the written recording, and the `simulate` command (a
+//! config file with flags over it, the occlusions scene against the simple one).
 
 use approx::assert_relative_eq;
 use bodyfuse::body::{BodyModel, SmplxParams};
@@ -525,4 +526,76 @@ fn simulated_recording_round_trips_through_the_reader() {
         }
     }
     assert!(rec.timestamps(0).is_some());
+}
+
+// ---------------------------------------------------------------- the `simulate` command
+
+/// `bodyfuse simulate --config <cfg> <flags> --out <dir>/<name>`: the recording and stdout.
+fn simulate_cli(dir: &std::path::Path, cfg: &std::path::Path, flags: &[&str], name: &str) -> (PathBuf, String) {
+    let out = dir.join(name);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .current_dir(dir)
+        .arg("simulate")
+        .arg("--config")
+        .arg(cfg)
+        .args(flags)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "simulate {flags:?}: {}", String::from_utf8_lossy(&o.stderr));
+    (out, String::from_utf8_lossy(&o.stdout).into_owned())
+}
+
+#[test]
+fn simulate_follows_its_config_file_and_the_occlusions_scene_hides_the_person_behind_nearer_things() {
+    // A config file (small images, two cameras, one frame, exact depth) and the same config
+    // with `--scene occlusions --seed 5` given as flags over the file's `simple` / seed 9: the
+    // same seed gives the same rig and the same person, and the occluders only hide the
+    // person, each hidden pixel behind something nearer.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("sim.yaml");
+    std::fs::write(
+        &cfg,
+        "seed: 9\nscene: simple\nframes: 1\ncameras:\n  count: 2\n  color_supersample: 1\n  color: { width: 160, height: 120, hfov_deg: 62.0 }\n  depth: { width: 128, height: 106, hfov_deg: 70.6 }\ndepth_noise:\n  enabled: false\n",
+    )
+    .unwrap();
+    let (simple, said) = simulate_cli(dir.path(), &cfg, &["--seed", "5"], "simple");
+    assert!(said.contains("scene simple, seed 5, 1 frame(s) x 2 camera(s), 1 person(s)"), "{said}");
+    let (occl, said) = simulate_cli(dir.path(), &cfg, &["--seed", "5", "--scene", "occlusions"], "occlusions");
+    assert!(said.contains("scene occlusions, seed 5, 1 frame(s) x 2 camera(s), 1 person(s)"), "{said}");
+    let a = bodyfuse::recording::Recording::open(&simple).unwrap();
+    let b = bodyfuse::recording::Recording::open(&occl).unwrap();
+    assert_eq!((a.num_frames(), b.num_frames()), (1, 1));
+    assert_eq!(a.rig().cameras.len(), 2);
+    assert_eq!((a.rig().cameras[0].color.width, a.rig().cameras[0].depth.height), (160, 106));
+    assert_eq!(a.rig().cameras, b.rig().cameras, "the same seed must place the same cameras");
+    let (ga, gb) = (a.gt_bodies(0).unwrap(), b.gt_bodies(0).unwrap());
+    assert_eq!(ga.persons.len(), 1);
+    assert_eq!(ga.persons[0].vertices, gb.persons[0].vertices, "the same seed must pose the same person");
+    let (fa, fb) = (a.frame(0).unwrap(), b.frame(0).unwrap());
+    let (mut seen, mut hidden, mut behind, mut appeared) = (0, 0, 0, 0);
+    for c in 0..2 {
+        let (ia, ib) = (a.gt_depth_instances(c, 0).unwrap(), b.gt_depth_instances(c, 0).unwrap());
+        let (da, db) = (fa.views[c].depth.as_ref().unwrap(), fb.views[c].depth.as_ref().unwrap());
+        for i in 0..ia.data.len() {
+            match (ia.data[i] == 1, ib.data[i] == 1) {
+                (true, true) => seen += 1,
+                (true, false) => {
+                    hidden += 1;
+                    // Something at least 1 cm nearer than the person is in the way.
+                    if db.data[i] != 0 && (db.data[i] as f64) < da.data[i] as f64 - 10.0 {
+                        behind += 1;
+                    }
+                }
+                (false, true) => appeared += 1,
+                _ => {}
+            }
+        }
+    }
+    eprintln!("person depth pixels: {seen} seen in both, {hidden} hidden by occluders ({behind} behind nearer depth), {appeared} only with occluders");
+    // Measured: 229 of 1017 person pixels hidden (22.5 %).
+    assert!(hidden * 10 > seen + hidden, "occluders hid only {hidden} of {} person pixels", seen + hidden);
+    assert_eq!(appeared, 0, "occluders cannot reveal the person");
+    assert_eq!(behind, hidden, "a hidden person pixel with no nearer depth");
 }
