@@ -720,6 +720,55 @@ fn cli_model_info_lists_counts_joints_and_parts() {
 }
 
 #[test]
+fn cli_model_bench_times_the_given_model_with_its_flags() {
+    // The 300-vertex SMPL-X-layout test model, 4 of its betas, a 100-vertex subset, 3 iterations.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(["model", "bench", "--iters", "3", "--subset", "100", "--num-betas", "4", "--model"])
+        .arg(data("random_smplx.npz"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let m = BodyModel::load_npz(&data("random_smplx.npz")).unwrap();
+    let (v, j) = (m.num_vertices(), m.num_joints());
+    let head = format!("model: {v} vertices, {j} joints, 4 betas, {} pose features", m.num_pose_features());
+    assert!(text.starts_with(&head), "expected `{head}`:\n{text}");
+    // Full and subset forward passes, and the jacobian over all joints + 4 betas + translation.
+    for needle in [
+        format!("forward ({v} vertices, every joint rotated): median "),
+        "forward (100 vertices, every joint rotated): median ".to_string(),
+        "forward (joints only): median ".to_string(),
+        format!("forward + jacobian (100 vertices, {j} all joints free + 4 betas + transl = {} params", 3 * j + 4 + 3),
+    ] {
+        assert!(text.contains(&needle), "no `{needle}`:\n{text}");
+    }
+    // Every timing is a positive number of milliseconds.
+    let times: Vec<f64> = text
+        .split("median ")
+        .skip(1)
+        .map(|t| t.split(" ms").next().unwrap().parse::<f64>().unwrap_or_else(|e| panic!("`{t}`: {e}")))
+        .collect();
+    assert!(times.len() >= 7, "{} timings:\n{text}", times.len());
+    assert!(times.iter().all(|t| t.is_finite() && *t > 0.0), "{times:?}");
+    // The f16 pose correctives' error is printed and within the rounding bound's order (< 0.1 mm).
+    let errors: Vec<f64> = text
+        .split("; error ")
+        .skip(1)
+        .filter(|t| !t.starts_with('='))
+        .map(|t| t.split(" m)").next().unwrap().parse::<f64>().unwrap())
+        .collect();
+    assert!(!errors.is_empty() && errors.iter().all(|e| *e >= 0.0 && *e < 1e-4), "{errors:?}");
+    // --model and --synthetic-smplx exclude each other.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+        .args(["model", "bench", "--synthetic-smplx", "--model"])
+        .arg(data("random_smplx.npz"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
+}
+
+#[test]
 fn jacobian_into_reuses_buffers_and_matches() {
     let model = BodyModel::synthetic(&SyntheticSpec::small(5));
     let params = random_params(&model, &mut ChaCha8Rng::seed_from_u64(6), 1.0);
