@@ -819,6 +819,99 @@ mod import {
         assert!(matches!(e, ImportError::Io { .. }), "{e}");
     }
 
+    /// `bodyfuse calib import --format openptrack` through the built binary.
+    fn openptrack_cli(dir: &Path, extra: &[&std::ffi::OsStr]) -> std::process::Output {
+        std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+            .current_dir(dir)
+            .args(["calib", "import", "--format", "openptrack"])
+            .args(extra)
+            .output()
+            .unwrap()
+    }
+
+    #[test]
+    fn cli_openptrack_import_writes_a_rig_and_names_what_is_wrong() {
+        let ex = manifest("calib/examples/openptrack");
+        let dir = tempfile::tempdir().unwrap();
+        let (poses, intrinsics) = (ex.join("camera_poses.yaml"), ex.join("intrinsics"));
+        let out = openptrack_cli(
+            dir.path(),
+            &[
+                "--input".as_ref(),
+                poses.as_os_str(),
+                "--intrinsics".as_ref(),
+                intrinsics.as_os_str(),
+                "--depth-units-per-m".as_ref(),
+                "5000".as_ref(),
+                "--out".as_ref(),
+                "rig.yaml".as_ref(),
+            ],
+        );
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.starts_with("wrote rig.yaml: 2 camera(s)"), "{stdout}");
+        let rig = Rig::load(&dir.path().join("rig.yaml")).unwrap();
+        assert_eq!(rig.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>(), ["kinect2_head", "realsense_left"]);
+        let head = rig.camera("kinect2_head").unwrap();
+        // camera_info's K and D (plumb bob) as written by ROS.
+        assert_eq!((head.color.width, head.color.height), (960, 540));
+        assert_eq!([head.color.fx, head.color.fy, head.color.cx, head.color.cy], [540.0, 540.0, 479.5, 269.5]);
+        assert_eq!(head.color.dist, [0.02, -0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let left = rig.camera("realsense_left").unwrap();
+        assert!(!left.color.has_distortion());
+        for c in &rig.cameras {
+            assert_eq!(c.depth_units_per_m, 5000.0, "{}", c.id);
+            assert!(c.registered);
+            // Both cameras (ROS quaternions x, y, z, w) sit 2.5 m from the area's centre at
+            // 1.2 m height and look at it: the centre lands on the principal point.
+            let uv = c.color.project(&(c.color_from_world() * Point3::new(0.0, 0.0, 1.2))).unwrap();
+            assert!((uv - Point2::new(c.color.cx, c.color.cy)).norm() < 1e-6, "{}: {uv:?}", c.id);
+        }
+        // Errors: the missing flag, the missing camera_info file, a bad distortion model and
+        // coefficient count, each named.
+        let err = |extra: &[&std::ffi::OsStr]| {
+            let o = openptrack_cli(dir.path(), extra);
+            assert!(!o.status.success());
+            String::from_utf8_lossy(&o.stderr).into_owned()
+        };
+        let e = err(&["--input".as_ref(), poses.as_os_str(), "--out".as_ref(), "x.yaml".as_ref()]);
+        assert!(e.contains("--intrinsics"), "{e}");
+        let empty = dir.path().join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        let e = err(&[
+            "--input".as_ref(),
+            poses.as_os_str(),
+            "--intrinsics".as_ref(),
+            empty.as_os_str(),
+            "--out".as_ref(),
+            "x.yaml".as_ref(),
+        ]);
+        assert!(e.contains(empty.join("kinect2_head.yaml").to_str().unwrap()), "{e}");
+        for (from, to, needle) in [
+            ("distortion_model: plumb_bob", "distortion_model: equidistant", "'equidistant' is not supported"),
+            ("data: [0.02, -0.03, 0.0, 0.0, 0.0]", "data: [0.02, -0.03, 0.0, 0.0, 0.0, 0.1]", "got 6"),
+        ] {
+            let bad = dir.path().join("bad");
+            std::fs::create_dir_all(&bad).unwrap();
+            for f in ["kinect2_head.yaml", "realsense_left.yaml"] {
+                std::fs::copy(intrinsics.join(f), bad.join(f)).unwrap();
+            }
+            let text = std::fs::read_to_string(bad.join("kinect2_head.yaml")).unwrap();
+            assert!(text.contains(from), "the example changed: {text}");
+            std::fs::write(bad.join("kinect2_head.yaml"), text.replace(from, to)).unwrap();
+            let e = err(&[
+                "--input".as_ref(),
+                poses.as_os_str(),
+                "--intrinsics".as_ref(),
+                bad.as_os_str(),
+                "--out".as_ref(),
+                "x.yaml".as_ref(),
+            ]);
+            assert!(e.contains(needle) && e.contains("kinect2_head"), "{to}: {e}");
+        }
+        assert!(!dir.path().join("x.yaml").exists(), "a failed import wrote a rig");
+    }
+
     #[test]
     fn cli_import_and_check() {
         use clap::Parser;
