@@ -738,7 +738,10 @@ fn cli_model_bench_times_the_given_model_with_its_flags() {
         format!("forward ({v} vertices, every joint rotated): median "),
         "forward (100 vertices, every joint rotated): median ".to_string(),
         "forward (joints only): median ".to_string(),
-        format!("forward + jacobian (100 vertices, {j} all joints free + 4 betas + transl = {} params", 3 * j + 4 + 3),
+        format!(
+            "forward + jacobian (100 vertices, {j} all joints free + 4 betas + transl = {} params",
+            3 * j + 4 + 3
+        ),
     ] {
         assert!(text.contains(&needle), "no `{needle}`:\n{text}");
     }
@@ -746,7 +749,13 @@ fn cli_model_bench_times_the_given_model_with_its_flags() {
     let times: Vec<f64> = text
         .split("median ")
         .skip(1)
-        .map(|t| t.split(" ms").next().unwrap().parse::<f64>().unwrap_or_else(|e| panic!("`{t}`: {e}")))
+        .map(|t| {
+            t.split(" ms")
+                .next()
+                .unwrap()
+                .parse::<f64>()
+                .unwrap_or_else(|e| panic!("`{t}`: {e}"))
+        })
         .collect();
     assert!(times.len() >= 7, "{} timings:\n{text}", times.len());
     assert!(times.iter().all(|t| t.is_finite() && *t > 0.0), "{times:?}");

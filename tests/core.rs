@@ -178,8 +178,16 @@ mod opencv_reference {
         let dist: Vector<f64> = Vector::from_slice(coeffs);
         let mut dst: Vector<Point2d> = Vector::new();
         let criteria = TermCriteria::new(TermCriteria_Type::COUNT as i32, 300, 0.0).unwrap();
-        opencv::calib3d::undistort_points_iter(&src, &mut dst, &camera_matrix(cam), &dist, &Mat::default(), &Mat::default(), criteria)
-            .unwrap();
+        opencv::calib3d::undistort_points_iter(
+            &src,
+            &mut dst,
+            &camera_matrix(cam),
+            &dist,
+            &Mat::default(),
+            &Mat::default(),
+            criteria,
+        )
+        .unwrap();
         dst.iter().map(|q| Point2::new(q.x, q.y)).collect()
     }
 
@@ -259,7 +267,10 @@ mod opencv_reference {
                 let r = cam.ray(uv_cv);
                 let d = (Point2::new(r.x, r.y) - ray_cv).norm();
                 worst_ray = worst_ray.max(d);
-                assert!(d < 1e-10, "family {family} {coeffs:?}: ray at {uv_cv:?} is {r:?}, OpenCV {ray_cv:?}");
+                assert!(
+                    d < 1e-10,
+                    "family {family} {coeffs:?}: ray at {uv_cv:?} is {r:?}, OpenCV {ray_cv:?}"
+                );
                 let q = cam.unproject(uv_cv, p.z);
                 assert!((q - p).norm() < 1e-9 * p.z, "{q:?} vs {p:?}");
             }
@@ -278,7 +289,9 @@ mod opencv_reference {
             let cam = PinholeCamera::new(64, 48, 52.0, 51.5, 31.8, 23.1).with_distortion(&coeffs);
             let rgbd = registered("c", cam.clone(), Isometry3::identity(), 1000.0);
             let bp = Backprojector::new(&rgbd);
-            let pixels: Vec<Point2> = (0..48).flat_map(|v| (0..64).map(move |u| Point2::new(u as f64, v as f64))).collect();
+            let pixels: Vec<Point2> = (0..48)
+                .flat_map(|v| (0..64).map(move |u| Point2::new(u as f64, v as f64)))
+                .collect();
             let cv = cv_undistort(&cam, &coeffs, &pixels);
             for (i, (uv, r_cv)) in pixels.iter().zip(&cv).enumerate() {
                 let r = bp.ray(i).unwrap();
@@ -304,7 +317,10 @@ mod opencv_reference {
         // Rational, k1 = 0.5, k4 = 0.5: the radial factor is (1 + k1 r²) / (1 + k4 r²) = 1 for
         // every ray, so each pixel's ray is the pinhole one: ((u - cx) / fx, (v - cy) / fy).
         let cases = [
-            (PinholeCamera::new(160, 120, 500.0, 500.0, 20.0, 10.5).with_distortion(&[-0.2]), (119, 60)),
+            (
+                PinholeCamera::new(160, 120, 500.0, 500.0, 20.0, 10.5).with_distortion(&[-0.2]),
+                (119, 60),
+            ),
             (
                 PinholeCamera::new(400, 200, 1000.0, 1000.0, 99.6, 49.3).with_distortion(&[0.0, 0.0, 0.01]),
                 (300, 150),
@@ -325,9 +341,7 @@ mod opencv_reference {
             // Back-projection at 2.5 m puts the point at 2.5 · (0.2, 0.1, 1).
             let mut depth = bodyfuse::image::Image::new(cam.width, cam.height, 1);
             depth.set(u, v, 2500);
-            let b = bp
-                .run(&depth, None, None, &bodyfuse::project::DepthLimits::default(), 0)
-                .unwrap();
+            let b = bp.run(&depth, None, None, &bodyfuse::project::DepthLimits::default(), 0).unwrap();
             assert_eq!(b.points.len(), 1);
             let p = b.points[0].point();
             assert!((p - Point3::new(0.5, 0.25, 2.5)).norm() < 1e-6, "{p:?}");
@@ -339,7 +353,10 @@ mod opencv_reference {
             for u in 0..40u32 {
                 let r = bp.ray((v * 40 + u) as usize).unwrap();
                 let (x, y) = ((u as f64 - 19.2) / 35.0, (v as f64 - 14.7) / 36.0);
-                assert!((r[0] as f64 - x).abs() < 1e-7 && (r[1] as f64 - y).abs() < 1e-7, "({u}, {v}): {r:?}");
+                assert!(
+                    (r[0] as f64 - x).abs() < 1e-7 && (r[1] as f64 - y).abs() < 1e-7,
+                    "({u}, {v}): {r:?}"
+                );
             }
         }
     }
@@ -851,11 +868,17 @@ mod import {
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(stdout.starts_with("wrote rig.yaml: 2 camera(s)"), "{stdout}");
         let rig = Rig::load(&dir.path().join("rig.yaml")).unwrap();
-        assert_eq!(rig.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>(), ["kinect2_head", "realsense_left"]);
+        assert_eq!(
+            rig.cameras.iter().map(|c| c.id.as_str()).collect::<Vec<_>>(),
+            ["kinect2_head", "realsense_left"]
+        );
         let head = rig.camera("kinect2_head").unwrap();
         // camera_info's K and D (plumb bob) as written by ROS.
         assert_eq!((head.color.width, head.color.height), (960, 540));
-        assert_eq!([head.color.fx, head.color.fy, head.color.cx, head.color.cy], [540.0, 540.0, 479.5, 269.5]);
+        assert_eq!(
+            [head.color.fx, head.color.fy, head.color.cx, head.color.cy],
+            [540.0, 540.0, 479.5, 269.5]
+        );
         assert_eq!(head.color.dist, [0.02, -0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
         let left = rig.camera("realsense_left").unwrap();
         assert!(!left.color.has_distortion());
@@ -888,8 +911,16 @@ mod import {
         ]);
         assert!(e.contains(empty.join("kinect2_head.yaml").to_str().unwrap()), "{e}");
         for (from, to, needle) in [
-            ("distortion_model: plumb_bob", "distortion_model: equidistant", "'equidistant' is not supported"),
-            ("data: [0.02, -0.03, 0.0, 0.0, 0.0]", "data: [0.02, -0.03, 0.0, 0.0, 0.0, 0.1]", "got 6"),
+            (
+                "distortion_model: plumb_bob",
+                "distortion_model: equidistant",
+                "'equidistant' is not supported",
+            ),
+            (
+                "data: [0.02, -0.03, 0.0, 0.0, 0.0]",
+                "data: [0.02, -0.03, 0.0, 0.0, 0.0, 0.1]",
+                "got 6",
+            ),
         ] {
             let bad = dir.path().join("bad");
             std::fs::create_dir_all(&bad).unwrap();

@@ -895,7 +895,10 @@ fn part_data_cost(m: &BodyModel, vertices: &[Point3], points: &[LabelledPoint], 
     let (mut sum, mut n) = (0.0, 0usize);
     for p in points.iter().filter(|p| p.part != 0) {
         let q = p.point();
-        let d = by_part[p.part as usize].iter().map(|v| (v - q).norm()).fold(f64::INFINITY, f64::min);
+        let d = by_part[p.part as usize]
+            .iter()
+            .map(|v| (v - q).norm())
+            .fold(f64::INFINITY, f64::min);
         if d.is_finite() {
             sum += 2.0 * cfg.kernel.rho(d, cfg.robust_scale_m);
             n += 1;
@@ -1023,7 +1026,10 @@ fn cli_fit_synthetic_fits_the_seeded_persons_and_summarises_them() {
     let m = read_json(&dir.path().join("syn/metrics.json"));
     let persons = m["persons"].as_array().unwrap();
     assert_eq!(persons.len(), 2);
-    assert_eq!((m["summary"]["persons"].as_u64(), m["summary"]["persons_fitted"].as_u64()), (Some(2), Some(2)));
+    assert_eq!(
+        (m["summary"]["persons"].as_u64(), m["summary"]["persons_fitted"].as_u64()),
+        (Some(2), Some(2))
+    );
     // The persons fitted are the seed's: their input label accuracy is that of
     // synth::persons(.., 2, seed 4) made here.
     let truth = synth::persons(model(), &fit::body_joint_indices(model()), &synth::SynthConfig::default(), 2, 4);
@@ -1102,11 +1108,18 @@ fn cli_fit_compares_each_person_with_its_own_ground_truth_body() {
             .collect();
         let v2v = metrics::v2v_mm(&mesh, &truth).unwrap();
         let reported = p["ground_truth"]["v2v_mm"].as_f64().unwrap();
-        assert!((reported - v2v).abs() < 0.01, "person {k}: reported V2V {reported} mm, mesh vs truth {v2v} mm");
+        assert!(
+            (reported - v2v).abs() < 0.01,
+            "person {k}: reported V2V {reported} mm, mesh vs truth {v2v} mm"
+        );
         // Measured 15.1 and 24.1 mm.
         assert!(reported < 35.0, "person {k}: V2V {reported:.1} mm");
         for key in ["j2j_mm", "pa_mpjpe_mm", "v2v_segfit_rms_per_coordinate_mm"] {
-            assert!(p["ground_truth"][key].as_f64().is_some_and(|x| x > 0.0 && x < 50.0), "person {k}: {key} {}", p["ground_truth"]);
+            assert!(
+                p["ground_truth"][key].as_f64().is_some_and(|x| x > 0.0 && x < 50.0),
+                "person {k}: {key} {}",
+                p["ground_truth"]
+            );
         }
     }
     // A truth file without person 1's joints is an error naming the array.

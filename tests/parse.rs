@@ -743,7 +743,11 @@ fn repo_ort_library() -> PathBuf {
     let mut libs: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e} (run tools/setup.sh)", dir.display()))
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("libonnxruntime.so"))
+        })
         .collect();
     libs.sort();
     libs.pop().unwrap_or_else(|| panic!("no libonnxruntime.so.* in {}", dir.display()))
@@ -775,14 +779,22 @@ fn assert_parsed(out: &std::process::Output, cwd: &Path, how: &str) {
     let written = cv::read_labels(&cwd.join("out/pexels-karolina-grabowska-4378882_labels.png")).unwrap();
     let parser = SpecParser::from_spec_file(&cwd.join("tiny_nchw.yaml"), &RuntimeConfig::default()).unwrap();
     let image = cv::read_rgb(&data("pexels-karolina-grabowska-4378882.jpg")).unwrap();
-    assert_eq!(written, parser.parse(&image, None).unwrap(), "{how}: labels differ from the in-process parse");
+    assert_eq!(
+        written,
+        parser.parse(&image, None).unwrap(),
+        "{how}: labels differ from the in-process parse"
+    );
 }
 
 /// A copy of the built binary in a fresh folder with no `.ort/` in it or above it.
 fn binary_copy() -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     for a in dir.path().ancestors() {
-        assert!(!a.join(".ort").exists(), "{} has a .ort/: the not-found case cannot be tested here", a.display());
+        assert!(
+            !a.join(".ort").exists(),
+            "{} has a .ort/: the not-found case cannot be tested here",
+            a.display()
+        );
     }
     let exe = dir.path().join("bin/bodyfuse");
     std::fs::create_dir_all(exe.parent().unwrap()).unwrap();
@@ -828,7 +840,11 @@ fn binary_copied_elsewhere_finds_onnx_runtime_by_env_and_by_flag_and_says_where_
     let exe_dir = exe.parent().unwrap().canonicalize().unwrap();
     for place in [cwd.canonicalize().unwrap(), exe_dir.clone(), exe_dir.parent().unwrap().to_owned()] {
         let looked = place.join(capi);
-        assert!(stderr.contains(looked.to_str().unwrap()), "the error does not name {}: {stderr}", looked.display());
+        assert!(
+            stderr.contains(looked.to_str().unwrap()),
+            "the error does not name {}: {stderr}",
+            looked.display()
+        );
     }
     assert!(stderr.contains("ORT_DYLIB_PATH"), "the error does not say how to fix it: {stderr}");
     assert!(!cwd.join("out").exists(), "a failed start left an output folder");
@@ -845,7 +861,10 @@ fn cli_detector_spec_replaces_the_default_detector() {
         .replace("model: yolox/yolox_nano.onnx", &format!("model: {}", model.display()))
         .replace("max_detections: 100", "max_detections: 1")
         .replace("name: yolox_nano", "name: yolox_one");
-    assert!(text.contains("max_detections: 1\n") && text.contains("yolox_one"), "the shipped spec changed:\n{text}");
+    assert!(
+        text.contains("max_detections: 1\n") && text.contains("yolox_one"),
+        "the shipped spec changed:\n{text}"
+    );
     let spec = dir.path().join("one.yaml");
     std::fs::write(&spec, text).unwrap();
     let photo = data("pexels-fauxels-3184419.jpg");
@@ -861,17 +880,27 @@ fn cli_detector_spec_replaces_the_default_detector() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let stdout = String::from_utf8_lossy(&o.stdout);
         let boxes: Vec<PersonBox> =
-            serde_json::from_str(&std::fs::read_to_string(dir.path().join(out).join("pexels-fauxels-3184419_boxes.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(out).join("pexels-fauxels-3184419_boxes.json")).unwrap())
+                .unwrap();
         assert!(stdout.contains(&format!("{} person box(es)", boxes.len())), "{stdout}");
         boxes
     };
     let default = run(&[], "default");
     let one = run(&["--detector-spec".as_ref(), spec.as_os_str()], "one");
-    assert!(default.len() >= 3, "the default detector found {} people in the five-person photo", default.len());
+    assert!(
+        default.len() >= 3,
+        "the default detector found {} people in the five-person photo",
+        default.len()
+    );
     assert_eq!(one.len(), 1, "{one:?}");
     // The one box kept is the default detector's best.
     let best = default.iter().max_by(|a, b| a.score.total_cmp(&b.score)).unwrap();
-    let moved = one[0].box_px.iter().zip(&best.box_px).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    let moved = one[0]
+        .box_px
+        .iter()
+        .zip(&best.box_px)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
     assert!(moved < 0.5, "kept {one:?}, the default's best {best:?}");
     // A detector spec that does not exist is an error naming it.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
@@ -882,5 +911,9 @@ fn cli_detector_spec_replaces_the_default_detector() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("absent.yaml"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("absent.yaml"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

@@ -303,7 +303,10 @@ fn run_without_rrd_with_a_detector_spec_and_a_frame_list() {
     let tmp = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(repo().join("models/yolox_nano.yaml")).unwrap();
     let text = text
-        .replace("model: yolox/yolox_nano.onnx", &format!("model: {}", repo().join("models/yolox/yolox_nano.onnx").display()))
+        .replace(
+            "model: yolox/yolox_nano.onnx",
+            &format!("model: {}", repo().join("models/yolox/yolox_nano.onnx").display()),
+        )
         .replace("max_detections: 100", "max_detections: 1");
     assert!(text.contains("max_detections: 1\n"), "the shipped spec changed:\n{text}");
     let spec = tmp.path().join("yolox_one.yaml");
@@ -341,7 +344,12 @@ fn run_without_rrd_with_a_detector_spec_and_a_frame_list() {
     for r in report.as_array().unwrap() {
         for c in r["cameras"].as_array().unwrap() {
             let d = c["detections"].as_u64().unwrap();
-            assert!(d <= 1, "frame {}, camera {}: {d} detections with max_detections 1", r["frame"], c["camera_id"]);
+            assert!(
+                d <= 1,
+                "frame {}, camera {}: {d} detections with max_detections 1",
+                r["frame"],
+                c["camera_id"]
+            );
             detections += d;
         }
     }
@@ -350,8 +358,14 @@ fn run_without_rrd_with_a_detector_spec_and_a_frame_list() {
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
-    assert!(clouds.contains(&"000000.ply".into()) && clouds.contains(&"000002.ply".into()), "{clouds:?}");
-    assert!(!clouds.iter().any(|c| c.starts_with("000001")), "frame 1 was not selected: {clouds:?}");
+    assert!(
+        clouds.contains(&"000000.ply".into()) && clouds.contains(&"000002.ply".into()),
+        "{clouds:?}"
+    );
+    assert!(
+        !clouds.iter().any(|c| c.starts_with("000001")),
+        "frame 1 was not selected: {clouds:?}"
+    );
 }
 
 #[test]
@@ -397,7 +411,11 @@ fn run_with_a_config_a_body_model_and_one_frame() {
         let within = depth.data.iter().filter(|&&d| d != 0 && d as f64 >= lo && d as f64 <= hi).count();
         let all = depth.data.iter().filter(|&&d| d != 0).count();
         assert_eq!(c["points"].as_u64().unwrap() as usize, within, "camera {}", cam.id);
-        assert!(within < all * 9 / 10, "camera {}: the limit removed too little ({within} of {all})", cam.id);
+        assert!(
+            within < all * 9 / 10,
+            "camera {}: the limit removed too little ({within} of {all})",
+            cam.id
+        );
     }
     let model = bodyfuse::body::BodyModel::load_npz(&model_path).unwrap();
     let params = files_ending(&out, ".params.json");
@@ -439,7 +457,10 @@ fn run_frame_selections_name_the_bad_part() {
         );
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "--frames {frames} was accepted");
-        assert!(stderr.contains("--frames") && stderr.contains(needle), "--frames {frames}: {stderr}");
+        assert!(
+            stderr.contains("--frames") && stderr.contains(needle),
+            "--frames {frames}: {stderr}"
+        );
         assert!(!tmp.path().join("out/report.json").exists(), "--frames {frames} wrote a report");
     }
 }
@@ -467,6 +488,9 @@ fn run_refuses_empty_and_repeated_frame_selections() {
         );
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "--frames {frames} was accepted");
-        assert!(stderr.contains("--frames") && stderr.contains(frames), "--frames {frames}: {stderr}");
+        assert!(
+            stderr.contains("--frames") && stderr.contains(frames),
+            "--frames {frames}: {stderr}"
+        );
     }
 }

@@ -1,6 +1,7 @@
-//! Simulator tests: analytic depth of known shapes, label/depth agreement, determinism, config
-//! validation, the depth error model, the written recording, and the `simulate` command (a
-//! config file with flags over it, the occlusions scene against the simple one).
+//! Simulator tests: analytic depth of known shapes (rays from OpenCV), label/depth agreement,
+//! determinism, config validation, the depth error model, the written recording, and the
+//! `simulate` command (a config file with flags over it, the occlusions scene against the
+//! simple one).
 
 use approx::assert_relative_eq;
 use bodyfuse::body::{BodyModel, SmplxParams};
@@ -51,6 +52,30 @@ fn render(scene: &RenderScene, cam: &RgbdCamera, cfg: &SimConfig, ss: u32) -> si
     render_view(scene, cam, &rays, cfg, &Lighting::default(), ViewSeeds { color: 1, depth: 2 })
 }
 
+/// Undistorted rays (x/z, y/z) of every pixel of `cam`, row-major, from OpenCV's
+/// `undistortPoints` (300 fixed-point iterations, no early stop): an analytic reference that
+/// does not go through the crate's own lens model. Checked against the simulator's
+/// [`ray_table`] to 1e-10.
+fn opencv_rays(cam: &PinholeCamera) -> Vec<[f64; 2]> {
+    use opencv::core::{Mat, Point2d, TermCriteria, TermCriteria_Type, Vector};
+    let src: Vector<Point2d> = (0..cam.height)
+        .flat_map(|v| (0..cam.width).map(move |u| Point2d::new(u as f64, v as f64)))
+        .collect();
+    let k = Mat::from_slice_2d(&[[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]]).unwrap();
+    let dist: Vector<f64> = Vector::from_slice(&cam.dist);
+    let mut dst: Vector<Point2d> = Vector::new();
+    let criteria = TermCriteria::new(TermCriteria_Type::COUNT as i32, 300, 0.0).unwrap();
+    opencv::calib3d::undistort_points_iter(&src, &mut dst, &k, &dist, &Mat::default(), &Mat::default(), criteria).unwrap();
+    let rays: Vec<[f64; 2]> = dst.iter().map(|q| [q.x, q.y]).collect();
+    for (i, (a, b)) in rays.iter().zip(ray_table(cam)).enumerate() {
+        assert!(
+            (a[0] - b[0]).abs() < 1e-10 && (a[1] - b[1]).abs() < 1e-10,
+            "pixel {i}: OpenCV {a:?}, simulator {b:?}"
+        );
+    }
+    rays
+}
+
 /// Ray-plane depth: plane {p : n·p = d} in the depth camera frame.
 fn plane_depth(ray: [f64; 2], n: &Vector3, d: f64) -> f64 {
     d / n.dot(&Vector3::new(ray[0], ray[1], 1.0))
@@ -74,7 +99,7 @@ fn plane_depth_matches_analytic_through_distorted_lens() {
     let n_world = u.cross(&v).normalize();
     let n = depth_from_world.rotation * n_world;
     let d = n.dot(&(depth_from_world * origin).coords);
-    let rays = ray_table(&cam.depth);
+    let rays = opencv_rays(&cam.depth);
     let mut checked = 0;
     for (i, &z) in view.depth.data.iter().enumerate() {
         let want = plane_depth(rays[i], &n, d);
@@ -100,7 +125,7 @@ fn sphere_depth_matches_analytic() {
     cam.color_from_depth = Isometry3::identity();
     let cfg = noise_free(SimConfig::default());
     let view = render(&scene, &cam, &cfg, 1);
-    let rays = ray_table(&cam.depth);
+    let rays = opencv_rays(&cam.depth);
     let (mut hits, mut inside) = (0, 0);
     for (i, &z) in view.depth.data.iter().enumerate() {
         let r = Vector3::new(rays[i][0], rays[i][1], 1.0);
@@ -561,9 +586,15 @@ fn simulate_follows_its_config_file_and_the_occlusions_scene_hides_the_person_be
     )
     .unwrap();
     let (simple, said) = simulate_cli(dir.path(), &cfg, &["--seed", "5"], "simple");
-    assert!(said.contains("scene simple, seed 5, 1 frame(s) x 2 camera(s), 1 person(s)"), "{said}");
+    assert!(
+        said.contains("scene simple, seed 5, 1 frame(s) x 2 camera(s), 1 person(s)"),
+        "{said}"
+    );
     let (occl, said) = simulate_cli(dir.path(), &cfg, &["--seed", "5", "--scene", "occlusions"], "occlusions");
-    assert!(said.contains("scene occlusions, seed 5, 1 frame(s) x 2 camera(s), 1 person(s)"), "{said}");
+    assert!(
+        said.contains("scene occlusions, seed 5, 1 frame(s) x 2 camera(s), 1 person(s)"),
+        "{said}"
+    );
     let a = bodyfuse::recording::Recording::open(&simple).unwrap();
     let b = bodyfuse::recording::Recording::open(&occl).unwrap();
     assert_eq!((a.num_frames(), b.num_frames()), (1, 1));
@@ -572,7 +603,10 @@ fn simulate_follows_its_config_file_and_the_occlusions_scene_hides_the_person_be
     assert_eq!(a.rig().cameras, b.rig().cameras, "the same seed must place the same cameras");
     let (ga, gb) = (a.gt_bodies(0).unwrap(), b.gt_bodies(0).unwrap());
     assert_eq!(ga.persons.len(), 1);
-    assert_eq!(ga.persons[0].vertices, gb.persons[0].vertices, "the same seed must pose the same person");
+    assert_eq!(
+        ga.persons[0].vertices, gb.persons[0].vertices,
+        "the same seed must pose the same person"
+    );
     let (fa, fb) = (a.frame(0).unwrap(), b.frame(0).unwrap());
     let (mut seen, mut hidden, mut behind, mut appeared) = (0, 0, 0, 0);
     for c in 0..2 {
@@ -595,7 +629,11 @@ fn simulate_follows_its_config_file_and_the_occlusions_scene_hides_the_person_be
     }
     eprintln!("person depth pixels: {seen} seen in both, {hidden} hidden by occluders ({behind} behind nearer depth), {appeared} only with occluders");
     // Measured: 229 of 1017 person pixels hidden (22.5 %).
-    assert!(hidden * 10 > seen + hidden, "occluders hid only {hidden} of {} person pixels", seen + hidden);
+    assert!(
+        hidden * 10 > seen + hidden,
+        "occluders hid only {hidden} of {} person pixels",
+        seen + hidden
+    );
     assert_eq!(appeared, 0, "occluders cannot reveal the person");
     assert_eq!(behind, hidden, "a hidden person pixel with no nearer depth");
 }
