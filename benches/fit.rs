@@ -88,9 +88,12 @@ fn per_person<M: Measurement>(c: &mut Criterion<M>, group: &str, s: &Setup) {
         (
             "fit_person_adam_200it",
             FitConfig {
-                optimiser: Optimiser::Adam,
-                inner_iterations: 10,
-                outer_iterations: 20,
+                optimiser: bodyfuse::fit::OptimiserConfig {
+                    kind: Optimiser::Adam,
+                    inner_iterations: 10,
+                    outer_iterations: 20,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
             false,
@@ -98,7 +101,10 @@ fn per_person<M: Measurement>(c: &mut Criterion<M>, group: &str, s: &Setup) {
         (
             "fit_person_centroid_only",
             FitConfig {
-                ablation: fit::Ablation::CentroidOnly,
+                research: bodyfuse::fit::ResearchConfig {
+                    ablation: fit::Ablation::CentroidOnly,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
             false,

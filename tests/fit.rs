@@ -234,7 +234,10 @@ fn asymmetric_term_inflates_the_body_less_under_clothing() {
     let persons = synth::persons(m, &joints, &scfg, 3, 5);
     let torso_offset_mm = |outside_weight: f64| {
         let cfg = FitConfig {
-            outside_weight,
+            data: bodyfuse::fit::DataTermConfig {
+                outside_weight: outside_weight,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let fitter = fit::Fitter::new(m, cfg).unwrap();
@@ -254,7 +257,7 @@ fn asymmetric_term_inflates_the_body_less_under_clothing() {
         metrics::median(&offsets).unwrap()
     };
     let symmetric = torso_offset_mm(1.0);
-    let asymmetric = torso_offset_mm(FitConfig::default().outside_weight);
+    let asymmetric = torso_offset_mm(FitConfig::default().data.outside_weight);
     eprintln!("clothed cloud: torso offset symmetric {symmetric:.1} mm, asymmetric {asymmetric:.1} mm");
     assert!(symmetric > 8.0, "the symmetric fit should sit in the clothing: {symmetric}");
     assert!(asymmetric < symmetric - 4.0, "asymmetric {asymmetric} vs symmetric {symmetric}");
@@ -411,7 +414,10 @@ fn centroid_only_is_worse_than_the_full_fit_and_no_parts_runs() {
     let full = fit_synth(&FitConfig::default(), &scfg, 2, 31);
     let only = fit_synth(
         &FitConfig {
-            ablation: Ablation::CentroidOnly,
+            research: bodyfuse::fit::ResearchConfig {
+                ablation: Ablation::CentroidOnly,
+                ..Default::default()
+            },
             ..Default::default()
         },
         &scfg,
@@ -424,7 +430,10 @@ fn centroid_only_is_worse_than_the_full_fit_and_no_parts_runs() {
     }
     let np = fit_synth(
         &FitConfig {
-            ablation: Ablation::NoParts,
+            research: bodyfuse::fit::ResearchConfig {
+                ablation: Ablation::NoParts,
+                ..Default::default()
+            },
             ..Default::default()
         },
         &scfg,
@@ -503,7 +512,10 @@ fn errors_name_the_problem() {
         other => panic!("expected TooFewPoints, got {other:?}"),
     }
     let bad = FitConfig {
-        robust_scale_m: -1.0,
+        data: bodyfuse::fit::DataTermConfig {
+            robust_scale_m: -1.0,
+            ..Default::default()
+        },
         ..Default::default()
     };
     let e = fit::fit_person(m, &few, &bad, None).unwrap_err();
@@ -511,31 +523,43 @@ fn errors_name_the_problem() {
     for (cfg, field) in [
         (
             FitConfig {
-                outside_weight: 0.0,
+                data: bodyfuse::fit::DataTermConfig {
+                    outside_weight: 0.0,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
-            "outside_weight",
+            "data.outside_weight",
         ),
         (
             FitConfig {
-                outside_band_m: -0.01,
+                data: bodyfuse::fit::DataTermConfig {
+                    outside_band_m: -0.01,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
-            "outside_band_m",
+            "data.outside_band_m",
         ),
         (
             FitConfig {
-                contact_outer_iterations: 0,
+                multi_person: bodyfuse::fit::MultiPersonConfig {
+                    contact_outer_iterations: 0,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
-            "contact_outer_iterations",
+            "multi_person.contact_outer_iterations",
         ),
         (
             FitConfig {
-                refine_trust_agreement: f64::NAN,
+                refinement: bodyfuse::fit::RefinementConfig {
+                    trust_agreement: f64::NAN,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
-            "refine_trust_agreement",
+            "refinement.trust_agreement",
         ),
     ] {
         let e = cfg.validate().unwrap_err();
@@ -683,7 +707,10 @@ fn a_forearm_the_cameras_lose_is_held_near_its_last_pose() {
     let m = model();
     let (samples, _, _, held) = fitters_with_and_without_prior();
     let cfg = FitConfig {
-        hold_unseen_weight: 0.0,
+        priors: bodyfuse::fit::PriorsConfig {
+            hold_unseen_weight: 0.0,
+            ..Default::default()
+        },
         ..FitConfig::default()
     };
     let prior = held.pose_prior().unwrap().clone();
@@ -836,7 +863,10 @@ fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
         .collect();
     let run = |reach: f64| {
         let cfg = FitConfig {
-            limb_claim_reach_m: reach,
+            multi_person: bodyfuse::fit::MultiPersonConfig {
+                limb_claim_reach_m: reach,
+                ..Default::default()
+            },
             ..Default::default()
         };
         let frame = fit::fit_frame(m, &inputs, &cfg).unwrap();
@@ -845,7 +875,7 @@ fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
         let v2v1 = metrics::v2v_mm(&fits[1].output.vertices, &gts[1].gt.vertices).unwrap();
         (frame.claims, ankle_mm, v2v1)
     };
-    let (claims, with, v2v1) = run(FitConfig::default().limb_claim_reach_m);
+    let (claims, with, v2v1) = run(FitConfig::default().multi_person.limb_claim_reach_m);
     let (none, without, v2v1_without) = run(0.0);
     eprintln!(
         "person 0 right ankle: {with:.0} mm with claims {claims:?}, {without:.0} mm without; person 1 V2V {v2v1:.1} / {v2v1_without:.1} mm"
@@ -900,7 +930,7 @@ fn part_data_cost(m: &BodyModel, vertices: &[Point3], points: &[LabelledPoint], 
             .map(|v| (v - q).norm())
             .fold(f64::INFINITY, f64::min);
         if d.is_finite() {
-            sum += 2.0 * cfg.kernel.rho(d, cfg.robust_scale_m);
+            sum += 2.0 * cfg.data.kernel.rho(d, cfg.data.robust_scale_m);
             n += 1;
         }
     }
@@ -934,10 +964,13 @@ fn a_stray_limb_triggers_the_median_centroid_start_and_the_lower_data_cost_is_ke
         }));
         let first_stage = |robust_start_m: f64| {
             let cfg = FitConfig {
-                robust_start_m,
+                research: bodyfuse::fit::ResearchConfig {
+                    robust_start_m: robust_start_m,
+                    ..Default::default()
+                },
                 ..Default::default()
             };
-            let outer = cfg.outer_iterations;
+            let outer = cfg.optimiser.outer_iterations;
             let r = fit::Fitter::new(m, cfg.clone())
                 .unwrap()
                 .fit_rounds(&points, None, &[], 0, outer, false, false)
@@ -945,7 +978,7 @@ fn a_stray_limb_triggers_the_median_centroid_start_and_the_lower_data_cost_is_ke
             let cost = part_data_cost(m, &r.output.vertices, &points, &cfg);
             (r, cost)
         };
-        let (pair, pair_cost) = first_stage(FitConfig::default().robust_start_m);
+        let (pair, pair_cost) = first_stage(FitConfig::default().research.robust_start_m);
         let (mean_only, mean_cost) = first_stage(0.0);
         assert_eq!(pair.report.hypotheses, 2, "seed {seed}: the median start was not tried");
         assert_eq!(mean_only.report.hypotheses, 1);

@@ -220,7 +220,7 @@ fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_perso
     // 24.2 mm with the second start (default), 39.1 without.
     let tmp = tempfile::tempdir().unwrap();
     let rec = simulate(tmp.path(), "simple", 21, 2, 4);
-    let (on, off) = eval_on_and_off(tmp.path(), &rec, &[], "--fit-config", "robust_start_m: 0.0\n");
+    let (on, off) = eval_on_and_off(tmp.path(), &rec, &[], "--fit-config", "research:\n  robust_start_m: 0.0\n");
     let v2v = |m: &serde_json::Value| m["fit"]["v2v_mm_median"].as_f64().unwrap();
     let (on, off) = (v2v(&on), v2v(&off));
     eprintln!("V2V median: {on:.1} mm with the median start, {off:.1} without");
@@ -340,10 +340,10 @@ fn run_without_rrd_with_a_detector_spec_and_a_frame_list() {
     assert!(!out.join("bodyfuse.rrd").exists(), "--no-rrd wrote an .rrd");
     assert!(!stdout.contains(".rrd"), "{stdout}");
     let report = json(&out.join("report.json"));
-    let frames: Vec<u64> = report.as_array().unwrap().iter().map(|r| r["frame"].as_u64().unwrap()).collect();
+    let frames: Vec<u64> = report["frames"].as_array().unwrap().iter().map(|r| r["frame"].as_u64().unwrap()).collect();
     assert_eq!(frames, [0, 2]);
     let mut detections = 0;
-    for r in report.as_array().unwrap() {
+    for r in report["frames"].as_array().unwrap() {
         for c in r["cameras"].as_array().unwrap() {
             let d = c["detections"].as_u64().unwrap();
             assert!(
@@ -404,7 +404,7 @@ fn run_with_a_config_a_body_model_and_one_frame() {
     );
     assert!(stdout.contains("1 frame(s) selected"), "{stdout}");
     let report = json(&out.join("report.json"));
-    let frame = &report.as_array().unwrap()[0];
+    let frame = &report["frames"].as_array().unwrap()[0];
     assert_eq!(frame["frame"], 2);
     let rig = bodyfuse::calib::Rig::load(&sample.join("rig.yaml")).unwrap();
     for (c, cam) in frame["cameras"].as_array().unwrap().iter().zip(&rig.cameras) {
@@ -426,7 +426,12 @@ fn run_with_a_config_a_body_model_and_one_frame() {
         let v = json(p);
         let names: Vec<&str> = v["joint_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
         assert_eq!(names, model.joint_names(), "{}", p.display());
-        assert_eq!(v["body_pose"].as_array().unwrap().len(), model.num_joints() - 1);
+        // The SMPL-X layout (issue 15 defect a): body_pose 21×3, the face and hand blocks apart.
+        assert_eq!(model.num_joints(), 55);
+        for (block, n) in [("body_pose", 21), ("jaw_pose", 1), ("leye_pose", 1), ("reye_pose", 1), ("left_hand_pose", 15), ("right_hand_pose", 15)] {
+            assert_eq!(v[block].as_array().map(|a| a.len()), Some(n), "{block} in {}", p.display());
+        }
+        assert_eq!(v["expression"].as_array().map(|a| a.len()), Some(model.num_expression()));
     }
 }
 
@@ -468,7 +473,6 @@ fn run_frame_selections_name_the_bad_part() {
 }
 
 #[test]
-#[ignore = "bug: an empty range (`2..1`, `1..1`, `3..=2`) selects no frame and the run succeeds with an empty report; a repeated frame (`1,1`) is processed twice"]
 fn run_refuses_empty_and_repeated_frame_selections() {
     let sample = repo().join("examples/sample");
     let tmp = tempfile::tempdir().unwrap();

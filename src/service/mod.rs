@@ -57,47 +57,51 @@ pub struct Job {
     pub fit_cfg: FitConfig,
 }
 
-/// The most frames a selection may name (a typo such as `0..1000000000000` is an error, not an
-/// allocation).
-const MAX_SELECTED_FRAMES: usize = 10_000_000;
 
-/// Parses a frame selection against `n` frames.
+/// Parses a frame selection against `n` frames: `all`, `N`, `A..B` (B excluded, either end may be
+/// left out), `A..=B`, or a list `a,b,c`. A frame past the end, an empty selection or a frame
+/// named twice is an error naming the selection; nothing is allocated before the bounds are
+/// checked.
 pub fn parse_frames(spec: &str, n: usize) -> anyhow::Result<Vec<usize>> {
     let s = spec.trim();
     let num = |t: &str| {
         t.trim()
             .parse::<usize>()
-            .with_context(|| format!("--frames: '{t}' is not a frame index"))
+            .with_context(|| format!("--frames {spec}: '{}' is not a frame index", t.trim()))
     };
-    let check = |last: usize| -> anyhow::Result<()> {
-        if last >= n {
-            bail!("--frames: frame {last} is past the recording's last frame ({n} frames)");
+    let past = |f: usize| anyhow::anyhow!("--frames {spec}: frame {f} is past the recording's last frame ({n} frames)");
+    let range = |a: usize, end: usize| -> anyhow::Result<Vec<usize>> {
+        // `end` excluded.
+        if end > n {
+            return Err(past(n.max(a)));
         }
-        Ok(())
+        if a >= end {
+            bail!("--frames {spec}: selects no frame");
+        }
+        Ok((a..end).collect())
     };
     let v: Vec<usize> = if s == "all" {
-        (0..n.min(MAX_SELECTED_FRAMES)).collect()
+        if n == 0 {
+            bail!("--frames {spec}: the recording has no frames");
+        }
+        (0..n).collect()
     } else if let Some((a, b)) = s.split_once("..=") {
-        let (a, b) = (num(a)?, num(b)?);
-        check(b)?;
-        (a..=b).collect()
+        range(num(a)?, num(b)?.saturating_add(1))?
     } else if let Some((a, b)) = s.split_once("..") {
         let a = if a.trim().is_empty() { 0 } else { num(a)? };
         let b = if b.trim().is_empty() { n } else { num(b)? };
-        if b > 0 {
-            check(b - 1)?;
-        }
-        (a..b).collect()
+        range(a, b)?
     } else {
         let v = s.split(',').map(num).collect::<Result<Vec<_>, _>>()?;
         if let Some(&bad) = v.iter().find(|&&f| f >= n) {
-            check(bad)?;
+            return Err(past(bad));
+        }
+        let mut seen = std::collections::HashSet::new();
+        if let Some(&twice) = v.iter().find(|&&f| !seen.insert(f)) {
+            bail!("--frames {spec}: frame {twice} is named twice");
         }
         v
     };
-    if v.is_empty() {
-        bail!("--frames: '{spec}' selects no frame");
-    }
     Ok(v)
 }
 
