@@ -2,7 +2,7 @@
 //! untimed), fused by `fuse_views` (Algorithm 1 per view, box merging, per-point labelling,
 //! per-person voxel down-sampling, centroids, ellipsoids; the statistical outlier filter, off by
 //! default, in its own line).
-//! Target (issue 6): ≤ 10 ms per frame set.
+//! Target: ≤ 10 ms per frame set.
 //!
 //! `single_view_boxes_x3_without_pieces` and `depth_pieces_x3` price the depth-continuous pieces.
 //! `cargo bench --bench fuse` (add `-- --quick` for a short run). `fuse_views_1_thread` runs

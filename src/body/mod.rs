@@ -18,9 +18,8 @@
 //! joints, 23.8 MB) reads one contiguous stream; exact-zero blocks of a file are dropped at load.
 //! Shape directions are stored direction-major and zero coefficients are skipped (SMPL-X v1.1 has
 //! 400; a body fit uses 10). `bodyfuse model bench --synthetic-smplx` prints, for every case, the
-//! bytes read and the floor they set at the one-core bandwidth it measures (~10 GB/s from DRAM on
-//! the 2-core dev VM): ~6 ms for every joint rotated, ~2.5 ms body-only, ~0.5 ms body-only on a
-//! 2000-vertex subset. For fitting, pose only the vertices you use ([`VertexSet::Subset`] /
+//! bytes read and the time floor they set at the one-core memory bandwidth it measures. For
+//! fitting, pose only the vertices you use ([`VertexSet::Subset`] /
 //! `JacobianRequest::vertices`: only their bytes are read), free only the joints you optimise
 //! ([`labels::is_body_joint`]), and reuse the jacobian buffers
 //! ([`BodyModel::forward_with_jacobian_into`]). [`PosePrecision::F16`] halves the bytes but is

@@ -11,9 +11,8 @@
 //! - a vertex subset touches only its own vertices' bytes (the fitter poses ~2000 of 10475);
 //! - the blocks are stored in *groups* of consecutive joints (for SMPL-X names: the 21 body joints,
 //!   then jaw/eyes/hands), each group vertex-major on its own, so a body-only pose streams one
-//!   contiguous array (measured: SMPL-X-size body-only forward ~4.0 → ~2.9 ms on the loaded dev
-//!   VM). The price: a pose that rotates both groups reads two segments per vertex, which on a
-//!   sparse vertex subset costs ~15% (2000 vertices, every joint rotated: ~1.95 → ~2.3 ms).
+//!   contiguous array. The price: a pose that rotates both groups reads two segments per vertex,
+//!   which costs a little on a sparse vertex subset (`cargo bench --bench body` measures both).
 //!
 //! Accumulation is `f32` in 24 lanes (lane `l` ↔ coordinate `l mod 3`), the same operation order
 //! with or without AVX2 (no FMA contraction), so results do not depend on the CPU. Optional `f16`

@@ -1,4 +1,4 @@
-//! SegFit-style body fitting (seed 000 §3.4–3.6), faster and more accurate than the paper.
+//! SegFit-style body fitting (seed 000 §3.4–3.6).
 //!
 //! Per person: part-centroid initialisation (global rotation + translation by weighted Kabsch
 //! on part centroids, then a rough pose from the centroids alone), a full robust per-part fit
@@ -153,15 +153,16 @@ pub struct PriorsConfig {
     /// Weight of the learned pose prior's squared Mahalanobis distance (see [`PosePrior`]; only
     /// when the fitter is given one, e.g. learned from the simulator's pose sampler): holds
     /// joints no camera constrains near a natural pose instead of the rest pose. Each joint's
-    /// share falls with the coverage of its part (to 0.1 for a fully seen part): the data
-    /// decides where it exists.
+    /// share falls with the coverage of its part (to 0.01 for a fully seen part: residual scale
+    /// 0.1): the data decides where it exists.
     pub pose_prior_weight: f64,
     /// Fits warm-started from the previous frame: extra weight of ‖θ_j − θ_j,previous‖² per body
     /// joint, times the learned pose prior's share for that joint (1 for a joint whose segment
     /// no camera sees, 0.01 for a fully seen one): a limb the cameras lost keeps its last pose
     /// instead of drifting to the prior's; 0 = off (only with a pose prior).
     pub hold_unseen_weight: f64,
-    /// Weight of ‖β‖² (weak: a strong shape prior shrinks the body, see FINDINGS).
+    /// Weight of ‖β‖² (weak: a strong shape prior pulls the fitted shape towards the mean and
+    /// costs accuracy).
     pub shape_reg_weight: f64,
     /// Weight of the joint-limit hinge (‖θ_j‖ beyond its limit, squared).
     pub joint_limit_weight: f64,

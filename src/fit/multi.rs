@@ -121,8 +121,8 @@ const LIMB_ORDER: [Part; 12] = [
 const UNSEEN_PART_POINTS: usize = 20;
 
 /// A claim moves at least this many points (~100 cm² of surface at the fusion's 1 cm voxels):
-/// a wrong claim costs a cold re-fit of a person, a small right one gains little. Measured on
-/// the simulator's seeds 21/31 against 20 and 50: fewer wrong claims on BodyPix labels.
+/// a wrong claim costs a cold re-fit of a person, a small right one gains little. Smaller claims
+/// are mostly a noisy parser's stray labels.
 const MIN_CLAIM_POINTS: usize = 100;
 
 /// The limb claims of a frame: (claimant, donor, part, indices into the donor's points). A

@@ -1,8 +1,8 @@
 //! Left/right for parsers without sides (Pascal-Person-Part models).
 //!
-//! The fitter does not split limb classes into sides up front: measured on synthetic clouds,
-//! 2-means per limb class splits parallel legs top/bottom instead of left/right (side agreement
-//! ≈ 0.5). Instead, a limb point without a side matches the vertices of both sides of its Pascal
+//! The fitter does not split limb classes into sides up front: 2-means per limb class splits
+//! parallel legs top/bottom instead of left/right. Instead, a limb point without a side matches
+//! the vertices of both sides of its Pascal
 //! group, the initialisation tries four facing directions (the better short fit wins), and the
 //! sides come out of the fit: label refinement gives every point its sided part.
 //! [`two_means`] remains as a building block (tested).

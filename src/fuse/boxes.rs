@@ -560,16 +560,15 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
     // Part centres inside several detections (PartAware): scored by the part-layout term of
     // `find_detection` (which decides between people side by side) plus a depth term — who is in
     // front is plain in depth, not in 2D: the centre's depth against the median depth of each
-    // detection's centres, on a 1 m scale (one person's centres span up to ~0.8 m in depth when
-    // reaching or seen side-on; at 0.3 m depth overrode a clear layout for two people side by
-    // side, seed 21 simple scene). The medians start from the unambiguous centres (or, for a detection
-    // with none, the layout-only assignment) and the assignment is refined three times.
+    // detection's centres, on a 1 m scale: one person's centres span up to ~0.8 m in depth when
+    // reaching or seen side-on, so a smaller scale would let depth override a clear layout for
+    // two people side by side. The medians start from the unambiguous centres (or, for a
+    // detection with none, the layout-only assignment) and the assignment is refined three times.
     // With `cfg.pieces`, a piece term: the share of the unambiguous centres of the centre's
     // depth-continuous piece ([`super::pieces`]) that went to another detection (weight 1: a
     // piece whose unambiguous centres agree outweighs layout and depth; a piece split between
     // detections by its unambiguous centres, as where two people touch, weighs each side by
-    // its share). Seed 21 occlusions with ground-truth masks: 79.8 → 83.6 % of the body points
-    // given to the right person; every dev recording at least as good (README).
+    // its share).
     if !ambiguous.is_empty() {
         let layout = |d: usize, pc: &PartCentre| {
             let b = &view.detections[d];

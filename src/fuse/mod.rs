@@ -19,7 +19,7 @@
 //! [`boxes::body_and_unseen_indices`]); later stages visit only those. Down-sampling and the
 //! filter work on dense grids over the person's bounds (no hashing, no k-d tree).
 //!
-//! Where this departs from seed 003 (each measured on the simulator, see the report / tests):
+//! Where this departs from seed 003, and why (measurements in `docs/results.md`):
 //! - `meanDepth` takes the *median* of the part's depths in the window, and `removeOutliers`
 //!   measures from the *median* of the centres: labels bleed past silhouettes onto the wall
 //!   behind, and one such centre drags a mean far enough to split a person in two.
@@ -28,13 +28,12 @@
 //!   detections goes to the one where that part usually sits in a person's box, refined by depth
 //!   (who is in front shows in depth, not in 2D); in 3D, a point inside several persons' boxes
 //!   goes to the person whose centroid of the same part (from the points only their box holds) is
-//!   nearest. On two people 0.45 m apart this assigns 95 % of body points to the right person,
-//!   against 65 % for the nearest box centre (`tests/fuse.rs`).
+//!   nearest. `tests/fuse.rs` checks it against the nearest-box-centre rule on two people
+//!   0.45 m apart.
 //! - Merging across views clusters the view boxes closest pair first (the paper merges box by
 //!   box), so a partial view joins the person it is nearest to before a neighbour can take it,
 //!   and lets a partial or duplicate view join the person whose box holds most of its centres
-//!   (see [`boxes::merge_boxes`]; seed 31 occlusions, ground-truth masks: 10 persons for 8
-//!   before, 8 after).
+//!   (see [`boxes::merge_boxes`]).
 //! - With [`OverlapRule::PartAware`], a point inside several person boxes is first restricted
 //!   to the persons whose detections in its own view hold its pixel (persons not detected in
 //!   that view stay candidates).
@@ -42,12 +41,11 @@
 //! - Label completion (`label_transfer_cell_m`, multi-view): a point its own colour camera did
 //!   not see (outside the colour image — a Kinect's depth field of view is wider — or hidden
 //!   from it: no colour, no label) inside a person's box takes the majority part of the body
-//!   points *other* cameras put in the same cell. With ground-truth masks nearly all the body
-//!   points the parser "misses" are such points (seed 21: 9 082 of 9 846 on the crowd scene).
+//!   points *other* cameras put in the same cell. Most body points a parser misses are such
+//!   points: seen by the depth camera but not by the colour camera.
 //! - A person needs a core: `min_core_points` head or torso points and a head or torso part
-//!   region among its Algorithm 1 centres. An object the parser takes for arms or feet (a robot
-//!   arm) and the detector for a person is not one (BodyPix, seed 11 crowd scene: 15 persons
-//!   for 12 without the rule, 12 with it).
+//!   region among its Algorithm 1 centres, so an object that the parser takes for arms or feet
+//!   (a robot arm), and the detector for a person, is not a person.
 //!
 //! [`fuse_views`] runs all of it. Without multi-view refinement (`mvr: false`) the fused cloud is
 //! the plain concatenation of the views (the seed's baseline) and no persons are separated.
@@ -84,12 +82,9 @@ pub enum FuseError {
 /// when its mean distance to its `k` nearest neighbours exceeds the mean of that statistic over
 /// the person's cloud by more than `std_ratio` standard deviations.
 ///
-/// Off by default: on the simulator's recordings (seed 21, 4 scenes, 4 frames) the box
-/// assignment has already removed what is far from a person, and what is left near the surface
-/// is mostly flying pixels, which the ground truth labels by the surface they came from — a
-/// filter that removes them removes at least as much true body as false: with a 6-cm floor,
-/// Body IoU −0.2 to −0.6 with ground-truth masks, −0.3 to +0.2 with BodyPix. With the earlier
-/// default (8-cm floor) it removed nothing at all and cost 40 % of the fusion time.
+/// Off by default. The box assignment has already removed what is far from a person. What is
+/// left near the surface is mostly flying pixels, which belong to the surface they came from, so
+/// the filter removes as much true body as false.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OutlierConfig {

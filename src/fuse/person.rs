@@ -30,8 +30,8 @@ pub struct PartEllipsoid {
     pub semi_axes_m: [f64; 3],
 }
 
-/// Everything fusion knows about one person. The body-model fitter (issue 7) takes this as its
-/// input (`cloud` with part labels, `centroids` for its centroid stage).
+/// Everything fusion knows about one person. The body-model fitter ([`crate::fit`]) takes this as
+/// its input (`cloud` with part labels, `centroids` for its centroid stage).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct PersonOutput {
     /// Person id in this frame (index into [`super::FusionOutput::persons`]).

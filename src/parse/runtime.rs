@@ -108,6 +108,9 @@ pub fn default_search_roots() -> Vec<PathBuf> {
         let exe = exe.canonicalize().unwrap_or(exe);
         roots.extend(exe.ancestors().skip(1).map(Path::to_owned));
     }
+    // Each folder once (the working directory is often the executable's or one of its parents).
+    let mut seen = std::collections::HashSet::new();
+    roots.retain(|r| seen.insert(r.canonicalize().unwrap_or_else(|_| r.clone())));
     roots
 }
 

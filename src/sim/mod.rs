@@ -1,4 +1,4 @@
-//! Ground-truth simulator of multi-view RGB-D recordings (issue 4): the test bed and the demo.
+//! Ground-truth simulator of multi-view RGB-D recordings: the test bed and the demo.
 //!
 //! A scene (seed 003's types: simple, occlusions, crowd, crowd + occlusions) of 1–4 posed,
 //! clothed body-model people, clutter (boxes, tables, cylinders, shelves, an articulated robot
