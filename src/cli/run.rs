@@ -202,7 +202,7 @@ fn line(r: &crate::pipeline::FrameResult, s: &RunStats) -> String {
 fn sinks(a: &RunArgs, out: &std::path::Path) -> Vec<VizSink> {
     let mut s = Vec::new();
     if a.spawn {
-        s.push(VizSink::Spawn(None));
+        s.push(VizSink::Spawn(crate::service::setup_viewer()));
     }
     if let Some(url) = &a.connect {
         s.push(VizSink::Connect(url.clone()));

@@ -289,6 +289,15 @@ pub enum SourceMode {
     Folder { poll_interval_s: f64, settle_s: f64 },
 }
 
+/// The Rerun viewer that `tools/setup.sh` installs (`.py/rerun_sdk/rerun_cli/rerun` beside the
+/// working directory or the executable and its parents), for `--spawn`; None: `rerun` on PATH.
+pub fn setup_viewer() -> Option<PathBuf> {
+    crate::parse::runtime::default_search_roots()
+        .into_iter()
+        .map(|r| r.join(".py/rerun_sdk/rerun_cli/rerun"))
+        .find(|p| p.is_file())
+}
+
 /// How [`run_job`] runs and what it writes.
 pub struct RunOptions {
     /// Output folder (report, per-frame files, metrics).
@@ -485,7 +494,7 @@ pub fn serve(
     let v = &cfg.viewer;
     let mut sinks = Vec::new();
     if v.spawn {
-        sinks.push(crate::viz::VizSink::Spawn(None));
+        sinks.push(crate::viz::VizSink::Spawn(setup_viewer()));
     }
     if let Some(u) = &v.connect {
         sinks.push(crate::viz::VizSink::Connect(u.clone()));
