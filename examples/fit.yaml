@@ -34,6 +34,7 @@ optimiser:
   kind: levenberg_marquardt     # levenberg_marquardt | adam (SegFit's)
   adam_lr: 0.02
   outer_iterations: 6           # correspondence rounds of the full fit
+  warm_outer_iterations: 3      # ...when warm-started from the track's previous fit
   screen_outer_iterations: 6    # rounds of the short fits that screen several starts
   inner_iterations: 2           # optimiser steps per round
   centroid_iterations: 6        # steps of the centroid stage (§3.4)

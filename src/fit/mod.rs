@@ -189,6 +189,9 @@ impl Default for PriorsConfig {
 pub struct OptimiserConfig {
     /// Correspondence updates (ICP rounds) of the full fit.
     pub outer_iterations: usize,
+    /// Correspondence updates of the full fit when it is warm-started (from its track's
+    /// previous fit: it starts near the answer).
+    pub warm_outer_iterations: usize,
     /// Correspondence updates of the short fit that screens several starts (four facing
     /// directions without sides, four orientations without parts); the best start continues.
     pub screen_outer_iterations: usize,
@@ -209,6 +212,7 @@ impl Default for OptimiserConfig {
     fn default() -> Self {
         OptimiserConfig {
             outer_iterations: 6,
+            warm_outer_iterations: 3,
             screen_outer_iterations: 6,
             inner_iterations: 2,
             centroid_iterations: 6,
@@ -408,6 +412,9 @@ impl FitConfig {
         }
         if self.optimiser.kind == Optimiser::Adam && !pos(self.optimiser.adam_lr) {
             return bad("optimiser.adam_lr", "must be positive");
+        }
+        if self.optimiser.warm_outer_iterations == 0 {
+            return bad("optimiser.warm_outer_iterations", "must be at least 1");
         }
         if self.multi_person.contact_outer_iterations == 0 {
             return bad("multi_person.contact_outer_iterations", "must be at least 1");

@@ -500,7 +500,11 @@ impl<'m> Fitter<'m> {
         person: usize,
     ) -> Result<FitResult, FitError> {
         let hold = warm.is_some();
-        let first = self.fit_rounds(points, warm, others, person, self.cfg.optimiser.outer_iterations, false, hold)?;
+        let outer = match warm {
+            Some(_) => self.cfg.optimiser.warm_outer_iterations,
+            None => self.cfg.optimiser.outer_iterations,
+        };
+        let first = self.fit_rounds(points, warm, others, person, outer, false, hold)?;
         self.second_stage(points, first, others, person, hold)
     }
 
