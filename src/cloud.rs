@@ -4,6 +4,7 @@
 //! colour. `person` is [`NO_PERSON`] when the point belongs to nobody.
 
 use crate::geom::Point3;
+use crate::limits::Limits;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
@@ -134,25 +135,48 @@ impl LabelledCloud {
             path: path.to_owned(),
             source,
         };
+        let file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        Self::read_ply_from(BufReader::new(file), len, path, &Limits::default())
+    }
+
+    /// Reads PLY from `r`, which holds `len_bytes` bytes; `path` names the source in errors.
+    /// The header's vertex count is checked against `limits.max_ply_vertices` and against what
+    /// the bytes after the header can hold before anything is reserved; the header itself is
+    /// read no further than 64 KiB.
+    pub fn read_ply_from<R: BufRead>(mut r: R, len_bytes: u64, path: &Path, limits: &Limits) -> Result<LabelledCloud, PlyError> {
+        const MAX_HEADER_BYTES: u64 = 64 << 10;
+        let io = |source| PlyError::Io {
+            path: path.to_owned(),
+            source,
+        };
         let fmt = |message: String| PlyError::Format {
             path: path.to_owned(),
             message,
         };
-        let file = std::fs::File::open(path).map_err(io)?;
-        let mut r = BufReader::new(file);
+        let mut header_bytes = 0u64;
         let mut line = String::new();
-        r.read_line(&mut line).map_err(io)?;
+        let mut next_line = |r: &mut R, line: &mut String| -> Result<usize, PlyError> {
+            line.clear();
+            let n = r.by_ref().take(MAX_HEADER_BYTES + 1 - header_bytes.min(MAX_HEADER_BYTES)).read_line(line);
+            let n = n.map_err(|e| fmt(format!("header is not text: {e}")))?;
+            header_bytes += n as u64;
+            if header_bytes > MAX_HEADER_BYTES {
+                return Err(fmt(format!("header is longer than {MAX_HEADER_BYTES} bytes")));
+            }
+            Ok(n)
+        };
+        next_line(&mut r, &mut line)?;
         if line.trim() != "ply" {
             return Err(fmt("missing 'ply' magic line".into()));
         }
         let mut ascii = false;
-        let mut n_vertex: Option<usize> = None;
+        let mut n_vertex: Option<u64> = None;
         let mut in_vertex = false;
         let mut props: Vec<(String, PlyType)> = Vec::new();
         let mut elements_before_vertex = false;
         loop {
-            line.clear();
-            if r.read_line(&mut line).map_err(io)? == 0 {
+            if next_line(&mut r, &mut line)? == 0 {
                 return Err(fmt("header has no 'end_header'".into()));
             }
             let toks: Vec<&str> = line.split_whitespace().collect();
@@ -162,6 +186,9 @@ impl LabelledCloud {
                 ["format", "binary_little_endian", _] => ascii = false,
                 ["format", f, _] => return Err(fmt(format!("format '{f}' is not supported (binary_little_endian or ascii)"))),
                 ["element", "vertex", n] => {
+                    if n_vertex.is_some() {
+                        return Err(fmt("more than one 'element vertex'".into()));
+                    }
                     n_vertex = Some(n.parse().map_err(|_| fmt(format!("bad vertex count '{n}'")))?);
                     in_vertex = true;
                 }
@@ -188,6 +215,21 @@ impl LabelledCloud {
             (Some(a), Some(b), Some(c)) => (a, b, c),
             _ => return Err(fmt("vertex element lacks x, y or z".into())),
         };
+        let row_size: usize = props.iter().map(|(_, t)| t.size()).sum();
+        // What the rest of the file can hold: a binary row is `row_size` bytes, an ASCII row at
+        // least one digit and one separator per property.
+        let body_bytes = len_bytes.saturating_sub(header_bytes);
+        let min_row_bytes = if ascii { 2 * props.len() as u64 } else { row_size as u64 };
+        let can_hold = body_bytes / min_row_bytes.max(1);
+        if n > limits.max_ply_vertices {
+            return Err(fmt(format!("header claims {n} vertices, over the limit of {}", limits.max_ply_vertices)));
+        }
+        if n > can_hold {
+            return Err(fmt(format!(
+                "header claims {n} vertices but the {body_bytes} bytes after it hold at most {can_hold} (truncated file?)"
+            )));
+        }
+        let n = n as usize;
         let ired = find(&["red", "r"]);
         let igreen = find(&["green", "g"]);
         let iblue = find(&["blue", "b"]);
@@ -196,11 +238,10 @@ impl LabelledCloud {
         let icam = find(&["camera"]);
         let mut values = vec![0.0f64; props.len()];
         let mut points = Vec::with_capacity(n);
-        let row_size: usize = props.iter().map(|(_, t)| t.size()).sum();
         let mut row = vec![0u8; row_size];
         let mut text = String::new();
         if ascii {
-            r.read_to_string(&mut text).map_err(io)?;
+            r.by_ref().take(body_bytes).read_to_string(&mut text).map_err(io)?;
         }
         let mut ascii_tokens = text.split_whitespace();
         for k in 0..n {

@@ -16,13 +16,19 @@ pub type DepthImage = Image<u16>;
 /// 8-bit single-channel label image (canonical [`crate::parts::Part`] ids, or instance ids).
 pub type LabelImage = Image<u8>;
 
+/// Number of values of a `width × height × channels` image, computed without overflow
+/// (saturating: an impossible size then fails to allocate instead of wrapping to a small one).
+fn num_values(width: u32, height: u32, channels: u32) -> usize {
+    (width as usize).saturating_mul(height as usize).saturating_mul(channels as usize)
+}
+
 impl<T: Copy + Default> Image<T> {
     pub fn new(width: u32, height: u32, channels: u32) -> Self {
         Self {
             width,
             height,
             channels,
-            data: vec![T::default(); (width * height * channels) as usize],
+            data: vec![T::default(); num_values(width, height, channels)],
         }
     }
     pub fn filled(width: u32, height: u32, channels: u32, value: T) -> Self {
@@ -30,11 +36,11 @@ impl<T: Copy + Default> Image<T> {
             width,
             height,
             channels,
-            data: vec![value; (width * height * channels) as usize],
+            data: vec![value; num_values(width, height, channels)],
         }
     }
     pub fn from_vec(width: u32, height: u32, channels: u32, data: Vec<T>) -> Option<Self> {
-        ((width * height * channels) as usize == data.len()).then_some(Self {
+        (num_values(width, height, channels) == data.len()).then_some(Self {
             width,
             height,
             channels,
@@ -43,7 +49,7 @@ impl<T: Copy + Default> Image<T> {
     }
     #[inline]
     pub fn index(&self, u: u32, v: u32) -> usize {
-        ((v * self.width + u) * self.channels) as usize
+        (v as usize * self.width as usize + u as usize) * self.channels as usize
     }
     /// First channel at (u, v).
     #[inline]
@@ -67,7 +73,7 @@ impl<T: Copy + Default> Image<T> {
         &mut self.data[i..i + c]
     }
     pub fn len_pixels(&self) -> usize {
-        (self.width * self.height) as usize
+        self.width as usize * self.height as usize
     }
     /// Value at a sub-pixel location rounded to the nearest pixel, or None outside.
     #[inline]

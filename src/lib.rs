@@ -27,6 +27,7 @@ pub mod fit;
 pub mod fuse;
 pub mod geom;
 pub mod image;
+pub mod limits;
 pub mod parse;
 pub mod parts;
 pub mod pipeline;

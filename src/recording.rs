@@ -28,12 +28,14 @@
 //! Missing or unreadable images are reported per camera and frame inside the [`FrameSet`]
 //! (each view's `color`/`depth` is a `Result`); the other views go on.
 
+use crate::body::npz::CheckedNpz;
 use crate::calib::import::{import_panoptic, ImportError};
 use crate::calib::{CalibError, Rig};
 use crate::cloud::{LabelledCloud, PlyError};
 use crate::cv::{self, ImageError};
 use crate::geom::Point3;
 use crate::image::{DepthImage, LabelImage, RgbImage};
+use crate::limits::Limits;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -52,6 +54,26 @@ pub struct RecordingInfo {
     /// Free text.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+}
+
+impl RecordingInfo {
+    /// Parses and checks `recording.yaml` text (nesting depth before parsing, then `frames`
+    /// within [`Limits::max_frames`] and a positive `fps`).
+    pub fn from_yaml_str(text: &str, limits: &Limits) -> Result<RecordingInfo, String> {
+        crate::limits::check_yaml_depth(text, limits.max_yaml_depth)?;
+        let info: RecordingInfo = serde_norway::from_str(text).map_err(|e| e.to_string())?;
+        if let Some(n) = info.frames {
+            if n > limits.max_frames {
+                return Err(format!("frames: {n} is over the limit of {} frames", limits.max_frames));
+            }
+        }
+        if let Some(fps) = info.fps {
+            if !(fps.is_finite() && fps > 0.0) {
+                return Err(format!("fps must be positive, got {fps}"));
+            }
+        }
+        Ok(info)
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -253,8 +275,9 @@ fn frame_name(i: usize) -> String {
     format!("{i:06}")
 }
 
-/// Largest frame index among files `<dir>/<digits>.<ext>`.
-fn max_index_in(dir: &Path) -> Option<usize> {
+/// Largest frame index among files `<dir>/<digits>.<ext>`, with that file's path (digit runs
+/// too long for an index count as the largest possible).
+fn max_index_in(dir: &Path) -> Option<(usize, PathBuf)> {
     let rd = std::fs::read_dir(dir).ok()?;
     rd.filter_map(|e| e.ok())
         .filter_map(|e| {
@@ -264,13 +287,13 @@ fn max_index_in(dir: &Path) -> Option<usize> {
             if stem.is_empty() || !stem.bytes().all(|b| b.is_ascii_digit()) {
                 return None;
             }
-            stem.parse::<usize>().ok()
+            Some((stem.parse::<usize>().unwrap_or(usize::MAX), e.path()))
         })
-        .max()
+        .max_by(|a, b| a.0.cmp(&b.0).then_with(|| b.1.cmp(&a.1)))
 }
 
 fn parse_timestamps(path: &Path) -> Result<Vec<(usize, f64)>, RecordingError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RecordingError::Io {
+    let text = crate::limits::read_text_capped(path, Limits::DEFAULT.max_text_file_bytes).map_err(|source| RecordingError::Io {
         path: path.to_owned(),
         source,
     })?;
@@ -342,25 +365,24 @@ impl Recording {
 
     fn open_native(path: &Path, rig: Rig) -> Result<Recording, RecordingError> {
         let info_path = path.join("recording.yaml");
+        let limits = Limits::default();
         let info: RecordingInfo = if info_path.is_file() {
-            let text = std::fs::read_to_string(&info_path).map_err(|source| RecordingError::Io {
+            let text = crate::limits::read_text_capped(&info_path, limits.max_text_file_bytes).map_err(|source| RecordingError::Io {
                 path: info_path.clone(),
                 source,
             })?;
-            serde_norway::from_str(&text).map_err(|e| RecordingError::Info {
+            RecordingInfo::from_yaml_str(&text, &limits).map_err(|message| RecordingError::Info {
                 path: info_path.clone(),
-                message: e.to_string(),
+                message,
             })?
         } else {
             RecordingInfo::default()
         };
-        if let Some(fps) = info.fps {
-            if !(fps.is_finite() && fps > 0.0) {
-                return Err(RecordingError::Info {
-                    path: info_path,
-                    message: format!("fps must be positive, got {fps}"),
-                });
-            }
+        if rig.cameras.len() > limits.max_cameras {
+            return Err(RecordingError::NotARecording {
+                path: path.to_owned(),
+                message: format!("the rig has {} cameras, over the limit of {}", rig.cameras.len(), limits.max_cameras),
+            });
         }
         let mut timestamps = Vec::with_capacity(rig.cameras.len());
         for c in &rig.cameras {
@@ -370,18 +392,30 @@ impl Recording {
         let num_frames = match info.frames {
             Some(n) => n,
             None => {
-                let mut n = 0;
+                // (frame count, the file that sets it)
+                let mut n: Option<(usize, PathBuf)> = None;
                 for c in &rig.cameras {
                     for sub in ["color", "depth"] {
-                        if let Some(m) = max_index_in(&path.join(&c.id).join(sub)) {
-                            n = n.max(m + 1);
+                        if let Some((m, file)) = max_index_in(&path.join(&c.id).join(sub)) {
+                            if n.as_ref().is_none_or(|(k, _)| m >= *k) {
+                                n = Some((m.saturating_add(1), file));
+                            }
                         }
                     }
                 }
-                if n == 0 {
+                let Some((n, file)) = n else {
                     return Err(RecordingError::NotARecording {
                         path: path.to_owned(),
                         message: "no frames found in any <camera>/color or <camera>/depth folder (and no recording.yaml 'frames')".into(),
+                    });
+                };
+                if n > limits.max_frames_without_info {
+                    return Err(RecordingError::NotARecording {
+                        path: file,
+                        message: format!(
+                            "this file name makes {n} frames, over the limit of {} without recording.yaml; remove the stray file or write recording.yaml with 'frames'",
+                            limits.max_frames_without_info
+                        ),
                     });
                 }
                 n
@@ -673,7 +707,7 @@ impl Recording {
                 message: "file not found".into(),
             });
         }
-        let text = std::fs::read_to_string(&jp).map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
+        let text = crate::limits::read_text_capped(&jp, Limits::DEFAULT.max_text_file_bytes).map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
         let j: GtFrameJson = serde_json::from_str(&text).map_err(|e| RecordingError::GroundTruth {
             path: jp.clone(),
             message: e.to_string(),
@@ -689,10 +723,12 @@ impl Recording {
         let np = dir.join(format!("{}_bodies.npz", frame_name(frame)));
         let mut npz = if np.is_file() {
             let f = std::fs::File::open(&np).map_err(|source| RecordingError::Io { path: np.clone(), source })?;
-            Some(ndarray_npy::NpzReader::new(f).map_err(|e| RecordingError::GroundTruth {
-                path: np.clone(),
-                message: e.to_string(),
-            })?)
+            Some(
+                CheckedNpz::new(std::io::BufReader::new(f), &Limits::default()).map_err(|message| RecordingError::GroundTruth {
+                    path: np.clone(),
+                    message,
+                })?,
+            )
         } else {
             None
         };
@@ -721,32 +757,23 @@ impl Recording {
     }
 }
 
-/// Reads an N×3 array (f64, or f32) from an NPZ; None when the name is absent.
+/// Reads an N×3 array (any float or integer dtype) from an NPZ; None when the name is absent.
 fn read_points_npz<R: std::io::Read + std::io::Seek>(
-    z: &mut ndarray_npy::NpzReader<R>,
+    z: &mut CheckedNpz<R>,
     name: &str,
     path: &Path,
 ) -> Result<Option<Vec<Point3>>, RecordingError> {
-    let names = z.names().map_err(|e| RecordingError::GroundTruth {
-        path: path.to_owned(),
-        message: e.to_string(),
-    })?;
-    if !names.iter().any(|n| n == name) {
+    if !z.has(name) {
         return Ok(None);
     }
     let bad = |m: String| RecordingError::GroundTruth {
         path: path.to_owned(),
         message: format!("array '{name}': {m}"),
     };
-    let a: ndarray::Array2<f64> = match z.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix2>(name) {
-        Ok(a) => a,
-        Err(_) => z
-            .by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix2>(name)
-            .map_err(|e| bad(e.to_string()))?
-            .mapv(|x| x as f64),
-    };
-    if a.ncols() != 3 {
-        return Err(bad(format!("expected N×3, got {}×{}", a.nrows(), a.ncols())));
+    let a = z.read_f64(name).map_err(bad)?;
+    if a.ndim() != 2 || a.shape()[1] != 3 {
+        return Err(bad(format!("expected N×3, got shape {:?}", a.shape())));
     }
-    Ok(Some(a.rows().into_iter().map(|r| Point3::new(r[0], r[1], r[2])).collect()))
+    let flat: Vec<f64> = a.iter().copied().collect();
+    Ok(Some(flat.chunks_exact(3).map(|r| Point3::new(r[0], r[1], r[2])).collect()))
 }

@@ -17,12 +17,240 @@
 use super::arrays::ModelArrays;
 use super::labels::part_from_label_name;
 use super::{BodyError, BodyModel, HandPca, KeypointRegressor, Landmarks, SparseRows};
+use crate::limits::Limits;
 use crate::parts::Part;
 use ndarray::{ArrayD, IxDyn};
 use ndarray_npy::{NpzReader, ReadDataError, ReadableElement};
 use py_literal::Value as PyValue;
 use std::io::{Read, Seek};
 use std::path::Path;
+
+pub mod archive;
+pub mod inflate;
+
+use archive::NpyHeader;
+
+/// Why an entry's header was refused; `unsupported_dtype` marks entries this crate cannot decode
+/// at all (e.g. pickled object arrays), which optional keys skip.
+#[derive(Clone, Debug)]
+struct EntryProblem {
+    message: String,
+    unsupported_dtype: bool,
+}
+
+/// An npz archive whose entries were checked ([`archive`]) before any is decoded: an array is
+/// read only when its npy header is plain, its shape × dtype matches the entry's declared size,
+/// and that size is within [`Limits::max_npz_entry_bytes`]; the decoder then reads exactly the
+/// declared bytes and refuses an entry that decompresses to more (a zip bomb that lies about its
+/// size) after one byte past the end.
+pub struct CheckedNpz<R: Read + Seek> {
+    npz: NpzReader<R>,
+    /// Names without a `.npy` suffix, each with its header or why it was refused.
+    entries: Vec<(String, Result<NpyHeader, EntryProblem>)>,
+}
+
+impl<R: Read + Seek> CheckedNpz<R> {
+    /// Reads the archive's directory and every entry's npy header (a few hundred bytes each).
+    pub fn new(mut reader: R, limits: &Limits) -> Result<Self, String> {
+        let dir = archive::read_directory(&mut reader)?;
+        let mut entries = Vec::with_capacity(dir.len());
+        for e in &dir {
+            let name = e.name.strip_suffix(".npy").unwrap_or(&e.name).to_string();
+            let checked = archive::check_entry(&mut reader, e, limits).map_err(|message| EntryProblem {
+                unsupported_dtype: message.contains("is not supported") || message.contains("not a plain"),
+                message,
+            });
+            entries.push((name, checked));
+        }
+        let npz = NpzReader::new(reader).map_err(|e| e.to_string())?;
+        Ok(CheckedNpz { npz, entries })
+    }
+
+    /// Entry names (a `.npy` suffix stripped, as numpy does).
+    pub fn names(&self) -> Vec<String> {
+        self.entries.iter().map(|e| e.0.clone()).collect()
+    }
+
+    pub fn has(&self, key: &str) -> bool {
+        self.entries.iter().any(|e| e.0 == key)
+    }
+
+    /// The checked header of `key`, or why it was refused; None when there is no such entry.
+    pub fn header(&self, key: &str) -> Option<Result<&NpyHeader, String>> {
+        self.entries
+            .iter()
+            .find(|e| e.0 == key)
+            .map(|(_, h)| h.as_ref().map_err(|p| p.message.clone()))
+    }
+
+    /// True when `key` exists but its dtype is one this crate cannot decode.
+    fn unsupported(&self, key: &str) -> bool {
+        matches!(self.entries.iter().find(|e| e.0 == key), Some((_, Err(p))) if p.unsupported_dtype)
+    }
+
+    /// Reads a checked entry as `E` (one of this module's element types).
+    fn read<E: ReadableElement>(&mut self, key: &str) -> Result<ArrayD<E>, String> {
+        match self.header(key) {
+            None => return Err(format!("array '{key}' is not in the archive")),
+            Some(Err(message)) => return Err(message),
+            Some(Ok(_)) => {}
+        }
+        self.npz
+            .by_name::<ndarray::OwnedRepr<E>, IxDyn>(key)
+            .map_err(|e| match e.to_string() {
+                m if m.contains("extra bytes") => format!("{m} (the entry decompresses to more than it declares)"),
+                m => m,
+            })
+    }
+
+    /// Any float or integer array as f64.
+    pub fn read_f64(&mut self, key: &str) -> Result<ArrayD<f64>, String> {
+        Ok(self.read::<F64Any>(key)?.mapv(|x| x.0))
+    }
+    /// Any float or integer array as f32.
+    pub fn read_f32(&mut self, key: &str) -> Result<ArrayD<f32>, String> {
+        Ok(self.read::<F32Any>(key)?.mapv(|x| x.0))
+    }
+    /// Any integer array as i64 (unsigned values above `i64::MAX` become −1; floats holding
+    /// integers are accepted).
+    pub fn read_i64(&mut self, key: &str) -> Result<ArrayD<i64>, String> {
+        Ok(self.read::<I64Any>(key)?.mapv(|x| x.0))
+    }
+    /// A numpy unicode or bytes string array.
+    pub fn read_strings(&mut self, key: &str) -> Result<Vec<String>, String> {
+        Ok(self.read::<NpyString>(key)?.iter().map(|s| s.0.clone()).collect())
+    }
+}
+
+/// A decoded number of any plain numeric dtype.
+#[derive(Clone, Copy)]
+enum Num {
+    F(f64),
+    I(i64),
+    U(u64),
+}
+
+/// Parses a plain numeric dtype: (kind, bytes, big endian).
+fn numeric_dtype(type_desc: &PyValue) -> Result<(u8, usize, bool), ReadDataError> {
+    let wrong = || ReadDataError::WrongDescriptor(type_desc.clone());
+    let PyValue::String(desc) = type_desc else {
+        return Err(wrong());
+    };
+    let big = desc.starts_with('>');
+    let body = desc.strip_prefix(['<', '>', '|', '=']).unwrap_or(desc);
+    let b = body.as_bytes();
+    if b.len() != 2 {
+        return Err(wrong());
+    }
+    let n = (b[1] as char).to_digit(10).ok_or_else(wrong)? as usize;
+    match (b[0], n) {
+        (b'f', 4 | 8) | (b'i' | b'u', 1 | 2 | 4 | 8) => Ok((b[0], n, big)),
+        _ => Err(wrong()),
+    }
+}
+
+fn decode_num(kind: u8, bytes: &[u8], big: bool) -> Num {
+    let mut a = [0u8; 8];
+    let n = bytes.len();
+    if big {
+        a[8 - n..].copy_from_slice(bytes);
+        a.reverse();
+    } else {
+        a[..n].copy_from_slice(bytes);
+    }
+    let raw = u64::from_le_bytes(a);
+    match (kind, n) {
+        (b'f', 4) => Num::F(f32::from_bits(raw as u32) as f64),
+        (b'f', _) => Num::F(f64::from_bits(raw)),
+        (b'i', _) => {
+            let shift = 64 - 8 * n as u32;
+            Num::I(((raw << shift) as i64) >> shift)
+        }
+        _ => Num::U(raw),
+    }
+}
+
+/// Reads exactly `len` elements of a numeric dtype in bounded chunks, converting each, then
+/// checks that the stream ends there by reading at most one more byte.
+fn read_numbers<R: Read, T>(
+    mut reader: R,
+    type_desc: &PyValue,
+    len: usize,
+    conv: impl Fn(Num, usize) -> Result<T, ReadDataError>,
+) -> Result<Vec<T>, ReadDataError> {
+    let (kind, size, big) = numeric_dtype(type_desc)?;
+    // Sizes were checked against the entry's declared size before this is called; the checked
+    // product keeps a direct caller from overflowing.
+    len.checked_mul(size).ok_or(ReadDataError::MissingData)?;
+    let mut out = Vec::with_capacity(len);
+    let mut buf = vec![0u8; size * 8192];
+    let mut left = len;
+    while left > 0 {
+        let n = left.min(8192);
+        let chunk = &mut buf[..n * size];
+        reader.read_exact(chunk).map_err(|_| ReadDataError::MissingData)?;
+        for b in chunk.chunks_exact(size) {
+            let i = out.len();
+            out.push(conv(decode_num(kind, b, big), i)?);
+        }
+        left -= n;
+    }
+    let mut one = [0u8; 1];
+    if reader.read(&mut one)? != 0 {
+        return Err(ReadDataError::ExtraBytes(1));
+    }
+    Ok(out)
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct F64Any(f64);
+#[derive(Clone, Copy, Debug, Default)]
+struct F32Any(f32);
+#[derive(Clone, Copy, Debug, Default)]
+struct I64Any(i64);
+
+impl ReadableElement for F64Any {
+    fn read_to_end_exact_vec<R: Read>(reader: R, type_desc: &PyValue, len: usize) -> Result<Vec<Self>, ReadDataError> {
+        read_numbers(reader, type_desc, len, |n, _| {
+            Ok(F64Any(match n {
+                Num::F(x) => x,
+                Num::I(x) => x as f64,
+                Num::U(x) => x as f64,
+            }))
+        })
+    }
+}
+
+impl ReadableElement for F32Any {
+    fn read_to_end_exact_vec<R: Read>(reader: R, type_desc: &PyValue, len: usize) -> Result<Vec<Self>, ReadDataError> {
+        read_numbers(reader, type_desc, len, |n, _| {
+            Ok(F32Any(match n {
+                Num::F(x) => x as f32,
+                Num::I(x) => x as f32,
+                Num::U(x) => x as f32,
+            }))
+        })
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("expected integers, found {value} at flat index {index}")]
+struct NotInteger {
+    value: f64,
+    index: usize,
+}
+
+impl ReadableElement for I64Any {
+    fn read_to_end_exact_vec<R: Read>(reader: R, type_desc: &PyValue, len: usize) -> Result<Vec<Self>, ReadDataError> {
+        read_numbers(reader, type_desc, len, |n, index| match n {
+            Num::I(x) => Ok(I64Any(x)),
+            // uint64 kintree tables mark the root with 2^64 − 1 or 2^32 − 1: keep them out of range.
+            Num::U(x) => Ok(I64Any(i64::try_from(x).unwrap_or(-1))),
+            Num::F(x) if x.fract() == 0.0 && x.abs() < 9.0e18 => Ok(I64Any(x as i64)),
+            Num::F(value) => Err(ReadDataError::ParseData(Box::new(NotInteger { value, index }))),
+        })
+    }
+}
 
 /// A numpy fixed-width string element (`<U<n>` UTF-32 or `|S<n>` bytes).
 #[derive(Clone, Debug, Default)]
@@ -42,17 +270,16 @@ impl ReadableElement for NpyString {
             "S" | "a" => 1,
             _ => return Err(ReadDataError::WrongDescriptor(type_desc.clone())),
         };
-        let mut bytes = vec![0u8; len * width * unit];
-        reader.read_exact(&mut bytes).map_err(|_| ReadDataError::MissingData)?;
-        let mut extra = Vec::new();
-        reader.read_to_end(&mut extra)?;
-        if !extra.is_empty() {
-            return Err(ReadDataError::ExtraBytes(extra.len()));
+        if width > Limits::DEFAULT.max_npy_string_width {
+            return Err(ReadDataError::WrongDescriptor(type_desc.clone()));
         }
+        let item = width * unit;
         let mut out = Vec::with_capacity(len);
-        for item in bytes.chunks_exact((width * unit).max(1)).take(len) {
+        let mut buf = vec![0u8; item];
+        for _ in 0..len {
+            reader.read_exact(&mut buf).map_err(|_| ReadDataError::MissingData)?;
             let s: String = if unit == 4 {
-                item.chunks_exact(4)
+                buf.chunks_exact(4)
                     .map(|c| {
                         let b = [c[0], c[1], c[2], c[3]];
                         if big_endian {
@@ -65,12 +292,13 @@ impl ReadableElement for NpyString {
                     .map(|u| char::from_u32(u).unwrap_or(char::REPLACEMENT_CHARACTER))
                     .collect()
             } else {
-                String::from_utf8_lossy(item.split(|&b| b == 0).next().unwrap_or(&[])).into_owned()
+                String::from_utf8_lossy(buf.split(|&b| b == 0).next().unwrap_or(&[])).into_owned()
             };
             out.push(NpyString(s));
         }
-        if width == 0 {
-            out.resize(len, NpyString::default());
+        let mut one = [0u8; 1];
+        if reader.read(&mut one)? != 0 {
+            return Err(ReadDataError::ExtraBytes(1));
         }
         Ok(out)
     }
@@ -78,35 +306,22 @@ impl ReadableElement for NpyString {
 
 /// An open npz archive with key-naming errors.
 struct Archive<R: Read + Seek> {
-    npz: NpzReader<R>,
-    names: Vec<String>,
-}
-
-macro_rules! try_dtypes {
-    ($npz:expr, $key:expr, $conv:expr, $($t:ty),+) => {{
-        let mut last = String::new();
-        let mut result = None;
-        $(
-            if result.is_none() {
-                match $npz.by_name::<ndarray::OwnedRepr<$t>, IxDyn>($key) {
-                    Ok(a) => result = Some(a.mapv($conv)),
-                    Err(e) => last = e.to_string(),
-                }
-            }
-        )+
-        result.ok_or(last)
-    }};
+    npz: CheckedNpz<R>,
 }
 
 impl<R: Read + Seek> Archive<R> {
     fn new(reader: R) -> Result<Self, BodyError> {
-        let mut npz = NpzReader::new(reader).map_err(|e| BodyError::Archive { message: e.to_string() })?;
-        let names = npz.names().map_err(|e| BodyError::Archive { message: e.to_string() })?;
-        Ok(Archive { npz, names })
+        let npz = CheckedNpz::new(reader, &Limits::default()).map_err(|message| BodyError::Archive { message })?;
+        Ok(Archive { npz })
     }
 
     fn has(&self, key: &str) -> bool {
-        self.names.iter().any(|n| n == key)
+        self.npz.has(key)
+    }
+
+    /// True when `key` exists with a dtype this loader cannot decode (optional keys skip it).
+    fn undecodable(&self, key: &str) -> bool {
+        self.npz.unsupported(key)
     }
 
     fn require(&self, key: &str) -> Result<(), BodyError> {
@@ -117,55 +332,37 @@ impl<R: Read + Seek> Archive<R> {
         }
     }
 
+    fn read_err(key: &str) -> impl Fn(String) -> BodyError + '_ {
+        move |message| BodyError::Read { key: key.into(), message }
+    }
+
     /// Any float or integer array as f64.
     fn floats(&mut self, key: &str) -> Result<ArrayD<f64>, BodyError> {
         self.require(key)?;
-        try_dtypes!(self.npz, key, |x| x as f64, f64, f32, i64, i32, u32, u64, i16, u16, i8, u8)
-            .map_err(|message| BodyError::Read { key: key.into(), message })
+        self.npz.read_f64(key).map_err(Self::read_err(key))
     }
 
     /// Any float array as f32 (big arrays), integers as well.
     fn floats32(&mut self, key: &str) -> Result<ArrayD<f32>, BodyError> {
         self.require(key)?;
-        try_dtypes!(self.npz, key, |x| x as f32, f32, f64, i64, i32, u32, u64, i16, u16, i8, u8)
-            .map_err(|message| BodyError::Read { key: key.into(), message })
+        self.npz.read_f32(key).map_err(Self::read_err(key))
     }
 
     /// Any integer array as i64 (floats holding integers are accepted too).
     fn ints(&mut self, key: &str) -> Result<ArrayD<i64>, BodyError> {
         self.require(key)?;
-        match try_dtypes!(self.npz, key, |x| x as i64, i64, i32, u32, i16, u16, i8, u8) {
-            Ok(a) => Ok(a),
-            Err(_) => {
-                let u = try_dtypes!(self.npz, key, |x| x, u64).ok();
-                if let Some(u) = u {
-                    // uint64 kintree tables mark the root with 2^64 − 1 or 2^32 − 1: keep them out of range.
-                    return Ok(u.mapv(|x| i64::try_from(x).unwrap_or(-1)));
-                }
-                let f = self.floats(key)?;
-                if let Some(i) = f.iter().position(|x| x.fract() != 0.0) {
-                    return Err(BodyError::Invalid {
-                        key: key.into(),
-                        message: format!(
-                            "expected integers, found {} at flat index {i}",
-                            f.as_slice_memory_order().map_or(0.0, |s| s[i])
-                        ),
-                    });
-                }
-                Ok(f.mapv(|x| x as i64))
-            }
-        }
+        self.npz.read_i64(key).map_err(|message| match message.find("expected integers") {
+            Some(k) => BodyError::Invalid {
+                key: key.into(),
+                message: message[k..].to_string(),
+            },
+            None => BodyError::Read { key: key.into(), message },
+        })
     }
 
     fn strings(&mut self, key: &str) -> Result<Vec<String>, BodyError> {
         self.require(key)?;
-        self.npz
-            .by_name::<ndarray::OwnedRepr<NpyString>, IxDyn>(key)
-            .map(|a| a.iter().map(|s| s.0.clone()).collect())
-            .map_err(|e| BodyError::Read {
-                key: key.into(),
-                message: e.to_string(),
-            })
+        self.npz.read_strings(key).map_err(Self::read_err(key))
     }
 
     /// A 2-D matrix stored dense under `key` or as `key_csr_*`; `None` when neither is present.
@@ -420,8 +617,8 @@ fn read_arrays<R: Read + Seek>(ar: &mut Archive<R>) -> Result<ModelArrays, BodyE
     };
 
     // Optional, non-fatal when undecodable (e.g. pickled object arrays).
-    let joint_names = if ar.has("joint_names") {
-        ar.strings("joint_names").ok()
+    let joint_names = if ar.has("joint_names") && !ar.undecodable("joint_names") {
+        Some(ar.strings("joint_names")?)
     } else {
         None
     };
@@ -486,8 +683,8 @@ fn read_arrays<R: Read + Seek>(ar: &mut Archive<R>) -> Result<ModelArrays, BodyE
     };
     let keypoints = match ar.matrix("coco_regressor")? {
         Some(regressor) => {
-            let names = if ar.has("coco_names") {
-                ar.strings("coco_names").ok()
+            let names = if ar.has("coco_names") && !ar.undecodable("coco_names") {
+                Some(ar.strings("coco_names")?)
             } else {
                 None
             };

@@ -21,6 +21,7 @@
 
 use super::camera::DistortionModel;
 use super::rig::{CalibError, DistortionSpec, IntrinsicsSpec, PoseSpec, RgbdCamera, Rig};
+use crate::limits::Limits;
 use crate::geom::{
     is_rotation, isometry_from_matrix4, isometry_from_rt, rotation_defect, rotation_from_axis_angle, Isometry3, Matrix3, Matrix4,
     UnitQuaternion, Vector3, ROTATION_TOLERANCE,
@@ -49,9 +50,23 @@ pub enum ImportError {
 }
 
 fn read_text(path: &Path) -> Result<String, ImportError> {
-    std::fs::read_to_string(path).map_err(|source| ImportError::Io {
+    crate::limits::read_text_capped(path, Limits::DEFAULT.max_text_file_bytes).map_err(|source| ImportError::Io {
         path: path.to_owned(),
         source,
+    })
+}
+
+/// Parses YAML into a value after the nesting-depth check (the parser's cost on deep nesting
+/// grows much faster than the text).
+fn parse_yaml_value(text: &str, path: &Path) -> Result<serde_norway::Value, ImportError> {
+    crate::limits::check_yaml_depth(text, Limits::DEFAULT.max_yaml_depth).map_err(|message| ImportError::Format {
+        path: path.to_owned(),
+        message,
+    })?;
+    serde_norway::from_str(text).map_err(|e| ImportError::Syntax {
+        path: path.to_owned(),
+        line: e.location().map_or(0, |l| l.line()),
+        message: e.to_string(),
     })
 }
 
@@ -142,13 +157,17 @@ pub fn parse_opencv_yaml(text: &str, path: &Path) -> Result<FileStorage, ImportE
     let read_bracketed = |first: &str, i: &mut usize| -> Result<String, ImportError> {
         let start = *i;
         let mut acc = first.trim().to_string();
-        while !acc.contains(']') {
+        // Only the newly added line is searched for ']' (linear in the list's length).
+        let mut closed = acc.contains(']');
+        while !closed {
             *i += 1;
             if *i >= lines.len() {
                 return Err(syn(start + 1, "unterminated '[' list".into()));
             }
+            let next = strip_comment(lines[*i]).trim();
+            closed = next.contains(']');
             acc.push(' ');
-            acc.push_str(strip_comment(lines[*i]).trim());
+            acc.push_str(next);
         }
         let open = acc.find('[').ok_or_else(|| syn(start + 1, "expected '['".into()))?;
         let close = acc.rfind(']').ok_or_else(|| syn(start + 1, "expected ']'".into()))?;
@@ -222,7 +241,7 @@ pub fn parse_opencv_yaml(text: &str, path: &Path) -> Result<FileStorage, ImportE
             let (Some(rows), Some(cols), Some(data)) = (rows, cols, data) else {
                 return Err(syn(key_line, format!("matrix '{key}' lacks rows, cols or data")));
             };
-            if data.len() != rows * cols {
+            if rows.checked_mul(cols) != Some(data.len()) {
                 return Err(syn(
                     key_line,
                     format!("matrix '{key}' is {rows}x{cols} but has {} values", data.len()),
@@ -649,11 +668,7 @@ fn yaml_numbers(v: &serde_norway::Value) -> Option<Vec<f64>> {
 /// Reads a ROS `camera_info` YAML file into intrinsics.
 pub fn read_ros_camera_info(path: &Path, camera: &str) -> Result<IntrinsicsSpec, ImportError> {
     let text = read_text(path)?;
-    let doc: serde_norway::Value = serde_norway::from_str(&text).map_err(|e| ImportError::Syntax {
-        path: path.to_owned(),
-        line: e.location().map(|l| l.line()).unwrap_or(0),
-        message: e.to_string(),
-    })?;
+    let doc = parse_yaml_value(&text, path)?;
     let get = |k: &str| doc.get(k).ok_or_else(|| field_err(path, camera, k, "missing"));
     let size = |k: &str| -> Result<u32, ImportError> {
         get(k)?
@@ -698,11 +713,7 @@ pub fn read_ros_camera_info(path: &Path, camera: &str) -> Result<IntrinsicsSpec,
 /// Imports OpenPTrack `camera_poses.yaml` with intrinsics from `<intrinsics_dir>/<name>.yaml`.
 pub fn import_openptrack(poses_path: &Path, intrinsics_dir: &Path, depth_units_per_m: f64) -> Result<Rig, ImportError> {
     let text = read_text(poses_path)?;
-    let doc: serde_norway::Value = serde_norway::from_str(&text).map_err(|e| ImportError::Syntax {
-        path: poses_path.to_owned(),
-        line: e.location().map(|l| l.line()).unwrap_or(0),
-        message: e.to_string(),
-    })?;
+    let doc = parse_yaml_value(&text, poses_path)?;
     let poses = doc.get("poses").and_then(|p| p.as_mapping()).ok_or_else(|| ImportError::Format {
         path: poses_path.to_owned(),
         message: "no 'poses' mapping".into(),

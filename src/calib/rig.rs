@@ -25,6 +25,7 @@
 
 use super::camera::{DistortionModel, PinholeCamera};
 use crate::geom::{is_rotation, isometry_from_rt, rotation_defect, Isometry3, Matrix3, Vector3};
+use crate::limits::{plain_name_problem, Limits};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -215,7 +216,7 @@ impl Rig {
 
     /// Reads and validates a rig YAML file.
     pub fn load(path: &Path) -> Result<Rig, CalibError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CalibError::Io {
+        let text = crate::limits::read_text_capped(path, Limits::DEFAULT.max_text_file_bytes).map_err(|source| CalibError::Io {
             path: path.to_owned(),
             source,
         })?;
@@ -224,11 +225,21 @@ impl Rig {
 
     /// Parses and validates rig YAML; `path` is used in error messages only.
     pub fn from_yaml_str(text: &str, path: &Path) -> Result<Rig, CalibError> {
+        Self::from_yaml_str_with(text, path, &Limits::default())
+    }
+
+    /// [`Rig::from_yaml_str`] under explicit limits: the nesting depth is checked before the YAML
+    /// parser runs, sizes and values after.
+    pub fn from_yaml_str_with(text: &str, path: &Path, limits: &Limits) -> Result<Rig, CalibError> {
+        crate::limits::check_yaml_depth(text, limits.max_yaml_depth).map_err(|message| CalibError::Parse {
+            path: path.to_owned(),
+            message,
+        })?;
         let spec: RigSpec = serde_norway::from_str(text).map_err(|e| CalibError::Parse {
             path: path.to_owned(),
             message: name_camera_in_message(text, e.to_string()),
         })?;
-        spec.validate(path)
+        spec.validate_with(path, limits)
     }
 
     pub fn to_spec(&self) -> RigSpec {
@@ -315,6 +326,34 @@ fn invalid(path: &Path, camera: &str, field: &str, message: impl Into<String>) -
 impl IntrinsicsSpec {
     /// Validates into a camera; `field` is the YAML path prefix used in errors (e.g. `color`).
     pub fn validate(&self, path: &Path, camera: &str, field: &str) -> Result<PinholeCamera, CalibError> {
+        self.validate_with(path, camera, field, &Limits::default())
+    }
+
+    /// [`IntrinsicsSpec::validate`] under explicit limits (image size, focal length).
+    pub fn validate_with(&self, path: &Path, camera: &str, field: &str, limits: &Limits) -> Result<PinholeCamera, CalibError> {
+        let side = limits.max_image_side_px;
+        for (name, v) in [("width", self.width), ("height", self.height)] {
+            if v > side {
+                return Err(invalid(
+                    path,
+                    camera,
+                    &format!("{field}.{name}"),
+                    format!("{v} pixels is over the limit of {side}"),
+                ));
+            }
+        }
+        let pixels = self.width as u64 * self.height as u64;
+        if pixels > limits.max_image_pixels {
+            return Err(invalid(
+                path,
+                camera,
+                &format!("{field}.width/height"),
+                format!(
+                    "{}x{} is {pixels} pixels, over the limit of {}",
+                    self.width, self.height, limits.max_image_pixels
+                ),
+            ));
+        }
         if self.width == 0 || self.height == 0 {
             return Err(invalid(
                 path,
@@ -332,6 +371,14 @@ impl IntrinsicsSpec {
                     format!("focal length must be positive and finite, got {v}"),
                 ));
             }
+            if v > limits.max_focal_px {
+                return Err(invalid(
+                    path,
+                    camera,
+                    &format!("{field}.{name}"),
+                    format!("focal length {v} px is over the limit of {} px", limits.max_focal_px),
+                ));
+            }
         }
         for (name, v, lim) in [("cx", self.cx, self.width), ("cy", self.cy, self.height)] {
             if !v.is_finite() || v < -0.5 || v > lim as f64 {
@@ -345,12 +392,12 @@ impl IntrinsicsSpec {
         }
         let mut cam = PinholeCamera::new(self.width, self.height, self.fx, self.fy, self.cx, self.cy);
         if let Some(d) = &self.distortion {
-            if let Some(bad) = d.coeffs.iter().find(|c| !c.is_finite()) {
+            if let Some(bad) = d.coeffs.iter().find(|c| !c.is_finite() || c.abs() > 1.0e6) {
                 return Err(invalid(
                     path,
                     camera,
                     &format!("{field}.distortion.coeffs"),
-                    format!("coefficient {bad} is not finite"),
+                    format!("coefficient {bad} is not finite or over 1e6 in magnitude"),
                 ));
             }
             match d.model {
@@ -387,6 +434,11 @@ impl IntrinsicsSpec {
 impl PoseSpec {
     /// Validates into an isometry; a rotation that is not a rotation is an error.
     pub fn validate(&self, path: &Path, camera: &str, field: &str) -> Result<Isometry3, CalibError> {
+        self.validate_with(path, camera, field, &Limits::default())
+    }
+
+    /// [`PoseSpec::validate`] under explicit limits (translation).
+    pub fn validate_with(&self, path: &Path, camera: &str, field: &str, limits: &Limits) -> Result<Isometry3, CalibError> {
         let r = self.rotation_matrix();
         if !is_rotation(&r) {
             let (orth, det) = rotation_defect(&r);
@@ -401,45 +453,71 @@ impl PoseSpec {
         if !t.iter().all(|x| x.is_finite()) {
             return Err(invalid(path, camera, &format!("{field}.translation"), "translation is not finite"));
         }
+        if t.norm() > limits.max_translation_m {
+            return Err(invalid(
+                path,
+                camera,
+                &format!("{field}.translation"),
+                format!("{:.3e} m from the origin is over the limit of {} m", t.norm(), limits.max_translation_m),
+            ));
+        }
         Ok(isometry_from_rt(&r, &t))
     }
 }
 
 impl RigSpec {
     pub fn validate(&self, path: &Path) -> Result<Rig, CalibError> {
+        self.validate_with(path, &Limits::default())
+    }
+
+    /// Validates every camera (each error names file, camera and field) under explicit limits.
+    pub fn validate_with(&self, path: &Path, limits: &Limits) -> Result<Rig, CalibError> {
         if self.cameras.is_empty() {
             return Err(CalibError::Format {
                 path: path.to_owned(),
                 message: "the rig has no cameras".into(),
             });
         }
+        if self.cameras.len() > limits.max_cameras {
+            return Err(CalibError::Format {
+                path: path.to_owned(),
+                message: format!("the rig has {} cameras, over the limit of {}", self.cameras.len(), limits.max_cameras),
+            });
+        }
         let mut cameras = Vec::with_capacity(self.cameras.len());
         for (i, c) in self.cameras.iter().enumerate() {
-            let id = if c.id.trim().is_empty() { format!("#{i}") } else { c.id.clone() };
-            if c.id.trim().is_empty() {
-                return Err(invalid(path, &id, "id", "camera id is empty"));
+            // Camera ids name folders of a recording (`<rec>/<id>/color/..`): plain names only.
+            if let Some(problem) = plain_name_problem(&c.id, limits.max_camera_id_len) {
+                let shown: String = c.id.chars().take(limits.max_camera_id_len).collect();
+                let id = if shown.trim().is_empty() { format!("#{i}") } else { shown };
+                return Err(invalid(path, &id, "id", format!("camera id {problem}")));
             }
+            let id = c.id.clone();
             if self.cameras[..i].iter().any(|o| o.id == c.id) {
                 return Err(invalid(path, &id, "id", "duplicate camera id"));
             }
-            let color = c.color.validate(path, &id, "color")?;
+            let color = c.color.validate_with(path, &id, "color", limits)?;
             let (depth, color_from_depth, registered) = match &c.depth {
                 Some(d) => (
-                    d.intrinsics.validate(path, &id, "depth.intrinsics")?,
-                    d.color_from_depth.validate(path, &id, "depth.color_from_depth")?,
+                    d.intrinsics.validate_with(path, &id, "depth.intrinsics", limits)?,
+                    d.color_from_depth.validate_with(path, &id, "depth.color_from_depth", limits)?,
                     false,
                 ),
                 None => (color.clone(), Isometry3::identity(), true),
             };
-            if !(c.depth_units_per_m.is_finite() && c.depth_units_per_m > 0.0) {
+            let u = c.depth_units_per_m;
+            if !(u.is_finite() && u >= limits.min_depth_units_per_m && u <= limits.max_depth_units_per_m) {
                 return Err(invalid(
                     path,
                     &id,
                     "depth_units_per_m",
-                    format!("must be positive, got {}", c.depth_units_per_m),
+                    format!(
+                        "must be within {}..={} (1000 = millimetres), got {u}",
+                        limits.min_depth_units_per_m, limits.max_depth_units_per_m
+                    ),
                 ));
             }
-            let world_from_color = c.world_from_camera.validate(path, &id, "world_from_camera")?;
+            let world_from_color = c.world_from_camera.validate_with(path, &id, "world_from_camera", limits)?;
             cameras.push(RgbdCamera {
                 id,
                 color,

@@ -8,6 +8,7 @@
 //! Input tensor value for a pixel channel `p` (0..255, in the spec's colour order):
 //! `(p * scale - mean[c]) / std[c]`, with `mean`/`std` given in the model's channel order.
 
+use crate::limits::Limits;
 use crate::parse::ParseError;
 use crate::parts::{Part, PascalPart};
 use serde::{Deserialize, Serialize};
@@ -303,10 +304,12 @@ fn spec_err(path: &Path, field: &str, message: impl Into<String>) -> ParseError 
 }
 
 fn read_yaml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, ParseError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ParseError::SpecIo {
+    let limits = Limits::default();
+    let text = crate::limits::read_text_capped(path, limits.max_text_file_bytes).map_err(|e| ParseError::SpecIo {
         path: path.to_owned(),
         message: e.to_string(),
     })?;
+    crate::limits::check_yaml_depth(&text, limits.max_yaml_depth).map_err(|m| spec_err(path, "(yaml)", m))?;
     serde_norway::from_str(&text).map_err(|e| spec_err(path, "(yaml)", e.to_string()))
 }
 
@@ -335,6 +338,17 @@ impl InputSpec {
                 return Err(spec_err(path, "input.size.dynamic", "stride and long_side must be > 0"));
             }
             _ => {}
+        }
+        // The model's input tensor (and its activations) grow with the square of these sides.
+        let max = Limits::DEFAULT.max_model_input_side_px;
+        let sides: &[(&str, u32)] = match &self.size {
+            InputSize::Fixed { width, height } => &[("input.size.width", *width), ("input.size.height", *height)],
+            InputSize::Dynamic { long_side, stride, offset } => {
+                &[("input.size.long_side", *long_side), ("input.size.stride", *stride), ("input.size.offset", *offset)]
+            }
+        };
+        if let Some((field, v)) = sides.iter().find(|(_, v)| *v > max) {
+            return Err(spec_err(path, field, format!("{v} pixels is over the limit of {max}")));
         }
         let n = &self.normalise;
         if !n.scale.is_finite() || n.scale == 0.0 {
