@@ -758,6 +758,10 @@ pub fn import_openptrack(poses_path: &Path, intrinsics_dir: &Path, depth_units_p
             ));
         }
         let world_from_color = Isometry3::from_parts(nalgebra::Translation3::from(t), UnitQuaternion::new_normalize(q));
+        // The name becomes a file name under `intrinsics_dir`: a plain name only.
+        if let Some(problem) = crate::limits::plain_name_problem(&name, Limits::DEFAULT.max_camera_id_len) {
+            return Err(field_err(poses_path, cam, "poses", format!("camera name {problem}")));
+        }
         let info_path = intrinsics_dir.join(format!("{name}.yaml"));
         let spec = read_ros_camera_info(&info_path, cam)?;
         let color = spec.validate(&info_path, cam, "camera_matrix")?;

@@ -227,10 +227,11 @@ fn entry_prefix<R: Read + Seek>(r: &mut R, e: &Entry, data_start: u64, want: usi
 pub fn item_size(descr: &str, limits: &Limits) -> Result<usize, String> {
     let body = descr.strip_prefix(['<', '>', '|', '=']).unwrap_or(descr);
     let (kind, digits) = body.split_at(body.len().min(1));
-    if digits.is_empty() || digits.len() > 8 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
         return Err(format!("dtype '{descr}' is not a plain numeric or string dtype"));
     }
-    let n: usize = digits.parse().map_err(|_| format!("dtype '{descr}': bad size"))?;
+    // Digit runs too long for usize are as good as infinite: refused below as too wide.
+    let n: usize = digits.parse().unwrap_or(usize::MAX);
     match kind {
         "f" if [2, 4, 8].contains(&n) => Ok(n),
         "i" | "u" if [1, 2, 4, 8].contains(&n) => Ok(n),
