@@ -26,10 +26,13 @@ pub struct Limits {
     /// Most frames counted from file names when there is no `recording.yaml` (a larger index is
     /// refused naming the file; write `recording.yaml` with `frames` to go beyond).
     pub max_frames_without_info: usize,
-    /// Most vertices in a PLY file (also bounded by what the file's size can hold).
+    /// Most vertices in a PLY file (also bounded by what the file's size can hold); 20 bytes of
+    /// memory each once read.
     pub max_ply_vertices: u64,
-    /// Largest decompressed npy array (bytes) in an npz archive, checked from the archive's
-    /// declared sizes before anything is decompressed.
+    /// Largest npy array in an npz archive, in bytes decompressed and in bytes once decoded as
+    /// 8-byte numbers (so a `u1` array holds at most a eighth of it in elements), checked from
+    /// the archive's declared sizes and the npy header before anything is decompressed.
+    /// Default 512 MiB (SMPL-X's largest array, `posedirs` in f8, is 122 MB).
     pub max_npz_entry_bytes: u64,
     /// Largest npy header (bytes); numpy writes 128 bytes or a few multiples.
     pub max_npy_header_bytes: usize,
@@ -59,8 +62,8 @@ impl Limits {
         max_cameras: 255,
         max_frames: 10_000_000,
         max_frames_without_info: 1_000_000,
-        max_ply_vertices: 100_000_000,
-        max_npz_entry_bytes: 2 << 30,
+        max_ply_vertices: 20_000_000,
+        max_npz_entry_bytes: 512 << 20,
         max_npy_header_bytes: 64 << 10,
         max_npy_string_width: 4096,
         max_yaml_depth: 64,

@@ -598,3 +598,24 @@ fn truncated_images_are_errors() {
     let problems = f.problems().join("\n");
     assert!(problems.contains("camera 'cam0', frame 0") && problems.contains("truncated"), "{problems}");
 }
+
+/// Peak-memory probe for the report (run under `/usr/bin/time -v`): reads the image named by
+/// `BODYFUSE_IMAGE_PROBE` through the adapter, or with `BODYFUSE_IMAGE_PROBE_RAW=1` straight
+/// through OpenCV's `imread` (how images were read before the header check).
+#[test]
+#[ignore = "a measurement, run by hand"]
+fn probe_image_memory() {
+    use opencv::core::MatTraitConst;
+    let Ok(p) = std::env::var("BODYFUSE_IMAGE_PROBE") else {
+        return;
+    };
+    if std::env::var("BODYFUSE_IMAGE_PROBE_RAW").is_ok() {
+        let m = opencv::imgcodecs::imread(&p, opencv::imgcodecs::IMREAD_COLOR).unwrap();
+        eprintln!("raw imread: {}x{}", m.cols(), m.rows());
+    } else {
+        match cv::read_rgb(Path::new(&p)) {
+            Ok(img) => eprintln!("read: {}x{}", img.width, img.height),
+            Err(e) => eprintln!("refused: {e}"),
+        }
+    }
+}

@@ -224,7 +224,7 @@ fn mat_bytes(m: &Mat) -> Result<Vec<u8>, ImageError> {
 
 /// Reads a colour image (PNG/JPEG, any depth OpenCV reads) as 8-bit RGB.
 pub fn read_rgb(path: &Path) -> Result<RgbImage, ImageError> {
-    bgr_to_rgb(&imread(path, imgcodecs::IMREAD_COLOR)?)
+    bgr_to_rgb(imread(path, imgcodecs::IMREAD_COLOR)?)
 }
 
 /// Reads a 16-bit single-channel depth PNG. 8-bit or multi-channel files are an error.
@@ -327,7 +327,7 @@ pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, ImageError> {
 /// [`decode_rgb`] under explicit limits; `path` names the source in errors.
 pub fn decode_rgb_with(bytes: &[u8], path: &Path, limits: &Limits) -> Result<RgbImage, ImageError> {
     let bgr = decode_checked(path, bytes, imgcodecs::IMREAD_COLOR, limits)?;
-    bgr_to_rgb(&bgr)
+    bgr_to_rgb(bgr)
 }
 
 /// Decodes encoded 16-bit single-channel depth bytes (for the fuzz harness and embedded images).
@@ -335,9 +335,12 @@ pub fn decode_depth_with(bytes: &[u8], path: &Path, limits: &Limits) -> Result<D
     depth_from_mat(path, &decode_checked(path, bytes, imgcodecs::IMREAD_UNCHANGED, limits)?)
 }
 
-fn bgr_to_rgb(bgr: &Mat) -> Result<RgbImage, ImageError> {
+/// BGR → RGB; the BGR image is freed before the pixels are copied out, so at most two copies
+/// of the image are alive at once.
+fn bgr_to_rgb(bgr: Mat) -> Result<RgbImage, ImageError> {
     let mut rgb = Mat::default();
-    imgproc::cvt_color_def(bgr, &mut rgb, imgproc::COLOR_BGR2RGB).map_err(cv_err)?;
+    imgproc::cvt_color_def(&bgr, &mut rgb, imgproc::COLOR_BGR2RGB).map_err(cv_err)?;
+    drop(bgr);
     Ok(Image {
         width: rgb.cols() as u32,
         height: rgb.rows() as u32,

@@ -175,6 +175,12 @@ pub fn check_entry<R: Read + Seek>(r: &mut R, e: &Entry, limits: &Limits) -> Res
     let nbytes = count
         .and_then(|c| c.checked_mul(h.item_size as u64))
         .and_then(|b| b.checked_add(h.data_offset as u64));
+    if count.is_some_and(|c| c.saturating_mul(8) > limits.max_npz_entry_bytes) {
+        return Err(format!(
+            "header shape {:?} has more elements than fit the limit of {} bytes as 8-byte numbers",
+            h.shape, limits.max_npz_entry_bytes
+        ));
+    }
     match nbytes {
         Some(n) if n == e.uncompressed_size => Ok(h),
         Some(n) => Err(format!(
