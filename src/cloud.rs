@@ -241,7 +241,10 @@ impl LabelledCloud {
         let mut row = vec![0u8; row_size];
         let mut text = String::new();
         if ascii {
-            r.by_ref().take(body_bytes).read_to_string(&mut text).map_err(io)?;
+            // Only what `n` rows can use is read: 64 characters per number is more than any
+            // number needs, so a huge file behind a small count is not read into memory.
+            let need = (n as u64).saturating_mul(props.len() as u64).saturating_mul(64).saturating_add(4096);
+            r.by_ref().take(body_bytes.min(need)).read_to_string(&mut text).map_err(io)?;
         }
         let mut ascii_tokens = text.split_whitespace();
         for k in 0..n {

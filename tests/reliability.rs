@@ -282,12 +282,14 @@ fn model_from(bytes: Vec<u8>) -> Result<BodyModel, String> {
 
 #[test]
 fn npz_shapes_and_string_widths_are_checked_against_the_entry_size() {
-    // v_template claims (10^11, 3) but holds 9 values.
-    let v = f8_npy("(100000000000, 3)", &[0.0; 9]);
-    let (r, peak) = alloc_meter::peak_of(|| model_from(zip(&[ZipEntry::deflated("v_template.npy", &v)])));
-    let e = r.unwrap_err();
-    assert!(e.contains("v_template") && e.contains("holds"), "{e}");
-    assert!(peak < MIB, "{peak} bytes");
+    // v_template claims (10^11, 3) (over the limit), or (10^6, 3) (within it), but holds 9 values.
+    for (shape, why) in [("(100000000000, 3)", "more elements"), ("(1000000, 3)", "holds 200 bytes")] {
+        let v = f8_npy(shape, &[0.0; 9]);
+        let (r, peak) = alloc_meter::peak_of(|| model_from(zip(&[ZipEntry::deflated("v_template.npy", &v)])));
+        let e = r.unwrap_err();
+        assert!(e.contains("v_template") && e.contains(why), "{e}");
+        assert!(peak < MIB, "{peak} bytes");
+    }
 
     // A string array 10^10 characters wide.
     let names = npy("{'descr': '<U10000000000', 'fortran_order': False, 'shape': (24,), }", &[0u8; 64]);
@@ -618,4 +620,30 @@ fn probe_image_memory() {
             Err(e) => eprintln!("refused: {e}"),
         }
     }
+}
+
+#[test]
+fn yaml_alias_bombs_are_bounded() {
+    // Nine levels of nine aliases (9^9 ≈ 387 M scalars once expanded) in every YAML reader.
+    let mut bomb = String::from("a0: &a0 [x, x, x, x, x, x, x, x, x]\n");
+    for k in 1..9 {
+        let refs = vec![format!("*a{}", k - 1); 9].join(", ");
+        bomb += &format!("a{k}: &a{k} [{refs}]\n");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let poses = dir.path().join("camera_poses.yaml");
+    std::fs::write(&poses, format!("{bomb}poses: *a8\n")).unwrap();
+    let (r, peak) = alloc_meter::peak_of(|| {
+        timed(Duration::from_secs(1), "openptrack alias bomb", || {
+            bodyfuse::calib::import::import_openptrack(&poses, dir.path(), 1000.0)
+        })
+    });
+    assert!(r.is_err());
+    assert!(peak < 64 * MIB, "{peak} bytes");
+    let rig = format!("{bomb}cameras: *a8\n");
+    let (r, peak) = alloc_meter::peak_of(|| timed(Duration::from_secs(1), "rig alias bomb", || Rig::from_yaml_str(&rig, Path::new("r"))));
+    assert!(r.is_err());
+    assert!(peak < 64 * MIB, "{peak} bytes");
+    let (r, _) = alloc_meter::peak_of(|| RecordingInfo::from_yaml_str(&format!("{bomb}note: *a8\n"), &Limits::default()));
+    assert!(r.is_err());
 }

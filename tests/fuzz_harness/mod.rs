@@ -405,7 +405,8 @@ fn fuzz_images() {
         Target {
             name: "png/jpeg",
             seeds,
-            default_cases: 512,
+            // libjpeg/libpng print a line to stderr for each corrupt image they decode.
+            default_cases: 160,
             run: Box::new(|b| {
                 let limits = Limits::default();
                 let c = cv::decode_rgb_with(b, Path::new("x"), &limits).map_err(err);
