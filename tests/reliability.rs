@@ -647,3 +647,26 @@ fn yaml_alias_bombs_are_bounded() {
     let (r, _) = alloc_meter::peak_of(|| RecordingInfo::from_yaml_str(&format!("{bomb}note: *a8\n"), &Limits::default()));
     assert!(r.is_err());
 }
+
+/// Peak-memory probe for the worst accepted PLY (`BODYFUSE_PLY_PROBE`) and npz
+/// (`BODYFUSE_NPZ_PROBE`, every entry read as f64); run under `/usr/bin/time -v`.
+#[test]
+#[ignore = "a measurement, run by hand"]
+fn probe_reader_memory() {
+    if let Ok(p) = std::env::var("BODYFUSE_PLY_PROBE") {
+        match LabelledCloud::read_ply(Path::new(&p)) {
+            Ok(c) => eprintln!("ply: {} points", c.len()),
+            Err(e) => eprintln!("ply refused: {e}"),
+        }
+    }
+    if let Ok(p) = std::env::var("BODYFUSE_NPZ_PROBE") {
+        let f = std::io::BufReader::new(std::fs::File::open(&p).unwrap());
+        let mut z = CheckedNpz::new(f, &Limits::default()).unwrap();
+        for name in z.names() {
+            match z.read_f64(&name) {
+                Ok(a) => eprintln!("npz {name}: {:?}", a.shape()),
+                Err(e) => eprintln!("npz {name} refused: {e}"),
+            }
+        }
+    }
+}

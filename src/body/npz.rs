@@ -105,21 +105,37 @@ impl<R: Read + Seek> CheckedNpz<R> {
 
     /// Any float or integer array as f64.
     pub fn read_f64(&mut self, key: &str) -> Result<ArrayD<f64>, String> {
-        Ok(self.read::<F64Any>(key)?.mapv(|x| x.0))
+        unwrap_elements(self.read::<F64Any>(key)?, |x| x.0)
     }
     /// Any float or integer array as f32.
     pub fn read_f32(&mut self, key: &str) -> Result<ArrayD<f32>, String> {
-        Ok(self.read::<F32Any>(key)?.mapv(|x| x.0))
+        unwrap_elements(self.read::<F32Any>(key)?, |x| x.0)
     }
     /// Any integer array as i64 (unsigned values above `i64::MAX` become −1; floats holding
     /// integers are accepted).
     pub fn read_i64(&mut self, key: &str) -> Result<ArrayD<i64>, String> {
-        Ok(self.read::<I64Any>(key)?.mapv(|x| x.0))
+        unwrap_elements(self.read::<I64Any>(key)?, |x| x.0)
     }
     /// A numpy unicode or bytes string array.
     pub fn read_strings(&mut self, key: &str) -> Result<Vec<String>, String> {
         Ok(self.read::<NpyString>(key)?.iter().map(|s| s.0.clone()).collect())
     }
+}
+
+/// Converts a decoded array of wrapper elements to plain numbers. A C-order array is converted
+/// in its own allocation (same element size: the standard library collects in place), so
+/// a large array is not held twice; Fortran-order arrays are copied.
+fn unwrap_elements<E: Clone, T>(a: ArrayD<E>, f: impl Fn(E) -> T) -> Result<ArrayD<T>, String> {
+    if !a.is_standard_layout() {
+        return Ok(a.mapv(f));
+    }
+    let shape = a.raw_dim();
+    let (v, offset) = a.into_raw_vec_and_offset();
+    if offset.unwrap_or(0) != 0 {
+        return Err("decoded array has an offset".into());
+    }
+    let v: Vec<T> = v.into_iter().map(f).collect();
+    ArrayD::from_shape_vec(shape, v).map_err(|e| e.to_string())
 }
 
 /// A decoded number of any plain numeric dtype.
