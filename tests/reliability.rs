@@ -670,3 +670,31 @@ fn probe_reader_memory() {
         }
     }
 }
+
+#[test]
+fn shipped_files_pass_the_limits() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for rel in [
+        "examples/sample/rig.yaml",
+        "examples/sample/recording.yaml",
+        "examples/sample/sim.yaml",
+        "examples/sim.yaml",
+        "examples/run.yaml",
+        "examples/fit.yaml",
+        "models/bodypix.yaml",
+        "models/yolox_nano.yaml",
+        "models/lip.yaml",
+        "models/atr.yaml",
+        "models/schp_pascal.yaml",
+        "calib/examples/openptrack/camera_poses.yaml",
+        "calib/example_rig.yaml",
+    ] {
+        let text = std::fs::read_to_string(root.join(rel)).unwrap();
+        let depth = yaml_nesting_depth(&text);
+        assert!(depth <= 16, "{rel}: depth {depth}");
+    }
+    for rig in ["examples/sample/rig.yaml", "calib/example_rig.yaml"] {
+        Rig::load(&root.join(rig)).unwrap_or_else(|e| panic!("{rig}: {e}"));
+    }
+    Recording::open(&root.join("examples/sample")).unwrap();
+}
