@@ -269,6 +269,8 @@ pub struct Recording {
     layout: Layout,
     /// Per camera: (frame index, timestamp) sorted by frame index, when timestamps.txt exists.
     timestamps: Vec<Option<Vec<(usize, f64)>>>,
+    /// Limits the images and ground-truth files are read under.
+    limits: Limits,
 }
 
 fn frame_name(i: usize) -> String {
@@ -344,6 +346,12 @@ fn find_panoptic_calibration(dir: &Path) -> Option<PathBuf> {
 impl Recording {
     /// Opens a recording folder (the layout above) or a Panoptic Kinoptic extract.
     pub fn open(path: &Path) -> Result<Recording, RecordingError> {
+        Self::open_with(path, &Limits::default())
+    }
+
+    /// [`Recording::open`] under explicit limits (e.g. a larger
+    /// [`Limits::max_frames_without_info`] when the caller names the frames it wants).
+    pub fn open_with(path: &Path, limits: &Limits) -> Result<Recording, RecordingError> {
         if !path.is_dir() {
             return Err(RecordingError::NotARecording {
                 path: path.to_owned(),
@@ -352,10 +360,10 @@ impl Recording {
         }
         let rig_path = path.join("rig.yaml");
         if rig_path.is_file() {
-            return Self::open_native(path, Rig::load(&rig_path)?);
+            return Self::open_native(path, Rig::load_with(&rig_path, limits)?, limits);
         }
         if let Some(calib) = find_panoptic_calibration(path) {
-            return Self::open_panoptic(path, &calib);
+            return Self::open_panoptic(path, &calib, limits);
         }
         Err(RecordingError::NotARecording {
             path: path.to_owned(),
@@ -363,27 +371,20 @@ impl Recording {
         })
     }
 
-    fn open_native(path: &Path, rig: Rig) -> Result<Recording, RecordingError> {
+    fn open_native(path: &Path, rig: Rig, limits: &Limits) -> Result<Recording, RecordingError> {
         let info_path = path.join("recording.yaml");
-        let limits = Limits::default();
         let info: RecordingInfo = if info_path.is_file() {
             let text = crate::limits::read_text_capped(&info_path, limits.max_text_file_bytes).map_err(|source| RecordingError::Io {
                 path: info_path.clone(),
                 source,
             })?;
-            RecordingInfo::from_yaml_str(&text, &limits).map_err(|message| RecordingError::Info {
+            RecordingInfo::from_yaml_str(&text, limits).map_err(|message| RecordingError::Info {
                 path: info_path.clone(),
                 message,
             })?
         } else {
             RecordingInfo::default()
         };
-        if rig.cameras.len() > limits.max_cameras {
-            return Err(RecordingError::NotARecording {
-                path: path.to_owned(),
-                message: format!("the rig has {} cameras, over the limit of {}", rig.cameras.len(), limits.max_cameras),
-            });
-        }
         let mut timestamps = Vec::with_capacity(rig.cameras.len());
         for c in &rig.cameras {
             let p = path.join(&c.id).join("timestamps.txt");
@@ -428,10 +429,11 @@ impl Recording {
             num_frames,
             layout: Layout::Native,
             timestamps,
+            limits: *limits,
         })
     }
 
-    fn open_panoptic(path: &Path, calib: &Path) -> Result<Recording, RecordingError> {
+    fn open_panoptic(path: &Path, calib: &Path, limits: &Limits) -> Result<Recording, RecordingError> {
         let rig = import_panoptic(calib)?;
         let n = rig.cameras.len();
         let exists = |k: usize| {
@@ -463,6 +465,7 @@ impl Recording {
             num_frames: 1,
             layout: Layout::Panoptic { color, depth },
             timestamps: vec![None; n],
+            limits: *limits,
         })
     }
 
@@ -616,13 +619,13 @@ impl Recording {
             frame: fi,
             source,
         };
-        let color = self.color_path(c, fi).and_then(|p| cv::read_rgb(&p).map_err(img_err));
-        let depth = self.depth_path(c, fi).and_then(|p| cv::read_depth(&p).map_err(img_err));
+        let color = self.color_path(c, fi).and_then(|p| cv::read_rgb_with(&p, &self.limits).map_err(img_err));
+        let depth = self.depth_path(c, fi).and_then(|p| cv::read_depth_with(&p, &self.limits).map_err(img_err));
         let (mut masks, mut mask_error) = (None, None);
         if let Layout::Native = self.layout {
             let mp = self.root.join(&id).join("masks").join(format!("{}.png", frame_name(fi)));
             if mp.is_file() {
-                match cv::read_labels(&mp) {
+                match cv::read_labels_with(&mp, &self.limits) {
                     Ok(m) => masks = Some(m),
                     Err(e) => mask_error = Some(img_err(e)),
                 }
@@ -642,13 +645,13 @@ impl Recording {
     /// Reads one camera's colour image of a frame.
     pub fn read_color(&self, camera_index: usize, frame: usize) -> Result<RgbImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
-        cv::read_rgb(&self.color_path(camera_index, frame)?).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_rgb_with(&self.color_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image { camera: id, frame, source })
     }
 
     /// Reads one camera's depth image of a frame.
     pub fn read_depth(&self, camera_index: usize, frame: usize) -> Result<DepthImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
-        cv::read_depth(&self.depth_path(camera_index, frame)?).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_depth_with(&self.depth_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image { camera: id, frame, source })
     }
 
     // ---- ground truth ----
@@ -665,7 +668,7 @@ impl Recording {
     fn gt_image(&self, camera_index: usize, kind: &str, frame: usize) -> Result<LabelImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
         let p = self.gt_dir().join(&id).join(kind).join(format!("{}.png", frame_name(frame)));
-        cv::read_labels(&p).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_labels_with(&p, &self.limits).map_err(|source| RecordingError::Image { camera: id, frame, source })
     }
 
     /// Ground-truth canonical part ids in the colour camera's pixels (0 = not a person).
@@ -707,7 +710,7 @@ impl Recording {
                 message: "file not found".into(),
             });
         }
-        let text = crate::limits::read_text_capped(&jp, Limits::DEFAULT.max_text_file_bytes).map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
+        let text = crate::limits::read_text_capped(&jp, self.limits.max_text_file_bytes).map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
         let j: GtFrameJson = serde_json::from_str(&text).map_err(|e| RecordingError::GroundTruth {
             path: jp.clone(),
             message: e.to_string(),
@@ -724,7 +727,7 @@ impl Recording {
         let mut npz = if np.is_file() {
             let f = std::fs::File::open(&np).map_err(|source| RecordingError::Io { path: np.clone(), source })?;
             Some(
-                CheckedNpz::new(std::io::BufReader::new(f), &Limits::default()).map_err(|message| RecordingError::GroundTruth {
+                CheckedNpz::new(std::io::BufReader::new(f), &self.limits).map_err(|message| RecordingError::GroundTruth {
                     path: np.clone(),
                     message,
                 })?,

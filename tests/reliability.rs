@@ -493,6 +493,12 @@ fn frame_counts_are_bounded() {
         }
         other => panic!("{other:?}"),
     }
+    // A caller that names its frames (e.g. `--frames`) may raise the limit.
+    let raised = Limits {
+        max_frames_without_info: 2_000_000_000,
+        ..Limits::DEFAULT
+    };
+    assert_eq!(Recording::open_with(dir.path(), &raised).unwrap().num_frames(), 1_000_000_000);
     // recording.yaml lifts that limit up to max_frames...
     std::fs::write(dir.path().join("recording.yaml"), "frames: 2000000\n").unwrap();
     assert_eq!(Recording::open(dir.path()).unwrap().num_frames(), 2_000_000);

@@ -216,11 +216,16 @@ impl Rig {
 
     /// Reads and validates a rig YAML file.
     pub fn load(path: &Path) -> Result<Rig, CalibError> {
-        let text = crate::limits::read_text_capped(path, Limits::DEFAULT.max_text_file_bytes).map_err(|source| CalibError::Io {
+        Self::load_with(path, &Limits::default())
+    }
+
+    /// [`Rig::load`] under explicit limits.
+    pub fn load_with(path: &Path, limits: &Limits) -> Result<Rig, CalibError> {
+        let text = crate::limits::read_text_capped(path, limits.max_text_file_bytes).map_err(|source| CalibError::Io {
             path: path.to_owned(),
             source,
         })?;
-        Self::from_yaml_str(&text, path)
+        Self::from_yaml_str_with(&text, path, limits)
     }
 
     /// Parses and validates rig YAML; `path` is used in error messages only.

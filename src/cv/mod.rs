@@ -180,10 +180,6 @@ fn type_name(t: i32) -> String {
 
 /// Reads and decodes an image file: the header is checked against the limits (size,
 /// completeness) before any pixel is decoded, so an image bomb costs only its file read.
-fn imread(path: &Path, flags: i32) -> Result<Mat, ImageError> {
-    imread_with(path, flags, &Limits::default())
-}
-
 fn imread_with(path: &Path, flags: i32, limits: &Limits) -> Result<Mat, ImageError> {
     let unreadable = || ImageError::Unreadable { path: path.to_owned() };
     let meta = std::fs::metadata(path).map_err(|_| unreadable())?;
@@ -224,12 +220,22 @@ fn mat_bytes(m: &Mat) -> Result<Vec<u8>, ImageError> {
 
 /// Reads a colour image (PNG/JPEG, any depth OpenCV reads) as 8-bit RGB.
 pub fn read_rgb(path: &Path) -> Result<RgbImage, ImageError> {
-    bgr_to_rgb(imread(path, imgcodecs::IMREAD_COLOR)?)
+    read_rgb_with(path, &Limits::default())
+}
+
+/// [`read_rgb`] under explicit limits.
+pub fn read_rgb_with(path: &Path, limits: &Limits) -> Result<RgbImage, ImageError> {
+    bgr_to_rgb(imread_with(path, imgcodecs::IMREAD_COLOR, limits)?)
 }
 
 /// Reads a 16-bit single-channel depth PNG. 8-bit or multi-channel files are an error.
 pub fn read_depth(path: &Path) -> Result<DepthImage, ImageError> {
-    depth_from_mat(path, &imread(path, imgcodecs::IMREAD_UNCHANGED)?)
+    read_depth_with(path, &Limits::default())
+}
+
+/// [`read_depth`] under explicit limits.
+pub fn read_depth_with(path: &Path, limits: &Limits) -> Result<DepthImage, ImageError> {
+    depth_from_mat(path, &imread_with(path, imgcodecs::IMREAD_UNCHANGED, limits)?)
 }
 
 fn depth_from_mat(path: &Path, m: &Mat) -> Result<DepthImage, ImageError> {
@@ -252,7 +258,12 @@ fn depth_from_mat(path: &Path, m: &Mat) -> Result<DepthImage, ImageError> {
 
 /// Reads an 8-bit single-channel label PNG (part ids or instance ids).
 pub fn read_labels(path: &Path) -> Result<LabelImage, ImageError> {
-    let m = imread(path, imgcodecs::IMREAD_UNCHANGED)?;
+    read_labels_with(path, &Limits::default())
+}
+
+/// [`read_labels`] under explicit limits.
+pub fn read_labels_with(path: &Path, limits: &Limits) -> Result<LabelImage, ImageError> {
+    let m = imread_with(path, imgcodecs::IMREAD_UNCHANGED, limits)?;
     if m.typ() != CV_8UC1 {
         return Err(ImageError::WrongType {
             path: path.to_owned(),

@@ -157,7 +157,7 @@ pub fn check_entry<R: Read + Seek>(r: &mut R, e: &Entry, limits: &Limits) -> Res
     if local.len() < 30 || local[..4] != [0x50, 0x4b, 0x03, 0x04] {
         return Err("bad local header".into());
     }
-    let data_start = e.local_header_offset + 30 + le16(&local, 26) + le16(&local, 28);
+    let data_start = e.local_header_offset.saturating_add(30 + le16(&local, 26) + le16(&local, 28));
     if data_start.checked_add(e.compressed_size).is_none_or(|end| end > file_len) {
         return Err(format!("its {} compressed bytes run past the end of the file", e.compressed_size));
     }
