@@ -322,7 +322,12 @@ fn fuzz_npz_model_and_ground_truth() {
     fuzz(
         Target {
             name: "npz",
-            seeds: vec![small, read("tests/data/body/golden_outputs.npz"), read("tests/data/body/with_pickled_keys.npz")],
+            seeds: vec![
+                small,
+                stored_model_npz(),
+                read("tests/data/body/golden_outputs.npz"),
+                read("tests/data/body/with_pickled_keys.npz"),
+            ],
             default_cases: 160,
             run: Box::new(|b| {
                 let limits = Limits::default();
@@ -337,6 +342,55 @@ fn fuzz_npz_model_and_ground_truth() {
         },
         4,
     );
+}
+
+/// A small random model written uncompressed (so mutations reach npy headers and data, not
+/// only the deflate stream): dense `J_regressor`, CSR `weights`.
+fn stored_model_npz() -> Vec<u8> {
+    use bodyfuse::body::synthetic::{random_arrays, SyntheticSpec};
+    use ndarray::{Array1, Array2, Array3};
+    let spec = SyntheticSpec {
+        num_vertices: 40,
+        num_joints: 6,
+        num_betas: 3,
+        num_expression: 1,
+        pose_correctives: true,
+        max_weights_per_vertex: 3,
+        seed: 5,
+    };
+    let a = random_arrays(&spec);
+    let (nv, nj, s, p) = (a.v_template.len() / 3, a.parents.len(), a.num_shape_coeffs, a.num_pose_features);
+    let mut buf = Cursor::new(Vec::new());
+    let mut w = ndarray_npy::NpzWriter::new(&mut buf);
+    w.add_array("v_template", &Array2::from_shape_vec((nv, 3), a.v_template.clone()).unwrap()).unwrap();
+    let faces: Vec<i64> = a.faces.iter().flatten().map(|&i| i as i64).collect();
+    w.add_array("f", &Array2::from_shape_vec((a.faces.len(), 3), faces).unwrap()).unwrap();
+    w.add_array("shapedirs", &Array3::from_shape_vec((nv, 3, s), a.shapedirs.clone()).unwrap()).unwrap();
+    w.add_array("posedirs", &Array3::from_shape_vec((nv, 3, p), a.posedirs.clone()).unwrap()).unwrap();
+    let mut kin = vec![0i64; 2 * nj];
+    for (j, par) in a.parents.iter().enumerate() {
+        kin[j] = par.map_or(-1, |q| q as i64);
+        kin[nj + j] = j as i64;
+    }
+    w.add_array("kintree_table", &Array2::from_shape_vec((2, nj), kin).unwrap()).unwrap();
+    let wt = &a.weights;
+    w.add_array("weights_csr_indptr", &Array1::from_vec(wt.indptr.iter().map(|&i| i as i64).collect())).unwrap();
+    w.add_array("weights_csr_indices", &Array1::from_vec(wt.cols.iter().map(|&c| c as i32).collect())).unwrap();
+    w.add_array("weights_csr_data", &Array1::from_vec(wt.vals.clone())).unwrap();
+    w.add_array("weights_csr_shape", &Array1::from_vec(vec![nv as i64, nj as i64])).unwrap();
+    if let Some(r) = &a.joint_regressor {
+        let mut dense = vec![0.0f64; nj * nv];
+        for j in 0..nj {
+            for (v, x) in r.row(j) {
+                dense[j * nv + v] = x;
+            }
+        }
+        w.add_array("J_regressor", &Array2::from_shape_vec((nj, nv), dense).unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    let bytes = buf.into_inner();
+    BodyModel::from_npz_reader(Cursor::new(&bytes)).expect("the stored seed model loads");
+    bytes
 }
 
 #[test]
