@@ -1,5 +1,9 @@
 //! OpenCV adapter: image file I/O and contours. The only module (with `calib` importers that
 //! need none) that touches `opencv` types; everything it returns is a plain [`crate::image`] type.
+//!
+//! Image files are PNG or JPEG. Before any pixel is decoded, the header's size is checked against
+//! [`Limits`] (an image bomb is refused for the cost of reading its file) and the file must be
+//! complete (PNG `IEND`, JPEG end-of-image marker): the decoders only warn on truncated files.
 
 use crate::image::{DepthImage, Image, LabelImage, RgbImage};
 use crate::limits::Limits;
