@@ -3,7 +3,9 @@
 //! bracket runs, duplicated ranges) for every reader of untrusted bytes.
 //!
 //! Each case must return (accepted or refused), never panic, take under a second, or allocate
-//! more than [`MAX_CASE_BYTES`] on the calling thread. Runs are reproducible: a fixed seed per
+//! (on the calling thread) more than its target's bound: a base plus a multiple of the input's
+//! length, so that a reader reserving what a size field claims instead of what the bytes hold
+//! fails even when the claim is moderate. Runs are reproducible: a fixed seed per
 //! target. `BODYFUSE_FUZZ_CASES=<n>` sets the cases per target (default: a short run of
 //! a few hundred, seconds in all); `BODYFUSE_FUZZ_SEED=<k>` changes the seed for a new run.
 //! A failing case is shrunk by proptest and printed; it then belongs in `tests/reliability.rs`
@@ -27,8 +29,6 @@ use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// Most bytes one case may allocate (on its thread) before it counts as unbounded.
-const MAX_CASE_BYTES: usize = 512 << 20;
 /// Longest one case may take.
 const MAX_CASE_TIME: Duration = Duration::from_secs(1);
 
@@ -126,6 +126,9 @@ struct Target {
     name: &'static str,
     seeds: Vec<Vec<u8>>,
     default_cases: u32,
+    /// Allocation bound: `base_bytes + per_input_byte × input length`.
+    base_bytes: usize,
+    per_input_byte: usize,
     run: Box<dyn Fn(&[u8]) -> Result<(), String>>,
 }
 
@@ -174,10 +177,21 @@ fn fuzz(t: Target, seed_byte: u8) {
             s.max_bytes = s.max_bytes.max(bytes);
         }
         if dt > MAX_CASE_TIME {
-            return Err(TestCaseError::fail(format!("took {dt:?} (bound {MAX_CASE_TIME:?})")));
+            // Wall time on a shared machine (and with the other targets' threads running) can
+            // stall: a slow case counts only when it is slow a second time.
+            let again = Instant::now();
+            let _ = (t.run)(&input);
+            let dt2 = again.elapsed();
+            if dt2 > MAX_CASE_TIME {
+                return Err(TestCaseError::fail(format!("took {dt:?}, then {dt2:?} (bound {MAX_CASE_TIME:?})")));
+            }
         }
-        if bytes > MAX_CASE_BYTES {
-            return Err(TestCaseError::fail(format!("allocated {bytes} bytes (bound {MAX_CASE_BYTES})")));
+        let bound = t.base_bytes + t.per_input_byte * input.len();
+        if bytes > bound {
+            return Err(TestCaseError::fail(format!(
+                "allocated {bytes} bytes for {} input bytes (bound {bound})",
+                input.len()
+            )));
         }
         Ok(())
     });
@@ -223,6 +237,8 @@ fn fuzz_rig_yaml() {
             name: "rig yaml",
             seeds: vec![crate::RIG.as_bytes().to_vec(), registered.into_bytes()],
             default_cases: 512,
+            base_bytes: 4 << 20,
+            per_input_byte: 64,
             run: Box::new(|b| {
                 let rig = Rig::from_yaml_str(text(b)?, Path::new("rig.yaml")).map_err(err)?;
                 let _ = rig.summary();
@@ -249,6 +265,8 @@ fn fuzz_recording_yaml_and_folder() {
             name: "recording.yaml",
             seeds: vec![seed, b"fps: 15\n".to_vec()],
             default_cases: 256,
+            base_bytes: 4 << 20,
+            per_input_byte: 64,
             run: Box::new(move |b| {
                 RecordingInfo::from_yaml_str(text(b)?, &Limits::default())?;
                 std::fs::write(d.join("recording.yaml"), b).map_err(err)?;
@@ -289,6 +307,8 @@ fn fuzz_ply() {
             name: "ply",
             seeds: vec![binary, ascii],
             default_cases: 512,
+            base_bytes: 1 << 20,
+            per_input_byte: 32,
             run: Box::new(|b| {
                 LabelledCloud::read_ply_from(Cursor::new(b), b.len() as u64, Path::new("c.ply"), &Limits::default())
                     .map(|_| ())
@@ -329,6 +349,8 @@ fn fuzz_npz_model_and_ground_truth() {
                 read("tests/data/body/with_pickled_keys.npz"),
             ],
             default_cases: 160,
+            base_bytes: 16 << 20,
+            per_input_byte: 2048,
             run: Box::new(|b| {
                 let limits = Limits::default();
                 let mut z = CheckedNpz::new(Cursor::new(b), &limits)?;
@@ -405,6 +427,8 @@ fn fuzz_npy_header() {
                 npy("{'descr': '|u1', 'fortran_order': False, 'shape': (), }", &[]),
             ],
             default_cases: 1024,
+            base_bytes: 64 << 10,
+            per_input_byte: 16,
             run: Box::new(|b| parse_npy_header(b, &Limits::default()).map(|_| ())),
         },
         5,
@@ -420,6 +444,8 @@ fn fuzz_model_specs() {
             name: "model spec",
             seeds: vec![read("models/bodypix.yaml"), read("models/yolox_nano.yaml"), read("models/lip.yaml")],
             default_cases: 384,
+            base_bytes: 4 << 20,
+            per_input_byte: 64,
             run: Box::new(move |b| {
                 std::fs::write(&pp, b).map_err(err)?;
                 std::fs::write(&dp, b).map_err(err)?;
@@ -461,6 +487,8 @@ fn fuzz_images() {
             seeds,
             // libjpeg/libpng print a line to stderr for each corrupt image they decode.
             default_cases: 160,
+            base_bytes: 16 << 20,
+            per_input_byte: 4096,
             run: Box::new(|b| {
                 let limits = Limits::default();
                 let c = cv::decode_rgb_with(b, Path::new("x"), &limits).map_err(err);
@@ -493,6 +521,8 @@ fn fuzz_calibration_importers() {
             name: "calib import",
             seeds: vec![intri.clone(), extri.clone(), panoptic, poses, ros],
             default_cases: 512,
+            base_bytes: 4 << 20,
+            per_input_byte: 64,
             run: Box::new(move |b| {
                 let t = text(b)?;
                 let opts = EasyMocapOptions {
