@@ -158,7 +158,10 @@ impl LabelledCloud {
         let mut line = String::new();
         let mut next_line = |r: &mut R, line: &mut String| -> Result<usize, PlyError> {
             line.clear();
-            let n = r.by_ref().take(MAX_HEADER_BYTES + 1 - header_bytes.min(MAX_HEADER_BYTES)).read_line(line);
+            let n = r
+                .by_ref()
+                .take(MAX_HEADER_BYTES + 1 - header_bytes.min(MAX_HEADER_BYTES))
+                .read_line(line);
             let n = n.map_err(|e| fmt(format!("header is not text: {e}")))?;
             header_bytes += n as u64;
             if header_bytes > MAX_HEADER_BYTES {
@@ -222,7 +225,10 @@ impl LabelledCloud {
         let min_row_bytes = if ascii { 2 * props.len() as u64 } else { row_size as u64 };
         let can_hold = body_bytes / min_row_bytes.max(1);
         if n > limits.max_ply_vertices {
-            return Err(fmt(format!("header claims {n} vertices, over the limit of {}", limits.max_ply_vertices)));
+            return Err(fmt(format!(
+                "header claims {n} vertices, over the limit of {}",
+                limits.max_ply_vertices
+            )));
         }
         if n > can_hold {
             return Err(fmt(format!(
@@ -243,7 +249,10 @@ impl LabelledCloud {
         if ascii {
             // Only what `n` rows can use is read: 64 characters per number is more than any
             // number needs, so a huge file behind a small count is not read into memory.
-            let need = (n as u64).saturating_mul(props.len() as u64).saturating_mul(64).saturating_add(4096);
+            let need = (n as u64)
+                .saturating_mul(props.len() as u64)
+                .saturating_mul(64)
+                .saturating_add(4096);
             r.by_ref().take(body_bytes.min(need)).read_to_string(&mut text).map_err(io)?;
         }
         let mut ascii_tokens = text.split_whitespace();

@@ -619,8 +619,12 @@ impl Recording {
             frame: fi,
             source,
         };
-        let color = self.color_path(c, fi).and_then(|p| cv::read_rgb_with(&p, &self.limits).map_err(img_err));
-        let depth = self.depth_path(c, fi).and_then(|p| cv::read_depth_with(&p, &self.limits).map_err(img_err));
+        let color = self
+            .color_path(c, fi)
+            .and_then(|p| cv::read_rgb_with(&p, &self.limits).map_err(img_err));
+        let depth = self
+            .depth_path(c, fi)
+            .and_then(|p| cv::read_depth_with(&p, &self.limits).map_err(img_err));
         let (mut masks, mut mask_error) = (None, None);
         if let Layout::Native = self.layout {
             let mp = self.root.join(&id).join("masks").join(format!("{}.png", frame_name(fi)));
@@ -645,13 +649,21 @@ impl Recording {
     /// Reads one camera's colour image of a frame.
     pub fn read_color(&self, camera_index: usize, frame: usize) -> Result<RgbImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
-        cv::read_rgb_with(&self.color_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_rgb_with(&self.color_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image {
+            camera: id,
+            frame,
+            source,
+        })
     }
 
     /// Reads one camera's depth image of a frame.
     pub fn read_depth(&self, camera_index: usize, frame: usize) -> Result<DepthImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
-        cv::read_depth_with(&self.depth_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_depth_with(&self.depth_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image {
+            camera: id,
+            frame,
+            source,
+        })
     }
 
     // ---- ground truth ----
@@ -710,7 +722,8 @@ impl Recording {
                 message: "file not found".into(),
             });
         }
-        let text = crate::limits::read_text_capped(&jp, self.limits.max_text_file_bytes).map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
+        let text = crate::limits::read_text_capped(&jp, self.limits.max_text_file_bytes)
+            .map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
         let j: GtFrameJson = serde_json::from_str(&text).map_err(|e| RecordingError::GroundTruth {
             path: jp.clone(),
             message: e.to_string(),
@@ -727,10 +740,8 @@ impl Recording {
         let mut npz = if np.is_file() {
             let f = std::fs::File::open(&np).map_err(|source| RecordingError::Io { path: np.clone(), source })?;
             Some(
-                CheckedNpz::new(std::io::BufReader::new(f), &self.limits).map_err(|message| RecordingError::GroundTruth {
-                    path: np.clone(),
-                    message,
-                })?,
+                CheckedNpz::new(std::io::BufReader::new(f), &self.limits)
+                    .map_err(|message| RecordingError::GroundTruth { path: np.clone(), message })?,
             )
         } else {
             None

@@ -123,7 +123,11 @@ pub mod zipw {
     /// Raw deflate of `data` as stored blocks (valid DEFLATE, no compression).
     pub fn deflate_stored(data: &[u8]) -> Vec<u8> {
         let mut out = Vec::new();
-        let chunks: Vec<&[u8]> = if data.is_empty() { vec![&[][..]] } else { data.chunks(65_535).collect() };
+        let chunks: Vec<&[u8]> = if data.is_empty() {
+            vec![&[][..]]
+        } else {
+            data.chunks(65_535).collect()
+        };
         for (k, c) in chunks.iter().enumerate() {
             out.push(if k + 1 == chunks.len() { 1 } else { 0 });
             let len = c.len() as u16;
@@ -246,7 +250,12 @@ fn read_ply_bytes(bytes: &[u8]) -> Result<LabelledCloud, PlyError> {
 
 #[test]
 fn ply_vertex_counts_are_bounded_by_the_file() {
-    for (count, ascii) in [("10000000000", false), ("18446744073709551615", false), ("10000000000", true), ("4", false)] {
+    for (count, ascii) in [
+        ("10000000000", false),
+        ("18446744073709551615", false),
+        ("10000000000", true),
+        ("4", false),
+    ] {
         let mut bytes = ply_header(count, ascii).into_bytes();
         bytes.extend_from_slice(&[0u8; 36]); // three binary vertices
         let (r, peak) = alloc_meter::peak_of(|| read_ply_bytes(&bytes));
@@ -344,7 +353,9 @@ fn npy_headers_with_nested_brackets_are_refused_in_linear_time() {
         assert!(r.unwrap_err().contains("structured"), "depth {depth}");
         // Through a whole archive (as a recording's ground truth would be read).
         let z = zip(&[ZipEntry::deflated("vertices_0.npy", &bytes)]);
-        let mut npz = timed(Duration::from_millis(200), "nested descr npz", || CheckedNpz::new(Cursor::new(z), &limits).unwrap());
+        let mut npz = timed(Duration::from_millis(200), "nested descr npz", || {
+            CheckedNpz::new(Cursor::new(z), &limits).unwrap()
+        });
         assert!(npz.read_f64("vertices_0").is_err());
     }
 }
@@ -392,7 +403,9 @@ pub const RIG: &str = "world_frame: test\ncameras:\n  - id: cam0\n    color: { w
 
 fn rig_err(text: &str) -> (String, String, String) {
     match Rig::from_yaml_str(text, Path::new("rig.yaml")) {
-        Err(CalibError::Invalid { camera, field, message, .. }) => (camera, field, message),
+        Err(CalibError::Invalid {
+            camera, field, message, ..
+        }) => (camera, field, message),
         other => panic!("expected a field error, got {other:?}"),
     }
 }
@@ -404,12 +417,28 @@ fn rig_sizes_and_absurd_values_are_refused_naming_camera_and_field() {
         ("height: 424", "height: 4000000000", "depth.intrinsics.height"),
         ("width: 640", "width: 20000", "color.width"),
         ("fx: 525.0", "fx: 1.0e308", "color.fx"),
-        ("translation: [0.0, 0.0, 0.0]", "translation: [1.0e308, 0.0, 0.0]", "world_from_camera.translation"),
-        ("translation: [0.0, 0.0, 0.0]", "translation: [0.0, 2000.0, 0.0]", "world_from_camera.translation"),
-        ("translation: [0.052, 0, 0]", "translation: [0.052, 0, 1.0e300]", "depth.color_from_depth.translation"),
+        (
+            "translation: [0.0, 0.0, 0.0]",
+            "translation: [1.0e308, 0.0, 0.0]",
+            "world_from_camera.translation",
+        ),
+        (
+            "translation: [0.0, 0.0, 0.0]",
+            "translation: [0.0, 2000.0, 0.0]",
+            "world_from_camera.translation",
+        ),
+        (
+            "translation: [0.052, 0, 0]",
+            "translation: [0.052, 0, 1.0e300]",
+            "depth.color_from_depth.translation",
+        ),
         ("depth_units_per_m: 1000.0", "depth_units_per_m: 1.0e300", "depth_units_per_m"),
         ("depth_units_per_m: 1000.0", "depth_units_per_m: 0.001", "depth_units_per_m"),
-        ("rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n      translation: [0.0", "rotation: [[1, 0, 0], [0, 1, 0], [0, 0, .nan]]\n      translation: [0.0", "world_from_camera.rotation"),
+        (
+            "rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n      translation: [0.0",
+            "rotation: [[1, 0, 0], [0, 1, 0], [0, 0, .nan]]\n      translation: [0.0",
+            "world_from_camera.rotation",
+        ),
     ];
     for (from, to, field) in cases {
         assert!(RIG.contains(from), "{from}");
@@ -449,7 +478,9 @@ fn too_many_cameras_are_refused() {
 fn deeply_nested_yaml_is_refused_before_parsing() {
     // 200 KB of '[' (the issue's case took 58-84 s to refuse).
     let text = format!("cameras: {}", "[".repeat(200_000));
-    let r = timed(Duration::from_millis(100), "nested rig", || Rig::from_yaml_str(&text, Path::new("deep.yaml")));
+    let r = timed(Duration::from_millis(100), "nested rig", || {
+        Rig::from_yaml_str(&text, Path::new("deep.yaml"))
+    });
     match r {
         Err(CalibError::Parse { path, message }) => {
             assert_eq!(path, Path::new("deep.yaml"));
@@ -566,7 +597,11 @@ fn image_bombs_are_refused_from_the_header() {
     std::fs::write(&p, png_claiming(20_000, 20_000)).unwrap();
     let (r, peak) = alloc_meter::peak_of(|| cv::read_rgb(&p));
     match r {
-        Err(ImageError::TooLarge { width: 20_000, height: 20_000, .. }) => {}
+        Err(ImageError::TooLarge {
+            width: 20_000,
+            height: 20_000,
+            ..
+        }) => {}
         other => panic!("{other:?}"),
     }
     assert!(peak < MIB, "{peak} bytes");
@@ -604,7 +639,10 @@ fn truncated_images_are_errors() {
     let r = Recording::open(rec.path()).unwrap();
     let f = r.frame(0).unwrap();
     let problems = f.problems().join("\n");
-    assert!(problems.contains("camera 'cam0', frame 0") && problems.contains("truncated"), "{problems}");
+    assert!(
+        problems.contains("camera 'cam0', frame 0") && problems.contains("truncated"),
+        "{problems}"
+    );
 }
 
 /// Peak-memory probe for the report (run under `/usr/bin/time -v`): reads the image named by
@@ -647,7 +685,11 @@ fn yaml_alias_bombs_are_bounded() {
     assert!(r.is_err());
     assert!(peak < 64 * MIB, "{peak} bytes");
     let rig = format!("{bomb}cameras: *a8\n");
-    let (r, peak) = alloc_meter::peak_of(|| timed(Duration::from_secs(1), "rig alias bomb", || Rig::from_yaml_str(&rig, Path::new("r"))));
+    let (r, peak) = alloc_meter::peak_of(|| {
+        timed(Duration::from_secs(1), "rig alias bomb", || {
+            Rig::from_yaml_str(&rig, Path::new("r"))
+        })
+    });
     assert!(r.is_err());
     assert!(peak < 64 * MIB, "{peak} bytes");
     let (r, _) = alloc_meter::peak_of(|| RecordingInfo::from_yaml_str(&format!("{bomb}note: *a8\n"), &Limits::default()));

@@ -21,11 +21,11 @@
 
 use super::camera::DistortionModel;
 use super::rig::{CalibError, DistortionSpec, IntrinsicsSpec, PoseSpec, RgbdCamera, Rig};
-use crate::limits::Limits;
 use crate::geom::{
     is_rotation, isometry_from_matrix4, isometry_from_rt, rotation_defect, rotation_from_axis_angle, Isometry3, Matrix3, Matrix4,
     UnitQuaternion, Vector3, ROTATION_TOLERANCE,
 };
+use crate::limits::Limits;
 use nalgebra::Quaternion;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -463,7 +463,11 @@ impl PoseSpec {
                 path,
                 camera,
                 &format!("{field}.translation"),
-                format!("{:.3e} m from the origin is over the limit of {} m", t.norm(), limits.max_translation_m),
+                format!(
+                    "{:.3e} m from the origin is over the limit of {} m",
+                    t.norm(),
+                    limits.max_translation_m
+                ),
             ));
         }
         Ok(isometry_from_rt(&r, &t))
@@ -486,7 +490,11 @@ impl RigSpec {
         if self.cameras.len() > limits.max_cameras {
             return Err(CalibError::Format {
                 path: path.to_owned(),
-                message: format!("the rig has {} cameras, over the limit of {}", self.cameras.len(), limits.max_cameras),
+                message: format!(
+                    "the rig has {} cameras, over the limit of {}",
+                    self.cameras.len(),
+                    limits.max_cameras
+                ),
             });
         }
         let mut cameras = Vec::with_capacity(self.cameras.len());

@@ -343,9 +343,11 @@ impl InputSpec {
         let max = Limits::DEFAULT.max_model_input_side_px;
         let sides: &[(&str, u32)] = match &self.size {
             InputSize::Fixed { width, height } => &[("input.size.width", *width), ("input.size.height", *height)],
-            InputSize::Dynamic { long_side, stride, offset } => {
-                &[("input.size.long_side", *long_side), ("input.size.stride", *stride), ("input.size.offset", *offset)]
-            }
+            InputSize::Dynamic { long_side, stride, offset } => &[
+                ("input.size.long_side", *long_side),
+                ("input.size.stride", *stride),
+                ("input.size.offset", *offset),
+            ],
         };
         if let Some((field, v)) = sides.iter().find(|(_, v)| *v > max) {
             return Err(spec_err(path, field, format!("{v} pixels is over the limit of {max}")));

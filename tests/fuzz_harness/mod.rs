@@ -15,7 +15,9 @@ use crate::alloc_meter::peak_of;
 use bodyfuse::body::npz::archive::parse_npy_header;
 use bodyfuse::body::npz::CheckedNpz;
 use bodyfuse::body::BodyModel;
-use bodyfuse::calib::import::{import_easymocap, import_openptrack, import_panoptic, parse_opencv_yaml, read_ros_camera_info, EasyMocapOptions};
+use bodyfuse::calib::import::{
+    import_easymocap, import_openptrack, import_panoptic, parse_opencv_yaml, read_ros_camera_info, EasyMocapOptions,
+};
 use bodyfuse::calib::Rig;
 use bodyfuse::cloud::{LabelledCloud, LabelledPoint};
 use bodyfuse::cv;
@@ -148,10 +150,7 @@ fn cases_for(t: &Target) -> u32 {
 }
 
 fn fuzz(t: Target, seed_byte: u8) {
-    let run_seed: u8 = std::env::var("BODYFUSE_FUZZ_SEED")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0);
+    let run_seed: u8 = std::env::var("BODYFUSE_FUZZ_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
     let config = Config {
         cases: cases_for(&t),
         failure_persistence: None,
@@ -337,7 +336,10 @@ fn fuzz_npz_model_and_ground_truth() {
         ZipEntry::stored("vertices_0.npy", &f8_npy("(2, 3)", &[0.1, 0.2, 0.3, 0.4, 0.5, 0.6])),
         ZipEntry::deflated("joints_0.npy", &f8_npy("(1, 3)", &[1.0, 2.0, 3.0])),
         ZipEntry::deflated("joint_names.npy", &names),
-        ZipEntry::stored("kintree_table.npy", &npy("{'descr': '<i8', 'fortran_order': False, 'shape': (2, 2), }", &[255u8; 32])),
+        ZipEntry::stored(
+            "kintree_table.npy",
+            &npy("{'descr': '<i8', 'fortran_order': False, 'shape': (2, 2), }", &[255u8; 32]),
+        ),
     ]);
     fuzz(
         Target {
@@ -384,22 +386,36 @@ fn stored_model_npz() -> Vec<u8> {
     let (nv, nj, s, p) = (a.v_template.len() / 3, a.parents.len(), a.num_shape_coeffs, a.num_pose_features);
     let mut buf = Cursor::new(Vec::new());
     let mut w = ndarray_npy::NpzWriter::new(&mut buf);
-    w.add_array("v_template", &Array2::from_shape_vec((nv, 3), a.v_template.clone()).unwrap()).unwrap();
+    w.add_array("v_template", &Array2::from_shape_vec((nv, 3), a.v_template.clone()).unwrap())
+        .unwrap();
     let faces: Vec<i64> = a.faces.iter().flatten().map(|&i| i as i64).collect();
-    w.add_array("f", &Array2::from_shape_vec((a.faces.len(), 3), faces).unwrap()).unwrap();
-    w.add_array("shapedirs", &Array3::from_shape_vec((nv, 3, s), a.shapedirs.clone()).unwrap()).unwrap();
-    w.add_array("posedirs", &Array3::from_shape_vec((nv, 3, p), a.posedirs.clone()).unwrap()).unwrap();
+    w.add_array("f", &Array2::from_shape_vec((a.faces.len(), 3), faces).unwrap())
+        .unwrap();
+    w.add_array("shapedirs", &Array3::from_shape_vec((nv, 3, s), a.shapedirs.clone()).unwrap())
+        .unwrap();
+    w.add_array("posedirs", &Array3::from_shape_vec((nv, 3, p), a.posedirs.clone()).unwrap())
+        .unwrap();
     let mut kin = vec![0i64; 2 * nj];
     for (j, par) in a.parents.iter().enumerate() {
         kin[j] = par.map_or(-1, |q| q as i64);
         kin[nj + j] = j as i64;
     }
-    w.add_array("kintree_table", &Array2::from_shape_vec((2, nj), kin).unwrap()).unwrap();
+    w.add_array("kintree_table", &Array2::from_shape_vec((2, nj), kin).unwrap())
+        .unwrap();
     let wt = &a.weights;
-    w.add_array("weights_csr_indptr", &Array1::from_vec(wt.indptr.iter().map(|&i| i as i64).collect())).unwrap();
-    w.add_array("weights_csr_indices", &Array1::from_vec(wt.cols.iter().map(|&c| c as i32).collect())).unwrap();
+    w.add_array(
+        "weights_csr_indptr",
+        &Array1::from_vec(wt.indptr.iter().map(|&i| i as i64).collect()),
+    )
+    .unwrap();
+    w.add_array(
+        "weights_csr_indices",
+        &Array1::from_vec(wt.cols.iter().map(|&c| c as i32).collect()),
+    )
+    .unwrap();
     w.add_array("weights_csr_data", &Array1::from_vec(wt.vals.clone())).unwrap();
-    w.add_array("weights_csr_shape", &Array1::from_vec(vec![nv as i64, nj as i64])).unwrap();
+    w.add_array("weights_csr_shape", &Array1::from_vec(vec![nv as i64, nj as i64]))
+        .unwrap();
     if let Some(r) = &a.joint_regressor {
         let mut dense = vec![0.0f64; nj * nv];
         for j in 0..nj {
@@ -407,7 +423,8 @@ fn stored_model_npz() -> Vec<u8> {
                 dense[j * nv + v] = x;
             }
         }
-        w.add_array("J_regressor", &Array2::from_shape_vec((nj, nv), dense).unwrap()).unwrap();
+        w.add_array("J_regressor", &Array2::from_shape_vec((nj, nv), dense).unwrap())
+            .unwrap();
     }
     w.finish().unwrap();
     let bytes = buf.into_inner();
@@ -537,7 +554,9 @@ fn fuzz_calibration_importers() {
                 if t.contains("poses") {
                     let p = d.join("camera_poses.yaml");
                     std::fs::write(&p, b).map_err(err)?;
-                    return import_openptrack(&p, &ex.join("openptrack/intrinsics"), 1000.0).map(|_| ()).map_err(err);
+                    return import_openptrack(&p, &ex.join("openptrack/intrinsics"), 1000.0)
+                        .map(|_| ())
+                        .map_err(err);
                 }
                 if t.contains("camera_matrix") {
                     let p = d.join("ros.yaml");

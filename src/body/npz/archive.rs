@@ -94,7 +94,9 @@ pub fn read_directory<R: Read + Seek>(r: &mut R) -> Result<Vec<Entry>, String> {
     let mut out: Vec<Entry> = Vec::with_capacity(entries as usize);
     let mut p = 0usize;
     for k in 0..entries {
-        let h = cd.get(p..p + 46).ok_or_else(|| format!("central directory entry {k} is cut short"))?;
+        let h = cd
+            .get(p..p + 46)
+            .ok_or_else(|| format!("central directory entry {k} is cut short"))?;
         if h[..4] != [0x50, 0x4b, 0x01, 0x02] {
             return Err(format!("central directory entry {k} has a bad signature"));
         }
@@ -165,7 +167,10 @@ pub fn check_entry<R: Read + Seek>(r: &mut R, e: &Entry, limits: &Limits) -> Res
     let mut prefix = entry_prefix(r, e, data_start, 12.min(e.uncompressed_size as usize))?;
     if let Some(len) = declared_header_len(&prefix) {
         if len > limits.max_npy_header_bytes {
-            return Err(format!("npy header of {len} bytes is over the limit of {}", limits.max_npy_header_bytes));
+            return Err(format!(
+                "npy header of {len} bytes is over the limit of {}",
+                limits.max_npy_header_bytes
+            ));
         }
         let start = if prefix[6] == 1 { 10 } else { 12 };
         prefix = entry_prefix(r, e, data_start, (start + len).min(e.uncompressed_size as usize))?;
@@ -268,7 +273,10 @@ pub fn parse_npy_header(bytes: &[u8], limits: &Limits) -> Result<NpyHeader, Stri
         v => return Err(format!("npy version {v} is not supported")),
     };
     if len > limits.max_npy_header_bytes {
-        return Err(format!("npy header of {len} bytes is over the limit of {}", limits.max_npy_header_bytes));
+        return Err(format!(
+            "npy header of {len} bytes is over the limit of {}",
+            limits.max_npy_header_bytes
+        ));
     }
     let text = bytes.get(start..start + len).ok_or("npy header is cut short")?;
     let text = std::str::from_utf8(text).map_err(|_| "npy header is not text")?;
@@ -285,7 +293,12 @@ pub fn parse_npy_header(bytes: &[u8], limits: &Limits) -> Result<NpyHeader, Stri
         p.expect(b':')?;
         p.ws();
         match key.as_str() {
-            "descr" => descr = Some(p.string().map_err(|_| "dtype is not a plain string (structured dtypes are not supported)")?),
+            "descr" => {
+                descr = Some(
+                    p.string()
+                        .map_err(|_| "dtype is not a plain string (structured dtypes are not supported)")?,
+                )
+            }
             "fortran_order" => fortran = Some(p.boolean()?),
             "shape" => shape = Some(p.int_tuple()?),
             k => return Err(format!("npy header has an unknown key '{k}'")),
