@@ -30,6 +30,7 @@ pub mod fuse;
 pub mod geom;
 pub mod image;
 pub mod io;
+pub mod limits;
 pub mod parse;
 pub mod parts;
 pub mod pipeline;

@@ -28,12 +28,14 @@
 //! Missing or unreadable images are reported per camera and frame inside the [`FrameSet`]
 //! (each view's `color`/`depth` is a `Result`); the other views go on.
 
+use crate::body::npz::CheckedNpz;
 use crate::calib::import::{import_panoptic, ImportError};
 use crate::calib::{CalibError, Rig};
 use crate::cloud::{LabelledCloud, PlyError};
 use crate::cv::{self, ImageError};
 use crate::geom::Point3;
 use crate::image::{DepthImage, LabelImage, RgbImage};
+use crate::limits::Limits;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -52,6 +54,26 @@ pub struct RecordingInfo {
     /// Free text.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+}
+
+impl RecordingInfo {
+    /// Parses and checks `recording.yaml` text (nesting depth before parsing, then `frames`
+    /// within [`Limits::max_frames`] and a positive `fps`).
+    pub fn from_yaml_str(text: &str, limits: &Limits) -> Result<RecordingInfo, String> {
+        crate::limits::check_yaml_depth(text, limits.max_yaml_depth)?;
+        let info: RecordingInfo = serde_norway::from_str(text).map_err(|e| e.to_string())?;
+        if let Some(n) = info.frames {
+            if n > limits.max_frames {
+                return Err(format!("frames: {n} is over the limit of {} frames", limits.max_frames));
+            }
+        }
+        if let Some(fps) = info.fps {
+            if !(fps.is_finite() && fps > 0.0) {
+                return Err(format!("fps must be positive, got {fps}"));
+            }
+        }
+        Ok(info)
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -247,14 +269,17 @@ pub struct Recording {
     layout: Layout,
     /// Per camera: (frame index, timestamp) sorted by frame index, when timestamps.txt exists.
     timestamps: Vec<Option<Vec<(usize, f64)>>>,
+    /// Limits the images and ground-truth files are read under.
+    limits: Limits,
 }
 
 fn frame_name(i: usize) -> String {
     format!("{i:06}")
 }
 
-/// Largest frame index among files `<dir>/<digits>.<ext>`.
-fn max_index_in(dir: &Path) -> Option<usize> {
+/// Largest frame index among files `<dir>/<digits>.<ext>`, with that file's path (digit runs
+/// too long for an index count as the largest possible).
+fn max_index_in(dir: &Path) -> Option<(usize, PathBuf)> {
     let rd = std::fs::read_dir(dir).ok()?;
     rd.filter_map(|e| e.ok())
         .filter_map(|e| {
@@ -264,13 +289,13 @@ fn max_index_in(dir: &Path) -> Option<usize> {
             if stem.is_empty() || !stem.bytes().all(|b| b.is_ascii_digit()) {
                 return None;
             }
-            stem.parse::<usize>().ok()
+            Some((stem.parse::<usize>().unwrap_or(usize::MAX), e.path()))
         })
-        .max()
+        .max_by(|a, b| a.0.cmp(&b.0).then_with(|| b.1.cmp(&a.1)))
 }
 
 fn parse_timestamps(path: &Path) -> Result<Vec<(usize, f64)>, RecordingError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RecordingError::Io {
+    let text = crate::limits::read_text_capped(path, Limits::DEFAULT.max_text_file_bytes).map_err(|source| RecordingError::Io {
         path: path.to_owned(),
         source,
     })?;
@@ -321,6 +346,12 @@ fn find_panoptic_calibration(dir: &Path) -> Option<PathBuf> {
 impl Recording {
     /// Opens a recording folder (the layout above) or a Panoptic Kinoptic extract.
     pub fn open(path: &Path) -> Result<Recording, RecordingError> {
+        Self::open_with(path, &Limits::default())
+    }
+
+    /// [`Recording::open`] under explicit limits (e.g. a larger
+    /// [`Limits::max_frames_without_info`] when the caller names the frames it wants).
+    pub fn open_with(path: &Path, limits: &Limits) -> Result<Recording, RecordingError> {
         if !path.is_dir() {
             return Err(RecordingError::NotARecording {
                 path: path.to_owned(),
@@ -329,10 +360,10 @@ impl Recording {
         }
         let rig_path = path.join("rig.yaml");
         if rig_path.is_file() {
-            return Self::open_native(path, Rig::load(&rig_path)?);
+            return Self::open_native(path, Rig::load_with(&rig_path, limits)?, limits);
         }
         if let Some(calib) = find_panoptic_calibration(path) {
-            return Self::open_panoptic(path, &calib);
+            return Self::open_panoptic(path, &calib, limits);
         }
         Err(RecordingError::NotARecording {
             path: path.to_owned(),
@@ -340,28 +371,20 @@ impl Recording {
         })
     }
 
-    fn open_native(path: &Path, rig: Rig) -> Result<Recording, RecordingError> {
+    fn open_native(path: &Path, rig: Rig, limits: &Limits) -> Result<Recording, RecordingError> {
         let info_path = path.join("recording.yaml");
         let info: RecordingInfo = if info_path.is_file() {
-            let text = std::fs::read_to_string(&info_path).map_err(|source| RecordingError::Io {
+            let text = crate::limits::read_text_capped(&info_path, limits.max_text_file_bytes).map_err(|source| RecordingError::Io {
                 path: info_path.clone(),
                 source,
             })?;
-            serde_norway::from_str(&text).map_err(|e| RecordingError::Info {
+            RecordingInfo::from_yaml_str(&text, limits).map_err(|message| RecordingError::Info {
                 path: info_path.clone(),
-                message: e.to_string(),
+                message,
             })?
         } else {
             RecordingInfo::default()
         };
-        if let Some(fps) = info.fps {
-            if !(fps.is_finite() && fps > 0.0) {
-                return Err(RecordingError::Info {
-                    path: info_path,
-                    message: format!("fps must be positive, got {fps}"),
-                });
-            }
-        }
         let mut timestamps = Vec::with_capacity(rig.cameras.len());
         for c in &rig.cameras {
             let p = path.join(&c.id).join("timestamps.txt");
@@ -370,18 +393,30 @@ impl Recording {
         let num_frames = match info.frames {
             Some(n) => n,
             None => {
-                let mut n = 0;
+                // (frame count, the file that sets it)
+                let mut n: Option<(usize, PathBuf)> = None;
                 for c in &rig.cameras {
                     for sub in ["color", "depth"] {
-                        if let Some(m) = max_index_in(&path.join(&c.id).join(sub)) {
-                            n = n.max(m + 1);
+                        if let Some((m, file)) = max_index_in(&path.join(&c.id).join(sub)) {
+                            if n.as_ref().is_none_or(|(k, _)| m >= *k) {
+                                n = Some((m.saturating_add(1), file));
+                            }
                         }
                     }
                 }
-                if n == 0 {
+                let Some((n, file)) = n else {
                     return Err(RecordingError::NotARecording {
                         path: path.to_owned(),
                         message: "no frames found in any <camera>/color or <camera>/depth folder (and no recording.yaml 'frames')".into(),
+                    });
+                };
+                if n > limits.max_frames_without_info {
+                    return Err(RecordingError::NotARecording {
+                        path: file,
+                        message: format!(
+                            "this file name makes {n} frames, over the limit of {} without recording.yaml; remove the stray file or write recording.yaml with 'frames'",
+                            limits.max_frames_without_info
+                        ),
                     });
                 }
                 n
@@ -394,10 +429,11 @@ impl Recording {
             num_frames,
             layout: Layout::Native,
             timestamps,
+            limits: *limits,
         })
     }
 
-    fn open_panoptic(path: &Path, calib: &Path) -> Result<Recording, RecordingError> {
+    fn open_panoptic(path: &Path, calib: &Path, limits: &Limits) -> Result<Recording, RecordingError> {
         let rig = import_panoptic(calib)?;
         let n = rig.cameras.len();
         let exists = |k: usize| {
@@ -429,6 +465,7 @@ impl Recording {
             num_frames: 1,
             layout: Layout::Panoptic { color, depth },
             timestamps: vec![None; n],
+            limits: *limits,
         })
     }
 
@@ -582,13 +619,17 @@ impl Recording {
             frame: fi,
             source,
         };
-        let color = self.color_path(c, fi).and_then(|p| cv::read_rgb(&p).map_err(img_err));
-        let depth = self.depth_path(c, fi).and_then(|p| cv::read_depth(&p).map_err(img_err));
+        let color = self
+            .color_path(c, fi)
+            .and_then(|p| cv::read_rgb_with(&p, &self.limits).map_err(img_err));
+        let depth = self
+            .depth_path(c, fi)
+            .and_then(|p| cv::read_depth_with(&p, &self.limits).map_err(img_err));
         let (mut masks, mut mask_error) = (None, None);
         if let Layout::Native = self.layout {
             let mp = self.root.join(&id).join("masks").join(format!("{}.png", frame_name(fi)));
             if mp.is_file() {
-                match cv::read_labels(&mp) {
+                match cv::read_labels_with(&mp, &self.limits) {
                     Ok(m) => masks = Some(m),
                     Err(e) => mask_error = Some(img_err(e)),
                 }
@@ -608,13 +649,21 @@ impl Recording {
     /// Reads one camera's colour image of a frame.
     pub fn read_color(&self, camera_index: usize, frame: usize) -> Result<RgbImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
-        cv::read_rgb(&self.color_path(camera_index, frame)?).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_rgb_with(&self.color_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image {
+            camera: id,
+            frame,
+            source,
+        })
     }
 
     /// Reads one camera's depth image of a frame.
     pub fn read_depth(&self, camera_index: usize, frame: usize) -> Result<DepthImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
-        cv::read_depth(&self.depth_path(camera_index, frame)?).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_depth_with(&self.depth_path(camera_index, frame)?, &self.limits).map_err(|source| RecordingError::Image {
+            camera: id,
+            frame,
+            source,
+        })
     }
 
     // ---- ground truth ----
@@ -631,7 +680,7 @@ impl Recording {
     fn gt_image(&self, camera_index: usize, kind: &str, frame: usize) -> Result<LabelImage, RecordingError> {
         let id = self.camera_id(camera_index)?.to_owned();
         let p = self.gt_dir().join(&id).join(kind).join(format!("{}.png", frame_name(frame)));
-        cv::read_labels(&p).map_err(|source| RecordingError::Image { camera: id, frame, source })
+        cv::read_labels_with(&p, &self.limits).map_err(|source| RecordingError::Image { camera: id, frame, source })
     }
 
     /// Ground-truth canonical part ids in the colour camera's pixels (0 = not a person).
@@ -673,7 +722,8 @@ impl Recording {
                 message: "file not found".into(),
             });
         }
-        let text = std::fs::read_to_string(&jp).map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
+        let text = crate::limits::read_text_capped(&jp, self.limits.max_text_file_bytes)
+            .map_err(|source| RecordingError::Io { path: jp.clone(), source })?;
         let j: GtFrameJson = serde_json::from_str(&text).map_err(|e| RecordingError::GroundTruth {
             path: jp.clone(),
             message: e.to_string(),
@@ -689,10 +739,10 @@ impl Recording {
         let np = dir.join(format!("{}_bodies.npz", frame_name(frame)));
         let mut npz = if np.is_file() {
             let f = std::fs::File::open(&np).map_err(|source| RecordingError::Io { path: np.clone(), source })?;
-            Some(ndarray_npy::NpzReader::new(f).map_err(|e| RecordingError::GroundTruth {
-                path: np.clone(),
-                message: e.to_string(),
-            })?)
+            Some(
+                CheckedNpz::new(std::io::BufReader::new(f), &self.limits)
+                    .map_err(|message| RecordingError::GroundTruth { path: np.clone(), message })?,
+            )
         } else {
             None
         };
@@ -721,32 +771,23 @@ impl Recording {
     }
 }
 
-/// Reads an N×3 array (f64, or f32) from an NPZ; None when the name is absent.
+/// Reads an N×3 array (any float or integer dtype) from an NPZ; None when the name is absent.
 fn read_points_npz<R: std::io::Read + std::io::Seek>(
-    z: &mut ndarray_npy::NpzReader<R>,
+    z: &mut CheckedNpz<R>,
     name: &str,
     path: &Path,
 ) -> Result<Option<Vec<Point3>>, RecordingError> {
-    let names = z.names().map_err(|e| RecordingError::GroundTruth {
-        path: path.to_owned(),
-        message: e.to_string(),
-    })?;
-    if !names.iter().any(|n| n == name) {
+    if !z.has(name) {
         return Ok(None);
     }
     let bad = |m: String| RecordingError::GroundTruth {
         path: path.to_owned(),
         message: format!("array '{name}': {m}"),
     };
-    let a: ndarray::Array2<f64> = match z.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix2>(name) {
-        Ok(a) => a,
-        Err(_) => z
-            .by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix2>(name)
-            .map_err(|e| bad(e.to_string()))?
-            .mapv(|x| x as f64),
-    };
-    if a.ncols() != 3 {
-        return Err(bad(format!("expected N×3, got {}×{}", a.nrows(), a.ncols())));
+    let a = z.read_f64(name).map_err(bad)?;
+    if a.ndim() != 2 || a.shape()[1] != 3 {
+        return Err(bad(format!("expected N×3, got shape {:?}", a.shape())));
     }
-    Ok(Some(a.rows().into_iter().map(|r| Point3::new(r[0], r[1], r[2])).collect()))
+    let flat: Vec<f64> = a.iter().copied().collect();
+    Ok(Some(flat.chunks_exact(3).map(|r| Point3::new(r[0], r[1], r[2])).collect()))
 }
