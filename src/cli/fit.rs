@@ -175,9 +175,14 @@ fn fit_cloud(model: &BodyModel, path: &Path, cfg: &FitConfig, args: &FitArgs) ->
 
 fn compare_with_truth(model: &BodyModel, path: &Path, person: u16, r: &FitResult) -> Result<serde_json::Value> {
     let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let mut z = ndarray_npy::NpzReader::new(f).with_context(|| format!("{}: not an npz", path.display()))?;
-    let read = |z: &mut ndarray_npy::NpzReader<std::fs::File>, key: &str| -> Result<Vec<Point3>> {
-        let a: ndarray::Array2<f64> = z.by_name(key).with_context(|| format!("{}: array `{key}`", path.display()))?;
+    // The bounded reader: a ground-truth file is untrusted input (sizes checked before reading).
+    let mut z = crate::body::npz::CheckedNpz::new(std::io::BufReader::new(f), &crate::limits::Limits::default())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let read = |z: &mut crate::body::npz::CheckedNpz<std::io::BufReader<std::fs::File>>, key: &str| -> Result<Vec<Point3>> {
+        let a = z.read_f64(key).map_err(|e| anyhow::anyhow!("{}: array `{key}`: {e}", path.display()))?;
+        if a.ndim() != 2 || a.shape()[1] != 3 {
+            bail!("{}: array `{key}` has shape {:?}, expected (N, 3)", path.display(), a.shape());
+        }
         Ok(a.rows().into_iter().map(|r| Point3::new(r[0], r[1], r[2])).collect())
     };
     let gv = read(&mut z, &format!("vertices_{person}"))?;
