@@ -435,6 +435,25 @@ fn run_with_a_config_a_body_model_and_one_frame() {
     }
 }
 
+/// `bodyfuse run <sample> --parser masks --no-fit --no-rrd --frames <frames>` in `dir`.
+fn run_with_frames(dir: &Path, sample: &Path, frames: &str) -> std::process::Output {
+    bodyfuse_in(
+        dir,
+        &[
+            "run".as_ref(),
+            sample.as_os_str(),
+            "--parser".as_ref(),
+            "masks".as_ref(),
+            "--no-fit".as_ref(),
+            "--no-rrd".as_ref(),
+            "--frames".as_ref(),
+            frames.as_ref(),
+            "--out".as_ref(),
+            dir.join("out").as_os_str(),
+        ],
+    )
+}
+
 #[test]
 fn run_frame_selections_name_the_bad_part() {
     let sample = repo().join("examples/sample");
@@ -447,21 +466,7 @@ fn run_frame_selections_name_the_bad_part() {
         ("0,,1", "'' is not a frame index"),
         ("1..b", "'b' is not a frame index"),
     ] {
-        let out = bodyfuse_in(
-            tmp.path(),
-            &[
-                "run".as_ref(),
-                sample.as_os_str(),
-                "--parser".as_ref(),
-                "masks".as_ref(),
-                "--no-fit".as_ref(),
-                "--no-rrd".as_ref(),
-                "--frames".as_ref(),
-                frames.as_ref(),
-                "--out".as_ref(),
-                tmp.path().join("out").as_os_str(),
-            ],
-        );
+        let out = run_with_frames(tmp.path(), &sample, frames);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "--frames {frames} was accepted");
         assert!(
@@ -477,21 +482,7 @@ fn run_refuses_empty_and_repeated_frame_selections() {
     let sample = repo().join("examples/sample");
     let tmp = tempfile::tempdir().unwrap();
     for frames in ["2..1", "1..1", "3..=2", "1,1"] {
-        let out = bodyfuse_in(
-            tmp.path(),
-            &[
-                "run".as_ref(),
-                sample.as_os_str(),
-                "--parser".as_ref(),
-                "masks".as_ref(),
-                "--no-fit".as_ref(),
-                "--no-rrd".as_ref(),
-                "--frames".as_ref(),
-                frames.as_ref(),
-                "--out".as_ref(),
-                tmp.path().join("out").as_os_str(),
-            ],
-        );
+        let out = run_with_frames(tmp.path(), &sample, frames);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "--frames {frames} was accepted");
         assert!(

@@ -107,41 +107,44 @@ impl std::fmt::Display for BenchReport {
 /// `refine`: include the refinement of the fused cloud's labels (what `run` does to write
 /// `<frame>_refined.ply`; the live service without frame files skips it).
 pub fn bench_job(job: &super::Job, n: usize, sequential: bool, refine: bool) -> anyhow::Result<Vec<BenchReport>> {
-    let mut out = Vec::new();
-    let stop = super::StopFlag::new();
-    {
-        let mut pipeline = job.pipeline_with(refine)?;
-        for f in job.source(1).take(1) {
-            pipeline.step(f.map_err(anyhow::Error::msg)?)?;
-        }
-        let mut c = BenchCollector::default();
-        let t = std::time::Instant::now();
-        let reps = n.div_ceil(job.frames.len().max(1));
-        super::run_stream(
-            &mut pipeline,
-            job.source(reps).take(n),
-            super::Pace::AsFastAsPossible,
-            &stop,
-            |r, _| {
-                c.add(r);
-                Ok(())
-            },
-        )?;
-        out.push(c.finish("pipelined", t.elapsed().as_secs_f64(), 0));
-    }
+    let mut out = vec![timed(job, n, refine, "pipelined", |pipeline, frames, c| {
+        let stop = super::StopFlag::new();
+        super::run_stream(pipeline, frames, super::Pace::AsFastAsPossible, &stop, |r, _| {
+            c.add(r);
+            Ok(())
+        })?;
+        Ok(())
+    })?];
     if sequential {
-        let mut pipeline = job.pipeline_with(refine)?;
-        for f in job.source(1).take(1) {
-            pipeline.step(f.map_err(anyhow::Error::msg)?)?;
-        }
-        let mut c = BenchCollector::default();
-        let t = std::time::Instant::now();
-        let reps = n.div_ceil(job.frames.len().max(1));
-        for f in job.source(reps).take(n) {
-            let r = pipeline.step(f.map_err(anyhow::Error::msg)?)?;
-            c.add(&r);
-        }
-        out.push(c.finish("sequential", t.elapsed().as_secs_f64(), 0));
+        out.push(timed(job, n, refine, "sequential", |pipeline, frames, c| {
+            for f in frames {
+                c.add(&pipeline.step(f.map_err(anyhow::Error::msg)?)?);
+            }
+            Ok(())
+        })?);
     }
     Ok(out)
+}
+
+/// A fresh pipeline, one untimed warm-up frame set, then `run` timed over `n` frame sets.
+fn timed<'j>(
+    job: &'j super::Job,
+    n: usize,
+    refine: bool,
+    mode: &str,
+    run: impl FnOnce(
+        &mut crate::pipeline::Pipeline<'j>,
+        Box<dyn Iterator<Item = Result<crate::pipeline::FrameInput, String>> + Send + 'j>,
+        &mut BenchCollector,
+    ) -> anyhow::Result<()>,
+) -> anyhow::Result<BenchReport> {
+    let mut pipeline = job.pipeline_with(refine)?;
+    for f in job.source(1).take(1) {
+        pipeline.step(f.map_err(anyhow::Error::msg)?)?;
+    }
+    let mut c = BenchCollector::default();
+    let t = std::time::Instant::now();
+    let reps = n.div_ceil(job.frames.len().max(1));
+    run(&mut pipeline, Box::new(job.source(reps).take(n)), &mut c)?;
+    Ok(c.finish(mode, t.elapsed().as_secs_f64(), 0))
 }
