@@ -9,8 +9,8 @@ use bodyfuse::geom::{isometry_from_rt, Isometry3, Matrix3, Point3, Vector3};
 use bodyfuse::image::{DepthImage, Image, LabelImage, RgbImage};
 use bodyfuse::parts::Part;
 use bodyfuse::viz::{
-    camera_entity, depth_camera_entity, nearest_up_axis, person_colour, Viz, VizBox2d, VizError, VizFrame, VizMesh, VizNote,
-    VizPerson, VizSink, VizSkeleton, VizView,
+    camera_entity, depth_camera_entity, nearest_up_axis, person_colour, Viz, VizBox2d, VizError, VizFrame, VizMesh, VizNote, VizPerson,
+    VizSink, VizSkeleton, VizView,
 };
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -186,7 +186,11 @@ fn frame<'a>(d: &'a Data, i: usize) -> VizFrame<'a> {
         ],
         scene_cloud: &d.scene,
         persons,
-        scalars: vec![("persons", if i == 0 { 2.0 } else { 1.0 }), ("time/parse_ms", 12.5), ("fit/residual_mm", 9.0)],
+        scalars: vec![
+            ("persons", if i == 0 { 2.0 } else { 1.0 }),
+            ("time/parse_ms", 12.5),
+            ("fit/residual_mm", 9.0),
+        ],
         notes: vec![VizNote {
             text: format!("frame {i}"),
             warn: i == 2,
@@ -227,7 +231,11 @@ fn has(map: &BTreeMap<String, (usize, BTreeSet<String>)>, entity: &str, column: 
 
 fn print(rrd: &Path, verbose: bool) -> String {
     let p = rrd.to_str().unwrap();
-    let args: Vec<&str> = if verbose { vec!["rrd", "print", "-vvv", p] } else { vec!["rrd", "print", p] };
+    let args: Vec<&str> = if verbose {
+        vec!["rrd", "print", "-vvv", p]
+    } else {
+        vec!["rrd", "print", p]
+    };
     let (ok, text) = cli(&args);
     assert!(ok, "rerun rrd print {p} failed:\n{text}");
     text
@@ -254,19 +262,35 @@ fn rrd_has_sibling_depth_cameras_encoded_images_and_three_frames() {
     // depth cameras as siblings (nothing nested under a colour camera but its images).
     assert!(has(&m, "/world", "ViewCoordinates:xyz") > 0, "{text}");
     assert!(has(&m, "/world", "AnnotationContext:context") > 0, "{text}");
-    for cam in ["/world/cameras/a", "/world/cameras/b", "/world/cameras/a_depth", "/world/cameras/b_depth"] {
+    for cam in [
+        "/world/cameras/a",
+        "/world/cameras/b",
+        "/world/cameras/a_depth",
+        "/world/cameras/b_depth",
+    ] {
         assert!(has(&m, cam, "Pinhole:image_from_camera") > 0, "no pinhole at {cam}:\n{text}");
         assert!(has(&m, cam, "Transform3D:translation") > 0, "no pose at {cam}:\n{text}");
     }
-    let nested: Vec<&String> = m.keys().filter(|k| k.starts_with("/world/cameras/a/depth") || k.starts_with("/world/cameras/b/depth")).collect();
+    let nested: Vec<&String> = m
+        .keys()
+        .filter(|k| k.starts_with("/world/cameras/a/depth") || k.starts_with("/world/cameras/b/depth"))
+        .collect();
     assert!(nested.is_empty(), "depth nested under a colour camera: {nested:?}");
     // Three frames of JPEG colour images, PNG depth, segmentation (camera a only), boxes.
     for cam in ["a", "b"] {
         assert_eq!(has(&m, &format!("/world/cameras/{cam}/image"), "EncodedImage:blob"), 3, "{text}");
-        assert_eq!(has(&m, &format!("/world/cameras/{cam}_depth/depth"), "EncodedDepthImage:blob"), 3, "{text}");
+        assert_eq!(
+            has(&m, &format!("/world/cameras/{cam}_depth/depth"), "EncodedDepthImage:blob"),
+            3,
+            "{text}"
+        );
         assert_eq!(has(&m, &format!("/world/cameras/{cam}/boxes"), "Boxes2D:half_sizes"), 3, "{text}");
     }
-    let raw: Vec<&String> = m.iter().filter(|(_, (_, c))| c.iter().any(|c| c.starts_with("Image:") || c.starts_with("DepthImage:"))).map(|(k, _)| k).collect();
+    let raw: Vec<&String> = m
+        .iter()
+        .filter(|(_, (_, c))| c.iter().any(|c| c.starts_with("Image:") || c.starts_with("DepthImage:")))
+        .map(|(k, _)| k)
+        .collect();
     assert!(raw.is_empty(), "raw (unencoded) images logged at {raw:?}");
     assert_eq!(has(&m, "/world/cameras/a/parts", "SegmentationImage:buffer"), 3, "{text}");
     // Persons: track 1 in every frame with mesh and skeleton; track 2 logged once, then cleared.
@@ -285,12 +309,19 @@ fn rrd_has_sibling_depth_cameras_encoded_images_and_three_frames() {
     }
     assert_eq!(has(&m, "/notes", "TextLog:text"), 3, "{text}");
     // The blueprint: active, with views, and the clutter hidden in the 3D view.
-    assert!(text.contains("BlueprintActivationCommand") && text.contains("make_active: true"), "{text}");
-    let views = m.iter().filter(|(k, (_, c))| k.starts_with("/view/") && c.contains("ViewBlueprint:class_identifier")).count();
+    assert!(
+        text.contains("BlueprintActivationCommand") && text.contains("make_active: true"),
+        "{text}"
+    );
+    let views = m
+        .iter()
+        .filter(|(k, (_, c))| k.starts_with("/view/") && c.contains("ViewBlueprint:class_identifier"))
+        .count();
     // 3D + 2 colour + 2 depth + 3 plots + text log.
     assert_eq!(views, 9, "{text}");
     assert!(
-        m.iter().any(|(k, (_, c))| k.ends_with("/overrides/world/debug/visualizers") && c.contains("EntityBehavior:visible")),
+        m.iter()
+            .any(|(k, (_, c))| k.ends_with("/overrides/world/debug/visualizers") && c.contains("EntityBehavior:visible")),
         "{text}"
     );
     let verbose = print(&rrd, true);
@@ -310,12 +341,23 @@ fn served_stream_reaches_a_viewer_that_joins_mid_run() {
     let client_rrd = dir.path().join("client.rrd");
     let d = data();
     let port = free_port();
-    let viz = Viz::new("bodyfuse_test", &[VizSink::Serve { bind: format!("127.0.0.1:{port}") }]).unwrap();
+    let viz = Viz::new(
+        "bodyfuse_test",
+        &[VizSink::Serve {
+            bind: format!("127.0.0.1:{port}"),
+        }],
+    )
+    .unwrap();
     let url = viz.serve_url().unwrap();
     assert_eq!(url, format!("rerun+http://127.0.0.1:{port}/proxy"));
     // A second server on the same port is a sink error, not a silent failure.
     assert!(matches!(
-        Viz::new("bodyfuse_test", &[VizSink::Serve { bind: format!("127.0.0.1:{port}") }]),
+        Viz::new(
+            "bodyfuse_test",
+            &[VizSink::Serve {
+                bind: format!("127.0.0.1:{port}")
+            }]
+        ),
         Err(VizError::Sink { .. })
     ));
     viz.log_setup(&rig(), [0.0, -1.0, 0.0]).unwrap();
@@ -351,12 +393,18 @@ fn served_stream_reaches_a_viewer_that_joins_mid_run() {
     viz.close().unwrap();
     let text = print(&client_rrd, false);
     let m = entities(&text);
-    assert!(has(&m, "/world/cameras/a", "Pinhole:image_from_camera") > 0, "static set-up missing:\n{text}");
+    assert!(
+        has(&m, "/world/cameras/a", "Pinhole:image_from_camera") > 0,
+        "static set-up missing:\n{text}"
+    );
     assert!(has(&m, "/world", "ViewCoordinates:xyz") > 0, "{text}");
     assert!(text.contains("BlueprintActivationCommand"), "blueprint missing:\n{text}");
     let verbose = print(&client_rrd, true);
     for i in 3..6 {
-        assert!(verbose.contains(&format!("[frame {i}]")), "frame {i} logged after the client joined is missing");
+        assert!(
+            verbose.contains(&format!("[frame {i}]")),
+            "frame {i} logged after the client joined is missing"
+        );
     }
 }
 
@@ -374,7 +422,12 @@ fn bad_inputs_are_errors_not_panics() {
     v.log_frame(&frame(&d0, 0)).unwrap();
     v.close().unwrap();
     assert!(matches!(
-        Viz::new("bodyfuse_test", &[VizSink::Serve { bind: "not an address".into() }]),
+        Viz::new(
+            "bodyfuse_test",
+            &[VizSink::Serve {
+                bind: "not an address".into()
+            }]
+        ),
         Err(VizError::Sink { .. })
     ));
     let d = data();

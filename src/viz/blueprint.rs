@@ -9,7 +9,9 @@
 //! with an activation command (the same path `Blueprint::send` takes).
 
 use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg};
-use rerun::external::re_sdk_types::blueprint::archetypes::{ContainerBlueprint, EntityBehavior, ViewBlueprint, ViewContents, ViewportBlueprint};
+use rerun::external::re_sdk_types::blueprint::archetypes::{
+    ContainerBlueprint, EntityBehavior, ViewBlueprint, ViewContents, ViewportBlueprint,
+};
 use rerun::external::re_sdk_types::blueprint::components::{
     AutoLayout, AutoViews, ColumnShare, ContainerKind, IncludedContent, QueryExpression, RootContainer, RowShare, ViewClass,
 };
@@ -126,8 +128,7 @@ impl Node {
                 for c in children {
                     c.log(bp)?;
                 }
-                let mut arch = ContainerBlueprint::new(*kind)
-                    .with_contents(children.iter().map(|c| IncludedContent(c.path().into())));
+                let mut arch = ContainerBlueprint::new(*kind).with_contents(children.iter().map(|c| IncludedContent(c.path().into())));
                 if let Some(n) = name {
                     arch = arch.with_display_name(Name(n.clone().into()));
                 }

@@ -92,7 +92,14 @@ pub fn jpeg(img: &RgbImage, quality: i32) -> Result<Vec<u8>, EncodeError> {
         height: h,
         message: e.to_string(),
     })?;
-    imencode(".jpg", &bgr, &[imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)], "JPEG", w, h)
+    imencode(
+        ".jpg",
+        &bgr,
+        &[imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)],
+        "JPEG",
+        w,
+        h,
+    )
 }
 
 /// Encodes a uint16 depth image as a lossless 16-bit PNG (fast compression level).

@@ -634,9 +634,7 @@ impl Viz {
                         bones.push([p32(&s.joints[k]), p32(&s.joints[j])]);
                     }
                 }
-                let arch = rerun::LineStrips3D::new(bones)
-                    .with_colors([colour(pc)])
-                    .with_radii([0.008f32]);
+                let arch = rerun::LineStrips3D::new(bones).with_colors([colour(pc)]).with_radii([0.008f32]);
                 self.log(&e, &arch)?;
                 let arch = rerun::Points3D::new(s.joints.iter().map(p32))
                     .with_colors([colour(pc)])
@@ -782,9 +780,7 @@ impl Drop for Viz {
 /// the right. Clutter (fusion centroids and ellipsoids, the scene cloud's body points,
 /// depth images back-projected in 3D) is logged but hidden in the 3D view.
 fn layout(camera_ids: &[&str]) -> Node {
-    let mut scene = View::new("3D", "scene", "world")
-        .hide("world/debug")
-        .hide("world/scene/body");
+    let mut scene = View::new("3D", "scene", "world").hide("world/debug").hide("world/scene/body");
     for id in camera_ids {
         scene = scene.hide(format!("{}/depth", depth_camera_entity(id)));
     }
