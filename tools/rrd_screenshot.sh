@@ -34,7 +34,8 @@ trap 'kill "$server" 2>/dev/null || true; rm -f "$log"' EXIT
 # The viewer URL carries the data source; wait for the server to print it.
 url=""
 for _ in $(seq 1 60); do
-  url="$(grep -o "http://[^ ]*:$web_port[^ ]*" "$log" | head -n1 || true)"
+  # "Hosting a web-viewer at http://0.0.0.0:PORT - connect at http://127.0.0.1:PORT?url=…"
+  url="$(sed 's/\x1b\[[0-9;]*m//g' "$log" | grep -o "connect at http://[^ ]*" | head -n1 | cut -d' ' -f3 || true)"
   [ -n "$url" ] && break
   sleep 0.5
 done

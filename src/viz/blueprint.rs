@@ -10,10 +10,11 @@
 
 use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg};
 use rerun::external::re_sdk_types::blueprint::archetypes::{
-    ContainerBlueprint, EntityBehavior, ViewBlueprint, ViewContents, ViewportBlueprint,
+    ContainerBlueprint, EntityBehavior, PanelBlueprint, TimePanelBlueprint, ViewBlueprint, ViewContents, ViewportBlueprint,
 };
 use rerun::external::re_sdk_types::blueprint::components::{
-    AutoLayout, AutoViews, ColumnShare, ContainerKind, IncludedContent, QueryExpression, RootContainer, RowShare, ViewClass,
+    AutoLayout, AutoViews, ColumnShare, ContainerKind, IncludedContent, PanelState, QueryExpression, RootContainer, RowShare, TimelineName,
+    ViewClass,
 };
 use rerun::external::re_sdk_types::components::Name;
 use rerun::external::re_sdk_types::datatypes::{Bool, Float32};
@@ -88,8 +89,13 @@ impl Node {
     pub fn tabs(children: Vec<Node>) -> Node {
         Self::container(ContainerKind::Tabs, None, children, &[])
     }
-    pub fn grid(name: &str, children: Vec<Node>) -> Node {
-        Self::container(ContainerKind::Grid, Some(name), children, &[])
+    /// A grid with `columns` columns (`None`: the viewer picks).
+    pub fn grid(name: &str, children: Vec<Node>, columns: Option<u32>) -> Node {
+        let mut g = Self::container(ContainerKind::Grid, Some(name), children, &[]);
+        if let Node::Container { grid_columns, .. } = &mut g {
+            *grid_columns = columns;
+        }
+        g
     }
 
     fn path(&self) -> String {
@@ -165,6 +171,15 @@ pub fn send(rec: &RecordingStream, app_id: &'static str, root: &Node) -> Recordi
         viewport = viewport.with_root_container(RootContainer((*id).into()));
     }
     bp.log("viewport", &viewport)?;
+    // The views get the room: selection panel collapsed, the time panel down to its play bar
+    // (on the `frame` timeline, which every frame has).
+    bp.log("selection_panel", &PanelBlueprint::new().with_state(PanelState::Collapsed))?;
+    bp.log(
+        "time_panel",
+        &TimePanelBlueprint::new()
+            .with_state(PanelState::Collapsed)
+            .with_timeline(TimelineName("frame".into())),
+    )?;
     let msgs: Vec<LogMsg> = storage.take();
     let Some(blueprint_id) = msgs.iter().find_map(|m| match m {
         LogMsg::SetStoreInfo(info) => Some(info.info.store_id.clone()),

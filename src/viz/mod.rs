@@ -219,11 +219,11 @@ fn colour([r, g, b]: [u8; 3]) -> rerun::Color {
     rerun::Color::from_rgb(r, g, b)
 }
 
-/// Colour of a background point: the sampled colour pulled towards light grey and made
-/// translucent, so the room stays readable without drowning the people.
+/// Colour of a background point: the sampled colour pulled most of the way to light grey, so
+/// the room stays readable without drowning the people (the viewer draws points opaque).
 fn background_colour([r, g, b]: [u8; 3]) -> rerun::Color {
-    let mix = |c: u8| (0.35 * c as f32 + 0.65 * 150.0) as u8;
-    rerun::Color::from_unmultiplied_rgba(mix(r), mix(g), mix(b), 110)
+    let mix = |c: u8| (0.3 * c as f32 + 0.7 * 190.0) as u8;
+    rerun::Color::from_rgb(mix(r), mix(g), mix(b))
 }
 
 /// Entity path of camera `id`'s colour camera (the id is escaped as one path part).
@@ -597,7 +597,8 @@ impl Viz {
         )
         .with_labels([label.as_str()])
         .with_colors([colour(pc)])
-        .with_radii([rerun::Radius::new_ui_points(1.0)]);
+        .with_radii([rerun::Radius::new_ui_points(1.0)])
+        .with_fill_mode(rerun::FillMode::MajorWireframe);
         self.log(&format!("{base}/box"), &arch)?;
         let e = format!("{base}/mesh");
         match &p.mesh {
@@ -792,6 +793,8 @@ fn layout(camera_ids: &[&str]) -> Node {
         .iter()
         .map(|id| Node::View(View::new("2D", format!("{id} depth"), depth_camera_entity(id))))
         .collect();
+    // Up to three rows of cameras in the (tall, narrow) image column.
+    let columns = Some((camera_ids.len() as u32).div_ceil(3).max(1));
     let plots = Node::horizontal(
         vec![
             Node::View(View::new("TimeSeries", "counts", "metrics").contents(["+ $origin/**", "- $origin/time/**", "- $origin/fit/**"])),
@@ -805,7 +808,10 @@ fn layout(camera_ids: &[&str]) -> Node {
             Node::vertical(vec![Node::View(scene), plots], &[3.0, 1.0]),
             Node::vertical(
                 vec![
-                    Node::tabs(vec![Node::grid("cameras", colour_views), Node::grid("depth", depth_views)]),
+                    Node::tabs(vec![
+                        Node::grid("cameras", colour_views, columns),
+                        Node::grid("depth", depth_views, columns),
+                    ]),
                     Node::View(View::new("TextLog", "notes", "notes")),
                 ],
                 &[3.0, 1.0],
