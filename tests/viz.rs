@@ -253,6 +253,10 @@ fn rrd_has_sibling_depth_cameras_encoded_images_and_three_frames() {
         viz.log_frame(&frame(&d, i)).unwrap();
     }
     viz.close().unwrap();
+    // VIZ_TEST_RRD=<path> keeps a copy to look at (tools/rrd_screenshot.sh).
+    if let Some(keep) = std::env::var_os("VIZ_TEST_RRD") {
+        std::fs::copy(&rrd, keep).unwrap();
+    }
 
     let (ok, text) = cli(&["rrd", "verify", rrd.to_str().unwrap()]);
     assert!(ok, "rerun rrd verify failed:\n{text}");

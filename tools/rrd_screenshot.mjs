@@ -1,7 +1,7 @@
 // Screenshots a Rerun web viewer page with Debian's chromium (software GL), for looking at what
 // a user of the .rrd sees. Used by tools/rrd_screenshot.sh; needs npm `playwright-core`.
 //
-//   node tools/rrd_screenshot.mjs <viewer-url> <out.png> [wait_s=45] [WxH=1600x1000]
+//   [CLICK=x,y] node tools/rrd_screenshot.mjs <viewer-url> <out.png> [wait_s=45] [WxH=1600x1000]
 import { createRequire } from 'module';
 
 // PLAYWRIGHT_DIR: the folder whose node_modules holds playwright-core.
@@ -26,6 +26,13 @@ try {
   page.on('console', (m) => { if (m.type() === 'error') console.error(`[viewer] ${m.text()}`); });
   await page.goto(url, { waitUntil: 'load', timeout: 60000 });
   await page.waitForTimeout(waitS * 1000);
+  // CLICK: optional "x,y" page position to click before the screenshot (the viewer is one
+  // canvas, so tabs and views are reached by position, e.g. the "depth" tab).
+  if (process.env.CLICK) {
+    const [x, y] = process.env.CLICK.split(',').map(Number);
+    await page.mouse.click(x, y);
+    await page.waitForTimeout(5000);
+  }
   await page.screenshot({ path: out });
   console.log(`wrote ${out}`);
 } finally {

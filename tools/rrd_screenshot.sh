@@ -2,7 +2,10 @@
 # Opens a saved .rrd in the Rerun web viewer (`rerun --serve-web`) and screenshots it with a
 # headless chromium, to look at what a user sees (layout, per-view errors, colours).
 #
-#   tools/rrd_screenshot.sh <file.rrd> <out.png> [wait_s=45] [WxH=1600x1000]
+#   [CLICK=x,y] tools/rrd_screenshot.sh <file.rrd> <out.png> [wait_s=45] [WxH=1600x1000]
+#
+# CLICK is a page position to click before the screenshot (the viewer is one canvas; with the
+# default layout at 1400x860 the "depth" tab is at CLICK=1045,40).
 #
 # Needs: Debian's chromium (`apt-get install -y --no-install-recommends chromium`) and npm
 # `playwright-core` in $PLAYWRIGHT_DIR (default /tmp/rrd_screenshot; installed there on first
