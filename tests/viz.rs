@@ -467,3 +467,50 @@ fn bad_inputs_are_errors_not_panics() {
     assert_eq!(camera_entity("a"), "world/cameras/a");
     assert_eq!(depth_camera_entity("a"), "world/cameras/a_depth");
 }
+
+#[test]
+fn colour_is_jpeg_and_depth_is_lossless_png() {
+    use bodyfuse::viz::encode;
+    // A full-HD frame with texture (gradients and a deterministic pattern), 6 MiB raw.
+    let (w, h) = (1920u32, 1080u32);
+    let mut img: RgbImage = Image::new(w, h, 3);
+    for v in 0..h {
+        for u in 0..w {
+            let n = ((u * 7919 + v * 104729) % 31) as u8;
+            img.pixel_mut(u, v)
+                .copy_from_slice(&[(u / 8) as u8 ^ n, (v / 5) as u8, ((u + v) / 12) as u8]);
+        }
+    }
+    let t0 = Instant::now();
+    let jpeg = encode::jpeg(&img, encode::JPEG_QUALITY).unwrap();
+    let jpeg_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let raw = img.data.len();
+    println!("full-HD JPEG: {} KiB of {} KiB raw, {jpeg_ms:.1} ms", jpeg.len() / 1024, raw / 1024);
+    assert!(jpeg.len() * 5 < raw, "JPEG {} bytes for {raw} raw bytes", jpeg.len());
+    let back = bodyfuse::cv::decode_rgb(&jpeg).unwrap();
+    assert_eq!((back.width, back.height), (w, h));
+    let mae = back
+        .data
+        .iter()
+        .zip(&img.data)
+        .map(|(a, b)| (*a as i32 - *b as i32).abs() as f64)
+        .sum::<f64>()
+        / raw as f64;
+    assert!(mae < 8.0, "JPEG mean abs error {mae:.2}");
+
+    let mut depth: DepthImage = Image::new(640, 576, 1);
+    for (i, d) in depth.data.iter_mut().enumerate() {
+        *d = if i % 97 == 0 {
+            0
+        } else {
+            500 + (i % 640) as u16 * 7 + (i / 640) as u16
+        };
+    }
+    let png = encode::png16(&depth).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("d.png");
+    std::fs::write(&p, &png).unwrap();
+    let back = bodyfuse::cv::read_depth(&p).unwrap();
+    assert_eq!(back.data, depth.data, "16-bit PNG depth is lossless");
+    assert!(png.len() < depth.data.len() * 2);
+}

@@ -28,6 +28,7 @@ use crate::geom::{Isometry3, Point3};
 use crate::image::{DepthImage, LabelImage, RgbImage};
 use crate::parts::Part;
 use blueprint::{Node, View};
+use rayon::prelude::*;
 use rerun::sink::LogSink;
 use rerun::{EntityPathPart, RecordingStream, RecordingStreamBuilder};
 use std::collections::BTreeSet;
@@ -224,6 +225,26 @@ fn colour([r, g, b]: [u8; 3]) -> rerun::Color {
 fn background_colour([r, g, b]: [u8; 3]) -> rerun::Color {
     let mix = |c: u8| (0.3 * c as f32 + 0.7 * 190.0) as u8;
     rerun::Color::from_rgb(mix(r), mix(g), mix(b))
+}
+
+/// A view's images, compressed for the stream.
+struct EncodedView {
+    jpeg: Option<Vec<u8>>,
+    png: Option<Vec<u8>>,
+}
+
+fn encode_view(v: &VizView) -> Result<EncodedView, VizError> {
+    let enc = |what, source| VizError::Encode {
+        camera_id: v.camera_id.to_owned(),
+        what,
+        source,
+    };
+    let jpeg = v
+        .color
+        .map(|img| encode::jpeg(img, encode::JPEG_QUALITY).map_err(|s| enc("colour image", s)))
+        .transpose()?;
+    let png = v.depth.map(|d| encode::png16(d).map_err(|s| enc("depth image", s))).transpose()?;
+    Ok(EncodedView { jpeg, png })
 }
 
 /// Entity path of camera `id`'s colour camera (the id is escaped as one path part).
@@ -475,8 +496,11 @@ impl Viz {
             return Ok(()); // nothing to encode for a disabled stream
         }
         self.set_frame(f.frame, f.timestamp_s);
-        for v in &f.views {
-            self.log_view(v)?;
+        // Encoding dominates the logging cost (a full-HD JPEG takes ~20 ms), so the views
+        // are encoded in parallel before anything is logged.
+        let encoded: Vec<EncodedView> = f.views.par_iter().map(encode_view).collect::<Result<_, _>>()?;
+        for (v, e) in f.views.iter().zip(encoded) {
+            self.log_view(v, e)?;
         }
         self.log_scene(f.scene_cloud)?;
         let now: BTreeSet<u32> = f.persons.iter().map(|p| p.track_id).collect();
@@ -505,17 +529,11 @@ impl Viz {
         Ok(())
     }
 
-    fn log_view(&self, v: &VizView) -> Result<(), VizError> {
+    fn log_view(&self, v: &VizView, encoded: EncodedView) -> Result<(), VizError> {
         let base = camera_entity(v.camera_id);
-        let enc = |what, source| VizError::Encode {
-            camera_id: v.camera_id.to_owned(),
-            what,
-            source,
-        };
         let e = format!("{base}/image");
-        match v.color {
-            Some(img) => {
-                let jpeg = encode::jpeg(img, encode::JPEG_QUALITY).map_err(|s| enc("colour image", s))?;
+        match encoded.jpeg {
+            Some(jpeg) => {
                 let arch = rerun::EncodedImage::from_file_contents(jpeg)
                     .with_media_type(rerun::MediaType::JPEG)
                     .with_draw_order(0.0);
@@ -536,9 +554,8 @@ impl Viz {
         }
         self.log_boxes2d(&format!("{base}/boxes"), &v.boxes)?;
         let e = format!("{}/depth", depth_camera_entity(v.camera_id));
-        match v.depth {
-            Some(d) => {
-                let png = encode::png16(d).map_err(|s| enc("depth image", s))?;
+        match encoded.png {
+            Some(png) => {
                 let arch = rerun::EncodedDepthImage::new(png)
                     .with_media_type(rerun::MediaType::PNG)
                     .with_meter(v.depth_units_per_m as f32);
@@ -658,7 +675,7 @@ impl Viz {
         parts: Option<&LabelImage>,
         boxes_px: &[[f32; 4]],
     ) -> Result<(), VizError> {
-        self.log_view(&VizView {
+        let v = VizView {
             camera_id: &cam.id,
             color,
             labels: parts,
@@ -672,7 +689,9 @@ impl Viz {
                     score: 1.0,
                 })
                 .collect(),
-        })
+        };
+        let e = encode_view(&v)?;
+        self.log_view(&v, e)
     }
 
     /// Logs a labelled cloud at `entity` (e.g. `world/cloud`).
