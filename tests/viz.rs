@@ -266,6 +266,7 @@ fn rrd_has_sibling_depth_cameras_encoded_images_and_three_frames() {
     // depth cameras as siblings (nothing nested under a colour camera but its images).
     assert!(has(&m, "/world", "ViewCoordinates:xyz") > 0, "{text}");
     assert!(has(&m, "/world", "AnnotationContext:context") > 0, "{text}");
+    assert!(has(&m, "/world/cameras", "AnnotationContext:context") > 0, "{text}");
     for cam in [
         "/world/cameras/a",
         "/world/cameras/b",

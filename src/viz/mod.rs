@@ -2,7 +2,8 @@
 //!
 //! Entity layout (world frame = the rig's world frame, metres):
 //! - `world`: `ViewCoordinates` from the rig's up axis and the part legend (`AnnotationContext`),
-//!   both static.
+//!   both static; `world/cameras` has the legend with a transparent background for the 2D
+//!   segmentation overlays.
 //! - `world/cameras/<id>`: colour camera pose (`Transform3D`) and `Pinhole`, static; per frame
 //!   `image` (JPEG `EncodedImage`), `parts` (`SegmentationImage`), `boxes` (person boxes,
 //!   coloured and labelled by track).
@@ -448,22 +449,30 @@ impl Viz {
         blueprint::send(&self.rec, self.app_id, &layout(&ids)).map_err(|e| log_err("blueprint", e))
     }
 
+    /// The part legend. Two copies: under `world/cameras` background is transparent, so the
+    /// segmentation overlay does not tint the image outside people; for the 3D entities
+    /// background-labelled points are grey.
     fn log_part_annotations(&self) -> Result<(), VizError> {
-        let classes: Vec<rerun::datatypes::ClassDescription> = Part::ALL
-            .iter()
-            .map(|p| {
-                let [r, g, b] = p.colour();
-                // Background is transparent so the segmentation overlay does not darken
-                // the image outside people.
-                let c = if *p == Part::Background {
-                    rerun::datatypes::Rgba32::from_unmultiplied_rgba(0, 0, 0, 0)
-                } else {
-                    rerun::datatypes::Rgba32::from_rgb(r, g, b)
-                };
-                (p.id() as u16, p.name(), c).into()
-            })
-            .collect();
-        self.log_static("world", &rerun::AnnotationContext::new(classes))
+        let legend = |background: rerun::datatypes::Rgba32| {
+            let classes: Vec<rerun::datatypes::ClassDescription> = Part::ALL
+                .iter()
+                .map(|p| {
+                    let [r, g, b] = p.colour();
+                    let c = if *p == Part::Background {
+                        background
+                    } else {
+                        rerun::datatypes::Rgba32::from_rgb(r, g, b)
+                    };
+                    (p.id() as u16, p.name(), c).into()
+                })
+                .collect();
+            rerun::AnnotationContext::new(classes)
+        };
+        self.log_static("world", &legend(rerun::datatypes::Rgba32::from_rgb(150, 150, 150)))?;
+        self.log_static(
+            "world/cameras",
+            &legend(rerun::datatypes::Rgba32::from_unmultiplied_rgba(0, 0, 0, 0)),
+        )
     }
 
     /// Logs the rig (static): colour camera poses and pinholes at [`camera_entity`], depth
