@@ -39,3 +39,4 @@ pub mod recording;
 pub mod service;
 pub mod sim;
 pub mod viz;
+pub mod wire;
