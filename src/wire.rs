@@ -19,7 +19,7 @@
 //! |---|---|---|---|---|
 //! | header | 4 | magic | `b"BFVR"` | refused otherwise ([`WireError::BadMagic`]) |
 //! | | 2 | version | `u16` | `1`; any other is [`WireError::UnsupportedVersion`] |
-//! | | 2 | flags | `u16` | bit 0: `timestamp_s` present; bit 1: `boxes` present; other bits must be 0 |
+//! | | 2 | flags | `u16` | bit 0: `timestamp_s` present; bit 1: `boxes` present; bit 2: person column constant; bit 3: camera column constant; other bits must be 0 |
 //! | | 8 | camera_index | `u64` | index of the camera in the rig |
 //! | | 8 | frame | `u64` | frame set index |
 //! | | 8 | frame_index | `u64` | the camera's own frame index |
@@ -32,8 +32,8 @@
 //! | points (struct of arrays) | 12·N | p_world | `[f32; 3]` × N | x, y, z of point 0, then point 1, …; finite |
 //! | | 3·N | rgb | `[u8; 3]` × N | |
 //! | | N | part | `u8` × N | < `parts::NUM_PARTS` |
-//! | | 2·N | person | `u16` × N | `0xFFFF` = no person |
-//! | | N | camera | `u8` × N | |
+//! | | 2·N, or 2 | person | `u16` × N | `0xFFFF` = no person; one `u16` for all when flag bit 2 |
+//! | | N, or 1 | camera | `u8` × N | one `u8` for all when flag bit 3 |
 //! | depth pixels | 4·M | depth_pixels | `u32` × M | `v · width + u` |
 //! | detections | 20·D | box_px, score | `[f32; 4]`, `f32` | per detection; finite |
 //! | times | 32 | parse_ms, backproject_ms, boxes_ms, total_ms | `f64` × 4 | |
@@ -49,8 +49,11 @@
 //! | notes | per note: 1 | kind | `u8` | 0 source, 1 no_colour, 2 no_depth, 3 parser, 4 detector, 5 back_projection, 6 no_valid_depth, 7 boxes, 8 fusion |
 //! | | per note | fields | `str` … | kinds 3 and 4: name then message; 6: none; others: message |
 //!
-//! A view of N points with depth pixels costs 23·N bytes plus about 100 bytes and its
-//! detections, boxes and notes (a 640×480 camera's 50 000 points: about 1.15 MB).
+//! A column is sent as one value exactly when the view has points and all of them share that
+//! value (a camera stage's points all have `person = 0xFFFF` and its own camera index), so a
+//! camera stage's view of N points costs 20·N bytes (16 per point, 4 per depth pixel) plus
+//! about 100 bytes and its detections, boxes and notes: the sample recording's 99 000-point
+//! views are 1.98 MB (JSON: 10.6 MB).
 //!
 //! The encoding is canonical: a view has one encoding, so `encode_view(&decode_view(b)?) == b`
 //! for every message `b` that is accepted.
@@ -82,11 +85,17 @@ pub const VERSION: u16 = 1;
 const FLAG_TIMESTAMP: u16 = 1 << 0;
 /// Flag bit: the message holds the view boxes section.
 const FLAG_BOXES: u16 = 1 << 1;
-const KNOWN_FLAGS: u16 = FLAG_TIMESTAMP | FLAG_BOXES;
+/// Flag bit: every point has the same `person` (a camera stage's points all have
+/// `NO_PERSON`), sent once instead of per point.
+const FLAG_PERSON_CONSTANT: u16 = 1 << 2;
+/// Flag bit: every point has the same `camera` (a camera stage's points all have its own).
+const FLAG_CAMERA_CONSTANT: u16 = 1 << 3;
+const KNOWN_FLAGS: u16 = FLAG_TIMESTAMP | FLAG_BOXES | FLAG_PERSON_CONSTANT | FLAG_CAMERA_CONSTANT;
 
 /// Bytes of the fixed part of the header (magic to n_notes, before camera_id).
 const HEADER_BYTES: usize = 4 + 2 + 2 + 8 * 4 + 4 * 4;
-/// Bytes per point in the point block: p_world 12, rgb 3, part 1, person 2, camera 1.
+/// Bytes per point in the point block with every column sent in full: p_world 12, rgb 3,
+/// part 1, person 2, camera 1. A camera stage's view sends person and camera once (16 per point).
 pub const POINT_BYTES: usize = 19;
 const DETECTION_BYTES: usize = 20;
 const TIMES_BYTES: usize = 32;
@@ -150,7 +159,12 @@ pub enum WireError {
     #[error("view message cut short in `{field}`: needs {needed} bytes, {available} left")]
     Truncated { field: String, needed: u64, available: u64 },
     #[error("`{field}` claims {claimed} entries, which need at least {needed} bytes; only {available} left")]
-    CountExceedsPayload { field: String, claimed: u64, needed: u64, available: u64 },
+    CountExceedsPayload {
+        field: String,
+        claimed: u64,
+        needed: u64,
+        available: u64,
+    },
     #[error("`{field}` is {claimed}, over the limit of {limit}")]
     OverLimit { field: String, claimed: u64, limit: u64 },
     #[error("{count} bytes after the end of the view message")]
@@ -164,7 +178,11 @@ pub enum WireError {
     #[error("`{field}` has {count} entries; the format holds at most {} (u32)", u32::MAX)]
     TooLargeToEncode { field: &'static str, count: u64 },
     #[error("view from camera {camera_index} `{camera_id}`, which the rig does not have (rig cameras: {rig_cameras})")]
-    UnknownCamera { camera_index: u64, camera_id: String, rig_cameras: String },
+    UnknownCamera {
+        camera_index: u64,
+        camera_id: String,
+        rig_cameras: String,
+    },
     #[error("`{field}` is {value} in a view from camera {camera_index}")]
     WrongCamera { field: String, value: u64, camera_index: u64 },
 }
@@ -203,6 +221,15 @@ pub fn try_encode_view(view: &ViewResult) -> Result<Vec<u8>, WireError> {
     if view.boxes.is_some() {
         flags |= FLAG_BOXES;
     }
+    // A column whose values are all the same is sent once (canonical: whenever it is so).
+    let person_constant = constant_column(&view.points, |p| p.person);
+    let camera_constant = constant_column(&view.points, |p| p.camera);
+    if person_constant {
+        flags |= FLAG_PERSON_CONSTANT;
+    }
+    if camera_constant {
+        flags |= FLAG_CAMERA_CONSTANT;
+    }
     put_u16(&mut w, flags);
     put_u64(&mut w, view.camera_index as u64);
     put_u64(&mut w, view.frame as u64);
@@ -226,10 +253,18 @@ pub fn try_encode_view(view: &ViewResult) -> Result<Vec<u8>, WireError> {
         w.extend_from_slice(&p.rgb);
     }
     w.extend(pts.iter().map(|p| p.part));
-    for p in pts {
-        put_u16(&mut w, p.person);
+    if person_constant {
+        put_u16(&mut w, pts[0].person);
+    } else {
+        for p in pts {
+            put_u16(&mut w, p.person);
+        }
     }
-    w.extend(pts.iter().map(|p| p.camera));
+    if camera_constant {
+        w.push(pts[0].camera);
+    } else {
+        w.extend(pts.iter().map(|p| p.camera));
+    }
     for &px in &view.depth_pixels {
         put_u32(&mut w, px);
     }
@@ -252,12 +287,27 @@ pub fn try_encode_view(view: &ViewResult) -> Result<Vec<u8>, WireError> {
     Ok(w)
 }
 
+/// True when `points` is not empty and `f` is the same for all of them.
+fn constant_column<T: PartialEq>(points: &[LabelledPoint], f: impl Fn(&LabelledPoint) -> T) -> bool {
+    match points.first() {
+        Some(first) => {
+            let v = f(first);
+            points.iter().all(|p| f(p) == v)
+        }
+        None => false,
+    }
+}
+
 /// The encoded size of `view`, exact but for the boxes' notes (for the buffer's capacity).
 fn encoded_len_estimate(view: &ViewResult) -> usize {
     let boxes = view.boxes.as_ref().map_or(0, |b| {
         1 + 32
             + 4
-            + b.boxes.boxes.iter().map(|x| BOX_MIN_BYTES + CENTRE_BYTES * x.centres.len() + x.cameras.len()).sum::<usize>()
+            + b.boxes
+                .boxes
+                .iter()
+                .map(|x| BOX_MIN_BYTES + CENTRE_BYTES * x.centres.len() + x.cameras.len())
+                .sum::<usize>()
             + 4
             + b.notes.iter().map(|n| VIEW_NOTE_MIN_BYTES + n.message.len()).sum::<usize>()
     });
@@ -437,14 +487,26 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
     let m = r.u32("n_depth_pixels")? as usize;
     let d = r.u32("n_detections")? as usize;
     let k = r.u32("n_notes")? as usize;
+    let person_constant = flags & FLAG_PERSON_CONSTANT != 0;
+    let camera_constant = flags & FLAG_CAMERA_CONSTANT != 0;
+    if (person_constant || camera_constant) && n == 0 {
+        return Err(WireError::BadValue {
+            field: "flags".into(),
+            value: flags as u64,
+            reason: "a constant point column in a view without points",
+        });
+    }
+    // A constant column costs its one value in total instead of its size per point.
+    let point_bytes = POINT_BYTES - if person_constant { 2 } else { 0 } - if camera_constant { 1 } else { 0 };
+    let constant_bytes = if person_constant { 2 } else { 0 } + if camera_constant { 1 } else { 0 };
     let header_counts = [
-        ("points", n, limits.max_points, POINT_BYTES),
+        ("points", n, limits.max_points, point_bytes),
         ("depth_pixels", m, limits.max_points, 4),
         ("detections", d, limits.max_detections, DETECTION_BYTES),
         ("notes", k, limits.max_notes, NOTE_MIN_BYTES),
     ];
     // The camera id's length prefix and the times section follow the header whatever the counts.
-    let mut needed: u64 = 4 + TIMES_BYTES as u64;
+    let mut needed: u64 = 4 + TIMES_BYTES as u64 + constant_bytes;
     for (field, claimed, limit, bytes_each) in header_counts {
         check_limit(field, claimed, limit)?;
         needed += claimed as u64 * bytes_each as u64;
@@ -462,17 +524,25 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
     let pos = r.take(n * 12, "points.p_world")?;
     let rgb = r.take(n * 3, "points.rgb")?;
     let part = r.take(n, "points.part")?;
-    let person = r.take(n * 2, "points.person")?;
-    let camera = r.take(n, "points.camera")?;
+    // A constant column's one value is read for every point (stride 0).
+    let (person, person_stride) = if person_constant {
+        (r.take(2, "points.person")?, 0)
+    } else {
+        (r.take(n * 2, "points.person")?, 2)
+    };
+    let (camera, camera_stride) = if camera_constant {
+        (r.take(1, "points.camera")?, 0)
+    } else {
+        (r.take(n, "points.camera")?, 1)
+    };
     let mut points = Vec::with_capacity(n);
-    for (i, ((((pos, rgb), &part), person), &camera)) in pos
-        .chunks_exact(12)
-        .zip(rgb.chunks_exact(3))
-        .zip(part)
-        .zip(person.chunks_exact(2))
-        .zip(camera)
-        .enumerate()
-    {
+    for i in 0..n {
+        // In bounds: each block above holds exactly n entries (or the one constant value).
+        let pos = &pos[12 * i..12 * i + 12];
+        let rgb = &rgb[3 * i..3 * i + 3];
+        let part = part[i];
+        let person = &person[person_stride * i..person_stride * i + 2];
+        let camera = camera[camera_stride * i];
         let p_world = [f32_at(pos, 0), f32_at(pos, 4), f32_at(pos, 8)];
         if !p_world.iter().all(|c| c.is_finite()) {
             return Err(WireError::NotFinite {
@@ -489,6 +559,14 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
             person: u16::from_le_bytes([person[0], person[1]]),
             camera,
         });
+    }
+
+    // One encoding per view: a constant column sent in full is refused.
+    if !person_constant && constant_column(&points, |p| p.person) {
+        return Err(non_canonical("points.person", points[0].person as u64));
+    }
+    if !camera_constant && constant_column(&points, |p| p.camera) {
+        return Err(non_canonical("points.camera", points[0].camera as u64));
     }
 
     let depth_pixels = r
@@ -685,6 +763,14 @@ fn finite(field: &str, x: f64) -> Result<(), WireError> {
     }
 }
 
+fn non_canonical(field: &str, value: u64) -> WireError {
+    WireError::BadValue {
+        field: field.into(),
+        value,
+        reason: "every point has this value: the column must be sent once (its constant flag)",
+    }
+}
+
 fn bad_part(field: String, part: u8) -> WireError {
     WireError::BadValue {
         field,
@@ -851,7 +937,10 @@ pub fn check_against_rig(view: &ViewResult, rig: &Rig) -> Result<(), WireError> 
         }
         for (j, x) in b.boxes.boxes.iter().enumerate() {
             if let Some(i) = x.centres.iter().position(|c| c.camera_index != own) {
-                return Err(wrong(format!("boxes.boxes[{j}].centres[{i}].camera_index"), x.centres[i].camera_index));
+                return Err(wrong(
+                    format!("boxes.boxes[{j}].centres[{i}].camera_index"),
+                    x.centres[i].camera_index,
+                ));
             }
         }
     }

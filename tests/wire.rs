@@ -140,9 +140,7 @@ fn all_notes() -> Vec<CameraNote> {
         CameraNote::Boxes {
             message: "3 part regions in no detection box".into(),
         },
-        CameraNote::Fusion {
-            message: String::new(),
-        },
+        CameraNote::Fusion { message: String::new() },
     ]
 }
 
@@ -253,14 +251,19 @@ fn round_trip(v: &ViewResult) -> Vec<u8> {
 
 #[test]
 fn realistic_views_round_trip() {
-    for (ts, boxes) in [(Some(1_734_000_123.456_789), true), (None, true), (Some(0.0), false), (Some(-0.0), true)] {
+    for (ts, boxes) in [
+        (Some(1_734_000_123.456_789), true),
+        (None, true),
+        (Some(0.0), false),
+        (Some(-0.0), true),
+    ] {
         let mut v = view(50_000, 2, ts, 7);
         if !boxes {
             v.boxes = None;
         }
         let b = round_trip(&v);
-        // 19 bytes per point and 4 per depth pixel dominate.
-        let fixed = b.len() - v.points.len() * (POINT_BYTES + 4);
+        // Per point: 19 bytes less the camera column sent once, and 4 per depth pixel.
+        let fixed = b.len() - v.points.len() * (POINT_BYTES - 1 + 4);
         assert!(fixed < 2_500, "{fixed} bytes besides the points");
     }
     // Edge values survive: empty view, no-person points, extremes of every integer.
@@ -282,7 +285,8 @@ fn realistic_views_round_trip() {
     assert_eq!(encode_view(&back), b);
 }
 
-/// A small view (20 points, 2 boxes of 3 centres, 2 view notes, 3 notes) and the offsets of its
+/// A small view (20 points of several persons and one camera, so the camera column is sent
+/// once; 2 boxes of 3 centres, 2 view notes, 3 notes) and the offsets of its
 /// size fields, from the layout in the module doc.
 struct Small {
     view: ViewResult,
@@ -310,7 +314,7 @@ impl Small {
     }
     /// Start of the boxes section: header, camera id "cam1", points, depth pixels, detections, times.
     fn boxes_at(&self) -> usize {
-        60 + 4 + 19 * N_SMALL + 4 * N_SMALL + 20 * 2 + 32
+        60 + 4 + 18 * N_SMALL + 1 + 4 * N_SMALL + 20 * 2 + 32
     }
     fn box_at(&self, k: usize) -> usize {
         self.boxes_at() + 1 + 32 + 4 + k * (80 + 50 * 3 + 1)
@@ -376,7 +380,10 @@ fn every_truncation_is_an_error() {
     }
     let mut longer = s.bytes.clone();
     longer.extend_from_slice(&[0, 0, 0]);
-    assert_eq!(decode_view(&longer, &DecodeLimits::default()), Err(WireError::TrailingBytes { count: 3 }));
+    assert_eq!(
+        decode_view(&longer, &DecodeLimits::default()),
+        Err(WireError::TrailingBytes { count: 3 })
+    );
 }
 
 #[test]
@@ -425,7 +432,10 @@ fn inflated_sizes_are_refused_without_allocating() {
             available,
         }) => {
             assert_eq!((field.as_str(), claimed), ("points", u32::MAX as u64));
-            assert!(needed > 19 * u32::MAX as u64 && available < s.bytes.len() as u64, "{needed} {available}");
+            assert!(
+                needed > 18 * u32::MAX as u64 && available < s.bytes.len() as u64,
+                "{needed} {available}"
+            );
         }
         other => panic!("{other:?}"),
     }
@@ -482,7 +492,10 @@ fn wrong_magic_and_version() {
     );
     // A JSON view (what a node of the wrong kind might publish) is not a view message.
     let json = serde_json::to_vec(&s.view).unwrap();
-    assert!(matches!(decode_view(&json, &DecodeLimits::default()), Err(WireError::BadMagic { .. })));
+    assert!(matches!(
+        decode_view(&json, &DecodeLimits::default()),
+        Err(WireError::BadMagic { .. })
+    ));
     for version in [0u16, 2, 0x0100, u16::MAX] {
         let mut b = s.bytes.clone();
         b[4..6].copy_from_slice(&version.to_le_bytes());
@@ -496,8 +509,14 @@ fn wrong_magic_and_version() {
         );
         assert!(e.to_string().contains(&format!("version {version}")), "{e}");
     }
-    assert!(matches!(decode_view(b"BF", &DecodeLimits::default()), Err(WireError::Truncated { .. })));
-    assert!(matches!(decode_view(b"", &DecodeLimits::default()), Err(WireError::Truncated { .. })));
+    assert!(matches!(
+        decode_view(b"BF", &DecodeLimits::default()),
+        Err(WireError::Truncated { .. })
+    ));
+    assert!(matches!(
+        decode_view(b"", &DecodeLimits::default()),
+        Err(WireError::Truncated { .. })
+    ));
 }
 
 #[test]
@@ -530,7 +549,7 @@ fn values_the_fusion_stage_relies_on_are_checked() {
     let mut b = s.bytes.clone();
     b[points_at + 12 * 5 + 4..points_at + 12 * 5 + 8].copy_from_slice(&f32::INFINITY.to_le_bytes());
     not_finite(&b, "points.p_world[5]");
-    let det_at = points_at + 19 * N_SMALL + 4 * N_SMALL;
+    let det_at = points_at + 18 * N_SMALL + 1 + 4 * N_SMALL;
     let mut b = s.bytes.clone();
     b[det_at + 20 + 16..det_at + 20 + 20].copy_from_slice(&f32::NAN.to_le_bytes());
     not_finite(&b, "detections[1]");
@@ -552,28 +571,66 @@ fn values_the_fusion_stage_relies_on_are_checked() {
     let mut b = s.bytes.clone();
     b[s.notes_at()] = 9;
     bad_value(&b, "notes[0].kind");
+    // Constant columns: sent once exactly when every point shares the value.
+    let mut v = s.view.clone();
+    for p in &mut v.points {
+        p.person = NO_PERSON;
+    }
+    let once = encode_view(&v);
+    assert_eq!(once.len(), s.bytes.len() - 2 * (N_SMALL - 1));
+    assert_eq!(decode_view(&once, &lim).unwrap(), v);
+    let mut b = s.bytes.clone();
+    b[6] &= !(1 << 3); // camera column flagged as sent in full, but only its one value is there
+    assert!(decode_view(&b, &lim).is_err());
+    let mut b = s.bytes.clone();
+    b[6] &= !(1 << 3);
+    b.splice(
+        points_at + 18 * N_SMALL..points_at + 18 * N_SMALL,
+        std::iter::repeat_n(1u8, N_SMALL - 1),
+    );
+    bad_value(&b, "points.camera"); // the same value per point: non-canonical
+    let mut b = encode_view(&ViewResult::default());
+    b[6] |= 1 << 2;
+    bad_value(&b, "flags"); // a constant column without points
     let mut b = s.bytes.clone();
     b[60] = 0xFF;
-    assert_eq!(
-        decode_view(&b, &lim),
-        Err(WireError::BadUtf8 {
-            field: "camera_id".into()
-        })
-    );
+    assert_eq!(decode_view(&b, &lim), Err(WireError::BadUtf8 { field: "camera_id".into() }));
 }
 
 /// One mutation of an encoded message.
 #[derive(Clone, Debug)]
 enum Op {
-    Flip { pos: usize, bit: u8 },
-    Byte { pos: usize, value: u8 },
-    Truncate { pos: usize },
+    Flip {
+        pos: usize,
+        bit: u8,
+    },
+    Byte {
+        pos: usize,
+        value: u8,
+    },
+    Truncate {
+        pos: usize,
+    },
     /// Bytes of another seed message written over this one.
-    Splice { pos: usize, seed: usize, from: usize, len: usize },
+    Splice {
+        pos: usize,
+        seed: usize,
+        from: usize,
+        len: usize,
+    },
     /// A u32 at `pos` set to a value a liar would send.
-    Inflate { pos: usize, kind: usize },
-    Duplicate { pos: usize, len: usize },
-    Delete { pos: usize, len: usize },
+    Inflate {
+        pos: usize,
+        kind: usize,
+    },
+    Duplicate {
+        pos: usize,
+        len: usize,
+    },
+    Delete {
+        pos: usize,
+        len: usize,
+    },
 }
 
 fn op() -> impl Strategy<Value = Op> {
@@ -608,7 +665,11 @@ fn apply(seeds: &[Vec<u8>], seed: usize, ops: &[Op]) -> Vec<u8> {
             }
             Op::Inflate { pos, kind } => {
                 // Size fields sit at 4-byte-aligned offsets in the header; elsewhere anywhere.
-                let at = if kind % 2 == 0 { (40 + 4 * (pos % 5)).min(n.saturating_sub(4)) } else { pos % n.saturating_sub(3).max(1) };
+                let at = if kind % 2 == 0 {
+                    (40 + 4 * (pos % 5)).min(n.saturating_sub(4))
+                } else {
+                    pos % n.saturating_sub(3).max(1)
+                };
                 let value: u32 = [u32::MAX, 1 << 31, 5_000_001, 65_537, 1_000_000, 257, n as u32, 0][kind];
                 if at + 4 <= n {
                     b[at..at + 4].copy_from_slice(&value.to_le_bytes());
@@ -636,8 +697,16 @@ fn fuzz_mutated_messages() {
     let mut no_boxes = view(7, 0, None, 11);
     no_boxes.boxes = None;
     no_boxes.notes.truncate(2);
-    let seeds = vec![s.bytes.clone(), encode_view(&no_boxes), encode_view(&ViewResult::default())];
-    let cases: u32 = std::env::var("BODYFUSE_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(600);
+    let seeds = vec![
+        s.bytes.clone(),
+        encode_view(&no_boxes),
+        encode_view(&ViewResult::default()),
+        encode_view(&view(2_000, 2, Some(1.5), 13)),
+    ];
+    let cases: u32 = std::env::var("BODYFUSE_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(600);
     let config = Config {
         cases,
         failure_persistence: None,
@@ -703,7 +772,9 @@ fn views_of_unknown_cameras_are_refused_by_the_rig_check() {
     );
     let mut wrong_centre = v;
     wrong_centre.boxes.as_mut().unwrap().boxes.boxes[1].centres[2].camera_index = 2;
-    assert!(matches!(check_against_rig(&wrong_centre, rig), Err(WireError::WrongCamera { field, .. }) if field == "boxes.boxes[1].centres[2].camera_index"));
+    assert!(
+        matches!(check_against_rig(&wrong_centre, rig), Err(WireError::WrongCamera { field, .. }) if field == "boxes.boxes[1].centres[2].camera_index")
+    );
 }
 
 fn sample() -> std::path::PathBuf {
@@ -734,10 +805,24 @@ fn sample_views_round_trip_and_sizes() {
     let views = sample_views();
     assert_eq!(views.len(), rec.rig().cameras.len());
     for v in &views {
-        assert!(v.points.len() > 1000 && v.boxes.is_some(), "{}: {} points", v.camera_id, v.points.len());
+        assert!(
+            v.points.len() > 1000 && v.boxes.is_some(),
+            "{}: {} points",
+            v.camera_id,
+            v.points.len()
+        );
         let b = round_trip(v);
         check_against_rig(v, rec.rig()).unwrap_or_else(|e| panic!("{e}"));
         let json = serde_json::to_vec(v).unwrap().len();
+        // How much the columns vary (what a later version could pack tighter).
+        let constant = |f: &dyn Fn(&LabelledPoint) -> u16| v.points.iter().all(|p| f(p) == f(&v.points[0]));
+        let gaps = v.depth_pixels.windows(2).filter(|w| w[1].wrapping_sub(w[0]) > 255).count();
+        eprintln!(
+            "{}: person column constant: {}, camera column constant: {}, depth-pixel steps > 255: {gaps}",
+            v.camera_id,
+            constant(&|p| p.person),
+            constant(&|p| p.camera as u16)
+        );
         let boxes = v.boxes.as_ref().map_or(0, |b| b.boxes.boxes.len());
         let centres: usize = v.boxes.as_ref().map_or(0, |b| b.boxes.boxes.iter().map(|x| x.centres.len()).sum());
         eprintln!(
