@@ -3,10 +3,11 @@
 //! A camera node sends one message per view result; the fusion node decodes it with
 //! [`decode_view`]. Messages from the network are untrusted: every size and count is checked
 //! against [`DecodeLimits`] and against the bytes that are actually left *before* anything is
-//! allocated, every failure is a [`WireError`] naming the field (never a panic), and the decoded
-//! view takes at most about 1.6 × the payload's length in memory (the largest ratio of an
-//! element's in-memory size to its smallest encoding, a part centre's 56 / 50 bytes aside from
-//! the few fixed-size structs). [`check_against_rig`] then checks that the view comes from a
+//! allocated, and every failure is a [`WireError`] naming the field (never a panic). The decoded
+//! view takes at most 1.5 × the payload's length in memory (a box: 80 bytes on the wire, 120 in
+//! memory; a point 16 → 20 bytes), plus under 200 KiB for notes, whose in-memory size is far above
+//! their smallest encoding (a note without text is its kind byte) but whose count is bounded by
+//! [`DecodeLimits::max_notes`]. [`check_against_rig`] then checks that the view comes from a
 //! camera the rig knows.
 //!
 //! # Message format, version 1
@@ -298,7 +299,8 @@ fn constant_column<T: PartialEq>(points: &[LabelledPoint], f: impl Fn(&LabelledP
     }
 }
 
-/// The encoded size of `view`, exact but for the boxes' notes (for the buffer's capacity).
+/// The buffer's initial capacity: the encoded size with every point column in full and notes
+/// guessed at 16 bytes each (an upper bound for a camera stage's views, whose notes are few).
 fn encoded_len_estimate(view: &ViewResult) -> usize {
     let boxes = view.boxes.as_ref().map_or(0, |b| {
         1 + 32

@@ -482,6 +482,38 @@ fn a_large_claimed_view_costs_only_what_its_bytes_hold() {
 }
 
 #[test]
+fn decoded_memory_is_bounded_by_the_payload() {
+    // The documented bound: 1.5 × the payload, plus under 200 KiB for the notes.
+    let bound = |len: usize| len * 3 / 2 + (200 << 10);
+    // The worst case for notes: as many as allowed, each as small on the wire as it gets.
+    let mut v = ViewResult::default();
+    v.notes = vec![CameraNote::NoValidDepth; 1024];
+    v.boxes = Some(ViewBoxResult {
+        notes: vec![
+            ViewNote {
+                camera_index: 0,
+                message: String::new()
+            };
+            1024
+        ],
+        ..Default::default()
+    });
+    let mut boxes = view(0, 0, None, 1).boxes.unwrap().boxes;
+    boxes.boxes = vec![boxes.boxes[0].clone(); 256];
+    for b in &mut boxes.boxes {
+        b.centres.clear();
+    }
+    v.boxes.as_mut().unwrap().boxes = boxes;
+    for v in [v, view(50_000, 0, Some(1.0), 4)] {
+        let b = encode_view(&v);
+        let (r, peak) = peak_of(|| decode_view(&b, &DecodeLimits::default()));
+        assert_eq!(r.as_ref(), Ok(&v));
+        eprintln!("{} bytes decoded with a peak of {peak} bytes", b.len());
+        assert!(peak <= bound(b.len()), "{peak} bytes for {}", b.len());
+    }
+}
+
+#[test]
 fn wrong_magic_and_version() {
     let s = Small::new();
     let mut b = s.bytes.clone();
