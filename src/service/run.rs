@@ -171,9 +171,14 @@ where
     let (cams, fusion) = pipeline.split();
     let mut stats = RunStats::default();
     let (set_tx, set_rx) = sync_channel::<Result<CameraSet, String>>(1);
+    // Each stage gets its own worker pool: in one shared pool the fusion stage's short parallel
+    // jobs would queue behind the camera stage's long inference jobs (measured: fusion 5 ms
+    // alone, 110 ms behind the cameras); with two pools the OS shares the cores between them.
+    let (camera_pool, fusion_pool) = (stage_pool("camera")?, stage_pool("fusion")?);
     std::thread::scope(|scope| -> anyhow::Result<()> {
         let queue = spawn_source(scope, source, pace, stop.clone(), Arc::clone(&dropped));
-        scope.spawn(move || camera_thread(cams, queue, set_tx));
+        let pool = &camera_pool;
+        scope.spawn(move || pool.install(|| camera_thread(cams, queue, set_tx)));
         for set in set_rx.iter() {
             stats.elapsed_s = t0.elapsed().as_secs_f64();
             stats.frames_dropped = dropped.load(Ordering::SeqCst);
@@ -185,7 +190,7 @@ where
                     continue;
                 }
             };
-            let result: Result<FrameResult, PipelineError> = fuse_set(fusion, set);
+            let result: Result<FrameResult, PipelineError> = fusion_pool.install(|| fuse_set(fusion, set));
             let result = match result {
                 Ok(r) => r,
                 Err(e) => {
@@ -216,6 +221,16 @@ where
         None => StopReason::EndOfSource,
     };
     Ok(RunSummary { stop, stats })
+}
+
+/// A worker pool for one stage, as wide as the machine.
+fn stage_pool(name: &'static str) -> anyhow::Result<rayon::ThreadPool> {
+    let n = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .thread_name(move |i| format!("{name}-{i}"))
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the {name} stage's threads: {e}"))
 }
 
 /// Lets the stages wind down after an error (the camera thread must not block on a full queue).
