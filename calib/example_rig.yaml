@@ -3,6 +3,7 @@
 # World frame: floor plane z = 0, z up. `world_from_camera` is the pose of each COLOUR
 # camera's optical frame in the world (p_world = R * p_cam + t), rotation row-major.
 world_frame: "floor, z up, origin at the centre of the capture area"
+world_up: [0, 0, 1]      # the world's up direction (optional; default z up)
 cameras:
   # A registered RGB-D camera (depth already in colour pixels, e.g. RealSense aligned depth).
   - id: front

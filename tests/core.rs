@@ -366,6 +366,18 @@ mod rig_yaml {
     use super::*;
     use bodyfuse::calib::CalibError;
 
+    #[test]
+    fn world_up_is_normalised_defaults_to_z_and_must_be_a_direction() {
+        let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example_rig.yaml")).unwrap();
+        let p = Path::new("rig.yaml");
+        let body: String = base.lines().filter(|l| !l.starts_with("world_up")).map(|l| format!("{l}\n")).collect();
+        assert_eq!(Rig::from_yaml_str(&body, p).unwrap().world_up, [0.0, 0.0, 1.0]);
+        let up = Rig::from_yaml_str(&format!("world_up: [0, -2, 0]\n{body}"), p).unwrap().world_up;
+        assert_eq!(up, [0.0, -1.0, 0.0]);
+        let e = Rig::from_yaml_str(&format!("world_up: [0, 0, 0]\n{body}"), p).unwrap_err().to_string();
+        assert!(e.contains("world_up") && e.contains("rig.yaml"), "{e}");
+    }
+
     const GOOD: &str = r#"
 cameras:
   - id: a
@@ -756,6 +768,11 @@ mod import {
         std::fs::write(&path, serde_json::to_string_pretty(&json).unwrap()).unwrap();
         let rig = import_panoptic(&path).unwrap();
         assert_eq!(rig.cameras.len(), 3);
+        assert_eq!(rig.world_up, [0.0, -1.0, 0.0], "Panoptic's world is y-down");
+        // The up direction survives a save and load.
+        let saved = dir.path().join("rig.yaml");
+        rig.save(&saved).unwrap();
+        assert_eq!(bodyfuse::calib::Rig::load(&saved).unwrap().world_up, [0.0, -1.0, 0.0]);
         let p = Point3::new(0.3, -0.1, 1.4);
         for (c, (mw, mc, md)) in rig.cameras.iter().zip(&ms) {
             assert!(!c.registered);
@@ -1393,6 +1410,7 @@ mod recording {
         );
         Rig {
             world_frame: None,
+            world_up: [0.0, 0.0, 1.0],
             cameras: vec![c0, c1],
         }
     }

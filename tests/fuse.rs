@@ -801,6 +801,7 @@ mod pipeline {
         let views = render_scene(scene, faults);
         let rig = Rig {
             world_frame: None,
+            world_up: [0.0, 0.0, 1.0],
             cameras: views.iter().map(|v| v.camera.clone()).collect(),
         };
         rig.save(&dir.join("rig.yaml")).unwrap();

@@ -51,6 +51,7 @@ fn rig() -> Rig {
     let target = Point3::new(0.0, 0.0, 1.0);
     Rig {
         world_frame: None,
+        world_up: [0.0, 0.0, 1.0],
         cameras: vec![
             RgbdCamera {
                 id: "a".into(),

@@ -504,6 +504,7 @@ pub fn import_easymocap(intri_path: &Path, extri_path: &Path, opts: &EasyMocapOp
     }
     let rig = Rig {
         world_frame: Some(format!("EasyMocap world ({})", extri_path.display())),
+        world_up: [0.0, 0.0, 1.0],
         cameras,
     };
     revalidate(rig, intri_path)
@@ -641,6 +642,8 @@ pub fn import_panoptic(path: &Path) -> Result<Rig, ImportError> {
     revalidate(
         Rig {
             world_frame: Some(format!("CMU Panoptic Kinoptic world, metres ({})", path.display())),
+            // Panoptic's world is y-down (gravity along +y).
+            world_up: [0.0, -1.0, 0.0],
             cameras,
         },
         path,
@@ -779,6 +782,7 @@ pub fn import_openptrack(poses_path: &Path, intrinsics_dir: &Path, depth_units_p
     revalidate(
         Rig {
             world_frame: Some(format!("OpenPTrack world ({})", poses_path.display())),
+            world_up: [0.0, 0.0, 1.0],
             cameras,
         },
         poses_path,

@@ -153,6 +153,11 @@ pub struct CameraSpec {
 pub struct RigSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub world_frame: Option<String>,
+    /// The world's up direction (a vector in world coordinates, e.g. `[0, 0, 1]` for a z-up
+    /// floor frame, `[0, -1, 0]` for CMU Panoptic's y-down world); absent = z up. The viewer
+    /// shows the scene upright by it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub world_up: Option<[f64; 3]>,
     pub cameras: Vec<CameraSpec>,
 }
 
@@ -206,6 +211,8 @@ impl RgbdCamera {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rig {
     pub world_frame: Option<String>,
+    /// The world's up direction, unit length (default z up).
+    pub world_up: [f64; 3],
     pub cameras: Vec<RgbdCamera>,
 }
 
@@ -250,6 +257,7 @@ impl Rig {
     pub fn to_spec(&self) -> RigSpec {
         RigSpec {
             world_frame: self.world_frame.clone(),
+            world_up: (self.world_up != [0.0, 0.0, 1.0]).then_some(self.world_up),
             cameras: self.cameras.iter().map(|c| c.to_spec()).collect(),
         }
     }
@@ -541,8 +549,22 @@ impl RigSpec {
                 registered,
             });
         }
+        let world_up = match self.world_up {
+            None => [0.0, 0.0, 1.0],
+            Some(u) => {
+                let n = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
+                if !(n.is_finite() && n > 1e-9) {
+                    return Err(CalibError::Parse {
+                        path: path.to_owned(),
+                        message: format!("world_up: must be a finite non-zero vector, got {u:?}"),
+                    });
+                }
+                [u[0] / n, u[1] / n, u[2] / n]
+            }
+        };
         Ok(Rig {
             world_frame: self.world_frame.clone(),
+            world_up,
             cameras,
         })
     }

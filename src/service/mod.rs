@@ -346,13 +346,9 @@ fn frame_settled(rec: &Recording, k: usize, settle_s: f64) -> bool {
     (0..rec.num_cameras()).all(|c| settled(rec.color_path(c, k)) && settled(rec.depth_path(c, k)))
 }
 
-/// The world's up direction for the viewer (a Panoptic rig is y-down, others z-up).
+/// The world's up direction for the viewer: the rig's `world_up`.
 fn world_up(rec: &Recording) -> [f64; 3] {
-    if rec.is_panoptic() {
-        [0.0, -1.0, 0.0]
-    } else {
-        [0.0, 0.0, 1.0]
-    }
+    rec.rig().world_up
 }
 
 /// Runs `job` (see [`RunOptions`]); `progress` is called after each frame set. The report

@@ -72,6 +72,7 @@ pub fn sample_rig(cfg: &CameraConfig, rng: &mut ChaCha8Rng) -> Rig {
         .collect();
     Rig {
         world_frame: Some(WORLD_FRAME.to_string()),
+        world_up: [0.0, 0.0, 1.0],
         cameras,
     }
 }
