@@ -14,7 +14,7 @@ use std::path::PathBuf;
 /// The `bodyfuse model bench` parameter sets: every joint rotated, and body joints only (hands,
 /// jaw, eyes at rest: their correctives are skipped) — the fitter's case.
 fn poses(model: &BodyModel) -> (BodyParams, BodyParams) {
-    bodyfuse::cli::model::bench_params(model)
+    bodyfuse::body::synthetic::bench_params(model)
 }
 
 /// Prints what each case reads and the floor that sets at this machine's measured bandwidth.

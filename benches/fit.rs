@@ -113,7 +113,7 @@ fn per_person<M: Measurement>(c: &mut Criterion<M>, group: &str, s: &Setup) {
     ];
     for (name, cfg, warm) in configs {
         // As the product runs it: with the pose prior learned from the simulator's sampler.
-        let fitter = bodyfuse::cli::fitter(&s.model, &cfg).unwrap_or_else(|e| panic!("{e}"));
+        let fitter = bodyfuse::fit::production_fitter(&s.model, &cfg).unwrap_or_else(|e| panic!("{e}")).0;
         let mut k = 0;
         g.bench_function(name, |b| {
             b.iter(|| {
@@ -149,7 +149,7 @@ fn main() {
     let mut g = wall.benchmark_group("fit_wall");
     g.sample_size(10);
     // The fitter is built once per job in `run`/`eval`; a frame costs the fits alone.
-    let fitter = bodyfuse::cli::fitter(&s.model, &FitConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+    let fitter = bodyfuse::fit::production_fitter(&s.model, &FitConfig::default()).unwrap_or_else(|e| panic!("{e}")).0;
     g.bench_function("fit_frame_2_persons", |b| {
         b.iter(|| fit::fit_frame_with(&fitter, &inputs).persons.len())
     });

@@ -157,3 +157,26 @@ impl BodyModel {
         }
     }
 }
+
+/// The bench parameter sets: a reproducible "random pose" (every joint rotated, ~0.3 rad per
+/// component, some shape) and the same with every non-body joint (hands, jaw, eyes) at rest —
+/// the fitter's case.
+pub fn bench_params(m: &BodyModel) -> (super::BodyParams, super::BodyParams) {
+    let mut p = super::BodyParams::zeros(m);
+    for (j, r) in p.pose.iter_mut().enumerate() {
+        let s = j as f64 + 1.0;
+        *r = crate::geom::Vector3::new((s * 0.7).sin(), (s * 1.3).cos(), (s * 0.37).sin()) * 0.3;
+    }
+    for (b, x) in p.betas.iter_mut().enumerate() {
+        *x = ((b as f64 + 1.0) * 0.9).sin();
+    }
+    p.transl = crate::geom::Vector3::new(0.1, -0.2, 1.5);
+    let mut body = p.clone();
+    for (j, r) in body.pose.iter_mut().enumerate() {
+        if !crate::body::labels::is_body_joint(&m.joint_names()[j]) {
+            *r = crate::geom::Vector3::zeros();
+        }
+    }
+    (p, body)
+}
+

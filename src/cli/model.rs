@@ -208,28 +208,6 @@ fn fmt_time((wall, cpu): (f64, Option<f64>)) -> String {
     }
 }
 
-/// The bench parameter sets: a reproducible "random pose" (every joint rotated, ~0.3 rad per
-/// component, some shape) and the same with every non-body joint (hands, jaw, eyes) at rest —
-/// the fitter's case.
-pub fn bench_params(m: &BodyModel) -> (BodyParams, BodyParams) {
-    let mut p = BodyParams::zeros(m);
-    for (j, r) in p.pose.iter_mut().enumerate() {
-        let s = j as f64 + 1.0;
-        *r = crate::geom::Vector3::new((s * 0.7).sin(), (s * 1.3).cos(), (s * 0.37).sin()) * 0.3;
-    }
-    for (b, x) in p.betas.iter_mut().enumerate() {
-        *x = ((b as f64 + 1.0) * 0.9).sin();
-    }
-    p.transl = crate::geom::Vector3::new(0.1, -0.2, 1.5);
-    let mut body = p.clone();
-    for (j, r) in body.pose.iter_mut().enumerate() {
-        if !crate::body::labels::is_body_joint(&m.joint_names()[j]) {
-            *r = crate::geom::Vector3::zeros();
-        }
-    }
-    (p, body)
-}
-
 /// `what`'s timing, the direction bytes it reads and the floors those bytes set.
 fn report(what: &str, t: (f64, Option<f64>), bytes: Option<crate::body::cost::ForwardBytes>, bw: &Bandwidth) {
     let mut line = format!("{what}: {}", fmt_time(t));
@@ -260,7 +238,7 @@ fn max_dist(a: &[crate::geom::Point3], b: &[crate::geom::Point3]) -> f64 {
 fn bench(m: &BodyModel, iters: usize, subset: usize) -> anyhow::Result<()> {
     use crate::body::cost::{forward_bytes, read_bandwidth};
     use crate::body::VertexSet;
-    let (params, body_params) = bench_params(m);
+    let (params, body_params) = crate::body::synthetic::bench_params(m);
     println!(
         "model: {} vertices, {} joints, {} betas, {} pose features ({} of {} (vertex, joint) blocks stored)",
         m.num_vertices(),

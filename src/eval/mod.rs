@@ -3,5 +3,6 @@
 pub mod body;
 pub mod run;
 pub mod seg;
+pub mod synth;
 
 pub use run::{table, Evaluator, FrameTruth, Metrics};
