@@ -340,3 +340,105 @@ fn params_of_a_smplx_layout_model_are_written_in_the_smplx_layout_and_read_back(
         assert!(max < 1e-9, "{}: vertices off by {max} m", params.display());
     }
 }
+
+/// The vertices of a binary mesh PLY as bodyfuse writes it (float x y z, then faces).
+fn read_mesh_vertices(path: &Path) -> Vec<[f64; 3]> {
+    let b = std::fs::read(path).unwrap();
+    let end = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let header = String::from_utf8_lossy(&b[..end]);
+    let n: usize = header.lines().find_map(|l| l.strip_prefix("element vertex ")).unwrap().trim().parse().unwrap();
+    let f = |i: usize| f32::from_le_bytes(b[end + 4 * i..end + 4 * i + 4].try_into().unwrap()) as f64;
+    (0..n).map(|k| [f(3 * k), f(3 * k + 1), f(3 * k + 2)]).collect()
+}
+
+#[test]
+fn outputs_and_metrics_hold_what_they_say() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    ok(&["run", "examples/sample", "--parser", "masks", "--frames", "0", "--no-rrd", "--out", run.to_str().unwrap()]);
+    let frames = run.join("frames");
+    let cloud = bodyfuse::cloud::LabelledCloud::read_ply(&frames.join("000000.ply")).unwrap();
+    let pj = json(&frames.join("000000_persons.json"));
+    let margin = bodyfuse::pipeline::PipelineConfig::default().fusion.box_margin_m;
+    for p in pj["persons"].as_array().unwrap() {
+        let k = p["track_id"].as_u64().unwrap() as u16;
+        let pts: Vec<[f64; 3]> = cloud
+            .points
+            .iter()
+            .filter(|q| q.person == k)
+            .map(|q| q.p_world.map(|x| x as f64))
+            .collect();
+        assert!(pts.len() > 1000, "track {k}: {} points", pts.len());
+        // The box (grown by fusion's margin, as fusion uses it) holds every point of its person.
+        let (lo, hi) = (&p["bbox"]["p_min"], &p["bbox"]["p_max"]);
+        for q in &pts {
+            for a in 0..3 {
+                let (l, h) = (lo[a].as_f64().unwrap() - margin - 1e-4, hi[a].as_f64().unwrap() + margin + 1e-4);
+                assert!(q[a] >= l && q[a] <= h, "track {k}: point {q:?} outside its box on axis {a}");
+            }
+        }
+        // The body centroid is the mean of the person's written points.
+        let n = pts.len() as f64;
+        for a in 0..3 {
+            let mean = pts.iter().map(|q| q[a]).sum::<f64>() / n;
+            let c = p["centroid"][a].as_f64().unwrap();
+            assert!((mean - c).abs() < 1e-3, "track {k} axis {a}: centroid {c}, mean of its points {mean}");
+        }
+        // The fit: the posed parameters reproduce the written mesh; the completed cloud is the
+        // person's, labelled, on the mesh.
+        let fit = frames.join(format!("000000_fits/person_{k}"));
+        let mesh = read_mesh_vertices(&fit.with_extension("mesh.ply"));
+        let posed = tmp.path().join(format!("posed_{k}.npz"));
+        ok(&["model", "forward", "--model", "models/anny/anny.npz", "--params", fit.with_extension("params.npz").to_str().unwrap(), "--out", posed.to_str().unwrap()]);
+        let mut z = ndarray_npy::NpzReader::new(std::fs::File::open(&posed).unwrap()).unwrap();
+        let v: ndarray::Array2<f64> = z.by_name("vertices").unwrap();
+        assert_eq!(v.nrows(), mesh.len());
+        let worst = (0..mesh.len())
+            .map(|i| (0..3).map(|a| (v[[i, a]] - mesh[i][a]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "track {k}: posed params {worst} m from the mesh");
+        let completed = bodyfuse::cloud::LabelledCloud::read_ply(&fit.with_extension("completed.ply")).unwrap();
+        assert_eq!(completed.len(), 5000);
+        let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
+        for m in &mesh {
+            for a in 0..3 {
+                lo[a] = lo[a].min(m[a]);
+                hi[a] = hi[a].max(m[a]);
+            }
+        }
+        for q in &completed.points {
+            assert!(q.person == k && q.part != 0, "{q:?}");
+            assert!((0..3).all(|a| (q.p_world[a] as f64) >= lo[a] - 1e-4 && (q.p_world[a] as f64) <= hi[a] + 1e-4), "{q:?} off the mesh");
+        }
+    }
+    // metrics.json holds every key the README documents, and metrics.md shows the same numbers.
+    let ev = tmp.path().join("eval");
+    ok(&["eval", "examples/sample", "--parser", "masks", "--out", ev.to_str().unwrap()]);
+    let m = json(&ev.join("metrics.json"));
+    for s in ["with_mvr", "without_mvr", "refined"] {
+        for k in ["per_class_iou", "miou", "global_accuracy", "average_precision", "f1", "body_iou", "background_iou", "side_swapped_percent"] {
+            assert!(m["segmentation"][s].get(k).is_some(), "segmentation.{s}.{k}");
+        }
+    }
+    for k in ["true", "found", "matched", "visible", "frames_exact", "assignment_recall", "assignment_precision", "centroid_error_m", "identity_switches", "tracks_matched", "true_persons_matched"] {
+        assert!(m["persons"].get(k).is_some(), "persons.{k}");
+    }
+    for k in ["v2v_mm_median", "v2v_mm_mean", "j2j_mm_median", "pa_mpjpe_mm_median", "fit_ms_median", "persons_fitted", "segfit_v2v_rms_per_coordinate_mm_median", "completed_p2v_mm_median", "completed_v2p_mm_median"] {
+        assert!(m["fit"].get(k).is_some_and(|v| !v.is_null()), "fit.{k}");
+    }
+    let md = std::fs::read_to_string(ev.join("metrics.md")).unwrap();
+    let f = &m["fit"];
+    let row = format!(
+        "| {:.1} | {:.1} | {:.1} |",
+        f["v2v_mm_median"].as_f64().unwrap(),
+        f["v2v_mm_mean"].as_f64().unwrap(),
+        f["j2j_mm_median"].as_f64().unwrap()
+    );
+    assert!(md.contains(&row), "metrics.md lacks {row}:\n{md}");
+    let s = &m["segmentation"];
+    let miou = format!("canonical mIoU {:.2} (MVR) vs {:.2}", s["with_mvr"]["miou"].as_f64().unwrap(), s["without_mvr"]["miou"].as_f64().unwrap());
+    assert!(md.contains(&miou), "metrics.md lacks {miou}");
+    let p = &m["persons"];
+    let persons = format!("Persons: {} found / {} true", p["found"], p["true"]);
+    assert!(md.contains(&persons), "metrics.md lacks {persons}");
+}
