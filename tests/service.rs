@@ -442,3 +442,42 @@ fn outputs_and_metrics_hold_what_they_say() {
     let persons = format!("Persons: {} found / {} true", p["found"], p["true"]);
     assert!(md.contains(&persons), "metrics.md lacks {persons}");
 }
+
+#[test]
+fn run_serve_keeps_the_stream_up_for_a_viewer_that_joins_after_the_last_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut child = bin()
+        .args(["run", "examples/sample", "--parser", "masks", "--no-fit", "--serve", &format!("127.0.0.1:{port}"), "--out"])
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_until("the three frame sets", Duration::from_secs(120), || report_lines(&out) >= 3);
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(child.try_wait().unwrap().is_none(), "bodyfuse run --serve exited after its last frame");
+    // A viewer (the rerun CLI, saving what it receives) joins now.
+    let client_rrd = tmp.path().join("client.rrd");
+    let cli_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port().to_string();
+    let mut client = Command::new(rerun_cli())
+        .args([&format!("rerun+http://127.0.0.1:{port}/proxy"), "--save", client_rrd.to_str().unwrap(), "--port", &cli_port])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(3000));
+    signal(&client, "-INT");
+    wait_exit(&mut client, Duration::from_secs(20));
+    signal(&child, "-INT");
+    let status = wait_exit(&mut child, Duration::from_secs(30));
+    assert_eq!(status.code(), Some(0), "a complete run stopped while serving exits 0");
+    let p = Command::new(rerun_cli()).args(["rrd", "print", "-vvv"]).arg(&client_rrd).output().unwrap();
+    let text = String::from_utf8_lossy(&p.stdout);
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    for k in 0..3 {
+        assert!(text.contains(&format!("frame {k}: ")), "frame {k}'s note missing from what the late viewer got");
+    }
+    assert_eq!(json(&out.join("report.json"))["summary"]["stop"]["kind"], "end_of_source");
+}

@@ -70,7 +70,8 @@ pub struct RunArgs {
     /// Stream to a running viewer over gRPC (e.g. rerun+http://127.0.0.1:9876/proxy).
     #[arg(long)]
     pub connect: Option<String>,
-    /// Host the gRPC endpoint in-process (address or port, default 127.0.0.1:9876) for viewers to join.
+    /// Host the gRPC endpoint in-process (address or port, default 127.0.0.1:9876) for viewers to
+    /// join; after the last frame set the stream stays up until Ctrl-C.
     #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:9876")]
     pub serve: Option<String>,
     /// Save the stream to this .rrd (default: <out>/bodyfuse.rrd when no other sink is given).
@@ -264,6 +265,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         source: if a.repeat { SourceMode::Loop } else { SourceMode::Once },
         write_frames: true,
         evaluate: false,
+        linger: a.serve.is_some(),
         stop: stop_flag()?,
         out,
     };
@@ -296,6 +298,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         source: SourceMode::Once,
         write_frames: false,
         evaluate: true,
+        linger: false,
         stop: stop_flag()?,
     };
     let outcome = run_job(&job, &opts, &mut progress(Some(job.frames.len())))?;

@@ -311,6 +311,9 @@ pub struct RunOptions {
     pub write_frames: bool,
     /// Evaluate against the recording's ground truth (`metrics.json`, `metrics.md`).
     pub evaluate: bool,
+    /// With a `Serve` sink: when the source ends, keep serving the stream to viewers until
+    /// `stop` is set (the run still counts as complete).
+    pub linger: bool,
     pub stop: StopFlag,
 }
 
@@ -422,6 +425,13 @@ pub fn run_job(
             on_frame,
         ),
     };
+    // A served stream stays up for viewers after a complete run, until SIGINT/SIGTERM.
+    if opts.linger && serve_url.is_some() && matches!(result, Ok(RunSummary { stop: StopReason::EndOfSource, .. })) {
+        println!("the run is done; still serving the viewer stream at {} until Ctrl-C", serve_url.as_deref().unwrap_or(""));
+        while opts.stop.signal().is_none() {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+    }
     // Whatever happened, close the viewer stream and write the report of what was done.
     let closed = viz.map(|v| v.close());
     let summary = match result {
@@ -512,6 +522,7 @@ pub fn serve(
         source,
         write_frames: cfg.write_frames,
         evaluate: false,
+        linger: false,
         stop: stop.clone(),
     };
     run_job(&job, &opts, progress)
