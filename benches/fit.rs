@@ -149,7 +149,9 @@ fn main() {
     let mut g = wall.benchmark_group("fit_wall");
     g.sample_size(10);
     // The fitter is built once per job in `run`/`eval`; a frame costs the fits alone.
-    let fitter = bodyfuse::fit::production_fitter(&s.model, &FitConfig::default()).unwrap_or_else(|e| panic!("{e}")).0;
+    let fitter = bodyfuse::fit::production_fitter(&s.model, &FitConfig::default())
+        .unwrap_or_else(|e| panic!("{e}"))
+        .0;
     g.bench_function("fit_frame_2_persons", |b| {
         b.iter(|| fit::fit_frame_with(&fitter, &inputs).persons.len())
     });

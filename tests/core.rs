@@ -370,11 +370,17 @@ mod rig_yaml {
     fn world_up_is_normalised_defaults_to_z_and_must_be_a_direction() {
         let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/calib/example_rig.yaml")).unwrap();
         let p = Path::new("rig.yaml");
-        let body: String = base.lines().filter(|l| !l.starts_with("world_up")).map(|l| format!("{l}\n")).collect();
+        let body: String = base
+            .lines()
+            .filter(|l| !l.starts_with("world_up"))
+            .map(|l| format!("{l}\n"))
+            .collect();
         assert_eq!(Rig::from_yaml_str(&body, p).unwrap().world_up, [0.0, 0.0, 1.0]);
         let up = Rig::from_yaml_str(&format!("world_up: [0, -2, 0]\n{body}"), p).unwrap().world_up;
         assert_eq!(up, [0.0, -1.0, 0.0]);
-        let e = Rig::from_yaml_str(&format!("world_up: [0, 0, 0]\n{body}"), p).unwrap_err().to_string();
+        let e = Rig::from_yaml_str(&format!("world_up: [0, 0, 0]\n{body}"), p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("world_up") && e.contains("rig.yaml"), "{e}");
     }
 

@@ -340,7 +340,12 @@ fn run_without_rrd_with_a_detector_spec_and_a_frame_list() {
     assert!(!out.join("bodyfuse.rrd").exists(), "--no-rrd wrote an .rrd");
     assert!(!stdout.contains(".rrd"), "{stdout}");
     let report = json(&out.join("report.json"));
-    let frames: Vec<u64> = report["frames"].as_array().unwrap().iter().map(|r| r["frame"].as_u64().unwrap()).collect();
+    let frames: Vec<u64> = report["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["frame"].as_u64().unwrap())
+        .collect();
     assert_eq!(frames, [0, 2]);
     let mut detections = 0;
     for r in report["frames"].as_array().unwrap() {
@@ -428,7 +433,14 @@ fn run_with_a_config_a_body_model_and_one_frame() {
         assert_eq!(names, model.joint_names(), "{}", p.display());
         // The SMPL-X layout (issue 15 defect a): body_pose 21×3, the face and hand blocks apart.
         assert_eq!(model.num_joints(), 55);
-        for (block, n) in [("body_pose", 21), ("jaw_pose", 1), ("leye_pose", 1), ("reye_pose", 1), ("left_hand_pose", 15), ("right_hand_pose", 15)] {
+        for (block, n) in [
+            ("body_pose", 21),
+            ("jaw_pose", 1),
+            ("leye_pose", 1),
+            ("reye_pose", 1),
+            ("left_hand_pose", 15),
+            ("right_hand_pose", 15),
+        ] {
             assert_eq!(v[block].as_array().map(|a| a.len()), Some(n), "{block} in {}", p.display());
         }
         assert_eq!(v["expression"].as_array().map(|a| a.len()), Some(model.num_expression()));

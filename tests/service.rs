@@ -46,7 +46,9 @@ fn signal(child: &Child, sig: &str) {
 
 /// Lines of `report.jsonl` written so far.
 fn report_lines(out: &Path) -> usize {
-    std::fs::read_to_string(out.join("report.jsonl")).map(|t| t.lines().count()).unwrap_or(0)
+    std::fs::read_to_string(out.join("report.jsonl"))
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
 }
 
 fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
@@ -116,7 +118,11 @@ fn sigint_mid_run_finishes_the_frame_in_hand_and_leaves_valid_files() {
     assert_eq!(lines.len() as u64, done + 1);
     assert!(lines.last().unwrap().get("summary").is_some());
     assert_all_files_valid(&out);
-    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(out.join("bodyfuse.rrd")).output().unwrap();
+    let v = Command::new(rerun_cli())
+        .args(["rrd", "verify"])
+        .arg(out.join("bodyfuse.rrd"))
+        .output()
+        .unwrap();
     assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
 }
 
@@ -125,7 +131,16 @@ fn realtime_replay_drops_and_counts_what_it_cannot_keep_up_with() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
     // Ground-truth masks, no fit: each frame set still takes longer than the sample's 0.1 s.
-    let stdout = ok(&["run", "examples/sample", "--parser", "masks", "--realtime", "--no-rrd", "--out", out.to_str().unwrap()]);
+    let stdout = ok(&[
+        "run",
+        "examples/sample",
+        "--parser",
+        "masks",
+        "--realtime",
+        "--no-rrd",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let report = json(&out.join("report.json"));
     let s = &report["summary"]["stats"];
     let (done, dropped) = (s["frames_done"].as_u64().unwrap(), s["frames_dropped"].as_u64().unwrap());
@@ -153,7 +168,6 @@ fn the_service_takes_frame_sets_as_they_appear_in_a_folder_and_stops_on_sigterm(
     let live = tmp.path().join("live");
     std::fs::create_dir_all(&live).unwrap();
     std::fs::copy(repo().join("examples/sample/rig.yaml"), live.join("rig.yaml")).unwrap();
-    copy_frame(&live, 0);
     let out = tmp.path().join("out");
     let cfg = tmp.path().join("service.yaml");
     std::fs::write(
@@ -172,6 +186,10 @@ fn the_service_takes_frame_sets_as_they_appear_in_a_folder_and_stops_on_sigterm(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // The service starts before the capture program has written anything.
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(child.try_wait().unwrap().is_none(), "serve gave up on an empty live folder");
+    copy_frame(&live, 0);
     wait_until("frame 0", Duration::from_secs(120), || report_lines(&out) >= 1);
     copy_frame(&live, 1);
     wait_until("frame 1", Duration::from_secs(60), || report_lines(&out) >= 2);
@@ -222,7 +240,10 @@ fn a_camera_that_loses_its_images_mid_run_is_reported_and_the_others_fused() {
     for f in 1..3 {
         assert_eq!(cam(f, 1)["points"], 0);
         let notes: Vec<&str> = cam(f, 1)["notes"].as_array().unwrap().iter().filter_map(|n| n.as_str()).collect();
-        assert!(notes.iter().any(|n| n.contains("no colour image") && n.contains("cam1")), "{notes:?}");
+        assert!(
+            notes.iter().any(|n| n.contains("no colour image") && n.contains("cam1")),
+            "{notes:?}"
+        );
         assert!(notes.iter().any(|n| n.contains("no depth image")), "{notes:?}");
         for c in [0, 2] {
             assert!(cam(f, c)["points"].as_u64().unwrap() > 1000, "{}", cam(f, c));
@@ -235,7 +256,15 @@ fn a_camera_that_loses_its_images_mid_run_is_reported_and_the_others_fused() {
 fn tracks_keep_their_ids_and_name_the_outputs_and_eval_counts_no_identity_switch() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    ok(&["eval", "examples/sample", "--parser", "masks", "--no-fit", "--out", out.to_str().unwrap()]);
+    ok(&[
+        "eval",
+        "examples/sample",
+        "--parser",
+        "masks",
+        "--no-fit",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let m = json(&out.join("metrics.json"));
     let p = &m["persons"];
     assert_eq!(p["identity_switches"], 0, "{p}");
@@ -245,11 +274,24 @@ fn tracks_keep_their_ids_and_name_the_outputs_and_eval_counts_no_identity_switch
     assert!(md.contains("0 identity switch(es); 2 track(s) for 2 true person(s)"), "{md}");
     // The same tracks in every frame's outputs, the persons' files named by track id.
     let run = tmp.path().join("run");
-    ok(&["run", "examples/sample", "--parser", "masks", "--no-rrd", "--out", run.to_str().unwrap()]);
+    ok(&[
+        "run",
+        "examples/sample",
+        "--parser",
+        "masks",
+        "--no-rrd",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
     let mut tracks = Vec::new();
     for k in 0..3 {
         let pj = json(&run.join(format!("frames/{k:06}_persons.json")));
-        let mut ids: Vec<u64> = pj["persons"].as_array().unwrap().iter().map(|p| p["track_id"].as_u64().unwrap()).collect();
+        let mut ids: Vec<u64> = pj["persons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["track_id"].as_u64().unwrap())
+            .collect();
         ids.sort();
         for id in &ids {
             assert!(run.join(format!("frames/{k:06}_fits/person_{id}.mesh.ply")).is_file());
@@ -262,7 +304,16 @@ fn tracks_keep_their_ids_and_name_the_outputs_and_eval_counts_no_identity_switch
 #[test]
 fn bench_prints_per_stage_latency_and_frame_sets_per_second() {
     let tmp = tempfile::tempdir().unwrap();
-    let stdout = ok(&["bench", "examples/sample", "--parser", "masks", "--no-fit", "--sequential", "--out", tmp.path().to_str().unwrap()]);
+    let stdout = ok(&[
+        "bench",
+        "examples/sample",
+        "--parser",
+        "masks",
+        "--no-fit",
+        "--sequential",
+        "--out",
+        tmp.path().to_str().unwrap(),
+    ]);
     for mode in ["pipelined", "sequential"] {
         assert!(stdout.contains(&format!("{mode}: 3 frame sets in ")), "{stdout}");
     }
@@ -298,7 +349,9 @@ fn params_of_a_smplx_layout_model_are_written_in_the_smplx_layout_and_read_back(
     let nb = m.num_betas() + m.num_expression();
     let p = BodyParams {
         betas: (0..nb).map(|i| 0.1 * ((i % 7) as f64 - 3.0)).collect(),
-        pose: (0..55).map(|j| Vector3::new(0.01 * j as f64, -0.02, 0.03 * ((j % 5) as f64 - 2.0))).collect(),
+        pose: (0..55)
+            .map(|j| Vector3::new(0.01 * j as f64, -0.02, 0.03 * ((j % 5) as f64 - 2.0)))
+            .collect(),
         transl: Vector3::new(0.4, -1.2, 0.9),
     };
     let tmp = tempfile::tempdir().unwrap();
@@ -331,7 +384,16 @@ fn params_of_a_smplx_layout_model_are_written_in_the_smplx_layout_and_read_back(
     let truth = m.forward(&p);
     for params in [&npz, &js] {
         let out = tmp.path().join("posed.npz");
-        ok(&["model", "forward", "--model", model_path.to_str().unwrap(), "--params", params.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        ok(&[
+            "model",
+            "forward",
+            "--model",
+            model_path.to_str().unwrap(),
+            "--params",
+            params.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         let mut r = ndarray_npy::NpzReader::new(std::fs::File::open(&out).unwrap()).unwrap();
         let v: ndarray::Array2<f64> = r.by_name("vertices").unwrap();
         let max = (0..truth.vertices.len())
@@ -346,7 +408,13 @@ fn read_mesh_vertices(path: &Path) -> Vec<[f64; 3]> {
     let b = std::fs::read(path).unwrap();
     let end = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
     let header = String::from_utf8_lossy(&b[..end]);
-    let n: usize = header.lines().find_map(|l| l.strip_prefix("element vertex ")).unwrap().trim().parse().unwrap();
+    let n: usize = header
+        .lines()
+        .find_map(|l| l.strip_prefix("element vertex "))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
     let f = |i: usize| f32::from_le_bytes(b[end + 4 * i..end + 4 * i + 4].try_into().unwrap()) as f64;
     (0..n).map(|k| [f(3 * k), f(3 * k + 1), f(3 * k + 2)]).collect()
 }
@@ -355,7 +423,17 @@ fn read_mesh_vertices(path: &Path) -> Vec<[f64; 3]> {
 fn outputs_and_metrics_hold_what_they_say() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    ok(&["run", "examples/sample", "--parser", "masks", "--frames", "0", "--no-rrd", "--out", run.to_str().unwrap()]);
+    ok(&[
+        "run",
+        "examples/sample",
+        "--parser",
+        "masks",
+        "--frames",
+        "0",
+        "--no-rrd",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
     let frames = run.join("frames");
     let cloud = bodyfuse::cloud::LabelledCloud::read_ply(&frames.join("000000.ply")).unwrap();
     let pj = json(&frames.join("000000_persons.json"));
@@ -382,14 +460,26 @@ fn outputs_and_metrics_hold_what_they_say() {
         for a in 0..3 {
             let mean = pts.iter().map(|q| q[a]).sum::<f64>() / n;
             let c = p["centroid"][a].as_f64().unwrap();
-            assert!((mean - c).abs() < 1e-3, "track {k} axis {a}: centroid {c}, mean of its points {mean}");
+            assert!(
+                (mean - c).abs() < 1e-3,
+                "track {k} axis {a}: centroid {c}, mean of its points {mean}"
+            );
         }
         // The fit: the posed parameters reproduce the written mesh; the completed cloud is the
         // person's, labelled, on the mesh.
         let fit = frames.join(format!("000000_fits/person_{k}"));
         let mesh = read_mesh_vertices(&fit.with_extension("mesh.ply"));
         let posed = tmp.path().join(format!("posed_{k}.npz"));
-        ok(&["model", "forward", "--model", "models/anny/anny.npz", "--params", fit.with_extension("params.npz").to_str().unwrap(), "--out", posed.to_str().unwrap()]);
+        ok(&[
+            "model",
+            "forward",
+            "--model",
+            "models/anny/anny.npz",
+            "--params",
+            fit.with_extension("params.npz").to_str().unwrap(),
+            "--out",
+            posed.to_str().unwrap(),
+        ]);
         let mut z = ndarray_npy::NpzReader::new(std::fs::File::open(&posed).unwrap()).unwrap();
         let v: ndarray::Array2<f64> = z.by_name("vertices").unwrap();
         assert_eq!(v.nrows(), mesh.len());
@@ -408,7 +498,10 @@ fn outputs_and_metrics_hold_what_they_say() {
         }
         for q in &completed.points {
             assert!(q.person == k && q.part != 0, "{q:?}");
-            assert!((0..3).all(|a| (q.p_world[a] as f64) >= lo[a] - 1e-4 && (q.p_world[a] as f64) <= hi[a] + 1e-4), "{q:?} off the mesh");
+            assert!(
+                (0..3).all(|a| (q.p_world[a] as f64) >= lo[a] - 1e-4 && (q.p_world[a] as f64) <= hi[a] + 1e-4),
+                "{q:?} off the mesh"
+            );
         }
     }
     // metrics.json holds every key the README documents, and metrics.md shows the same numbers.
@@ -416,14 +509,45 @@ fn outputs_and_metrics_hold_what_they_say() {
     ok(&["eval", "examples/sample", "--parser", "masks", "--out", ev.to_str().unwrap()]);
     let m = json(&ev.join("metrics.json"));
     for s in ["with_mvr", "without_mvr", "refined"] {
-        for k in ["per_class_iou", "miou", "global_accuracy", "average_precision", "f1", "body_iou", "background_iou", "side_swapped_percent"] {
+        for k in [
+            "per_class_iou",
+            "miou",
+            "global_accuracy",
+            "average_precision",
+            "f1",
+            "body_iou",
+            "background_iou",
+            "side_swapped_percent",
+        ] {
             assert!(m["segmentation"][s].get(k).is_some(), "segmentation.{s}.{k}");
         }
     }
-    for k in ["true", "found", "matched", "visible", "frames_exact", "assignment_recall", "assignment_precision", "centroid_error_m", "identity_switches", "tracks_matched", "true_persons_matched"] {
+    for k in [
+        "true",
+        "found",
+        "matched",
+        "visible",
+        "frames_exact",
+        "assignment_recall",
+        "assignment_precision",
+        "centroid_error_m",
+        "identity_switches",
+        "tracks_matched",
+        "true_persons_matched",
+    ] {
         assert!(m["persons"].get(k).is_some(), "persons.{k}");
     }
-    for k in ["v2v_mm_median", "v2v_mm_mean", "j2j_mm_median", "pa_mpjpe_mm_median", "fit_ms_median", "persons_fitted", "segfit_v2v_rms_per_coordinate_mm_median", "completed_p2v_mm_median", "completed_v2p_mm_median"] {
+    for k in [
+        "v2v_mm_median",
+        "v2v_mm_mean",
+        "j2j_mm_median",
+        "pa_mpjpe_mm_median",
+        "fit_ms_median",
+        "persons_fitted",
+        "segfit_v2v_rms_per_coordinate_mm_median",
+        "completed_p2v_mm_median",
+        "completed_v2p_mm_median",
+    ] {
         assert!(m["fit"].get(k).is_some_and(|v| !v.is_null()), "fit.{k}");
     }
     let md = std::fs::read_to_string(ev.join("metrics.md")).unwrap();
@@ -436,7 +560,11 @@ fn outputs_and_metrics_hold_what_they_say() {
     );
     assert!(md.contains(&row), "metrics.md lacks {row}:\n{md}");
     let s = &m["segmentation"];
-    let miou = format!("canonical mIoU {:.2} (MVR) vs {:.2}", s["with_mvr"]["miou"].as_f64().unwrap(), s["without_mvr"]["miou"].as_f64().unwrap());
+    let miou = format!(
+        "canonical mIoU {:.2} (MVR) vs {:.2}",
+        s["with_mvr"]["miou"].as_f64().unwrap(),
+        s["without_mvr"]["miou"].as_f64().unwrap()
+    );
     assert!(md.contains(&miou), "metrics.md lacks {miou}");
     let p = &m["persons"];
     let persons = format!("Persons: {} found / {} true", p["found"], p["true"]);
@@ -449,7 +577,16 @@ fn run_serve_keeps_the_stream_up_for_a_viewer_that_joins_after_the_last_frame() 
     let out = tmp.path().join("out");
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut child = bin()
-        .args(["run", "examples/sample", "--parser", "masks", "--no-fit", "--serve", &format!("127.0.0.1:{port}"), "--out"])
+        .args([
+            "run",
+            "examples/sample",
+            "--parser",
+            "masks",
+            "--no-fit",
+            "--serve",
+            &format!("127.0.0.1:{port}"),
+            "--out",
+        ])
         .arg(&out)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -457,12 +594,26 @@ fn run_serve_keeps_the_stream_up_for_a_viewer_that_joins_after_the_last_frame() 
         .unwrap();
     wait_until("the three frame sets", Duration::from_secs(120), || report_lines(&out) >= 3);
     std::thread::sleep(Duration::from_millis(500));
-    assert!(child.try_wait().unwrap().is_none(), "bodyfuse run --serve exited after its last frame");
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "bodyfuse run --serve exited after its last frame"
+    );
     // A viewer (the rerun CLI, saving what it receives) joins now.
     let client_rrd = tmp.path().join("client.rrd");
-    let cli_port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port().to_string();
+    let cli_port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+        .to_string();
     let mut client = Command::new(rerun_cli())
-        .args([&format!("rerun+http://127.0.0.1:{port}/proxy"), "--save", client_rrd.to_str().unwrap(), "--port", &cli_port])
+        .args([
+            &format!("rerun+http://127.0.0.1:{port}/proxy"),
+            "--save",
+            client_rrd.to_str().unwrap(),
+            "--port",
+            &cli_port,
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -473,11 +624,18 @@ fn run_serve_keeps_the_stream_up_for_a_viewer_that_joins_after_the_last_frame() 
     signal(&child, "-INT");
     let status = wait_exit(&mut child, Duration::from_secs(30));
     assert_eq!(status.code(), Some(0), "a complete run stopped while serving exits 0");
-    let p = Command::new(rerun_cli()).args(["rrd", "print", "-vvv"]).arg(&client_rrd).output().unwrap();
+    let p = Command::new(rerun_cli())
+        .args(["rrd", "print", "-vvv"])
+        .arg(&client_rrd)
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&p.stdout);
     assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
     for k in 0..3 {
-        assert!(text.contains(&format!("frame {k}: ")), "frame {k}'s note missing from what the late viewer got");
+        assert!(
+            text.contains(&format!("frame {k}: ")),
+            "frame {k}'s note missing from what the late viewer got"
+        );
     }
     assert_eq!(json(&out.join("report.json"))["summary"]["stop"]["kind"], "end_of_source");
 }

@@ -179,4 +179,3 @@ pub fn bench_params(m: &BodyModel) -> (super::BodyParams, super::BodyParams) {
     }
     (p, body)
 }
-

@@ -82,10 +82,16 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
             Ok(())
         }
         CalibCommand::Import(a) => {
-            let need = |p: &Option<PathBuf>, flag: &str| p.clone().with_context(|| format!(
-                    "--format {} needs {flag}",
-                    clap::ValueEnum::to_possible_value(&a.format).map(|v| v.get_name().to_owned()).unwrap_or_default()
-                ));
+            let need = |p: &Option<PathBuf>, flag: &str| {
+                p.clone().with_context(|| {
+                    format!(
+                        "--format {} needs {flag}",
+                        clap::ValueEnum::to_possible_value(&a.format)
+                            .map(|v| v.get_name().to_owned())
+                            .unwrap_or_default()
+                    )
+                })
+            };
             let rig = match a.format {
                 ImportFormat::Easymocap => {
                     let image_size = a.image_size.as_deref().map(parse_size).transpose()?;

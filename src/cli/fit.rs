@@ -179,7 +179,9 @@ fn compare_with_truth(model: &BodyModel, path: &Path, person: u16, r: &FitResult
     let mut z = crate::body::npz::CheckedNpz::new(std::io::BufReader::new(f), &crate::limits::Limits::default())
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let read = |z: &mut crate::body::npz::CheckedNpz<std::io::BufReader<std::fs::File>>, key: &str| -> Result<Vec<Point3>> {
-        let a = z.read_f64(key).map_err(|e| anyhow::anyhow!("{}: array `{key}`: {e}", path.display()))?;
+        let a = z
+            .read_f64(key)
+            .map_err(|e| anyhow::anyhow!("{}: array `{key}`: {e}", path.display()))?;
         if a.ndim() != 2 || a.shape()[1] != 3 {
             bail!("{}: array `{key}` has shape {:?}, expected (N, 3)", path.display(), a.shape());
         }

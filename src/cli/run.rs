@@ -349,8 +349,14 @@ pub fn serve(a: ServeArgs) -> anyhow::Result<()> {
         None => ServiceConfig::default(),
     };
     let stop = stop_flag()?;
-    let outcome = crate::service::serve(&cfg, &stop, &mut progress(None))?;
-    finish(&outcome)
+    match crate::service::serve(&cfg, &stop, &mut progress(None))? {
+        Some(outcome) => finish(&outcome),
+        None => {
+            let sig = stop.signal().unwrap_or(0);
+            println!("stopped by signal {sig} before the first frame set arrived");
+            std::process::exit(128 + sig as i32)
+        }
+    }
 }
 
 /// `bodyfuse config`.

@@ -111,4 +111,3 @@ pub fn summarise(evals: &[Result<SynthEval, String>]) -> serde_json::Value {
         "completed_chamfer_m2": stat(&|e| e.completed.chamfer_m2),
     })
 }
-

@@ -25,7 +25,9 @@ pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, LimbClaim,
 pub use prior::{PosePrior, PriorError};
 pub use relabel::refine_frame_cloud;
 pub use robust::RobustKernel;
-pub use solver::{claim_background, gram_block_sparse, refine_labels, set_profiling, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement};
+pub use solver::{
+    claim_background, gram_block_sparse, refine_labels, set_profiling, take_profile, thread_cpu_ns, Fitter, OtherBody, Refinement,
+};
 
 use crate::body::{BodyModel, BodyOutput, BodyParams};
 use crate::cloud::LabelledPoint;
@@ -381,7 +383,10 @@ impl FitConfig {
             }
         }
         if !nonneg(self.refinement.relabel_refit_min_fraction) {
-            return bad("refinement.relabel_refit_min_fraction", "must be a non-negative fraction (above 1: never)");
+            return bad(
+                "refinement.relabel_refit_min_fraction",
+                "must be a non-negative fraction (above 1: never)",
+            );
         }
         if !nonneg(self.refinement.trust_agreement) {
             return bad(
@@ -393,7 +398,10 @@ impl FitConfig {
             return bad("refinement.claim_distance_m", "must be a non-negative length");
         }
         if !nonneg(self.multi_person.limb_claim_reach_m) || !self.multi_person.limb_claim_reach_m.is_finite() {
-            return bad("multi_person.limb_claim_reach_m", "must be a non-negative finite length (0 disables)");
+            return bad(
+                "multi_person.limb_claim_reach_m",
+                "must be a non-negative finite length (0 disables)",
+            );
         }
         if !pos(self.multi_person.limb_unexplained_m) {
             return bad("multi_person.limb_unexplained_m", "must be a positive length");

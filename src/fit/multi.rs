@@ -359,7 +359,8 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     j != i
                         && boxes[j].as_ref().is_some_and(|bj| overlap(bi, bj, 0.02))
                         && bodies[j].as_ref().is_some_and(|bj| {
-                            fitter.penetrating_vertices(&fi.output.vertices, std::slice::from_ref(bj)) >= config.multi_person.contact_min_vertices
+                            fitter.penetrating_vertices(&fi.output.vertices, std::slice::from_ref(bj))
+                                >= config.multi_person.contact_min_vertices
                         })
                 })
                 .collect(),
@@ -367,43 +368,44 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
         })
         .collect();
     let mut refitted = 0;
-    let results: Vec<Result<FitResult, FitError>> = if config.multi_person.penetration_weight > 0.0 && contacts.iter().any(|c| !c.is_empty()) {
-        let second: Vec<Option<Result<FitResult, FitError>>> = (0..persons.len())
-            .into_par_iter()
-            .map(|i| {
-                if contacts[i].is_empty() {
-                    return None;
-                }
-                let first_fit = first[i].as_ref().ok()?;
-                let others: Vec<OtherBody> = contacts[i].iter().filter_map(|&j| bodies[j].clone()).collect();
-                Some(fitter.fit_rounds(
-                    points_of(i),
-                    Some(&first_fit.params),
-                    &others,
-                    i,
-                    config.multi_person.contact_outer_iterations,
-                    true,
-                    first_fit.report.warm_started,
-                ))
-            })
-            .collect();
-        first
-            .into_iter()
-            .zip(second)
-            .map(|(a, b)| match b {
-                Some(Ok(mut r)) => {
-                    refitted += 1;
-                    if let Ok(f) = &a {
-                        r.report.follows(&f.report);
+    let results: Vec<Result<FitResult, FitError>> =
+        if config.multi_person.penetration_weight > 0.0 && contacts.iter().any(|c| !c.is_empty()) {
+            let second: Vec<Option<Result<FitResult, FitError>>> = (0..persons.len())
+                .into_par_iter()
+                .map(|i| {
+                    if contacts[i].is_empty() {
+                        return None;
                     }
-                    Ok(r)
-                }
-                _ => a,
-            })
-            .collect()
-    } else {
-        first
-    };
+                    let first_fit = first[i].as_ref().ok()?;
+                    let others: Vec<OtherBody> = contacts[i].iter().filter_map(|&j| bodies[j].clone()).collect();
+                    Some(fitter.fit_rounds(
+                        points_of(i),
+                        Some(&first_fit.params),
+                        &others,
+                        i,
+                        config.multi_person.contact_outer_iterations,
+                        true,
+                        first_fit.report.warm_started,
+                    ))
+                })
+                .collect();
+            first
+                .into_iter()
+                .zip(second)
+                .map(|(a, b)| match b {
+                    Some(Ok(mut r)) => {
+                        refitted += 1;
+                        if let Ok(f) = &a {
+                            r.report.follows(&f.report);
+                        }
+                        Ok(r)
+                    }
+                    _ => a,
+                })
+                .collect()
+        } else {
+            first
+        };
     FrameFit {
         persons: persons.iter().map(|p| p.person).zip(results).collect(),
         refitted_for_contact: refitted,

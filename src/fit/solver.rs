@@ -1768,7 +1768,9 @@ fn count_penetrating(vertices: &[Point3], anchors: &[usize], others: &[OtherBody
             let x = vertices[a].coords;
             let nn = tree.nearest_one::<SquaredEuclidean>(&[x.x, x.y, x.z]);
             let b = nn.item as usize;
-            if nn.distance < PENETRATION_NEAREST_M * PENETRATION_NEAREST_M && (x - opos[b]).dot(&o.normals.get(b).copied().unwrap_or_default()) < 0.0 {
+            if nn.distance < PENETRATION_NEAREST_M * PENETRATION_NEAREST_M
+                && (x - opos[b]).dot(&o.normals.get(b).copied().unwrap_or_default()) < 0.0
+            {
                 n += 1;
             }
         }

@@ -57,7 +57,6 @@ pub struct Job {
     pub fit_cfg: FitConfig,
 }
 
-
 /// Parses a frame selection against `n` frames: `all`, `N`, `A..B` (B excluded, either end may be
 /// left out), `A..=B`, or a list `a,b,c`. A frame past the end, an empty selection or a frame
 /// named twice is an error naming the selection; nothing is allocated before the bounds are
@@ -426,8 +425,20 @@ pub fn run_job(
         ),
     };
     // A served stream stays up for viewers after a complete run, until SIGINT/SIGTERM.
-    if opts.linger && serve_url.is_some() && matches!(result, Ok(RunSummary { stop: StopReason::EndOfSource, .. })) {
-        println!("the run is done; still serving the viewer stream at {} until Ctrl-C", serve_url.as_deref().unwrap_or(""));
+    if opts.linger
+        && serve_url.is_some()
+        && matches!(
+            result,
+            Ok(RunSummary {
+                stop: StopReason::EndOfSource,
+                ..
+            })
+        )
+    {
+        println!(
+            "the run is done; still serving the viewer stream at {} until Ctrl-C",
+            serve_url.as_deref().unwrap_or("")
+        );
         while opts.stop.signal().is_none() {
             std::thread::sleep(std::time::Duration::from_millis(100));
         }
@@ -466,13 +477,42 @@ pub fn run_job(
     })
 }
 
-/// `bodyfuse serve`: the service of `cfg` until its source ends or `stop` is set.
+/// Waits until the folder a capture program fills is a recording (its `rig.yaml` valid and a
+/// first frame written); false when `stop` was set first. A bad rig is an error at once.
+fn wait_for_first_frame(path: &Path, poll_interval_s: f64, stop: &StopFlag) -> anyhow::Result<bool> {
+    let mut said = false;
+    loop {
+        match Recording::open(path) {
+            Ok(_) => return Ok(true),
+            Err(crate::recording::RecordingError::NotARecording { .. }) if path.join("rig.yaml").is_file() => {
+                crate::calib::Rig::load(&path.join("rig.yaml")).with_context(|| format!("the live folder {}", path.display()))?;
+            }
+            Err(e) => return Err(anyhow::Error::new(e).context(format!("the live folder {}", path.display()))),
+        }
+        if !said {
+            println!("waiting for the first frame set in {}", path.display());
+            said = true;
+        }
+        if stop.signal().is_some() {
+            return Ok(false);
+        }
+        std::thread::sleep(std::time::Duration::from_secs_f64(poll_interval_s));
+    }
+}
+
+/// `bodyfuse serve`: the service of `cfg` until its source ends or `stop` is set (None: stopped
+/// before a live folder received its first frame set).
 pub fn serve(
     cfg: &config::ServiceConfig,
     stop: &StopFlag,
     progress: &mut dyn FnMut(&crate::pipeline::FrameResult, &RunStats),
-) -> anyhow::Result<RunOutcome> {
+) -> anyhow::Result<Option<RunOutcome>> {
     use config::SourceConfig;
+    if let SourceConfig::Folder { path, poll_interval_s, .. } = &cfg.source {
+        if !wait_for_first_frame(path, *poll_interval_s, stop)? {
+            return Ok(None);
+        }
+    }
     let path = match &cfg.source {
         SourceConfig::Recording { path, .. } | SourceConfig::Folder { path, .. } => path.clone(),
     };
@@ -525,5 +565,5 @@ pub fn serve(
         linger: false,
         stop: stop.clone(),
     };
-    run_job(&job, &opts, progress)
+    run_job(&job, &opts, progress).map(Some)
 }
