@@ -35,6 +35,7 @@ optimiser:
   adam_lr: 0.02
   outer_iterations: 6           # correspondence rounds of the full fit
   warm_outer_iterations: 3      # ...when warm-started from the track's previous fit
+  warm_single_stage: false      # warm fits: the prior's mixture from the first stage, second stage only to re-fit on refined labels
   screen_outer_iterations: 6    # rounds of the short fits that screen several starts
   inner_iterations: 2           # optimiser steps per round
   centroid_iterations: 6        # steps of the centroid stage (§3.4)

@@ -194,6 +194,9 @@ pub struct OptimiserConfig {
     /// Correspondence updates of the full fit when it is warm-started (from its track's
     /// previous fit: it starts near the answer).
     pub warm_outer_iterations: usize,
+    /// A warm fit uses the pose prior's mixture from its first stage and runs the second stage
+    /// only to re-fit on refined labels (a cold fit picks the mixture component in a second stage).
+    pub warm_single_stage: bool,
     /// Correspondence updates of the short fit that screens several starts (four facing
     /// directions without sides, four orientations without parts); the best start continues.
     pub screen_outer_iterations: usize,
@@ -215,6 +218,7 @@ impl Default for OptimiserConfig {
         OptimiserConfig {
             outer_iterations: 6,
             warm_outer_iterations: 3,
+            warm_single_stage: false,
             screen_outer_iterations: 6,
             inner_iterations: 2,
             centroid_iterations: 6,

@@ -504,8 +504,11 @@ impl<'m> Fitter<'m> {
             Some(_) => self.cfg.optimiser.warm_outer_iterations,
             None => self.cfg.optimiser.outer_iterations,
         };
-        let first = self.fit_rounds(points, warm, others, person, outer, false, hold)?;
-        self.second_stage(points, first, others, person, hold)
+        // A warm fit starts at the previous frame's pose, whose mixture component is a safe
+        // pick: with `warm_single_stage` it uses the mixture at once and re-fits only for labels.
+        let single = warm.is_some() && self.cfg.optimiser.warm_single_stage;
+        let first = self.fit_rounds(points, warm, others, person, outer, single, hold)?;
+        self.second_stage(points, first, others, person, hold, single)
     }
 
     /// The second stage, warm from the first: SegFit's refinement fed back (§3.6 → §3.5) —
@@ -520,12 +523,14 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
         hold: bool,
+        mixture_done: bool,
     ) -> Result<FitResult, FitError> {
         // The centroid-only ablation has no full fit, so no re-fit either.
         let relabel = self.cfg.research.ablation != Ablation::CentroidOnly
             && first.report.relabelled_fraction >= self.cfg.refinement.relabel_refit_min_fraction
             && first.refined_labels.len() == points.len();
-        let mixture = self.cfg.priors.pose_prior_weight > 0.0
+        let mixture = !mixture_done
+            && self.cfg.priors.pose_prior_weight > 0.0
             && self.cfg.research.ablation != Ablation::CentroidOnly
             && self.prior.as_ref().is_some_and(|p| !p.components.is_empty());
         if !relabel && !mixture {
