@@ -983,6 +983,14 @@ fn a_stray_limb_triggers_the_median_centroid_start_and_the_lower_data_cost_is_ke
         assert_eq!(pair.report.hypotheses, 2, "seed {seed}: the median start was not tried");
         assert_eq!(mean_only.report.hypotheses, 1);
         let chosen = pair.report.chosen_hypothesis;
+        // The rule itself, on the fitter's own data costs: the kept start has the lowest.
+        let costs = &pair.report.start_data_costs;
+        assert_eq!(costs.len(), 2, "seed {seed}: {costs:?}");
+        let lowest = (0..costs.len()).min_by(|&a, &b| costs[a].total_cmp(&costs[b])).unwrap();
+        assert_eq!(
+            chosen, lowest,
+            "seed {seed}: kept start {chosen}, the lowest data cost is start {lowest} ({costs:?})"
+        );
         match chosen {
             // The mean start won: its fit is kept as it is.
             0 => assert_eq!(pair.params, mean_only.params, "seed {seed}: the kept mean-start fit was changed"),

@@ -464,6 +464,10 @@ pub struct FitReport {
     pub hypotheses: usize,
     /// Index of the hypothesis that won.
     pub chosen_hypothesis: usize,
+    /// With several hypotheses: each one's data cost after its (screening or full) fit, in
+    /// hypothesis order (infinite for one that diverged); the lowest wins.
+    #[serde(default)]
+    pub start_data_costs: Vec<f64>,
     /// Whether the sides were re-derived from the geometry.
     pub sides_resolved: bool,
     /// Whether the warm start was used.

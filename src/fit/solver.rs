@@ -671,6 +671,7 @@ impl<'m> Fitter<'m> {
         // The robust pair (full ablation only): each start is fitted in full and the better fit
         // is kept as it is.
         let mut screened: Option<(BodyParams, Vec<Corr>)> = None;
+        let mut start_data_costs = Vec::new();
         let start = if inits.len() > 1 {
             let mut best: Option<(f64, usize, BodyParams, Vec<Corr>)> = None;
             for (h, init) in inits.iter().enumerate() {
@@ -688,6 +689,7 @@ impl<'m> Fitter<'m> {
                     corr
                 };
                 let dc = self.data_cost(&p, &corr);
+                start_data_costs.push(if finite_params(&p) { dc } else { f64::INFINITY });
                 if finite_params(&p) && best.as_ref().is_none_or(|b| dc < b.0) {
                     best = Some((dc, h, p, corr));
                 }
@@ -768,6 +770,7 @@ impl<'m> Fitter<'m> {
             points_used: corr.iter().filter(|c| c.data).count(),
             hypotheses,
             chosen_hypothesis: chosen,
+            start_data_costs,
             sides_resolved: unsided,
             warm_started: warm.is_some(),
             relabelled_fraction: changed as f64 / points.len().max(1) as f64,
