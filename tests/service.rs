@@ -618,7 +618,19 @@ fn run_serve_keeps_the_stream_up_for_a_viewer_that_joins_after_the_last_frame() 
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(3000));
+    // Until the saved stream stops growing (the server sends its history at once).
+    let size = || std::fs::metadata(&client_rrd).map(|m| m.len()).unwrap_or(0);
+    let (mut last, mut stable_since) = (0, Instant::now());
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(200));
+        let now = size();
+        if now != last || now == 0 {
+            (last, stable_since) = (now, Instant::now());
+        } else if stable_since.elapsed() > Duration::from_millis(1500) {
+            break;
+        }
+    }
     signal(&client, "-INT");
     wait_exit(&mut client, Duration::from_secs(20));
     signal(&child, "-INT");
