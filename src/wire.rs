@@ -5,7 +5,7 @@
 //! against [`DecodeLimits`] and against the bytes that are actually left *before* anything is
 //! allocated, and every failure is a [`WireError`] naming the field (never a panic). The decoded
 //! view takes at most 1.5 × the payload's length in memory (a box: 80 bytes on the wire, 120 in
-//! memory; a point 16 → 20 bytes), plus under 200 KiB for notes, whose in-memory size is far above
+//! memory; a point 16 bytes on the wire, 20 in memory), plus under 200 KiB for notes, whose in-memory size is far above
 //! their smallest encoding (a note without text is its kind byte) but whose count is bounded by
 //! [`DecodeLimits::max_notes`]. [`check_against_rig`] then checks that the view comes from a
 //! camera the rig knows.

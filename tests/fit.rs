@@ -1091,22 +1091,9 @@ fn cli_fit_synthetic_fits_the_seeded_persons_and_summarises_them() {
     assert!(v2v.iter().all(|&v| v < 25.0), "V2V {v2v:?} mm");
 }
 
-/// Vertices of a binary little-endian PLY mesh as `fit` writes it (float x, y, z first).
-fn read_mesh_vertices(path: &std::path::Path) -> Vec<Point3> {
-    let bytes = std::fs::read(path).unwrap();
-    let end = b"end_header\n";
-    let at = bytes.windows(end.len()).position(|w| w == end).unwrap() + end.len();
-    let header = String::from_utf8_lossy(&bytes[..at]);
-    let n: usize = header
-        .lines()
-        .find_map(|l| l.strip_prefix("element vertex "))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
-    let f = |i: usize| f32::from_le_bytes(bytes[at + 4 * i..at + 4 * i + 4].try_into().unwrap()) as f64;
-    (0..n).map(|k| Point3::new(f(3 * k), f(3 * k + 1), f(3 * k + 2))).collect()
-}
+#[path = "common/mesh_ply.rs"]
+mod mesh_ply;
+use mesh_ply::read_mesh_vertices;
 
 fn npz_points(path: &std::path::Path, key: &str) -> ndarray::Array2<f64> {
     let mut z = ndarray_npy::NpzReader::new(std::fs::File::open(path).unwrap()).unwrap();

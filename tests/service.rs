@@ -403,21 +403,9 @@ fn params_of_a_smplx_layout_model_are_written_in_the_smplx_layout_and_read_back(
     }
 }
 
-/// The vertices of a binary mesh PLY as bodyfuse writes it (float x y z, then faces).
-fn read_mesh_vertices(path: &Path) -> Vec<[f64; 3]> {
-    let b = std::fs::read(path).unwrap();
-    let end = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
-    let header = String::from_utf8_lossy(&b[..end]);
-    let n: usize = header
-        .lines()
-        .find_map(|l| l.strip_prefix("element vertex "))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
-    let f = |i: usize| f32::from_le_bytes(b[end + 4 * i..end + 4 * i + 4].try_into().unwrap()) as f64;
-    (0..n).map(|k| [f(3 * k), f(3 * k + 1), f(3 * k + 2)]).collect()
-}
+#[path = "common/mesh_ply.rs"]
+mod mesh_ply;
+use mesh_ply::read_mesh_vertices;
 
 #[test]
 fn outputs_and_metrics_hold_what_they_say() {

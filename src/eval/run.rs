@@ -500,8 +500,7 @@ fn mean_of(v: &[f64]) -> Option<f64> {
 }
 
 fn vertex_centroid(v: &[Point3]) -> Point3 {
-    let n = v.len().max(1) as f64;
-    Point3::from(v.iter().fold(crate::geom::Vector3::zeros(), |a, p| a + p.coords) / n)
+    crate::fuse::mean_point(v.iter().copied()).unwrap_or_else(Point3::origin)
 }
 
 /// Compares one frame's fits with the ground-truth bodies and accumulates the errors.

@@ -72,17 +72,15 @@ impl BenchCollector {
         self.reports.push(r.report.clone());
     }
 
-    /// The report of a run of `wall_s` seconds; the first `warmup` frame sets are left out of
-    /// the stage statistics (they include lazy initialisation).
-    pub fn finish(&self, mode: &str, wall_s: f64, warmup: usize) -> BenchReport {
-        let timed = &self.reports[warmup.min(self.reports.len())..];
+    /// The report of a run of `wall_s` seconds (the warm-up frame set ran before, untimed).
+    pub fn finish(&self, mode: &str, wall_s: f64) -> BenchReport {
         BenchReport {
             mode: mode.into(),
             frames: self.reports.len(),
             wall_s,
             frame_sets_per_s: self.reports.len() as f64 / wall_s.max(1e-9),
             persons_mean: self.reports.iter().map(|r| r.persons as f64).sum::<f64>() / self.reports.len().max(1) as f64,
-            stages: stage_stats(timed),
+            stages: stage_stats(&self.reports),
         }
     }
 }
@@ -146,5 +144,5 @@ fn timed<'j>(
     let t = std::time::Instant::now();
     let reps = n.div_ceil(job.frames.len().max(1));
     run(&mut pipeline, Box::new(job.source(reps).take(n)), &mut c)?;
-    Ok(c.finish(mode, t.elapsed().as_secs_f64(), 0))
+    Ok(c.finish(mode, t.elapsed().as_secs_f64()))
 }

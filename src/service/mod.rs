@@ -348,11 +348,6 @@ fn frame_settled(rec: &Recording, k: usize, settle_s: f64) -> bool {
     (0..rec.num_cameras()).all(|c| settled(rec.color_path(c, k)) && settled(rec.depth_path(c, k)))
 }
 
-/// The world's up direction for the viewer: the rig's `world_up`.
-fn world_up(rec: &Recording) -> [f64; 3] {
-    rec.rig().world_up
-}
-
 /// Runs `job` (see [`RunOptions`]); `progress` is called after each frame set. The report
 /// (`report.jsonl`, a line per frame set as it finishes, and `report.json` at the end) says
 /// where the run stopped, also when it was interrupted.
@@ -373,7 +368,7 @@ pub fn run_job(
         None
     } else {
         let v = crate::viz::Viz::new("bodyfuse", &opts.sinks)?;
-        v.log_setup(job.rec.rig(), world_up(&job.rec))?;
+        v.log_setup(job.rec.rig(), job.rec.rig().world_up)?;
         Some(v)
     };
     let serve_url = viz.as_ref().and_then(|v| v.serve_url());

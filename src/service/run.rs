@@ -172,8 +172,8 @@ where
     let mut stats = RunStats::default();
     let (set_tx, set_rx) = sync_channel::<Result<CameraSet, String>>(1);
     // Each stage gets its own worker pool: in one shared pool the fusion stage's short parallel
-    // jobs would queue behind the camera stage's long inference jobs (measured: fusion 5 ms
-    // alone, 110 ms behind the cameras); with two pools the OS shares the cores between them.
+    // jobs would queue behind the camera stage's long inference jobs; with two pools the OS
+    // shares the cores between them (figures in docs/results.md).
     let (camera_pool, fusion_pool) = (stage_pool("camera")?, stage_pool("fusion")?);
     std::thread::scope(|scope| -> anyhow::Result<()> {
         let queue = spawn_source(scope, source, pace, stop.clone(), Arc::clone(&dropped));

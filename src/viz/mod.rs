@@ -23,7 +23,7 @@
 mod blueprint;
 pub mod encode;
 
-use crate::calib::{PinholeCamera, RgbdCamera, Rig};
+use crate::calib::{PinholeCamera, Rig};
 use crate::cloud::{LabelledPoint, NO_PERSON};
 use crate::geom::{Isometry3, Point3};
 use crate::image::{DepthImage, LabelImage, RgbImage};
@@ -505,8 +505,8 @@ impl Viz {
             return Ok(()); // nothing to encode for a disabled stream
         }
         self.set_frame(f.frame, f.timestamp_s);
-        // Encoding dominates the logging cost (a full-HD JPEG takes ~20 ms), so the views
-        // are encoded in parallel before anything is logged.
+        // Encoding dominates the logging cost, so the views are encoded in parallel before
+        // anything is logged.
         let encoded: Vec<EncodedView> = f.views.par_iter().map(encode_view).collect::<Result<_, _>>()?;
         for (v, e) in f.views.iter().zip(encoded) {
             self.log_view(v, e)?;
@@ -673,34 +673,6 @@ impl Viz {
         let dbg = debug_entity(p.track_id);
         self.log_centroids(&format!("{dbg}/centroids"), &p.centroids)?;
         self.log_ellipsoids(&format!("{dbg}/ellipsoids"), &p.ellipsoids)
-    }
-
-    /// Logs one camera's images for the current frame (lower-level than [`Viz::log_frame`]).
-    pub fn log_camera_images(
-        &self,
-        cam: &RgbdCamera,
-        color: Option<&RgbImage>,
-        depth: Option<&DepthImage>,
-        parts: Option<&LabelImage>,
-        boxes_px: &[[f32; 4]],
-    ) -> Result<(), VizError> {
-        let v = VizView {
-            camera_id: &cam.id,
-            color,
-            labels: parts,
-            depth,
-            depth_units_per_m: cam.depth_units_per_m,
-            boxes: boxes_px
-                .iter()
-                .map(|b| VizBox2d {
-                    box_px: *b,
-                    track_id: None,
-                    score: 1.0,
-                })
-                .collect(),
-        };
-        let e = encode_view(&v)?;
-        self.log_view(&v, e)
     }
 
     /// Logs a labelled cloud at `entity` (e.g. `world/cloud`).
