@@ -17,8 +17,11 @@
 //! only `rerun` user) → `pipeline` (the per-frame job: camera stage | fusion stage) → `service`
 //! (jobs, the pipelined run loop, outputs, the long-running service). `io` holds the output
 //! writers. `cv` is the OpenCV adapter; `sim` the
-//! ground-truth simulator.
+//! ground-truth simulator. `net` runs the two stages as nodes of a camera network over Zenoh (its
+//! `session` module is the only `zenoh` user) and reads ROS 2 messages; `bag` reads ROS 2 bags
+//! (the only `mcap` user).
 
+pub mod bag;
 pub mod body;
 pub mod calib;
 pub mod cli;
@@ -31,6 +34,7 @@ pub mod geom;
 pub mod image;
 pub mod io;
 pub mod limits;
+pub mod net;
 pub mod parse;
 pub mod parts;
 pub mod pipeline;

@@ -80,6 +80,8 @@ impl RecordingInfo {
 pub enum RecordingError {
     #[error("{path}: not a recording: {message}")]
     NotARecording { path: PathBuf, message: String },
+    #[error("{path}: its frames are messages of a stream (a ROS 2 bag), not image files")]
+    NotFiles { path: PathBuf },
     #[error("{path}: cannot read: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error(transparent)]
@@ -256,6 +258,8 @@ enum Layout {
         color: Vec<PathBuf>,
         depth: Vec<PathBuf>,
     },
+    /// Frames come from a stream (a ROS 2 bag), not from files.
+    Stream,
 }
 
 /// An opened recording: the rig, the frame count and per-camera timestamps; images are read
@@ -506,6 +510,7 @@ impl Recording {
     /// Path of a camera's colour image of a frame (PNG, else JPG/JPEG when that exists).
     pub fn color_path(&self, camera_index: usize, frame: usize) -> Result<PathBuf, RecordingError> {
         let id = self.camera_id(camera_index)?;
+        self.check_files()?;
         if let Layout::Panoptic { color, .. } = &self.layout {
             return Ok(color[camera_index].clone());
         }
@@ -526,13 +531,54 @@ impl Recording {
     /// Path of a camera's depth image of a frame.
     pub fn depth_path(&self, camera_index: usize, frame: usize) -> Result<PathBuf, RecordingError> {
         let id = self.camera_id(camera_index)?;
+        self.check_files()?;
         if let Layout::Panoptic { depth, .. } = &self.layout {
             return Ok(depth[camera_index].clone());
         }
         Ok(self.root.join(id).join("depth").join(format!("{}.png", frame_name(frame))))
     }
 
-    fn timestamp_of(&self, camera_index: usize, frame: usize) -> Option<f64> {
+    fn check_files(&self) -> Result<(), RecordingError> {
+        match self.layout {
+            Layout::Stream => Err(RecordingError::NotFiles { path: self.root.clone() }),
+            _ => Ok(()),
+        }
+    }
+
+    /// A recording whose frame sets come from a stream (a ROS 2 bag, [`crate::bag`]): its rig,
+    /// frame count and rate; reading its frames as files is an error.
+    pub fn stream(root: &Path, rig: Rig, num_frames: usize, fps: f64) -> Recording {
+        let n = rig.cameras.len();
+        Recording {
+            root: root.to_owned(),
+            rig,
+            info: RecordingInfo {
+                frames: Some(num_frames),
+                fps: Some(fps),
+                note: Some("a ROS 2 bag".into()),
+            },
+            num_frames,
+            layout: Layout::Stream,
+            timestamps: vec![None; n],
+            limits: Limits::DEFAULT,
+        }
+    }
+
+    /// One camera's images of frame `frame` (no other camera is read).
+    pub fn read_camera_frame(&self, camera_index: usize, frame: usize) -> Result<ViewFrame, RecordingError> {
+        self.camera_id(camera_index)?;
+        self.check_files()?;
+        if frame >= self.num_frames {
+            return Err(RecordingError::FrameOutOfRange {
+                frame,
+                num_frames: self.num_frames,
+            });
+        }
+        Ok(self.read_view(camera_index, frame))
+    }
+
+    /// The recording's timestamp of a camera's frame (timestamps.txt), if it has one.
+    pub fn timestamp_of(&self, camera_index: usize, frame: usize) -> Option<f64> {
         let ts = self.timestamps(camera_index)?;
         ts.binary_search_by_key(&frame, |x| x.0).ok().map(|k| ts[k].1)
     }

@@ -3,6 +3,7 @@
 #  - system packages: OpenCV 4.6 dev files and libclang (the opencv crate generates bindings with clang)
 #  - ONNX Runtime shared library from the PyPI wheel into .ort/ (found by the binary at run time)
 #  - the Rerun viewer/CLI from the PyPI rerun-sdk wheel into .py/ (used to inspect/verify .rrd files)
+#  - the tests' dev-only ROS 2 tools (tools/ros2_fixture.py's mcap-ros2-support, eclipse-zenoh) into .pydev/
 # Re-running it skips whatever is already there.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -31,5 +32,11 @@ fi
 if [ ! -x .py/rerun_sdk/rerun_cli/rerun ]; then
   echo "setup: installing rerun-sdk==${RERUN_SDK_VERSION} (viewer/CLI) into .py/"
   "$PY" -m pip install -q --disable-pip-version-check --no-deps --target .py "rerun-sdk==${RERUN_SDK_VERSION}"
+fi
+if ! [ -d .pydev/mcap_ros2 ] || ! [ -d .pydev/zenoh ] || ! [ -d .pydev/PIL ] || ! [ -d .pydev/yaml ]; then
+  echo "setup: installing the tests' ROS 2 tools (mcap-ros2-support, eclipse-zenoh, pillow, pyyaml) into .pydev/"
+  "$PY" -m pip install -q --disable-pip-version-check --target .pydev \
+    "mcap==${MCAP_VERSION}" "mcap-ros2-support==${MCAP_ROS2_VERSION}" "eclipse-zenoh==${EZENOH_VERSION}" \
+    "pillow==${PILLOW_VERSION}" "pyyaml==${PYYAML_VERSION}"
 fi
 echo "setup: ok ($(ls .ort/onnxruntime/capi/libonnxruntime.so.* | head -n1))"

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 pub mod calib;
 pub mod fit;
 pub mod model;
+pub mod node;
 pub mod parse;
 pub mod run;
 pub mod sim;
@@ -31,6 +32,8 @@ pub enum Command {
     Serve(run::ServeArgs),
     /// Service configuration: print the defaults.
     Config(run::ConfigArgs),
+    /// Camera network over Zenoh: a camera node per camera, one fusion node (and `node bench`).
+    Node(node::NodeArgs),
     /// Body models: info, forward pass, bench.
     Model(model::ModelArgs),
     /// Parse and detect people in photos: label masks, overlays, boxes.
@@ -49,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => run::bench(a),
         Command::Serve(a) => run::serve(a),
         Command::Config(a) => run::config(a),
+        Command::Node(a) => node::run(a),
         Command::Model(args) => model::run(&args),
         Command::Parse(a) => parse::run(a),
         Command::Simulate(a) => sim::run(a),

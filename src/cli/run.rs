@@ -10,7 +10,8 @@ use std::path::PathBuf;
 /// Options shared by `run`, `eval` and `bench`.
 #[derive(Args, Debug, Clone)]
 pub struct JobArgs {
-    /// The recording folder (bodyfuse layout or a Panoptic Kinoptic extract).
+    /// The recording: a folder (bodyfuse layout or a Panoptic Kinoptic extract), or a ROS 2 bag
+    /// (`.mcap`, with --topics).
     pub recording: PathBuf,
     /// Output folder (default: out/<recording name>).
     #[arg(long)]
@@ -42,6 +43,10 @@ pub struct JobArgs {
     /// Skip the body-model fit (fusion and tracking only).
     #[arg(long)]
     pub no_fit: bool,
+    /// With a ROS 2 bag (`<recording>` = a `.mcap` file): the topic mapping YAML (which topics are
+    /// which rig camera, and the rig).
+    #[arg(long)]
+    pub topics: Option<PathBuf>,
 }
 
 impl JobArgs {
@@ -56,6 +61,7 @@ impl JobArgs {
             model: self.model.clone(),
             fit_config: self.fit_config.clone(),
             no_fit: self.no_fit,
+            topics: self.topics.clone(),
         }
     }
 }
@@ -64,6 +70,20 @@ impl JobArgs {
 pub struct RunArgs {
     #[command(flatten)]
     pub job: JobArgs,
+    #[command(flatten)]
+    pub viewer: ViewerArgs,
+    /// Replay at the recording's frame rate, dropping (and counting) frame sets the stages
+    /// cannot keep up with.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Replay the frame selection over and over until interrupted.
+    #[arg(long = "loop")]
+    pub repeat: bool,
+}
+
+/// Where the Rerun stream goes (`run`, `node fusion`).
+#[derive(Args, Debug, Clone)]
+pub struct ViewerArgs {
     /// Start a Rerun viewer (the set-up's `rerun`) and stream to it.
     #[arg(long)]
     pub spawn: bool,
@@ -80,13 +100,6 @@ pub struct RunArgs {
     /// Do not write the .rrd recording.
     #[arg(long)]
     pub no_rrd: bool,
-    /// Replay at the recording's frame rate, dropping (and counting) frame sets the stages
-    /// cannot keep up with.
-    #[arg(long)]
-    pub realtime: bool,
-    /// Replay the frame selection over and over until interrupted.
-    #[arg(long = "loop")]
-    pub repeat: bool,
 }
 
 #[derive(Args, Debug)]
@@ -126,7 +139,7 @@ pub struct ConfigArgs {
 }
 
 /// The exit code of a run that a signal stopped (128 + signal: 130 for SIGINT, 143 for SIGTERM).
-fn exit_code(stop: &StopReason) -> i32 {
+pub fn exit_code(stop: &StopReason) -> i32 {
     match stop {
         StopReason::EndOfSource => 0,
         StopReason::Signal { signal } => 128 + *signal as i32,
@@ -200,7 +213,8 @@ fn line(r: &crate::pipeline::FrameResult, s: &RunStats) -> String {
     out
 }
 
-fn sinks(a: &RunArgs, out: &std::path::Path) -> Vec<VizSink> {
+/// The viewer sinks the flags name (none given: `<out>/bodyfuse.rrd`, unless `--no-rrd`).
+pub fn viewer_sinks(a: &ViewerArgs, out: &std::path::Path) -> Vec<VizSink> {
     let mut s = Vec::new();
     if a.spawn {
         s.push(VizSink::Spawn(crate::service::setup_viewer()));
@@ -245,7 +259,7 @@ fn finish(outcome: &crate::service::RunOutcome) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn stop_flag() -> anyhow::Result<StopFlag> {
+pub fn stop_flag() -> anyhow::Result<StopFlag> {
     let stop = StopFlag::new();
     stop.install_signal_handlers().context("installing the SIGINT/SIGTERM handlers")?;
     Ok(stop)
@@ -256,7 +270,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let job = Job::open(&a.job.spec())?;
     let out = job.default_out(a.job.out.as_deref());
     let opts = RunOptions {
-        sinks: sinks(&a, &out),
+        sinks: viewer_sinks(&a.viewer, &out),
         pace: if a.realtime {
             Pace::Realtime { fps: job.fps() }
         } else {
@@ -265,7 +279,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         source: if a.repeat { SourceMode::Loop } else { SourceMode::Once },
         write_frames: true,
         evaluate: false,
-        linger: a.serve.is_some(),
+        linger: a.viewer.serve.is_some(),
         stop: stop_flag()?,
         out,
     };

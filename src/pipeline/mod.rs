@@ -118,7 +118,8 @@ impl PipelineConfig {
         Ok(cfg)
     }
 
-    fn camera(&self) -> CameraConfig {
+    /// The part of the config a camera stage uses.
+    pub fn camera(&self) -> CameraConfig {
         CameraConfig {
             depth_limits: self.depth_limits.clone(),
             min_detection_score: self.min_detection_score,

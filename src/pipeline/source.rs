@@ -50,6 +50,13 @@ impl<'r> RecordingSource<'r> {
         Ok(input)
     }
 
+    /// One camera's view of frame `index` (for a camera node: no other camera is read).
+    pub fn camera_frame(&self, camera_index: usize, index: usize) -> Result<CameraInput, RecordingError> {
+        let mut input = CameraInput::from(self.rec.read_camera_frame(camera_index, index)?);
+        self.add_truth(&mut input);
+        Ok(input)
+    }
+
     fn add_truth(&self, v: &mut CameraInput) {
         if self.truth.part_masks && v.masks.is_none() {
             match self.rec.gt_parts(v.camera_index, v.frame_index) {

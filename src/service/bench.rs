@@ -25,6 +25,13 @@ pub struct BenchReport {
     pub stages: Vec<StageStat>,
 }
 
+/// The `q` quantile of `values` (nearest rank; NaN when empty).
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| !x.is_nan()).collect();
+    v.sort_by(f64::total_cmp);
+    percentile(&v, q)
+}
+
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;

@@ -9,6 +9,7 @@ pub mod bench;
 pub mod config;
 pub mod outputs;
 pub mod run;
+pub mod sinks;
 pub mod viewer;
 
 pub use run::{run_stream, Pace, RunStats, RunSummary, StopFlag, StopReason};
@@ -39,6 +40,66 @@ pub struct JobSpec {
     pub model: Option<PathBuf>,
     pub fit_config: Option<PathBuf>,
     pub no_fit: bool,
+    /// With a ROS 2 bag as `recording`: the topic mapping file.
+    pub topics: Option<PathBuf>,
+}
+
+/// A ROS 2 bag a job reads its frame sets from.
+#[derive(Clone, Debug)]
+pub struct BagInput {
+    pub path: PathBuf,
+    pub map: crate::net::ros2::TopicMap,
+}
+
+impl BagInput {
+    /// Opens the bag `path` with the mapping `topics`: the rig it names, and a recording of the
+    /// bag's frame sets (counted by reading the bag once).
+    fn open(path: &Path, topics: Option<&Path>) -> anyhow::Result<(BagInput, Recording)> {
+        let topics = topics.with_context(|| format!("{}: a ROS 2 bag needs --topics <mapping.yaml>", path.display()))?;
+        let map = crate::net::ros2::TopicMap::load(topics).map_err(anyhow::Error::msg)?;
+        let rig_path = map
+            .rig
+            .clone()
+            .with_context(|| format!("{}: names no rig (`rig: rig.yaml`), which a bag needs", topics.display()))?;
+        let rig =
+            crate::calib::Rig::load(&rig_path).with_context(|| format!("rig {} (named in {})", rig_path.display(), topics.display()))?;
+        let count = crate::bag::BagFrames::count(path, &map, &rig)?;
+        let fps = match count.frame_sets {
+            n if n > 1 && count.last_stamp_s > count.first_stamp_s => (n - 1) as f64 / (count.last_stamp_s - count.first_stamp_s),
+            _ => 30.0,
+        };
+        let rec = Recording::stream(path, rig, count.frame_sets, fps);
+        Ok((
+            BagInput {
+                path: path.to_owned(),
+                map,
+            },
+            rec,
+        ))
+    }
+}
+
+/// The body model (with its file name) and fitter config a job fits with; None with `no_fit`.
+pub fn load_fit(model: Option<&Path>, fit_config: Option<&Path>, no_fit: bool) -> anyhow::Result<Option<(BodyModel, String, FitConfig)>> {
+    if no_fit {
+        return Ok(None);
+    }
+    let (model, name) = match model {
+        Some(p) => (
+            BodyModel::load_npz(p).with_context(|| format!("loading body model {}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (
+            BodyModel::load_default().context("loading the default body model (models/anny/anny.npz; pass --model)")?,
+            crate::body::default_model_path().display().to_string(),
+        ),
+    };
+    let cfg: FitConfig = match fit_config {
+        Some(p) => read_yaml(p, "fit config")?,
+        None => FitConfig::default(),
+    };
+    cfg.validate().context("fit config")?;
+    Ok(Some((model, name, cfg)))
 }
 
 /// A job opened: the recording, the models and the validated configs.
@@ -55,6 +116,8 @@ pub struct Job {
     /// The body model and its file name (None: no fit).
     pub model: Option<(BodyModel, String)>,
     pub fit_cfg: FitConfig,
+    /// Set when the recording is a ROS 2 bag.
+    pub bag: Option<BagInput>,
 }
 
 /// Parses a frame selection against `n` frames: `all`, `N`, `A..B` (B excluded, either end may be
@@ -111,7 +174,14 @@ fn read_yaml<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> anyhow:
 
 impl Job {
     pub fn open(a: &JobSpec) -> anyhow::Result<Job> {
-        let rec = Recording::open(&a.recording).with_context(|| format!("opening recording {}", a.recording.display()))?;
+        let is_bag = a.recording.is_file() && a.recording.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+        let (bag, rec) = if is_bag {
+            let (b, r) = BagInput::open(&a.recording, a.topics.as_deref())?;
+            (Some(b), r)
+        } else {
+            let r = Recording::open(&a.recording).with_context(|| format!("opening recording {}", a.recording.display()))?;
+            (None, r)
+        };
         let cfg: PipelineConfig = match &a.config {
             Some(p) => read_yaml(p, "config")?,
             None => PipelineConfig::default(),
@@ -147,25 +217,9 @@ impl Job {
             instances: det == "gt",
         };
         let frames = parse_frames(&a.frames, rec.num_frames())?;
-        let (model, fit_cfg) = if a.no_fit {
-            (None, FitConfig::default())
-        } else {
-            let model = match &a.model {
-                Some(p) => (
-                    BodyModel::load_npz(p).with_context(|| format!("loading body model {}", p.display()))?,
-                    p.display().to_string(),
-                ),
-                None => (
-                    BodyModel::load_default().context("loading the default body model (models/anny/anny.npz; pass --model)")?,
-                    crate::body::default_model_path().display().to_string(),
-                ),
-            };
-            let fit_cfg: FitConfig = match &a.fit_config {
-                Some(p) => read_yaml(p, "fit config")?,
-                None => FitConfig::default(),
-            };
-            fit_cfg.validate().context("fit config")?;
-            (Some(model), fit_cfg)
+        let (model, fit_cfg) = match load_fit(a.model.as_deref(), a.fit_config.as_deref(), a.no_fit)? {
+            Some((m, name, cfg)) => (Some((m, name)), cfg),
+            None => (None, FitConfig::default()),
         };
         Ok(Job {
             rec,
@@ -178,6 +232,7 @@ impl Job {
             frames,
             model,
             fit_cfg,
+            bag,
         })
     }
 
@@ -214,14 +269,30 @@ impl Job {
 
     /// The job's frame sets, read as they are asked for: the selection `times` times over
     /// (`usize::MAX`: until the consumer stops).
-    pub fn source(&self, times: usize) -> impl Iterator<Item = Result<FrameInput, String>> + Send + '_ {
+    pub fn source(&self, times: usize) -> Box<dyn Iterator<Item = Result<FrameInput, String>> + Send + '_> {
+        if let Some(b) = &self.bag {
+            return Box::new(self.bag_source(b, times));
+        }
         let src = RecordingSource::new(&self.rec, self.truth);
         let frames = &self.frames;
         let n = frames.len().saturating_mul(times);
-        (0..n).map(move |k| {
+        Box::new((0..n).map(move |k| {
             let i = frames[k % frames.len()];
             src.frame(i).map_err(|e| format!("frame {i}: {e}"))
-        })
+        }))
+    }
+
+    /// The selected frame sets of a bag, `times` times over (the bag read again each time).
+    fn bag_source<'s>(&'s self, b: &'s BagInput, times: usize) -> impl Iterator<Item = Result<FrameInput, String>> + Send + 's {
+        let selected: std::collections::HashSet<usize> = self.frames.iter().copied().collect();
+        (0..times)
+            .flat_map(move |_| -> Box<dyn Iterator<Item = Result<FrameInput, String>> + Send> {
+                match crate::bag::BagFrames::open(&b.path, &b.map, self.rec.rig(), true) {
+                    Ok(f) => Box::new(f.map(|r| r.map_err(|e| e.to_string()))),
+                    Err(e) => Box::new(std::iter::once(Err(e.to_string()))),
+                }
+            })
+            .filter(move |r| r.as_ref().map_or(true, |f| selected.contains(&f.index)))
     }
 
     /// Frame sets of the recording folder as they appear: frame set k is taken once every
@@ -356,22 +427,19 @@ pub fn run_job(
     opts: &RunOptions,
     progress: &mut dyn FnMut(&crate::pipeline::FrameResult, &RunStats),
 ) -> anyhow::Result<RunOutcome> {
-    std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     let mut pipeline = job.pipeline_with(job.cfg.refine_labels && (opts.write_frames || opts.evaluate))?;
     let model = job.body_model();
-    let writer = if opts.write_frames {
-        Some(outputs::FrameWriter::new(&opts.out, model, job.cfg.scene_voxel_size_m)?)
-    } else {
-        None
-    };
-    let viz = if opts.sinks.is_empty() {
-        None
-    } else {
-        let v = crate::viz::Viz::new("bodyfuse", &opts.sinks)?;
-        v.log_setup(job.rec.rig(), job.rec.rig().world_up)?;
-        Some(v)
-    };
-    let serve_url = viz.as_ref().and_then(|v| v.serve_url());
+    let rig = job.rec.rig();
+    let mut sinks = sinks::FrameSinks::open(&sinks::SinkOptions {
+        out: &opts.out,
+        rig,
+        model,
+        scene_voxel_size_m: job.cfg.scene_voxel_size_m,
+        box_margin_m: job.cfg.fusion.box_margin_m,
+        write_frames: opts.write_frames,
+        viewer: &opts.sinks,
+    })?;
+    let serve_url = sinks.serve_url();
     if let Some(u) = &serve_url {
         println!("viewer stream served at {u} (e.g. `rerun --connect {u}`)");
     }
@@ -384,24 +452,14 @@ pub fn run_job(
             job.model.as_ref().map(|(m, n)| (m, n.clone())),
         )
     });
-    let report_path = opts.out.join("report.json");
-    let mut lines = crate::io::JsonLines::create(&opts.out.join("report.jsonl"))?;
+    let report_path = sinks.report_path().to_owned();
     let mut reports = Vec::new();
-    let rig = job.rec.rig();
-    let margin = job.cfg.fusion.box_margin_m;
     let keep_frames = opts.source == SourceMode::Once;
     let on_frame = |r: &crate::pipeline::FrameResult, stats: &RunStats| -> anyhow::Result<()> {
-        let cloud = match &writer {
-            Some(w) => w.write(r)?,
-            None => r.scene_cloud(job.cfg.scene_voxel_size_m),
-        };
-        if let Some(v) = &viz {
-            v.log_frame(&viewer::viz_frame(r, rig, model, &cloud.points, margin, stats.frames_dropped))?;
-        }
+        sinks.frame(r, &r.report, stats.frames_dropped)?;
         if let Some(e) = &mut eval {
             e.add(r, &crate::eval::FrameTruth::from_recording(&job.rec, r));
         }
-        lines.append(&r.report)?;
         if keep_frames {
             reports.push(r.report.clone());
         }
@@ -439,16 +497,16 @@ pub fn run_job(
         }
     }
     // Whatever happened, close the viewer stream and write the report of what was done.
-    let closed = viz.map(|v| v.close());
     let summary = match result {
         Ok(s) => s,
         Err(e) => {
-            return Err(e.context(format!("the run stopped; {} holds the frame sets done", lines.path().display())));
+            let lines = sinks.lines_path().to_owned();
+            sinks.abandon();
+            return Err(e.context(format!("the run stopped; {} holds the frame sets done", lines.display())));
         }
     };
-    lines.append(&serde_json::json!({ "summary": &summary }))?;
-    crate::io::write_json(
-        &report_path,
+    sinks.close(
+        &summary,
         &ReportFile {
             summary: &summary,
             parser: &job.parser_name,
@@ -456,9 +514,6 @@ pub fn run_job(
             frames: keep_frames.then_some(reports.as_slice()),
         },
     )?;
-    if let Some(c) = closed {
-        c?;
-    }
     let metrics = eval.map(|e| e.finish());
     if let Some(m) = &metrics {
         crate::io::write_json(&opts.out.join("metrics.json"), m)?;
@@ -521,6 +576,7 @@ pub fn serve(
         model: cfg.model.clone(),
         fit_config: cfg.fit_config.clone(),
         no_fit: cfg.no_fit,
+        topics: None,
     })?;
     let source = match &cfg.source {
         SourceConfig::Recording { r#loop: true, .. } => SourceMode::Loop,
