@@ -4,11 +4,15 @@
 //! and ROS 2 data written by independent tooling (`tools/ros2_fixture.py`: an MCAP bag and live
 //! topics in both key layouts) against the native recording.
 
+#[path = "common/process.rs"]
+mod process;
+
 use bodyfuse::net::group::{Arrival, FrameGrouper, GroupConfig, Release};
 use bodyfuse::net::message::{RgbdFrame, Stamp};
 use bodyfuse::net::ros2;
 use bodyfuse::pipeline::ViewResult;
-use std::path::{Path, PathBuf};
+use process::{bin, json, ok, repo, wait_until};
+use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
@@ -254,44 +258,45 @@ fn cdr_refuses_what_does_not_fit() {
 // ---------------------------------------------------------------------------------------------
 // Processes on loopback
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_bodyfuse"));
-    c.current_dir(repo());
-    c
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = bin().args(args).output().expect("run bodyfuse");
-    assert!(
-        out.status.success(),
-        "bodyfuse {args:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
-fn spawn(args: &[String], log: &Path) -> Child {
+/// A node process, killed when the test ends (also when it fails).
+struct Node(Child);
+
+impl std::ops::Deref for Node {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Node {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn spawn(args: &[String], log: &Path) -> Node {
     let f = std::fs::File::create(log).unwrap();
-    bin()
-        .args(args)
-        .stdout(f.try_clone().unwrap())
-        .stderr(f)
-        .spawn()
-        .expect("spawn bodyfuse")
+    Node(
+        bin()
+            .args(args)
+            .stdout(f.try_clone().unwrap())
+            .stderr(f)
+            .spawn()
+            .expect("spawn bodyfuse"),
+    )
 }
 
 fn wait_exit(child: &mut Child, timeout: Duration, log: &Path) -> std::process::ExitStatus {
@@ -312,16 +317,8 @@ fn log_of(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
 }
 
-fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let t = Instant::now();
-    while !f() {
-        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 /// A fusion node on `port` with its output in `out`.
-fn fusion_node(site: &str, port: u16, out: &Path, extra: &[&str]) -> Child {
+fn fusion_node(site: &str, port: u16, out: &Path, extra: &[&str]) -> Node {
     let mut args: Vec<String> = [
         "node",
         "fusion",
@@ -343,7 +340,7 @@ fn fusion_node(site: &str, port: u16, out: &Path, extra: &[&str]) -> Child {
     spawn(&args, &out.with_extension("log"))
 }
 
-fn camera_node(site: &str, port: u16, cam: &str, log: &Path, extra: &[&str]) -> Child {
+fn camera_node(site: &str, port: u16, cam: &str, log: &Path, extra: &[&str]) -> Node {
     let mut args: Vec<String> = [
         "node",
         "camera",
@@ -442,7 +439,7 @@ fn three_camera_nodes_and_a_fusion_node_equal_run_and_survive_garbage() {
     let (site, port) = ("t3", free_port());
     let out = dir.path().join("fusion");
     let mut fusion = fusion_node(site, port, &out, &["--idle-exit-s", "3", "--deadline-ms", "4000"]);
-    wait_for("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
+    wait_until("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
     // Garbage on the view keys before and while the cameras publish.
     let garbage = bodyfuse::net::Session::open(&bodyfuse::net::NetConfig {
         connect: vec![format!("tcp/127.0.0.1:{port}")],
@@ -477,7 +474,7 @@ fn three_camera_nodes_and_a_fusion_node_equal_run_and_survive_garbage() {
     for (publisher, p) in &publishers {
         publisher.put(p.clone(), None).unwrap();
     }
-    let cams: Vec<Child> = ["cam0", "cam1", "cam2"]
+    let cams: Vec<Node> = ["cam0", "cam1", "cam2"]
         .iter()
         .map(|c| {
             let log = dir.path().join(format!("{c}.log"));
@@ -526,18 +523,18 @@ fn a_camera_node_killed_mid_run_leaves_the_others_fused_and_the_loss_reported() 
     let (site, port) = ("tkill", free_port());
     let out = dir.path().join("fusion");
     let mut fusion = fusion_node(site, port, &out, &["--no-fit", "--idle-exit-s", "3", "--deadline-ms", "300"]);
-    wait_for("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
+    wait_until("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
     let cam_args = ["--source", "examples/sample", "--parser", "masks", "--fps", "5", "--loop"];
-    let mut cams: Vec<Child> = ["cam0", "cam1", "cam2"]
+    let mut cams: Vec<Node> = ["cam0", "cam1", "cam2"]
         .iter()
         .map(|c| camera_node(site, port, c, &dir.path().join(format!("{c}.log")), &cam_args))
         .collect();
     let lines = |out: &Path| log_of(&out.join("report.jsonl")).lines().count();
-    wait_for("frame sets fused", Duration::from_secs(60), || lines(&out) >= 4);
+    wait_until("frame sets fused", Duration::from_secs(60), || lines(&out) >= 4);
     cams[2].kill().unwrap();
     cams[2].wait().unwrap();
     let at_kill = lines(&out);
-    wait_for("frame sets fused after the kill", Duration::from_secs(60), || {
+    wait_until("frame sets fused after the kill", Duration::from_secs(60), || {
         lines(&out) >= at_kill + 6
     });
     for c in &mut cams[..2] {
@@ -552,15 +549,16 @@ fn a_camera_node_killed_mid_run_leaves_the_others_fused_and_the_loss_reported() 
     assert!(cams[0]["fused"].as_u64().unwrap() >= at_kill as u64 + 4, "{cams:?}");
     assert!(cams[1]["fused"].as_u64().unwrap() >= at_kill as u64 + 4, "{cams:?}");
     // The frame sets after the kill were fused from the two others and say cam2 was missing.
-    let last: serde_json::Value = log_of(&out.join("report.jsonl"))
+    let after: Vec<serde_json::Value> = log_of(&out.join("report.jsonl"))
         .lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .filter(|v| v.get("net").is_some())
-        .last()
-        .unwrap();
-    assert_eq!(last["net"]["missing"], serde_json::json!(["cam2"]), "{last}");
-    assert_eq!(last["cameras"].as_array().unwrap().len(), 2);
-    assert!(last["persons"].as_u64().unwrap() >= 1, "{last}");
+        .filter(|v| v["net"]["missing"] == serde_json::json!(["cam2"]))
+        .collect();
+    assert!(after.len() >= 4, "{} frame sets without cam2 only", after.len());
+    for v in &after {
+        assert_eq!(v["cameras"].as_array().unwrap().len(), 2, "{v}");
+        assert!(v["persons"].as_u64().unwrap() >= 1, "{v}");
+    }
 }
 
 /// The dev-only Python tools (`bash tools/setup.sh` installs them into .pydev/).
@@ -630,7 +628,7 @@ fn live_ros2_topics_in_both_key_layouts_feed_camera_nodes() {
         let (site, port) = (format!("ros{}", layout.len()), free_port());
         let out = dir.path().join(format!("fusion_{layout}"));
         let mut fusion = fusion_node(&site, port, &out, &["--no-fit", "--idle-exit-s", "4", "--deadline-ms", "3000"]);
-        wait_for("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
+        wait_until("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
         let mapping = dir.path().join(format!("topics_{layout}.yaml"));
         let rig = repo().join("examples/sample/rig.yaml");
         std::fs::write(
@@ -647,7 +645,7 @@ fn live_ros2_topics_in_both_key_layouts_feed_camera_nodes() {
             ),
         )
         .unwrap();
-        let mut cams: Vec<Child> = ["cam0", "cam1", "cam2"]
+        let mut cams: Vec<Node> = ["cam0", "cam1", "cam2"]
             .iter()
             .map(|c| {
                 camera_node(

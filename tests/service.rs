@@ -3,35 +3,13 @@
 //! service on a folder a capture program fills, a camera that fails mid-run, tracking ids in
 //! the outputs, and the bench command's figures. Real ONNX Runtime, Rerun SDK and CLI.
 
+#[path = "common/process.rs"]
+mod process;
+
+use process::{bin, json, ok, repo, wait_until};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_bodyfuse"));
-    c.current_dir(repo());
-    c
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = bin().args(args).output().expect("run bodyfuse");
-    assert!(
-        out.status.success(),
-        "bodyfuse {args:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
 
 fn rerun_cli() -> PathBuf {
     let p = repo().join(".py/rerun_sdk/rerun_cli/rerun");
@@ -49,14 +27,6 @@ fn report_lines(out: &Path) -> usize {
     std::fs::read_to_string(out.join("report.jsonl"))
         .map(|t| t.lines().count())
         .unwrap_or(0)
-}
-
-fn wait_until(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let t = Instant::now();
-    while !f() {
-        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 fn wait_exit(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {

@@ -168,7 +168,8 @@ def cmd_publish(args):
     # Declare every publisher first and wait until each has a subscriber (the camera nodes),
     # so that no frame is sent before they listen.
     for topic, typ, _ in messages(args.recording, 0, rig, fps, args):
-        pubs[key(topic, typ)] = session.declare_publisher(key(topic, typ))
+        # Block rather than drop when the link is busy (Zenoh's default drops under congestion).
+        pubs[key(topic, typ)] = session.declare_publisher(key(topic, typ), congestion_control=zenoh.CongestionControl.BLOCK)
     deadline = time.time() + args.wait_subscribers_s
     while time.time() < deadline and not all(p.matching_status.matching for p in pubs.values()):
         time.sleep(0.05)

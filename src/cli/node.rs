@@ -1,6 +1,6 @@
 //! `bodyfuse node camera|fusion`: bodyfuse on a camera network over Zenoh ([`crate::net`]).
 
-use super::run::{exit_code, stop_flag, viewer_sinks, ViewerArgs};
+use super::run::{exit_code, stop_flag, viewer_sinks, StageArgs, ViewerArgs};
 use crate::calib::Rig;
 use crate::net::camera_node::{run_camera_node, Feed, RecordingFeed};
 use crate::net::feeds::{LiveEnd, RgbdFeed, Ros2Feed};
@@ -95,18 +95,8 @@ pub struct CameraNodeArgs {
     pub topics: Option<PathBuf>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
-    /// Part parser: `bodypix` (default), `masks` (a recording's ground-truth parts), or a spec YAML.
-    #[arg(long, default_value = "bodypix")]
-    pub parser: String,
-    /// Person detector: `yolox` (default), `gt` (a recording's instance masks), or a spec YAML.
-    #[arg(long)]
-    pub detector: Option<String>,
-    /// Pipeline config YAML (the camera stage's depth limits, detection score, Algorithm 1).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Path of libonnxruntime (else ORT_DYLIB_PATH, then the repository's .ort/).
-    #[arg(long)]
-    pub ort_library: Option<PathBuf>,
+    #[command(flatten)]
+    pub stage: StageArgs,
     /// Recording source: frames to replay (`all`, `N`, `A..B`, …).
     #[arg(long, default_value = "all")]
     pub frames: String,
@@ -203,11 +193,11 @@ fn camera(a: CameraNodeArgs) -> anyhow::Result<()> {
     } else {
         Some(Job::open(&JobSpec {
             recording: PathBuf::from(&a.source),
-            config: a.config.clone(),
-            parser: a.parser.clone(),
-            detector: a.detector.clone(),
+            config: a.stage.config.clone(),
+            parser: a.stage.parser.clone(),
+            detector: a.stage.detector.clone(),
             frames: a.frames.clone(),
-            ort_library: a.ort_library.clone(),
+            ort_library: a.stage.ort_library.clone(),
             no_fit: true,
             ..Default::default()
         })?)
@@ -222,7 +212,7 @@ fn camera(a: CameraNodeArgs) -> anyhow::Result<()> {
         .as_ref()
         .map_or_else(|| "the recording's rig".to_owned(), |p| p.display().to_string());
     let cam = camera_index(&rig, &a.camera, &rig_name)?;
-    let live_models = if live { Some(LiveModels::open(&a)?) } else { None };
+    let live_models = if live { Some(LiveModels::open(&a.stage)?) } else { None };
     let (parser, detector, cfg): (&dyn crate::parse::Parser, &dyn crate::parse::Detector, PipelineConfig) = match (&job, &live_models) {
         (Some(j), _) => (j.parser.as_ref(), j.detector.as_ref(), j.cfg.clone()),
         (None, Some(m)) => (m.parser.as_ref(), m.detector.as_ref(), m.cfg.clone()),
@@ -274,7 +264,7 @@ fn camera(a: CameraNodeArgs) -> anyhow::Result<()> {
         }
         (_, None) => unreachable!("a recording source opens a job above"),
     };
-    println!("camera {}: publishing on {key}; parser {}", a.camera, a.parser);
+    println!("camera {}: publishing on {key}; parser {}", a.camera, a.stage.parser);
     let stats = run_camera_node(
         &stage,
         feed.as_mut(),
@@ -310,7 +300,7 @@ struct LiveModels {
 }
 
 impl LiveModels {
-    fn open(a: &CameraNodeArgs) -> anyhow::Result<LiveModels> {
+    fn open(a: &StageArgs) -> anyhow::Result<LiveModels> {
         use crate::parse::{open_detector, open_parser, ParserChoice, RuntimeConfig};
         let runtime = RuntimeConfig {
             ort_library: a.ort_library.clone(),

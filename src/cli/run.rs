@@ -7,15 +7,9 @@ use anyhow::{bail, Context};
 use clap::Args;
 use std::path::PathBuf;
 
-/// Options shared by `run`, `eval` and `bench`.
+/// The camera stage's models and config (`run`, `eval`, `bench`, `node camera`).
 #[derive(Args, Debug, Clone)]
-pub struct JobArgs {
-    /// The recording: a folder (bodyfuse layout or a Panoptic Kinoptic extract), or a ROS 2 bag
-    /// (`.mcap`, with --topics).
-    pub recording: PathBuf,
-    /// Output folder (default: out/<recording name>).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+pub struct StageArgs {
     /// Pipeline config YAML (see examples/run.yaml); defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -27,12 +21,25 @@ pub struct JobArgs {
     /// the default with `--parser masks` on a recording with ground truth), or a detector spec YAML.
     #[arg(long)]
     pub detector: Option<String>,
-    /// Frames: `all` (default), `N`, `A..B` (B excluded), `A..=B`, or a list `a,b,c`.
-    #[arg(long, default_value = "all")]
-    pub frames: String,
     /// Path of libonnxruntime (else ORT_DYLIB_PATH, then the repository's .ort/).
     #[arg(long)]
     pub ort_library: Option<PathBuf>,
+}
+
+/// Options shared by `run`, `eval` and `bench`.
+#[derive(Args, Debug, Clone)]
+pub struct JobArgs {
+    /// The recording: a folder (bodyfuse layout or a Panoptic Kinoptic extract), or a ROS 2 bag
+    /// (`.mcap`, with --topics).
+    pub recording: PathBuf,
+    /// Output folder (default: out/<recording name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub stage: StageArgs,
+    /// Frames: `all` (default), `N`, `A..B` (B excluded), `A..=B`, or a list `a,b,c`.
+    #[arg(long, default_value = "all")]
+    pub frames: String,
     /// Body model for the per-person fit (SMPL-X-layout .npz; default: the shipped Anny model,
     /// or $BODYFUSE_MODEL).
     #[arg(long)]
@@ -53,11 +60,11 @@ impl JobArgs {
     fn spec(&self) -> JobSpec {
         JobSpec {
             recording: self.recording.clone(),
-            config: self.config.clone(),
-            parser: self.parser.clone(),
-            detector: self.detector.clone(),
+            config: self.stage.config.clone(),
+            parser: self.stage.parser.clone(),
+            detector: self.stage.detector.clone(),
             frames: self.frames.clone(),
-            ort_library: self.ort_library.clone(),
+            ort_library: self.stage.ort_library.clone(),
             model: self.model.clone(),
             fit_config: self.fit_config.clone(),
             no_fit: self.no_fit,
