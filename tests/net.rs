@@ -689,3 +689,75 @@ fn live_ros2_topics_in_both_key_layouts_feed_camera_nodes() {
         assert_same_frames(&reference, &out, 3);
     }
 }
+
+#[test]
+fn rgbd_frames_from_a_capture_program_over_zenoh_feed_camera_nodes() {
+    use bodyfuse::net::message::RgbdFrame;
+    let dir = tempfile::tempdir().unwrap();
+    let reference = dir.path().join("native");
+    ok(&[
+        "run",
+        "examples/sample",
+        "--no-rrd",
+        "--no-fit",
+        "--out",
+        reference.to_str().unwrap(),
+    ]);
+    let (site, port) = ("rgbd", free_port());
+    let out = dir.path().join("fusion");
+    let mut fusion = fusion_node(site, port, &out, &["--no-fit", "--idle-exit-s", "4", "--deadline-ms", "3000"]);
+    wait_until("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
+    let cams = ["cam0", "cam1", "cam2"];
+    let mut nodes: Vec<Node> = cams
+        .iter()
+        .map(|c| {
+            let log = dir.path().join(format!("rgbd_{c}.log"));
+            camera_node(
+                site,
+                port,
+                c,
+                &log,
+                &["--source", "zenoh", "--rig", "examples/sample/rig.yaml", "--max-frames", "3"],
+            )
+        })
+        .collect();
+    // The capture program: the sample's encoded files as RGB-D frame messages.
+    let capture = bodyfuse::net::Session::open(&bodyfuse::net::NetConfig {
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        ..Default::default()
+    })
+    .unwrap();
+    let publishers: Vec<_> = cams
+        .iter()
+        .map(|c| {
+            let p = capture.publisher(&bodyfuse::net::rgbd_key(site, c)).unwrap();
+            assert!(p.wait_for_subscriber(Duration::from_secs(30)), "{c}: no camera node");
+            p
+        })
+        .collect();
+    for frame in 0..3u64 {
+        for (c, p) in cams.iter().zip(&publishers) {
+            let base = repo().join("examples/sample").join(c);
+            let msg = RgbdFrame {
+                frame_index: frame,
+                timestamp_s: frame as f64 * 0.1,
+                color: std::fs::read(base.join(format!("color/{frame:06}.jpg"))).unwrap(),
+                depth: std::fs::read(base.join(format!("depth/{frame:06}.png"))).unwrap(),
+            };
+            p.put(msg.encode(), None).unwrap();
+        }
+        // One frame set at a time: a busy camera node would take only the newest.
+        wait_until("the frame set fused", Duration::from_secs(60), || {
+            log_of(&out.join("report.jsonl")).lines().count() > frame as usize
+        });
+    }
+    for (c, n) in cams.iter().zip(&mut nodes) {
+        let log = dir.path().join(format!("rgbd_{c}.log"));
+        let s = wait_exit(n, Duration::from_secs(60), &log);
+        assert!(s.success(), "{}", log_of(&log));
+        assert!(log_of(&log).contains("\"published\":3"), "{}", log_of(&log));
+    }
+    let s = wait_exit(&mut fusion, Duration::from_secs(60), &out.with_extension("log"));
+    assert!(s.success(), "{}", log_of(&out.with_extension("log")));
+    assert_same_frames(&reference, &out, 3);
+}

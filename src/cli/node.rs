@@ -107,6 +107,10 @@ pub struct CameraNodeArgs {
     /// Recording source: replay the selection over and over until stopped.
     #[arg(long = "loop")]
     pub repeat: bool,
+    /// Recording source: start the replay at this Unix time (ms), so that the camera nodes of
+    /// one rig replay in step (default: as soon as a fusion node is seen).
+    #[arg(long)]
+    pub start_at_unix_ms: Option<u64>,
     /// Seconds to wait for a fusion node before the first frame.
     #[arg(long, default_value_t = 10.0)]
     pub wait_subscriber_s: f64,
@@ -260,7 +264,8 @@ fn camera(a: CameraNodeArgs) -> anyhow::Result<()> {
             let fps = a.fps.unwrap_or_else(|| j.fps());
             let times = if a.repeat { usize::MAX } else { 1 };
             let src = crate::pipeline::RecordingSource::new(&j.rec, j.truth);
-            Box::new(RecordingFeed::new(src, cam, j.frames.clone(), times, fps, j.fps()))
+            let start = a.start_at_unix_ms.map(|ms| ms.saturating_mul(1_000_000));
+            Box::new(RecordingFeed::new(src, cam, j.frames.clone(), times, fps, j.fps()).starting_at(start))
         }
         (_, None) => unreachable!("a recording source opens a job above"),
     };
@@ -569,6 +574,8 @@ pub fn bench(a: NodeBenchArgs) -> anyhow::Result<()> {
     }
     // Keep reading (and dropping) its per-frame lines so that it never blocks on a full pipe.
     let drain = std::thread::spawn(move || lines.for_each(drop));
+    // Every camera node starts its replay at the same moment, as synchronised cameras capture.
+    let start_ms = crate::net::message::unix_ns_now() / 1_000_000 + 3000 + 300 * rec.rig().cameras.len() as u64;
     let mut cams = Vec::new();
     for c in &rec.rig().cameras {
         let child = Command::new(&exe)
@@ -576,6 +583,7 @@ pub fn bench(a: NodeBenchArgs) -> anyhow::Result<()> {
             .arg("--source")
             .arg(&a.recording)
             .args(["--parser", &a.parser, "--fps", &a.fps.to_string(), "--frames", &a.frames])
+            .args(["--start-at-unix-ms", &start_ms.to_string()])
             .arg("--report")
             .arg(a.out.join(format!("camera_{}.json", c.id)))
             .stdout(Stdio::null())

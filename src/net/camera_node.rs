@@ -133,6 +133,9 @@ pub struct RecordingFeed<'r> {
     skipped: usize,
     /// Seconds per frame of the recording, for timestamps where it has none.
     period_s: f64,
+    /// When the replay starts (Unix time, ns): camera nodes of one rig given the same start
+    /// replay in step, as synchronised cameras capture. None: at the first frame asked for.
+    start_unix_ns: Option<u64>,
 }
 
 impl<'r> RecordingFeed<'r> {
@@ -154,6 +157,22 @@ impl<'r> RecordingFeed<'r> {
             next: 0,
             skipped: 0,
             period_s: 1.0 / recording_fps.max(1e-3),
+            start_unix_ns: None,
+        }
+    }
+
+    /// Starts the replay at `unix_ns` (see [`Self::start_unix_ns`]).
+    pub fn starting_at(mut self, unix_ns: Option<u64>) -> Self {
+        self.start_unix_ns = unix_ns;
+        self
+    }
+
+    /// The replay's start on the monotonic clock.
+    fn start_instant(&self) -> Instant {
+        let now = Instant::now();
+        match self.start_unix_ns {
+            Some(t) => now + Duration::from_nanos(t.saturating_sub(unix_ns_now())),
+            None => now,
         }
     }
 
@@ -178,10 +197,21 @@ impl Feed for RecordingFeed<'_> {
         if self.frames.is_empty() {
             return None;
         }
-        let start = *self.start.get_or_insert_with(Instant::now);
+        if self.start.is_none() {
+            self.start = Some(self.start_instant());
+        }
+        let start = self.start.unwrap_or_else(Instant::now);
+        if self.fps <= 0.0 {
+            while Instant::now() < start {
+                if stop.signal().is_some() {
+                    return None;
+                }
+                std::thread::sleep((start - Instant::now()).min(Duration::from_millis(20)));
+            }
+        }
         if self.fps > 0.0 {
             // Behind schedule: skip to the newest frame that is due.
-            let due_now = (start.elapsed().as_secs_f64() * self.fps).floor() as usize;
+            let due_now = (Instant::now().saturating_duration_since(start).as_secs_f64() * self.fps).floor() as usize;
             if due_now > self.next {
                 let to = due_now.min(total);
                 self.skipped += to - self.next;
