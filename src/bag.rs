@@ -30,11 +30,14 @@ pub enum BagError {
 }
 
 /// What [`BagFrames::count`] found.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct BagCount {
     pub frame_sets: usize,
     pub first_stamp_s: f64,
     pub last_stamp_s: f64,
+    /// Why the bag could not be read to its end (a recorder that stopped mid-write): the frame
+    /// sets before it are counted.
+    pub error: Option<String>,
 }
 
 /// Which camera and which stream a bag channel is.
@@ -78,6 +81,8 @@ pub struct BagFrames {
     decode: bool,
     done: bool,
     seen_topics: std::collections::BTreeSet<String>,
+    /// The error that ended the reading, handed out after the frame sets read before it.
+    last_error: Option<BagError>,
 }
 
 const MAX_RECORD_BYTES: usize = 512 << 20;
@@ -120,15 +125,24 @@ impl BagFrames {
             decode,
             done: false,
             seen_topics: Default::default(),
+            last_error: None,
         })
     }
 
-    /// Counts the frame sets of a bag (reads it once, decoding no image).
+    /// Counts the frame sets of a bag (reads it once, decoding no image); a bag that cannot be
+    /// read to its end is an error only when not one frame set comes before the damage.
     pub fn count(path: &Path, map: &TopicMap, rig: &Rig) -> Result<BagCount, BagError> {
         let mut b = BagFrames::open(path, map, rig, false)?;
         let mut c = BagCount::default();
         while let Some(r) = b.next_set() {
-            let t = r?.timestamp_s.unwrap_or(0.0);
+            let t = match r {
+                Ok(f) => f.timestamp_s.unwrap_or(0.0),
+                Err(e) if c.frame_sets == 0 => return Err(e),
+                Err(e) => {
+                    c.error = Some(e.to_string());
+                    break;
+                }
+            };
             if c.frame_sets == 0 {
                 c.first_stamp_s = t;
             }
@@ -281,10 +295,12 @@ impl BagFrames {
     pub fn next_set(&mut self) -> Option<Result<FrameInput, BagError>> {
         if let Err(e) = self.pump() {
             self.done = true;
-            self.ready.clear();
-            return Some(Err(e));
+            self.last_error = Some(e);
         }
-        let set = self.ready.pop_front()?;
+        // The frame sets complete before any damage go out first, then the error (once).
+        let Some(set) = self.ready.pop_front() else {
+            return self.last_error.take().map(Err);
+        };
         let index = self.next_index;
         self.next_index += 1;
         let mut views = Vec::new();

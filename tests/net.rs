@@ -609,6 +609,29 @@ fn an_mcap_bag_from_ros2_tooling_runs_as_the_native_recording_does() {
             out.to_str().unwrap(),
         ]);
         assert_same_frames(&reference, &out, 3);
+        // A recorder that stopped mid-write: the frame sets before the damage run, the damage
+        // is reported.
+        let bytes = std::fs::read(&bag).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).unwrap();
+        let cut_out = dir.path().join("cut");
+        let printed = ok(&[
+            "run",
+            cut.to_str().unwrap(),
+            "--topics",
+            &topics,
+            "--no-rrd",
+            "--no-fit",
+            "--out",
+            cut_out.to_str().unwrap(),
+        ]);
+        assert!(printed.contains("1 unreadable"), "{printed}");
+        let report = json(&cut_out.join("report.json"));
+        assert!(report["summary"]["stats"]["frames_done"].as_u64().unwrap() >= 1, "{report}");
+        assert!(report["summary"]["stats"]["source_errors"][0]
+            .as_str()
+            .unwrap()
+            .contains("cut.mcap"));
     }
 }
 

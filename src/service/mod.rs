@@ -64,6 +64,9 @@ impl BagInput {
         let rig =
             crate::calib::Rig::load(&rig_path).with_context(|| format!("rig {} (named in {})", rig_path.display(), topics.display()))?;
         let count = crate::bag::BagFrames::count(path, &map, &rig)?;
+        if let Some(e) = &count.error {
+            eprintln!("warning: {e}; the {} frame set(s) before it are used", count.frame_sets);
+        }
         let fps = match count.frame_sets {
             n if n > 1 && count.last_stamp_s > count.first_stamp_s => (n - 1) as f64 / (count.last_stamp_s - count.first_stamp_s),
             _ => 30.0,
