@@ -469,6 +469,16 @@ impl Recording {
         })
     }
 
+    /// The same recording read under another rig with the same camera ids in the same order
+    /// (e.g. checking an older calibration against the images); None when the ids differ.
+    pub fn with_rig(mut self, rig: Rig) -> Option<Recording> {
+        let same = rig.cameras.len() == self.rig.cameras.len() && rig.cameras.iter().zip(&self.rig.cameras).all(|(a, b)| a.id == b.id);
+        same.then(|| {
+            self.rig = rig;
+            self
+        })
+    }
+
     pub fn root(&self) -> &Path {
         &self.root
     }

@@ -1,6 +1,7 @@
 //! `bodyfuse calib import|check`: convert other calibration formats into `rig.yaml`, and
 //! validate a rig file.
 
+use crate::calib::board::Board;
 use crate::calib::import::{import_easymocap, import_openptrack, import_panoptic, EasyMocapOptions};
 use crate::calib::Rig;
 use anyhow::{bail, Context};
@@ -17,11 +18,84 @@ pub struct CalibArgs {
 pub enum CalibCommand {
     /// Convert a calibration from another tool into a bodyfuse rig.yaml.
     Import(ImportArgs),
-    /// Validate a rig.yaml (orthonormal rotations, positive focal lengths, image sizes) and print a summary.
-    Check {
-        /// The rig file.
-        rig: PathBuf,
-    },
+    /// Validate a rig.yaml and print a summary; with --recording, also check the rig against the
+    /// recording's depth (drift: pairwise ICP on the static background).
+    Check(CheckArgs),
+    /// Chessboard intrinsics of one camera from photos: prints `rms_px: <value>`, writes cam.yaml.
+    Intrinsics(IntrinsicsArgs),
+    /// Extrinsics of a camera network from a board recording: writes rig.yaml.
+    Extrinsics(ExtrinsicsArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    /// The rig file (default with --recording: the recording's rig.yaml).
+    pub rig: Option<PathBuf>,
+    /// A recording whose depth images are checked against the rig (drift check).
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+    /// Frames whose static background is used: a,b,c or A..B (default: up to 5 spread over the recording).
+    #[arg(long)]
+    pub frames: Option<String>,
+    /// A pair misaligned by more than this is reported as drift, millimetres.
+    #[arg(long, default_value_t = 10.0)]
+    pub tolerance_mm: f64,
+    /// Write a corrected rig (the moved camera re-aligned) to --out.
+    #[arg(long)]
+    pub refine: bool,
+    /// Where --refine writes (default: <recording>/rig_refined.yaml).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct IntrinsicsArgs {
+    /// Images of the board (a glob such as 'calib/left*.jpg', or several paths).
+    #[arg(long, num_args = 1.., required = true)]
+    pub images: Vec<String>,
+    /// Inner corners <cols>x<rows>, e.g. 9x6.
+    #[arg(long)]
+    pub board: String,
+    /// Side of one square, metres.
+    #[arg(long)]
+    pub square_m: f64,
+    /// Fit the rational lens model (k1..k6, p1, p2) instead of plumb-bob (k1 k2 p1 p2 k3).
+    #[arg(long)]
+    pub rational: bool,
+    /// Fewest images with the board found.
+    #[arg(long, default_value_t = 6)]
+    pub min_images: usize,
+    /// Camera id written to the file (default: the output file's stem).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Output cam.yaml.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct ExtrinsicsArgs {
+    /// Board recording: <dir>/<cam>/color/<frame>.png|.jpg (and optionally <cam>/depth/).
+    #[arg(long)]
+    pub recording: PathBuf,
+    /// Inner corners <cols>x<rows>, e.g. 9x6.
+    #[arg(long)]
+    pub board: String,
+    /// Side of one square, metres.
+    #[arg(long)]
+    pub square_m: f64,
+    /// Folder of <cam>.yaml intrinsics (default: <recording>/rig.yaml, else each camera's own views).
+    #[arg(long)]
+    pub intrinsics: Option<PathBuf>,
+    /// Reference camera id (default: the first by name).
+    #[arg(long)]
+    pub reference: Option<String>,
+    /// World frame: `reference` (the reference camera) or `floor:<frame>` (the board lying on the floor in that frame, z up).
+    #[arg(long, default_value = "reference")]
+    pub world: String,
+    /// Output rig.yaml.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -76,11 +150,9 @@ fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
 
 pub fn run(args: CalibArgs) -> anyhow::Result<()> {
     match args.command {
-        CalibCommand::Check { rig } => {
-            let r = Rig::load(&rig)?;
-            print!("{}: ok, {}", rig.display(), r.summary());
-            Ok(())
-        }
+        CalibCommand::Check(a) => check(a),
+        CalibCommand::Intrinsics(a) => intrinsics(a),
+        CalibCommand::Extrinsics(a) => extrinsics(a),
         CalibCommand::Import(a) => {
             let need = |p: &Option<PathBuf>, flag: &str| {
                 p.clone().with_context(|| {
@@ -118,4 +190,191 @@ pub fn run(args: CalibArgs) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn write_text(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
+    crate::io::write_bytes(path, text.as_bytes())?;
+    Ok(())
+}
+
+fn intrinsics(a: IntrinsicsArgs) -> anyhow::Result<()> {
+    use crate::calib::intrinsics::{calibrate_intrinsics, detect_in_images, expand_glob, IntrinsicsFile, IntrinsicsOptions};
+    let board = Board::parse(&a.board, a.square_m)?;
+    let paths: Vec<PathBuf> = a.images.iter().flat_map(|p| expand_glob(p)).collect();
+    if paths.is_empty() {
+        bail!("--images {}: no image matches", a.images.join(" "));
+    }
+    let (dets, w, h) = detect_in_images(&paths, &board)?;
+    let opts = IntrinsicsOptions {
+        board,
+        model: if a.rational {
+            crate::cv::calib::LensModel::Rational
+        } else {
+            crate::cv::calib::LensModel::PlumbBob
+        },
+        min_images: a.min_images,
+    };
+    let cal = calibrate_intrinsics(&dets, w, h, &opts)?;
+    let id =
+        a.id.clone()
+            .or_else(|| a.out.file_stem().map(|s| s.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "cam".into());
+    let c = &cal.camera;
+    println!(
+        "camera '{id}': {}x{} fx {:.3} fy {:.3} cx {:.3} cy {:.3} dist {:?}",
+        c.width,
+        c.height,
+        c.fx,
+        c.fy,
+        c.cx,
+        c.cy,
+        &c.dist[..if a.rational { 8 } else { 5 }]
+    );
+    for im in &cal.report.per_image {
+        println!("  {}: rms_px {:.4}", im.path, im.rms_px);
+    }
+    for p in &cal.report.board_not_found {
+        println!("  {p}: board not found (not used)");
+    }
+    for n in &cal.report.notes {
+        println!("note: {n}");
+    }
+    println!("rms_px: {:.4}", cal.report.rms_px);
+    let file = IntrinsicsFile::new(&id, &cal.camera, Some(cal.report.clone()));
+    write_text(&a.out, &file.to_yaml())?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn parse_world(s: &str) -> anyhow::Result<crate::calib::extrinsics::WorldFrame> {
+    use crate::calib::extrinsics::WorldFrame;
+    if s == "reference" {
+        return Ok(WorldFrame::ReferenceCamera);
+    }
+    let frame = s
+        .strip_prefix("floor:")
+        .and_then(|f| f.parse::<usize>().ok())
+        .with_context(|| format!("--world '{s}': expected 'reference' or 'floor:<frame>'"))?;
+    Ok(WorldFrame::FloorBoard { frame })
+}
+
+fn extrinsics(a: ExtrinsicsArgs) -> anyhow::Result<()> {
+    use crate::calib::network::{calibrate_network, NetworkOptions};
+    let board = Board::parse(&a.board, a.square_m)?;
+    let mut eopts = crate::calib::extrinsics::ExtrinsicsOptions::default();
+    eopts.world = parse_world(&a.world)?;
+    let opts = NetworkOptions {
+        board,
+        intrinsics_dir: a.intrinsics.clone(),
+        reference: a.reference.clone(),
+        extrinsics: eopts,
+    };
+    let cal = calibrate_network(&a.recording, &opts)?;
+    let e = &cal.extrinsics;
+    println!("intrinsics from {}", cal.intrinsics_source);
+    for (cam, f) in &cal.not_found {
+        println!("  {cam} frame {f}: board not found");
+    }
+    for r in &e.rejected {
+        println!("  {} frame {}: view not used: {}", r.camera, r.frame, r.reason);
+    }
+    for c in &e.cameras {
+        println!("camera {}: {} view(s), rms_px {:.4}", c.id, c.views, c.rms_px);
+    }
+    for p in &e.pairs {
+        println!(
+            "pair {}-{}: {} shared view(s); single-view relative poses within {:.3}° / {:.1} mm (median) of the adjusted one",
+            p.a, p.b, p.shared_views, p.rotation_median_deg, p.translation_median_mm
+        );
+    }
+    for d in &cal.depth_offsets {
+        println!(
+            "camera {}: depth against the colour board plane: {:+.1} mm (median over {} view(s))",
+            d.id, d.median_mm, d.views
+        );
+    }
+    println!(
+        "bundle adjustment: {} iteration(s), rms {:.4} -> {:.4} px",
+        e.iterations, e.initial_rms_px, e.rms_px
+    );
+    println!("rms_px: {:.4}", e.rms_px);
+    write_text(&a.out, &cal.rig.to_yaml())?;
+    let back = Rig::load(&a.out)?;
+    print!("wrote {}: {}", a.out.display(), back.summary());
+    Ok(())
+}
+
+/// `--frames`: `a,b,c`, `A..B` (B excluded) or `N`.
+fn parse_frames(s: &str) -> anyhow::Result<Vec<usize>> {
+    let bad = || format!("--frames '{s}': expected a,b,c or A..B");
+    if let Some((a, b)) = s.split_once("..") {
+        let a: usize = a.trim().parse().with_context(bad)?;
+        let b: usize = b.trim().parse().with_context(bad)?;
+        return Ok((a..b).collect());
+    }
+    s.split(',').map(|x| x.trim().parse::<usize>().with_context(bad)).collect()
+}
+
+fn check(a: CheckArgs) -> anyhow::Result<()> {
+    use crate::calib::network::{recording_drift, RecordingDriftOptions};
+    let Some(rec_dir) = &a.recording else {
+        let rig_path = a.rig.clone().context("calib check: give a rig file, or --recording <dir>")?;
+        let r = Rig::load(&rig_path)?;
+        print!("{}: ok, {}", rig_path.display(), r.summary());
+        return Ok(());
+    };
+    let rec = crate::recording::Recording::open(rec_dir)?;
+    let mut rec_rig = rec.rig().clone();
+    if let Some(p) = &a.rig {
+        rec_rig = Rig::load(p)?;
+    }
+    print!("rig: ok, {}", rec_rig.summary());
+    let n = rec.num_frames();
+    let frames = match &a.frames {
+        Some(f) => parse_frames(f)?,
+        None => {
+            let k = n.min(5).max(1);
+            (0..k).map(|i| i * n / k).collect()
+        }
+    };
+    let mut opts = RecordingDriftOptions::default();
+    opts.frames = frames;
+    opts.drift.tolerance_mm = a.tolerance_mm;
+    let rec = rec
+        .with_rig(rec_rig.clone())
+        .context("calib check: the rig's camera ids differ from the recording's")?;
+    let (report, _) = recording_drift(&rec, &opts)?;
+    for p in &report.pairs {
+        println!(
+            "pair {}-{}: {} overlapping points, misaligned by {:.1} mm / {:.2}° (residual {:.1} mm){}",
+            p.a,
+            p.b,
+            p.overlap_points,
+            p.misalignment_mm,
+            p.rotation_deg,
+            p.residual_mm,
+            if p.well_posed {
+                ""
+            } else {
+                " [overlap does not fix all 6 DOF: not used]"
+            }
+        );
+    }
+    match &report.moved {
+        None => println!("drift: none above {:.1} mm", a.tolerance_mm),
+        Some(m) => {
+            println!(
+                "drift: camera '{}' most likely moved: by {:.1} mm and {:.2}° from its rig pose",
+                m.id, m.offset_mm, m.rotation_deg
+            );
+            if a.refine {
+                let mut fixed = rec_rig.clone();
+                fixed.cameras[m.index].world_from_color = m.world_from_color;
+                let out = a.out.clone().unwrap_or_else(|| rec_dir.join("rig_refined.yaml"));
+                write_text(&out, &fixed.to_yaml())?;
+                println!("wrote {} (camera '{}' re-aligned)", out.display(), m.id);
+            }
+        }
+    }
+    Ok(())
 }

@@ -28,6 +28,28 @@ pub struct SimulateArgs {
     /// Scene type: simple | occlusions | crowd | crowd-occlusions.
     #[arg(long, value_parser = parse_scene)]
     pub scene: Option<SceneKind>,
+    /// Write a calibration board recording instead: a chessboard of <cols>x<rows> inner corners
+    /// in --board-poses poses in front of the cameras (colour, depth, true intrinsics and poses).
+    #[arg(long)]
+    pub board: Option<String>,
+    /// Board square side, metres (with --board).
+    #[arg(long, default_value_t = 0.1)]
+    pub square_m: f64,
+    /// Board poses (with --board); each faces two neighbouring cameras.
+    #[arg(long, default_value_t = 12)]
+    pub board_poses: usize,
+    /// With --board: one more frame with the board lying on the floor (for --world floor:<frame>).
+    #[arg(long)]
+    pub board_on_floor: bool,
+    /// Drift case: this camera is moved after calibration (rendered moved, rig.yaml unmoved).
+    #[arg(long)]
+    pub drift_camera: Option<String>,
+    /// Drift: sideways shift along the camera's x axis, centimetres.
+    #[arg(long, default_value_t = 3.0)]
+    pub drift_cm: f64,
+    /// Drift: pan about the camera's y axis, degrees.
+    #[arg(long, default_value_t = 1.0)]
+    pub drift_deg: f64,
 }
 
 fn parse_scene(s: &str) -> Result<SceneKind, String> {
@@ -59,10 +81,41 @@ pub fn config_from_args(args: &SimulateArgs) -> anyhow::Result<SimConfig> {
     Ok(cfg)
 }
 
+fn run_board(args: &SimulateArgs, cfg: &SimConfig, board: &str) -> anyhow::Result<()> {
+    let opts = sim::board::BoardSimOptions {
+        board: crate::calib::board::Board::parse(board, args.square_m)?,
+        poses: args.board_poses,
+        floor_frame: args.board_on_floor,
+        ..Default::default()
+    };
+    let t0 = std::time::Instant::now();
+    let truth = sim::board::simulate_board(cfg, &opts, &args.out).with_context(|| format!("simulating into {}", args.out.display()))?;
+    println!(
+        "wrote {}: board {} ({} m squares), {} frame(s) x {} camera(s), seed {}; {:.1} s",
+        args.out.display(),
+        opts.board.name(),
+        opts.board.square_m,
+        truth.world_from_board.len(),
+        truth.rig.cameras.len(),
+        cfg.seed,
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let cfg = config_from_args(&args)?;
+    if let Some(b) = &args.board {
+        return run_board(&args, &cfg, b);
+    }
+    let drift = args.drift_camera.as_ref().map(|c| sim::CameraDrift {
+        camera: c.clone(),
+        shift_m: args.drift_cm / 100.0,
+        pan_deg: args.drift_deg,
+    });
     let t0 = std::time::Instant::now();
-    let summary = sim::simulate(&cfg, &args.out).with_context(|| format!("simulating into {}", args.out.display()))?;
+    let summary =
+        sim::simulate_with_drift(&cfg, &args.out, drift.as_ref()).with_context(|| format!("simulating into {}", args.out.display()))?;
     println!(
         "wrote {}: scene {}, seed {}, {} frame(s) x {} camera(s), {} person(s), {} triangles/frame; render {:.2} s/frame, write {:.2} s/frame, total {:.1} s",
         summary.out.display(),

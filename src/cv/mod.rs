@@ -301,7 +301,7 @@ fn write_mat(path: &Path, m: &Mat) -> Result<(), ImageError> {
     Ok(())
 }
 
-fn mat_from_bytes(w: u32, h: u32, typ: i32, bytes: &[u8]) -> Result<Mat, ImageError> {
+pub(crate) fn mat_from_bytes(w: u32, h: u32, typ: i32, bytes: &[u8]) -> Result<Mat, ImageError> {
     let mut m = Mat::new_rows_cols_with_default(h as i32, w as i32, typ, Scalar::all(0.0)).map_err(cv_err)?;
     let dst = m.data_bytes_mut().map_err(cv_err)?;
     if dst.len() != bytes.len() {
@@ -385,4 +385,5 @@ pub fn resize_rgb(img: &RgbImage, width: u32, height: u32) -> Result<RgbImage, I
     })
 }
 
+pub mod calib;
 pub mod contour;

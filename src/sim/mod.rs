@@ -17,6 +17,7 @@
 //! memory, [`simulate`] writes a whole recording. [`render_view`] renders any [`RenderScene`]
 //! through one [`RgbdCamera`] (used by the tests with analytic scenes).
 
+pub mod board;
 pub mod config;
 pub mod depth;
 pub mod mesh;
@@ -392,12 +393,58 @@ pub struct SimSummary {
     pub write_s_per_frame: f64,
 }
 
+/// One camera moved after calibration: the recording is rendered from the moved pose while
+/// `rig.yaml` keeps the calibrated one (the drift case of `calib check --recording`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraDrift {
+    pub camera: String,
+    /// Sideways shift along the camera's own x axis, metres.
+    pub shift_m: f64,
+    /// Pan about the camera's own y axis, degrees.
+    pub pan_deg: f64,
+}
+
+impl CameraDrift {
+    /// The moved `world_from_color`.
+    pub fn apply(&self, world_from_color: &crate::geom::Isometry3) -> crate::geom::Isometry3 {
+        world_from_color
+            * crate::geom::Isometry3::new(
+                crate::geom::Vector3::new(self.shift_m, 0.0, 0.0),
+                crate::geom::Vector3::new(0.0, self.pan_deg.to_radians(), 0.0),
+            )
+    }
+}
+
 /// Samples the scene of `config` (its seed) and writes the whole recording to `out`.
 pub fn simulate(config: &SimConfig, out: &Path) -> Result<SimSummary, SimError> {
+    simulate_with_drift(config, out, None)
+}
+
+/// [`simulate`], with one camera moved after calibration: rendered from the moved pose,
+/// `rig.yaml` the calibrated (unmoved) rig, `ground_truth/rig.yaml` the true one and
+/// `ground_truth/drift.json` the move.
+pub fn simulate_with_drift(config: &SimConfig, out: &Path, drift: Option<&CameraDrift>) -> Result<SimSummary, SimError> {
     config.validate()?;
     let model = load_model(config)?;
-    let sim = Simulator::new(config, model)?;
+    let mut sim = Simulator::new(config, model)?;
+    let calibrated = sim.rig.clone();
+    if let Some(d) = drift {
+        let Some(cam) = sim.rig.cameras.iter_mut().find(|c| c.id == d.camera) else {
+            return Err(SimError::Config {
+                field: "drift camera".into(),
+                message: format!(
+                    "no camera '{}' (cameras: cam0..cam{})",
+                    d.camera,
+                    calibrated.cameras.len().saturating_sub(1)
+                ),
+            });
+        };
+        cam.world_from_color = d.apply(&cam.world_from_color);
+    }
     writer::write_header(out, &sim)?;
+    if let Some(d) = drift {
+        writer::write_drift(out, &calibrated, &sim.rig, d)?;
+    }
     let (mut render_s, mut write_s) = (0.0, 0.0);
     let mut triangles = 0;
     for i in 0..sim.num_frames() {

@@ -151,3 +151,22 @@ pub fn write_bodies_npz(path: &PathBuf, frame: &SimFrame) -> Result<(), SimError
     npz.finish().map_err(|e| img_err(path, e))?;
     Ok(())
 }
+
+/// The drift case: `rig.yaml` becomes the calibrated rig, `ground_truth/rig.yaml` the true
+/// (moved) one, `ground_truth/drift.json` the move.
+pub fn write_drift(
+    out: &Path,
+    calibrated: &crate::calib::Rig,
+    truth: &crate::calib::Rig,
+    drift: &super::CameraDrift,
+) -> Result<(), SimError> {
+    let p = out.join("rig.yaml");
+    calibrated.save(&p).map_err(|e| img_err(&p, e))?;
+    let gt = out.join("ground_truth");
+    mkdir(&gt)?;
+    let p = gt.join("rig.yaml");
+    truth.save(&p).map_err(|e| img_err(&p, e))?;
+    let doc = serde_json::json!({ "camera": drift.camera, "shift_m": drift.shift_m, "pan_deg": drift.pan_deg });
+    let p = gt.join("drift.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&doc).unwrap_or_default()).map_err(io(&p))
+}
