@@ -62,8 +62,11 @@ impl SurfaceCloud {
 
 /// Builds a surface cloud from a depth image of `camera`'s depth sensor placed at
 /// `world_from_depth`: every `stride`-th pixel in u and v with a valid depth up to `max_depth_m`
-/// and `keep(u, v)` true, its normal from the neighbours `stride` pixels right and below when
-/// both are on the same surface (depth within 3 % + 1 cm), turned towards the camera.
+/// and `keep(u, v)` true. Its normal is that of the least-squares plane through the 7 × 7 pixels
+/// (every second pixel within 6) around it that lie on the same surface (depth within 2 % + 1 cm),
+/// turned towards the camera: a plane fit over that window averages the depth noise that
+/// neighbouring-pixel normals would amplify. Points with fewer than 30 such pixels (depth edges),
+/// off a plane (curvature), or seen at more than 75° incidence are dropped.
 pub fn surface_from_depth(
     depth: &DepthImage,
     camera: &RgbdCamera,
@@ -73,34 +76,27 @@ pub fn surface_from_depth(
     keep: impl Fn(u32, u32) -> bool,
 ) -> SurfaceCloud {
     let s = stride.max(1);
-    let point = |u: u32, v: u32| -> Option<Point3> {
-        if u >= depth.width || v >= depth.height {
+    let min_cos_incidence = 75f64.to_radians().cos();
+    let point = |u: i64, v: i64| -> Option<Point3> {
+        if u < 0 || v < 0 || u >= depth.width as i64 || v >= depth.height as i64 {
             return None;
         }
-        let raw = depth.get(u, v);
+        let raw = depth.get(u as u32, v as u32);
         let z = raw as f64 / camera.depth_units_per_m;
         (raw != 0 && z <= max_depth_m).then(|| camera.depth.unproject(&Point2::new(u as f64, v as f64), z))
     };
-    let near = |a: &Point3, b: &Point3| (a.z - b.z).abs() < 0.01 + 0.03 * a.z;
     let mut out = SurfaceCloud::default();
     for v in (0..depth.height).step_by(s as usize) {
         for u in (0..depth.width).step_by(s as usize) {
             if !keep(u, v) {
                 continue;
             }
-            let (Some(p), Some(pu), Some(pv)) = (point(u, v), point(u + s, v), point(u, v + s)) else {
+            let Some(p) = point(u as i64, v as i64) else { continue };
+            let Some(n) = window_normal(&point, u as i64, v as i64, &p) else {
                 continue;
             };
-            if !near(&p, &pu) || !near(&p, &pv) {
+            if n.dot(&p.coords).abs() < min_cos_incidence * p.coords.norm() {
                 continue;
-            }
-            let mut n = (pu - p).cross(&(pv - p));
-            if n.norm() < 1e-12 {
-                continue;
-            }
-            n.normalize_mut();
-            if n.dot(&p.coords) > 0.0 {
-                n = -n;
             }
             out.points.push(world_from_depth * p);
             out.normals.push(world_from_depth.rotation * n);
@@ -113,6 +109,41 @@ pub fn surface_from_depth(
         out.weights.iter_mut().for_each(|w| *w /= mean);
     }
     out
+}
+
+/// The unit normal (towards the camera) of the plane fitted to the window around pixel (u, v),
+/// or None at depth edges and on curved surfaces.
+fn window_normal(point: &impl Fn(i64, i64) -> Option<Point3>, u: i64, v: i64, p: &Point3) -> Option<Vector3> {
+    let tol = 0.01 + 0.02 * p.z;
+    let mut pts = Vec::with_capacity(49);
+    for dv in (-6..=6).step_by(2) {
+        for du in (-6..=6).step_by(2) {
+            if let Some(q) = point(u + du, v + dv) {
+                if (q.z - p.z).abs() < tol {
+                    pts.push(q.coords);
+                }
+            }
+        }
+    }
+    if pts.len() < 30 {
+        return None;
+    }
+    let mean = pts.iter().sum::<Vector3>() / pts.len() as f64;
+    let cov = pts
+        .iter()
+        .fold(nalgebra::Matrix3::<f64>::zeros(), |c, q| c + (q - mean) * (q - mean).transpose());
+    let eig = cov.symmetric_eigen();
+    let k = eig.eigenvalues.imin();
+    let total = eig.eigenvalues.sum();
+    // Curvature (smallest eigenvalue's share): a plane has ~0, noise adds a little.
+    if !(total > 0.0) || eig.eigenvalues[k] / total > 0.05 {
+        return None;
+    }
+    let mut n: Vector3 = eig.eigenvectors.column(k).into_owned();
+    if n.dot(&p.coords) > 0.0 {
+        n = -n;
+    }
+    Some(n)
 }
 
 /// A k-d tree over a surface cloud's points.

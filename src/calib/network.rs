@@ -370,36 +370,69 @@ impl Default for RecordingDriftOptions {
     }
 }
 
-/// One camera's static background: per pixel the farthest valid depth over the frames, people
-/// masked out with the recording's ground-truth depth instances where it has them.
+/// One camera's static background: per pixel the median of the valid depths over the frames
+/// (people who move drop out and the depth noise averages down), people masked out with the
+/// recording's ground-truth depth instances where it has them; a pixel valid in fewer than half
+/// the frames is left out.
 pub fn static_background(rec: &Recording, camera: usize, frames: &[usize]) -> Result<DepthImage, NetworkError> {
-    let mut acc: Option<DepthImage> = None;
+    let mut stack: Vec<DepthImage> = Vec::with_capacity(frames.len());
     for &f in frames {
         let mut d = rec.read_depth(camera, f)?;
         if rec.has_ground_truth() {
             if let Ok(inst) = rec.gt_depth_instances(camera, f) {
                 if inst.width == d.width && inst.height == d.height {
-                    for (z, i) in d.data.iter_mut().zip(&inst.data) {
-                        if *i != 0 {
-                            *z = 0;
-                        }
+                    mask_dilated(&mut d, &inst, 3);
+                }
+            }
+        }
+        if stack.first().is_some_and(|s| (s.width, s.height) != (d.width, d.height)) {
+            continue;
+        }
+        stack.push(d);
+    }
+    let Some(first) = stack.first() else {
+        return Err(NetworkError::NoCameras {
+            path: rec.root().to_owned(),
+        });
+    };
+    let mut out = DepthImage::new(first.width, first.height, 1);
+    let mut vals = Vec::with_capacity(stack.len());
+    for (i, px) in out.data.iter_mut().enumerate() {
+        vals.clear();
+        vals.extend(stack.iter().map(|d| d.data[i]).filter(|&z| z != 0));
+        if 2 * vals.len() >= stack.len() && !vals.is_empty() {
+            vals.sort_unstable();
+            *px = vals[vals.len() / 2];
+        }
+    }
+    Ok(out)
+}
+
+/// Clears the depth of every pixel within `radius` pixels of a non-zero mask pixel (a person and
+/// the flying pixels along their outline).
+fn mask_dilated(depth: &mut DepthImage, mask: &crate::image::LabelImage, radius: i64) {
+    let (w, h) = (mask.width as i64, mask.height as i64);
+    let mut clear = vec![false; depth.data.len()];
+    for v in 0..h {
+        for u in 0..w {
+            if mask.get(u as u32, v as u32) == 0 {
+                continue;
+            }
+            for dv in -radius..=radius {
+                for du in -radius..=radius {
+                    let (x, y) = (u + du, v + dv);
+                    if x >= 0 && y >= 0 && x < w && y < h {
+                        clear[(y * w + x) as usize] = true;
                     }
                 }
             }
         }
-        acc = Some(match acc {
-            None => d,
-            Some(mut a) => {
-                for (x, y) in a.data.iter_mut().zip(&d.data) {
-                    *x = (*x).max(*y);
-                }
-                a
-            }
-        });
     }
-    acc.ok_or_else(|| NetworkError::NoCameras {
-        path: rec.root().to_owned(),
-    })
+    for (z, c) in depth.data.iter_mut().zip(clear) {
+        if c {
+            *z = 0;
+        }
+    }
 }
 
 /// The drift check on a recording under its own rig.
