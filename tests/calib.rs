@@ -282,6 +282,9 @@ fn synthetic_rig_recovered_noise_free() {
     assert!(rot < 0.1, "rotation error {rot}°");
     assert!(tr < 2.0, "translation error {tr} mm");
     assert_eq!(cal.depth_offsets.len(), 4);
+    for (d, c) in cal.depth_offsets.iter().zip(&cal.extrinsics.cameras) {
+        assert_eq!(d.views, c.views, "{}", d.id);
+    }
 }
 
 #[test]

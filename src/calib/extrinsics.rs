@@ -133,6 +133,8 @@ pub struct Extrinsics {
     pub cameras: Vec<CameraReport>,
     pub pairs: Vec<PairReport>,
     pub rejected: Vec<RejectedView>,
+    /// The views the adjustment used: (camera id, frame set).
+    pub used: Vec<(String, usize)>,
     /// RMS reprojection error over every used view, before (chained poses) and after the adjustment.
     pub initial_rms_px: f64,
     pub rms_px: f64,
@@ -243,12 +245,14 @@ pub fn calibrate_extrinsics(
     let cameras_report = problem.camera_reports(cameras);
     let pairs = pair_reports(cameras, &used, &problem);
     let (world_from_cam, world_from_board) = problem.into_world(opts.world)?;
+    let used = used.iter().map(|o| (cameras[o.camera].id.clone(), o.frame)).collect();
     Ok(Extrinsics {
         world_from_cam,
         world_from_board,
         cameras: cameras_report,
         pairs,
         rejected,
+        used,
         initial_rms_px,
         rms_px,
         iterations,

@@ -321,9 +321,8 @@ fn depth_offsets(cams: &[BoardCamera], rig: &Rig, ext: &Extrinsics, board: &Boar
         let mut per_view = Vec::new();
         for (f, world_from_board) in &ext.world_from_board {
             let Some(path) = c.depth.get(f) else { continue };
-            // Only frames this camera saw the board in.
-            let saw = ext.cameras.iter().any(|r| r.id == c.id) && !ext.rejected.iter().any(|r| r.camera == c.id && r.frame == *f);
-            if !saw {
+            // Only the views of this camera that the adjustment used.
+            if !ext.used.iter().any(|(id, fr)| id == &c.id && fr == f) {
                 continue;
             }
             let depth: DepthImage = crate::cv::read_depth(path).map_err(|source| NetworkError::Image {
