@@ -7,6 +7,34 @@ depth_limits:
   min_depth_m: 0.2
   max_depth_m: 8.0
 
+# Depth-edge filter: depth pixels at a depth discontinuity (flying / mixed pixels between a
+# person and what is behind) are dropped before back-projection. Off by default: on the
+# simulator it cleans the fused labels a little but makes the fits worse (docs/results.md).
+depth_edges:
+  enabled: false
+  # Neighbouring depths differing by more than this fraction of the nearer one form an edge.
+  relative_jump: 0.1
+  # Pixels within this many pixels of an edge pixel are dropped too.
+  radius_px: 0
+
+# 2D parsing. whole_frame: the parser sees the whole colour image (resized to its input) while
+# the detector runs beside it. per_person: detection first, then one crop per kept detection
+# (the box grown by crop_margin on each side, widened to the crop's aspect ratio) resampled to
+# crop_width_px x crop_height_px; each pixel's label comes from the crop with the highest person
+# logit there, carrying that detection's instance. auto: per_person for colour images whose
+# longer side is at least auto_min_long_side_px (1920x1080), whole_frame for smaller ones.
+parsing:
+  mode: auto
+  auto_min_long_side_px: 1280
+  crop_margin: 0.1
+  crop_width_px: 257
+  crop_height_px: 385
+  # All crops of a view in one model run (when the model's batch size is free).
+  batch: true
+  # Fusion takes each body point's person detection from the crop that labelled it (off: the
+  # crops only give labels, and fusion's overlap rules decide as after whole-frame parsing).
+  use_instances: false
+
 # Person detections scoring below this are ignored.
 min_detection_score: 0.3
 

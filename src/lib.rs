@@ -24,6 +24,7 @@ pub mod calib;
 pub mod cli;
 pub mod cloud;
 pub mod cv;
+pub mod depth_edges;
 pub mod eval;
 pub mod fit;
 pub mod fuse;

@@ -6,7 +6,9 @@ use bodyfuse::image::{LabelImage, RgbImage};
 use bodyfuse::parse::runtime::{resolve_library, RuntimeConfig};
 use bodyfuse::parse::spec::{GridAlignment, InputSize, InputSpec, Layout, ResizeMode};
 use bodyfuse::parse::tensor::{axis_taps, decode_boxes, decode_parts, nms, prepare_input, BoxDecode, Grid, InputGeometry, PartDecode};
-use bodyfuse::parse::{self, Detector, MaskParser, ParseError, Parser, PersonBox, SpecDetector, SpecParser, ViewInput};
+use bodyfuse::parse::{
+    self, Detector, MaskParser, ParseError, ParseMode, Parser, ParsingConfig, PersonBox, SpecDetector, SpecParser, ViewInput,
+};
 use bodyfuse::parts::Part;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -916,4 +918,72 @@ fn cli_detector_spec_replaces_the_default_detector() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
+}
+
+#[test]
+fn per_person_parsing_labels_each_detection_from_its_own_crop() {
+    let (parser, det) = models();
+    let img = cv::read_rgb(&data("pexels-fauxels-3184419.jpg")).unwrap();
+    let boxes: Vec<_> = det.detect(&img).unwrap().into_iter().filter(|b| b.score > 0.5).collect();
+    assert_eq!(boxes.len(), 5);
+    let cfg = ParsingConfig {
+        mode: ParseMode::PerPerson,
+        ..Default::default()
+    };
+    let out = parser.parse_persons(&img, &boxes, &cfg, None).unwrap();
+    assert_eq!((out.labels.width, out.labels.height), (img.width, img.height));
+    let inst = out.instances.as_ref().expect("per-person parsing gives instances");
+    // Every labelled pixel has an instance and vice versa; instances only inside their box grown
+    // by the crop margin.
+    for (i, (l, k)) in out.labels.data.iter().zip(&inst.data).enumerate() {
+        assert_eq!(*l == 0, *k == 0, "pixel {i}: label {l}, instance {k}");
+        if *k > 0 {
+            let b = boxes[*k as usize - 1].box_px;
+            let (u, v) = ((i as u32 % img.width) as f32, (i as u32 / img.width) as f32);
+            let (mx, my) = (0.11 * (b[2] - b[0]), 0.11 * (b[3] - b[1]));
+            assert!(u >= b[0] - mx - 1.0 && u <= b[2] + mx + 1.0 && v >= b[1] - my - 1.0 && v <= b[3] + my + 1.0);
+        }
+    }
+    for (k, b) in boxes.iter().enumerate() {
+        // The box's own crop labels most of the person pixels inside it, head above torso.
+        let mut own = LabelImage::new(img.width, img.height, 1);
+        let mut n_in = (0usize, 0usize);
+        for (i, (l, q)) in out.labels.data.iter().zip(&inst.data).enumerate() {
+            let (u, v) = ((i as u32 % img.width) as f32, (i as u32 / img.width) as f32);
+            let inside = u >= b.box_px[0] && u < b.box_px[2] && v >= b.box_px[1] && v < b.box_px[3];
+            if *q as usize == k + 1 {
+                own.data[i] = *l;
+                n_in.0 += inside as usize;
+            } else if *q != 0 && inside {
+                n_in.1 += 1;
+            }
+        }
+        assert!(
+            n_in.0 > 4 * n_in.1,
+            "box {k} {:?}: own {} vs other crops {}",
+            b.box_px,
+            n_in.0,
+            n_in.1
+        );
+        let (head, _) = centroid_v(&own, &b.box_px, &[Part::Head]).expect("no head");
+        let (torso, _) = centroid_v(&own, &b.box_px, &[Part::Torso]).expect("no torso");
+        assert!(head < torso, "box {k}: head v {head:.0} not above torso v {torso:.0}");
+    }
+    // One batched run gives the labels of one run per crop.
+    let one_by_one = parser
+        .parse_persons(
+            &img,
+            &boxes,
+            &ParsingConfig {
+                batch: false,
+                ..cfg.clone()
+            },
+            None,
+        )
+        .unwrap();
+    let same = out.labels.data.iter().zip(&one_by_one.labels.data).filter(|(a, b)| a == b).count();
+    assert!(same as f64 > 0.999 * out.labels.data.len() as f64, "batched and one by one differ");
+    // No boxes: nothing labelled.
+    let none = parser.parse_persons(&img, &[], &cfg, None).unwrap();
+    assert!(none.labels.data.iter().all(|l| *l == 0));
 }

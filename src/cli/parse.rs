@@ -3,8 +3,11 @@
 //! `<stem>_overlay.png` (part colours + boxes) and `<stem>_boxes.json` (`[{"box": [x0, y0, x1, y1], "score": s}]`).
 
 use crate::cv;
-use crate::parse::{self, Detector, ExecutionProvider, MaskParser, Parser, ParserChoice, RuntimeConfig};
+use crate::parse::{
+    self, Detector, ExecutionProvider, MaskParser, ParseMode, Parser, ParserChoice, ParsingConfig, PersonBox, RuntimeConfig,
+};
 use crate::parts::Part;
+use crate::pipeline::PipelineConfig;
 use anyhow::{bail, Context};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -26,6 +29,10 @@ pub struct ParseArgs {
     /// Skip person detection.
     #[arg(long)]
     pub no_detector: bool,
+    /// Per-person (top-down) parsing: detection first, one crop per box (the crop defaults of
+    /// run.yaml's `parsing`); also writes `<stem>_instances.png` (value k + 1 = box k, 0 = none).
+    #[arg(long, conflicts_with = "no_detector")]
+    pub per_person: bool,
     /// For `--spec masks`: one label PNG per image, in the same order.
     #[arg(long, num_args = 1..)]
     pub masks: Vec<PathBuf>,
@@ -78,15 +85,44 @@ pub fn run(args: ParseArgs) -> anyhow::Result<()> {
                 ParserChoice::Masks => Some(cv::read_labels(&args.masks[i])?),
                 _ => None,
             };
+            let stem = &names[i];
             let t0 = Instant::now();
-            let labels = parser.parse(&image, masks.as_ref())?;
-            let t1 = Instant::now();
-            let boxes = match &detector {
-                Some(d) => d.detect(&image)?,
-                None => Vec::new(),
+            let (labels, boxes, t1) = if args.per_person {
+                let boxes = match &detector {
+                    Some(d) => d.detect(&image)?,
+                    None => Vec::new(),
+                };
+                let t1 = Instant::now();
+                let cfg = ParsingConfig {
+                    mode: ParseMode::PerPerson,
+                    ..Default::default()
+                };
+                let kept: Vec<PersonBox> = boxes
+                    .iter()
+                    .filter(|b| b.score >= PipelineConfig::default().min_detection_score)
+                    .copied()
+                    .collect();
+                let p = parser.parse_persons(&image, &kept, &cfg, masks.as_ref())?;
+                if let Some(inst) = &p.instances {
+                    cv::write_labels(&args.out.join(format!("{stem}_instances.png")), inst)?;
+                }
+                (p.labels, kept, t1)
+            } else {
+                let labels = parser.parse(&image, masks.as_ref())?;
+                let t1 = Instant::now();
+                let boxes = match &detector {
+                    Some(d) => d.detect(&image)?,
+                    None => Vec::new(),
+                };
+                (labels, boxes, t1)
             };
             let t2 = Instant::now();
-            let stem = &names[i];
+            // Parser first, detector second in whole-frame mode; the other way round per person.
+            let (parse_ms, detect_ms) = if args.per_person {
+                ((t2 - t1).as_secs_f64() * 1e3, (t1 - t0).as_secs_f64() * 1e3)
+            } else {
+                ((t1 - t0).as_secs_f64() * 1e3, (t2 - t1).as_secs_f64() * 1e3)
+            };
             cv::write_labels(&args.out.join(format!("{stem}_labels.png")), &labels)?;
             cv::write_rgb(
                 &args.out.join(format!("{stem}_overlay.png")),
@@ -101,9 +137,9 @@ pub fn run(args: ParseArgs) -> anyhow::Result<()> {
                 image.width,
                 image.height,
                 parser.name(),
-                (t1 - t0).as_secs_f64() * 1e3,
+                parse_ms,
                 person * 100.0,
-                (t2 - t1).as_secs_f64() * 1e3,
+                detect_ms,
                 boxes.len()
             );
             Ok(())

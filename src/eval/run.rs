@@ -117,6 +117,8 @@ pub struct FitMetrics {
     completed_chamfer_m2_median: Option<f64>,
     pub fit_ms_median: Option<f64>,
     pub fit_cpu_ms_median: Option<f64>,
+    /// V2V of every matched fit (mm), in frame order: the medians above hide how many fits fail.
+    pub v2v_mm_per_fit: Vec<f64>,
     pub notes: Vec<String>,
 }
 
@@ -472,6 +474,7 @@ impl<'m> Evaluator<'m> {
             let (a, f) = (&self.fit_acc, &mut self.fit_m);
             f.v2v_mm_median = med(&a.v2v);
             f.v2v_mm_mean = mean_of(&a.v2v);
+            f.v2v_mm_per_fit = a.v2v.iter().map(|v| (v * 10.0).round() / 10.0).collect();
             f.j2j_mm_median = med(&a.j2j);
             f.j2j_mm_mean = mean_of(&a.j2j);
             f.pa_mpjpe_mm_median = med(&a.pa);

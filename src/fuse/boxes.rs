@@ -2,6 +2,7 @@
 
 use super::pieces::NO_PIECE;
 use super::{FuseConfig, OverlapRule, ViewInput, ViewNote};
+use crate::cloud::NO_PERSON;
 use crate::cv::contour::{self, Contour};
 use crate::geom::{Point2, Point3};
 use crate::image::LabelImage;
@@ -229,6 +230,40 @@ pub fn mean_depth_and_piece(samples: &[PixelDepth], pieces: &[u32], centre: [f64
     None
 }
 
+/// Per-person parsing: the detection whose crop labelled most of the part's samples within
+/// `radius_px` of `centre` (`tags`: each sample's detection index, [`NO_PERSON`] for none; the
+/// window doubled up to three times when it holds no tagged sample).
+pub fn crop_detection(samples: &[PixelDepth], tags: &[u16], centre: [f64; 2], radius_px: u32) -> Option<usize> {
+    if tags.len() != samples.len() || tags.iter().all(|t| *t == NO_PERSON) {
+        return None;
+    }
+    let (cx, cy) = (centre[0] as f32, centre[1] as f32);
+    let mut r = radius_px.max(1) as f32;
+    for _ in 0..4 {
+        let mut votes: Vec<u16> = samples
+            .iter()
+            .zip(tags)
+            .filter(|(p, t)| **t != NO_PERSON && (p.u - cx).abs() <= r && (p.v - cy).abs() <= r)
+            .map(|(_, t)| *t)
+            .collect();
+        if !votes.is_empty() {
+            votes.sort_unstable();
+            let mut best = (0usize, NO_PERSON);
+            let mut k = 0;
+            while k < votes.len() {
+                let n = votes[k..].iter().take_while(|&&q| q == votes[k]).count();
+                if n > best.0 {
+                    best = (n, votes[k]);
+                }
+                k += n;
+            }
+            return Some(best.1 as usize);
+        }
+        r *= 2.0;
+    }
+    None
+}
+
 fn median_f32(v: &mut [f32]) -> f32 {
     let n = v.len();
     let (_, m, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
@@ -409,8 +444,9 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
         let proj = super::proj32::Projector32::new(&view.camera.color, &view.camera.color_from_world());
         let mut samples: Vec<Vec<PixelDepth>> = vec![Vec::new(); NUM_PARTS];
         let mut pieces: Vec<Vec<u32>> = vec![Vec::new(); NUM_PARTS];
+        let mut tags: Vec<Vec<u16>> = vec![Vec::new(); NUM_PARTS];
         if view.detections.is_empty() {
-            return (samples, pieces);
+            return (samples, pieces, tags);
         }
         // Only where detection boxes overlap can a region be held by several.
         let overlapping = view.detections.iter().enumerate().any(|(i, a)| {
@@ -431,11 +467,12 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
             if let Some((u, v, z_m)) = proj.project(&p.p_world) {
                 samples[p.part as usize].push(PixelDepth { u, v, z_m });
                 pieces[p.part as usize].push(piece_of.get(k).copied().unwrap_or(NO_PIECE));
+                tags[p.part as usize].push(p.person);
             }
         }
-        (samples, pieces)
+        (samples, pieces, tags)
     };
-    let (bounds, (samples, pieces)) = rayon::join(|| label_bounds(labels), samples_of);
+    let (bounds, (samples, pieces, tags)) = rayon::join(|| label_bounds(labels), samples_of);
     if !(1..NUM_PARTS).any(|p| bounds[p].is_some()) {
         note(&mut notes, "no body part in the part labels (nobody in view)".into());
         return (out, notes);
@@ -527,9 +564,17 @@ pub fn single_view_boxes_indexed(view: &ViewInput, body: &[u32], cfg: &FuseConfi
                     Some(d) => d,
                     None => continue,
                 },
+                // Per-person parsing: the crop that labelled the region decides.
                 (OverlapRule::PartAware, _) => {
-                    r.ambiguous.push((pc, z, holders, piece));
-                    continue;
+                    match crop_detection(&samples[part as usize], &tags[part as usize], centre, cfg.mean_depth_radius_px)
+                        .filter(|d| holders.contains(d))
+                    {
+                        Some(d) => d,
+                        None => {
+                            r.ambiguous.push((pc, z, holders, piece));
+                            continue;
+                        }
+                    }
                 }
             };
             r.assigned.push((det, PartCentre { detection: det, ..pc }, z as f32, piece));

@@ -145,7 +145,7 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
     // detections of that view whose part centres went into the person. Such a point cannot
     // belong to a person detected in its view whose detections there do not hold its pixel.
     let part_aware = cfg.overlap == OverlapRule::PartAware;
-    let dets: Vec<Vec<Vec<[f32; 4]>>> = if part_aware {
+    let det_ids: Vec<Vec<Vec<usize>>> = if part_aware {
         views
             .iter()
             .map(|v| {
@@ -160,7 +160,7 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
                             .collect();
                         d.sort_unstable();
                         d.dedup();
-                        d.iter().filter_map(|&i| v.detections.get(i).copied()).collect()
+                        d
                     })
                     .collect()
             })
@@ -168,6 +168,16 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
     } else {
         Vec::new()
     };
+    let dets: Vec<Vec<Vec<[f32; 4]>>> = det_ids
+        .iter()
+        .zip(views)
+        .map(|(per_box, v)| {
+            per_box
+                .iter()
+                .map(|d| d.iter().filter_map(|&i| v.detections.get(i).copied()).collect())
+                .collect()
+        })
+        .collect();
     let projectors: Vec<super::proj32::Projector32> = if part_aware {
         views
             .iter()
@@ -176,10 +186,17 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
     } else {
         Vec::new()
     };
-    let allowed = |view: usize, b: usize, px: Option<(f32, f32, f32)>| -> bool {
+    // A point whose label came from a detection's crop (per-person parsing: the view point's
+    // `person` holds that detection's index) can only go to a person that detection went into.
+    let allowed = |view: usize, b: usize, px: Option<(f32, f32, f32)>, det: u16| -> bool {
         let Some(d) = dets.get(view).and_then(|d| d.get(b)) else {
             return true;
         };
+        if det != NO_PERSON {
+            if let Some(ids) = det_ids.get(view).and_then(|d| d.get(b)).filter(|ids| !ids.is_empty()) {
+                return ids.contains(&(det as usize));
+            }
+        }
         d.is_empty() || px.is_none_or(|(u, v, _)| d.iter().any(|r| u >= r[0] && u <= r[2] && v >= r[1] && v <= r[3]))
     };
     // Pass 2 (parallel): the ambiguous points, with the part centres tabulated once.
@@ -200,8 +217,13 @@ pub fn label_points_indexed(views: &[ViewInput], body: &[Vec<u32>], boxes: &[Per
             let p = &views[a.view as usize].points[a.index as usize];
             let px = projectors.get(a.view as usize).and_then(|pr| pr.project(&p.p_world));
             let in_box = |b: &usize| boxes[*b].contains(&p.p_world, margin);
-            let in_2d = (0..nb).filter(in_box).filter(|&b| allowed(a.view as usize, b, px)).count();
-            let candidates = (0..nb).filter(in_box).filter(|&b| in_2d == 0 || allowed(a.view as usize, b, px));
+            let in_2d = (0..nb)
+                .filter(in_box)
+                .filter(|&b| allowed(a.view as usize, b, px, p.person))
+                .count();
+            let candidates = (0..nb)
+                .filter(in_box)
+                .filter(|&b| in_2d == 0 || allowed(a.view as usize, b, px, p.person));
             let by_part = part_aware && candidates.clone().all(|b| centroid(b, p.part).is_some());
             let best = candidates.min_by(|&x, &y| {
                 let key = |b: usize| match (by_part, centroid(b, p.part)) {

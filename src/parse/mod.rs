@@ -23,12 +23,14 @@
 //! # Ok(()) }
 //! ```
 
+pub mod crops;
 pub mod masks;
 pub mod model;
 pub mod runtime;
 pub mod spec;
 pub mod tensor;
 
+pub use crops::{ParseMode, ParsingConfig, PersonLabels};
 pub use masks::{boxes_from_instances, InstanceBoxDetector, MaskParser};
 pub use model::{SpecDetector, SpecParser};
 pub use runtime::{ExecutionProvider, RuntimeConfig};
@@ -93,6 +95,22 @@ pub trait Parser: Send + Sync {
     /// written as the left part).
     fn has_left_right(&self) -> bool {
         true
+    }
+    /// Per-person (top-down) parsing, [`crops`]: one crop per box, labels with the box's
+    /// instance. Parsers without a model (the `masks` backend) return their whole-frame labels
+    /// and no instances.
+    fn parse_persons(
+        &self,
+        image: &RgbImage,
+        boxes: &[PersonBox],
+        cfg: &ParsingConfig,
+        masks: Option<&LabelImage>,
+    ) -> Result<PersonLabels, ParseError> {
+        let _ = (boxes, cfg);
+        Ok(PersonLabels {
+            labels: self.parse(image, masks)?,
+            instances: None,
+        })
     }
 }
 

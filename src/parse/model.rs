@@ -3,9 +3,12 @@
 //! channel count, fixed sizes; output names, ranks, channel counts) before any image is run.
 
 use crate::image::{LabelImage, RgbImage};
+use crate::parse::crops::{crop_region, resample_crop, CropRegion, ParsingConfig, PasteBoard, PersonLabels};
 use crate::parse::runtime::{RuntimeConfig, SessionPool};
-use crate::parse::spec::{DetectorSpec, InputSize, InputSpec, Layout, ParserSpec};
-use crate::parse::tensor::{decode_boxes, decode_parts, prepare_input, BoxDecode, Grid, InputTensor, PartDecode};
+use crate::parse::spec::{DetectorSpec, InputSize, InputSpec, Layout, ParserSpec, ResizeMode};
+use crate::parse::tensor::{
+    decode_boxes, decode_parts, prepare_input, upsample_channel, BoxDecode, Grid, InputGeometry, InputTensor, PartDecode,
+};
 use crate::parse::{Detector, ParseError, Parser, PersonBox};
 use ort::session::{OutputSelector, RunOptions, Session};
 use ort::value::{TensorElementType, TensorRef, ValueType};
@@ -23,6 +26,8 @@ pub struct OnnxModel {
     pool: SessionPool,
     input_name: String,
     outputs: Vec<String>,
+    /// The input's batch dimension is free: [`OnnxModel::run_batch`] may stack images.
+    pub batchable: bool,
 }
 
 fn tensor_dims(t: &ValueType) -> Option<(TensorElementType, Vec<i64>)> {
@@ -144,10 +149,18 @@ impl OnnxModel {
     ) -> Result<OnnxModel, ParseError> {
         let pool = SessionPool::open(path, runtime)?;
         pool.with(|s| check(&*s))?;
+        let batchable = pool.with(|s| {
+            s.inputs()
+                .iter()
+                .find(|i| i.name() == input_name)
+                .and_then(|i| tensor_dims(i.dtype()))
+                .is_some_and(|(_, dims)| dims.first().is_some_and(|d| *d < 0))
+        });
         Ok(OnnxModel {
             pool,
             input_name: input_name.to_owned(),
             outputs,
+            batchable,
         })
     }
 
@@ -190,6 +203,50 @@ impl OnnxModel {
                 })
                 .collect()
         })
+    }
+}
+
+impl OnnxModel {
+    /// Runs the model once on inputs of one shape stacked along the batch axis; returns each
+    /// input's outputs (batch 1 shapes), in order.
+    pub fn run_batch(&self, inputs: &[InputTensor]) -> Result<Vec<Vec<OutputTensor>>, ParseError> {
+        let err = |message: String| ParseError::Inference {
+            path: self.path().to_owned(),
+            message,
+        };
+        let Some(first) = inputs.first() else { return Ok(Vec::new()) };
+        if inputs.iter().any(|i| i.shape != first.shape || i.shape[0] != 1) {
+            return Err(err("batched inputs must share one batch-1 shape".into()));
+        }
+        let n = inputs.len();
+        let mut data = Vec::with_capacity(first.data.len() * n);
+        for i in inputs {
+            data.extend_from_slice(&i.data);
+        }
+        let mut shape = first.shape;
+        shape[0] = n as i64;
+        let stacked = InputTensor {
+            shape,
+            data,
+            geometry: first.geometry,
+        };
+        let out = self.run(&stacked)?;
+        let mut per_item: Vec<Vec<OutputTensor>> = vec![Vec::with_capacity(out.len()); n];
+        for (name, t) in self.outputs.iter().zip(out) {
+            if t.shape.first() != Some(&(n as i64)) || t.data.len() % n != 0 {
+                return Err(err(format!("output `{name}` has shape {:?} for a batch of {n}", t.shape)));
+            }
+            let step = t.data.len() / n;
+            let mut one = t.shape.clone();
+            one[0] = 1;
+            for (k, chunk) in t.data.chunks_exact(step).enumerate() {
+                per_item[k].push(OutputTensor {
+                    shape: one.clone(),
+                    data: chunk.to_vec(),
+                });
+            }
+        }
+        Ok(per_item)
     }
 }
 
@@ -263,12 +320,33 @@ impl SpecParser {
     /// Labels of one colour image (canonical part ids, colour resolution).
     pub fn parse_rgb(&self, image: &RgbImage) -> Result<LabelImage, ParseError> {
         let (input, out) = self.run_raw(image)?;
+        let (logits, person) = self.output_grids(&out)?;
+        Ok(decode_parts(&logits, person.as_ref(), &input.geometry, &self.part_decode()))
+    }
+
+    fn part_decode(&self) -> PartDecode<'_> {
+        let o = &self.spec.output;
+        let threshold = o.person.as_ref().map_or(0.5, |p| p.threshold);
+        PartDecode {
+            class_parts: &self.class_parts,
+            person_logit_threshold: (threshold / (1.0 - threshold)).ln(),
+            min_class_probability: o.min_class_probability,
+            alignment: o.grid_alignment,
+        }
+    }
+
+    /// The logit grid and the person grid (if the spec has one) of one image's outputs, checked.
+    fn output_grids(&self, out: &[OutputTensor]) -> Result<(Grid, Option<Grid>), ParseError> {
         let o = &self.spec.output;
         let bad = |name: &str, t: &OutputTensor| ParseError::Inference {
             path: self.model_path().to_owned(),
             message: format!("output `{name}` has shape {:?}, not a [1, ...] 4-D grid", t.shape),
         };
-        let logits = Grid::from_tensor(&out[0].shape, &out[0].data, o.layout).ok_or_else(|| bad(&o.logits, &out[0]))?;
+        let first = out.first().ok_or_else(|| ParseError::Inference {
+            path: self.model_path().to_owned(),
+            message: "the model returned no output".into(),
+        })?;
+        let logits = Grid::from_tensor(&first.shape, &first.data, o.layout).ok_or_else(|| bad(&o.logits, first))?;
         if logits.channels != self.class_parts.len() {
             return Err(ParseError::Inference {
                 path: self.model_path().to_owned(),
@@ -283,7 +361,11 @@ impl SpecParser {
         let person = match &o.person {
             None => None,
             Some(p) => {
-                let t = if p.name == o.logits { &out[0] } else { &out[1] };
+                let t = if p.name == o.logits {
+                    first
+                } else {
+                    out.get(1).ok_or_else(|| bad(&p.name, first))?
+                };
                 let g = Grid::from_tensor(&t.shape, &t.data, o.layout).ok_or_else(|| bad(&p.name, t))?;
                 let g = g.select_channel(p.channel).ok_or_else(|| bad(&p.name, t))?;
                 if g.width != logits.width || g.height != logits.height {
@@ -298,14 +380,75 @@ impl SpecParser {
                 Some(g)
             }
         };
-        let threshold = o.person.as_ref().map_or(0.5, |p| p.threshold);
-        let d = PartDecode {
-            class_parts: &self.class_parts,
-            person_logit_threshold: (threshold / (1.0 - threshold)).ln(),
-            min_class_probability: o.min_class_probability,
-            alignment: o.grid_alignment,
+        Ok((logits, person))
+    }
+
+    /// Model input size of a crop: the spec's fixed size, or the configured crop size.
+    pub fn crop_input_size(&self, cfg: &ParsingConfig) -> (u32, u32) {
+        match self.spec.input.size {
+            InputSize::Fixed { width, height } => (width, height),
+            InputSize::Dynamic { .. } => (cfg.crop_width_px, cfg.crop_height_px),
+        }
+    }
+
+    /// Per-person parsing (see [`crate::parse::crops`]): one crop per box, in one batched model
+    /// run when `cfg.batch` and the model's batch size is free, labels pasted back with the box's
+    /// instance (box k → k + 1; at most 255 boxes are parsed).
+    pub fn parse_persons_rgb(&self, image: &RgbImage, boxes: &[PersonBox], cfg: &ParsingConfig) -> Result<PersonLabels, ParseError> {
+        let (iw, ih) = self.crop_input_size(cfg);
+        let mut board = PasteBoard::new(image.width, image.height);
+        let boxes = &boxes[..boxes.len().min(255)];
+        let regions: Vec<CropRegion> = boxes
+            .iter()
+            .map(|b| crop_region(b, image.width, image.height, cfg.crop_margin, iw, ih))
+            .collect();
+        let crop_spec = InputSpec {
+            size: InputSize::Fixed { width: iw, height: ih },
+            resize: ResizeMode::Stretch,
+            ..self.spec.input.clone()
         };
-        Ok(decode_parts(&logits, person.as_ref(), &input.geometry, &d))
+        let inputs: Vec<InputTensor> = regions
+            .iter()
+            .map(|r| prepare_input(&crop_spec, &resample_crop(image, r, iw, ih)))
+            .collect::<Result<_, _>>()?;
+        let outputs: Vec<Vec<OutputTensor>> = if cfg.batch && self.model.batchable && inputs.len() > 1 {
+            self.model.run_batch(&inputs)?
+        } else {
+            inputs.iter().map(|i| self.model.run(i)).collect::<Result<_, _>>()?
+        };
+        let decode = self.part_decode();
+        for (k, (r, out)) in regions.iter().zip(&outputs).enumerate() {
+            let (logits, person) = self.output_grids(out)?;
+            // The region's own pixel grid (its origin is a whole image pixel).
+            let (rw, rh) = (r.width.ceil().max(1.0) as u32, r.height.ceil().max(1.0) as u32);
+            let geometry = InputGeometry {
+                image_width: rw,
+                image_height: rh,
+                input_width: iw,
+                input_height: ih,
+                content_width: iw,
+                content_height: ih,
+                scale_x: iw as f64 / r.width,
+                scale_y: ih as f64 / r.height,
+            };
+            let labels = decode_parts(&logits, person.as_ref(), &geometry, &decode);
+            let person_logit = match &person {
+                Some(p) => upsample_channel(p, &geometry, decode.alignment),
+                None => vec![0.0; rw as usize * rh as usize],
+            };
+            let (ox, oy) = (r.x0 as i64, r.y0 as i64);
+            let local = |u: u32, v: u32| -> Option<usize> {
+                let (x, y) = (u as i64 - ox, v as i64 - oy);
+                (x >= 0 && y >= 0 && x < rw as i64 && y < rh as i64).then(|| y as usize * rw as usize + x as usize)
+            };
+            board.paste(
+                r,
+                (k + 1) as u8,
+                |u, v| local(u, v).map_or(0, |i| labels.data[i]),
+                |u, v| local(u, v).map_or(f32::NEG_INFINITY, |i| person_logit[i]),
+            );
+        }
+        Ok(board.finish())
     }
 }
 
@@ -318,6 +461,15 @@ impl Parser for SpecParser {
     }
     fn has_left_right(&self) -> bool {
         self.spec.has_left_right()
+    }
+    fn parse_persons(
+        &self,
+        image: &RgbImage,
+        boxes: &[PersonBox],
+        cfg: &ParsingConfig,
+        _masks: Option<&LabelImage>,
+    ) -> Result<PersonLabels, ParseError> {
+        self.parse_persons_rgb(image, boxes, cfg)
     }
 }
 

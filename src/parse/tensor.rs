@@ -327,6 +327,35 @@ pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeomet
     out
 }
 
+/// Bilinearly upsamples a one-channel grid (a person logit) to the colour image, row-major.
+pub fn upsample_channel(grid: &Grid, geometry: &InputGeometry, alignment: GridAlignment) -> Vec<f32> {
+    let w = geometry.image_width as usize;
+    let mut out = vec![0f32; w * geometry.image_height as usize];
+    if grid.channels != 1 || grid.width == 0 || grid.height == 0 {
+        return out;
+    }
+    let tx = axis_taps(geometry.image_width, geometry.scale_x, geometry.input_width, grid.width, alignment);
+    let ty = axis_taps(
+        geometry.image_height,
+        geometry.scale_y,
+        geometry.input_height,
+        grid.height,
+        alignment,
+    );
+    let gw = grid.width;
+    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
+        let t = ty[y];
+        let (r0, r1) = (&grid.data[t.i0 as usize * gw..], &grid.data[t.i1 as usize * gw..]);
+        for (o, tp) in row.iter_mut().zip(&tx) {
+            let (i0, i1) = (tp.i0 as usize, tp.i1 as usize);
+            let a = r0[i0] + (r0[i1] - r0[i0]) * tp.w1;
+            let b = r1[i0] + (r1[i1] - r1[i0]) * tp.w1;
+            *o = a + (b - a) * t.w1;
+        }
+    });
+    out
+}
+
 impl Grid {
     /// Keeps only channel `c` (for a person logit stored in a multi-channel output).
     pub fn select_channel(&self, c: usize) -> Option<Grid> {

@@ -10,10 +10,12 @@
 //! ```
 
 use crate::calib::RgbdCamera;
-use crate::cloud::LabelledPoint;
+use crate::cloud::{LabelledPoint, NO_PERSON};
+use crate::depth_edges::{filter_depth_edges, DepthEdgeConfig};
+use crate::fuse::proj32::Projector32;
 use crate::fuse::{FuseConfig, ViewBoxResult, ViewInput};
 use crate::image::{DepthImage, LabelImage, RgbImage};
-use crate::parse::{Detector, Parser, PersonBox};
+use crate::parse::{Detector, ParseMode, Parser, ParsingConfig, PersonBox};
 use crate::project::{backproject_with_pixels, DepthLimits};
 use crate::recording::ViewFrame;
 use serde::{Deserialize, Serialize};
@@ -167,6 +169,10 @@ pub struct CameraOutput {
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraConfig {
     pub depth_limits: DepthLimits,
+    /// Depth-edge filter applied to the depth image before back-projection.
+    pub depth_edges: DepthEdgeConfig,
+    /// Whole-frame or per-person parsing.
+    pub parsing: ParsingConfig,
     pub min_detection_score: f32,
     /// The fusion settings Algorithm 1 reads (validated).
     pub fusion: FuseConfig,
@@ -225,9 +231,13 @@ impl<'a> CameraStage<'a> {
             None => None,
         };
         let tp = Instant::now();
-        let labels = color
+        let parsed = color
             .as_ref()
             .and_then(|c| self.parse_and_detect(c, input.masks.as_ref(), input.instances.as_ref(), &mut r));
+        let (labels, crop_instances) = match parsed {
+            Some((l, i)) => (Some(l), i),
+            None => (None, None),
+        };
         r.times.parse_ms = ms(tp);
         let tb = Instant::now();
         let depth = match input.depth {
@@ -245,6 +255,8 @@ impl<'a> CameraStage<'a> {
         };
         if let Some(d) = &depth {
             let cam_u8 = self.camera_index.min(u8::MAX as usize) as u8;
+            let filtered = self.cfg.depth_edges.enabled.then(|| filter_depth_edges(d, &self.cfg.depth_edges).0);
+            let d = filtered.as_ref().unwrap_or(d);
             match backproject_with_pixels(&self.camera, d, color.as_ref(), labels.as_ref(), &self.cfg.depth_limits, cam_u8) {
                 Ok((points, px)) => {
                     if points.is_empty() {
@@ -252,6 +264,9 @@ impl<'a> CameraStage<'a> {
                     }
                     r.points = points;
                     r.depth_pixels = px;
+                    if let Some(inst) = crop_instances.as_ref().filter(|_| self.cfg.parsing.use_instances) {
+                        tag_detections(&self.camera, inst, &mut r.points);
+                    }
                 }
                 Err(e) => r.notes.push(CameraNote::BackProjection { message: e.to_string() }),
             }
@@ -278,28 +293,48 @@ impl<'a> CameraStage<'a> {
         }
     }
 
-    /// Parser and detector side by side; the labels (checked against the colour camera's size),
-    /// the kept detections written into `r`.
+    /// Parser and detector (side by side for whole-frame parsing; detector first for per-person
+    /// parsing); the labels (checked against the colour camera's size), the kept detections
+    /// written into `r`.
     fn parse_and_detect(
         &self,
         color: &RgbImage,
         masks: Option<&LabelImage>,
         instances: Option<&LabelImage>,
         r: &mut ViewResult,
-    ) -> Option<LabelImage> {
+    ) -> Option<(LabelImage, Option<LabelImage>)> {
         let (w, h) = (self.camera.color.width, self.camera.color.height);
-        let (labels, dets) = rayon::join(
-            || -> Result<LabelImage, String> {
-                let l = self.parser.parse(color, masks).map_err(|e| e.to_string())?;
-                if (l.width, l.height) != (w, h) {
-                    return Err(format!("labels are {}x{}, the colour camera is {w}x{h}", l.width, l.height));
-                }
-                Ok(l)
-            },
-            || self.detector.detect_view(color, instances),
-        );
+        let check = |l: LabelImage| -> Result<LabelImage, String> {
+            if (l.width, l.height) != (w, h) {
+                return Err(format!("labels are {}x{}, the colour camera is {w}x{h}", l.width, l.height));
+            }
+            Ok(l)
+        };
+        let min_score = self.cfg.min_detection_score;
+        let (labels, dets) = match self.cfg.parsing.mode.for_image(color.width, color.height, &self.cfg.parsing) {
+            ParseMode::WholeFrame => rayon::join(
+                || {
+                    let l = self.parser.parse(color, masks).map_err(|e| e.to_string());
+                    l.and_then(check).map(|l| (l, None))
+                },
+                || self.detector.detect_view(color, instances),
+            ),
+            ParseMode::PerPerson | ParseMode::Auto => {
+                let dets = self.detector.detect_view(color, instances);
+                let kept: Vec<PersonBox> = dets
+                    .as_ref()
+                    .map(|d| d.iter().filter(|b| b.score >= min_score).copied().collect())
+                    .unwrap_or_default();
+                let labels = self
+                    .parser
+                    .parse_persons(color, &kept, &self.cfg.parsing, masks)
+                    .map_err(|e| e.to_string())
+                    .and_then(|p| Ok((check(p.labels)?, p.instances)));
+                (labels, dets)
+            }
+        };
         match dets {
-            Ok(d) => r.detections = d.into_iter().filter(|b| b.score >= self.cfg.min_detection_score).collect(),
+            Ok(d) => r.detections = d.into_iter().filter(|b| b.score >= min_score).collect(),
             Err(e) => r.notes.push(CameraNote::Detector {
                 detector: self.detector.name().to_owned(),
                 message: e.to_string(),
@@ -315,6 +350,20 @@ impl<'a> CameraStage<'a> {
                 None
             }
         }
+    }
+}
+
+/// Per-person parsing: each body-labelled point takes the index of the detection whose crop
+/// labelled its colour pixel (`person` = detection index in this view; [`NO_PERSON`] where no
+/// crop did). Fusion reads it as the point's detection.
+fn tag_detections(camera: &RgbdCamera, instances: &LabelImage, points: &mut [LabelledPoint]) {
+    let proj = Projector32::new(&camera.color, &camera.color_from_world());
+    for p in points.iter_mut().filter(|p| p.part != 0) {
+        let inst = proj
+            .project(&p.p_world)
+            .and_then(|(u, v, _)| instances.get_nearest(u as f64, v as f64))
+            .unwrap_or(0);
+        p.person = if inst == 0 { NO_PERSON } else { inst as u16 - 1 };
     }
 }
 

@@ -32,9 +32,10 @@ pub use track::{TrackConfig, TrackId, Tracker};
 
 use crate::calib::Rig;
 use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
+use crate::depth_edges::DepthEdgeConfig;
 use crate::fit::{FitError, FitResult, FrameFit};
 use crate::fuse::{FuseConfig, FuseError, FusionOutput, FusionStats};
-use crate::parse::{Detector, Parser};
+use crate::parse::{Detector, Parser, ParsingConfig};
 use crate::project::DepthLimits;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -45,6 +46,11 @@ use serde::{Deserialize, Serialize};
 pub struct PipelineConfig {
     /// Depth accepted by back-projection.
     pub depth_limits: DepthLimits,
+    /// Depth pixels at depth discontinuities (flying / mixed pixels) dropped before
+    /// back-projection ([`crate::depth_edges`]).
+    pub depth_edges: DepthEdgeConfig,
+    /// Whole-frame or per-person (top-down) parsing ([`crate::parse::crops`]).
+    pub parsing: ParsingConfig,
     /// Detections scoring below this are ignored.
     pub min_detection_score: f32,
     /// Multi-view fusion.
@@ -61,6 +67,8 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         Self {
             depth_limits: DepthLimits::default(),
+            depth_edges: DepthEdgeConfig::default(),
+            parsing: ParsingConfig::default(),
             min_detection_score: 0.3,
             fusion: FuseConfig::default(),
             tracking: TrackConfig::default(),
@@ -103,6 +111,13 @@ impl PipelineConfig {
                 message: format!("must be ≥ 0, got {}", self.scene_voxel_size_m),
             });
         }
+        self.depth_edges.validate().map_err(|message| PipelineError::Config {
+            field: "depth_edges",
+            message,
+        })?;
+        self.parsing
+            .validate()
+            .map_err(|message| PipelineError::Config { field: "parsing", message })?;
         self.tracking.validate().map_err(|message| PipelineError::Config {
             field: "tracking",
             message,
@@ -121,6 +136,8 @@ impl PipelineConfig {
     fn camera(&self) -> CameraConfig {
         CameraConfig {
             depth_limits: self.depth_limits.clone(),
+            depth_edges: self.depth_edges,
+            parsing: self.parsing.clone(),
             min_detection_score: self.min_detection_score,
             fusion: self.fusion.clone(),
         }
