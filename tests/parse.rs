@@ -5,7 +5,9 @@ use bodyfuse::cv;
 use bodyfuse::image::{LabelImage, RgbImage};
 use bodyfuse::parse::runtime::{resolve_library, RuntimeConfig};
 use bodyfuse::parse::spec::{GridAlignment, InputSize, InputSpec, Layout, ResizeMode};
-use bodyfuse::parse::tensor::{axis_taps, decode_boxes, decode_parts, nms, prepare_input, BoxDecode, Grid, InputGeometry, PartDecode};
+use bodyfuse::parse::tensor::{
+    axis_taps, decode_boxes, decode_parts, decode_parts_window, nms, prepare_input, BoxDecode, Grid, InputGeometry, PartDecode,
+};
 use bodyfuse::parse::{
     self, Detector, MaskParser, ParseError, ParseMode, Parser, ParsingConfig, PersonBox, SpecDetector, SpecParser, ViewInput,
 };
@@ -708,6 +710,15 @@ fn fast_logit_upsampling_matches_the_naive_reference() {
             let diff = fast.data.iter().zip(&slow).filter(|(a, b)| a != b).count();
             assert_eq!(diff, 0, "{align:?}: {diff} of {} pixels differ", slow.len());
             assert!(fast.data.iter().collect::<std::collections::HashSet<_>>().len() >= 4);
+            // A window decodes to the same labels as that part of the whole image.
+            let win = [7u32, 5, w as u32 - 9, h as u32 - 3];
+            let part = decode_parts_window(&logits, person, &g, &d, win);
+            assert_eq!((part.width, part.height), (win[2] - win[0], win[3] - win[1]));
+            for y in 0..part.height {
+                for x in 0..part.width {
+                    assert_eq!(part.get(x, y), fast.get(x + win[0], y + win[1]), "{align:?} window ({x}, {y})");
+                }
+            }
         }
     }
 }

@@ -7,7 +7,8 @@ use crate::parse::crops::{crop_region, resample_crop, CropRegion, ParsingConfig,
 use crate::parse::runtime::{RuntimeConfig, SessionPool};
 use crate::parse::spec::{DetectorSpec, InputSize, InputSpec, Layout, ParserSpec, ResizeMode};
 use crate::parse::tensor::{
-    decode_boxes, decode_parts, prepare_input, upsample_channel, BoxDecode, Grid, InputGeometry, InputTensor, PartDecode,
+    decode_boxes, decode_parts, decode_parts_window, prepare_input, upsample_channel, BoxDecode, Grid, InputGeometry, InputTensor,
+    PartDecode,
 };
 use crate::parse::{Detector, ParseError, Parser, PersonBox};
 use ort::session::{OutputSelector, RunOptions, Session};
@@ -431,15 +432,25 @@ impl SpecParser {
                 scale_x: iw as f64 / r.width,
                 scale_y: ih as f64 / r.height,
             };
-            let labels = decode_parts(&logits, person.as_ref(), &geometry, &decode);
-            let person_logit = match &person {
-                Some(p) => upsample_channel(p, &geometry, decode.alignment),
-                None => vec![0.0; rw as usize * rh as usize],
-            };
+            // Only the paste window is decoded (in region pixels), not the aspect padding.
             let (ox, oy) = (r.x0 as i64, r.y0 as i64);
+            let to_region = |v: u32, o: i64| (v as i64 - o).max(0) as u32;
+            let [px0, py0, px1, py1] = r.paste;
+            let window = [to_region(px0, ox), to_region(py0, oy), to_region(px1, ox), to_region(py1, oy)];
+            let labels = decode_parts_window(&logits, person.as_ref(), &geometry, &decode, window);
+            let person_logit = match &person {
+                Some(p) => upsample_channel(p, &geometry, decode.alignment, window),
+                None => vec![0.0; labels.data.len()],
+            };
+            // The window's origin as decode_parts_window clamps it to the region.
+            let (wx, wy) = (
+                ox + window[0].min(window[2].min(rw)) as i64,
+                oy + window[1].min(window[3].min(rh)) as i64,
+            );
+            let (ww, wh) = (labels.width as i64, labels.height as i64);
             let local = |u: u32, v: u32| -> Option<usize> {
-                let (x, y) = (u as i64 - ox, v as i64 - oy);
-                (x >= 0 && y >= 0 && x < rw as i64 && y < rh as i64).then(|| y as usize * rw as usize + x as usize)
+                let (x, y) = (u as i64 - wx, v as i64 - wy);
+                (x >= 0 && y >= 0 && x < ww && y < wh).then(|| y as usize * ww as usize + x as usize)
             };
             board.paste(
                 r,

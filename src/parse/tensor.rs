@@ -226,21 +226,31 @@ pub struct PartDecode<'a> {
 /// With a person grid (one channel), only pixels whose upsampled person logit exceeds the threshold get a part;
 /// the rest are background. Rows run in parallel.
 pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeometry, d: &PartDecode) -> LabelImage {
-    let w = geometry.image_width as usize;
-    let tx = axis_taps(
+    decode_parts_window(logits, person, geometry, d, [0, 0, geometry.image_width, geometry.image_height])
+}
+
+/// [`decode_parts`] over the window `[x0, y0, x1, y1)` of the image only (clamped to it): the
+/// returned labels are the window's, `(x1 - x0) × (y1 - y0)`, equal to that part of
+/// [`decode_parts`]'s image.
+pub fn decode_parts_window(logits: &Grid, person: Option<&Grid>, geometry: &InputGeometry, d: &PartDecode, window: [u32; 4]) -> LabelImage {
+    let (x1, y1) = (window[2].min(geometry.image_width), window[3].min(geometry.image_height));
+    let (x0, y0) = (window[0].min(x1), window[1].min(y1));
+    let w = (x1 - x0) as usize;
+    let tx_all = axis_taps(
         geometry.image_width,
         geometry.scale_x,
         geometry.input_width,
         logits.width,
         d.alignment,
     );
-    let ty = axis_taps(
+    let ty_all = axis_taps(
         geometry.image_height,
         geometry.scale_y,
         geometry.input_height,
         logits.height,
         d.alignment,
     );
+    let (tx, ty) = (&tx_all[x0 as usize..x1 as usize], &ty_all[y0 as usize..y1 as usize]);
     let c = logits.channels;
     let gw = logits.width;
     // First argmax of each grid cell (u16: up to 65535 classes).
@@ -258,7 +268,10 @@ pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeomet
         })
         .collect();
     let shortcut = d.min_class_probability.is_none();
-    let mut out = LabelImage::new(geometry.image_width, geometry.image_height, 1);
+    let mut out = LabelImage::new(x1 - x0, y1 - y0, 1);
+    if w == 0 {
+        return out;
+    }
     out.data.par_chunks_mut(w).enumerate().for_each_init(
         || (vec![0f32; gw * c], vec![0f32; gw], vec![0f32; c]),
         |(row_l, row_p, px), (y, out_row)| {
@@ -327,11 +340,14 @@ pub fn decode_parts(logits: &Grid, person: Option<&Grid>, geometry: &InputGeomet
     out
 }
 
-/// Bilinearly upsamples a one-channel grid (a person logit) to the colour image, row-major.
-pub fn upsample_channel(grid: &Grid, geometry: &InputGeometry, alignment: GridAlignment) -> Vec<f32> {
-    let w = geometry.image_width as usize;
-    let mut out = vec![0f32; w * geometry.image_height as usize];
-    if grid.channels != 1 || grid.width == 0 || grid.height == 0 {
+/// Bilinearly upsamples a one-channel grid (a person logit) to the window `[x0, y0, x1, y1)` of
+/// the colour image (clamped to it), row-major over the window.
+pub fn upsample_channel(grid: &Grid, geometry: &InputGeometry, alignment: GridAlignment, window: [u32; 4]) -> Vec<f32> {
+    let (x1, y1) = (window[2].min(geometry.image_width), window[3].min(geometry.image_height));
+    let (x0, y0) = (window[0].min(x1), window[1].min(y1));
+    let w = (x1 - x0) as usize;
+    let mut out = vec![0f32; w * (y1 - y0) as usize];
+    if grid.channels != 1 || grid.width == 0 || grid.height == 0 || w == 0 {
         return out;
     }
     let tx = axis_taps(geometry.image_width, geometry.scale_x, geometry.input_width, grid.width, alignment);
@@ -342,11 +358,12 @@ pub fn upsample_channel(grid: &Grid, geometry: &InputGeometry, alignment: GridAl
         grid.height,
         alignment,
     );
+    let (tx, ty) = (&tx[x0 as usize..x1 as usize], &ty[y0 as usize..y1 as usize]);
     let gw = grid.width;
-    out.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         let t = ty[y];
         let (r0, r1) = (&grid.data[t.i0 as usize * gw..], &grid.data[t.i1 as usize * gw..]);
-        for (o, tp) in row.iter_mut().zip(&tx) {
+        for (o, tp) in row.iter_mut().zip(tx) {
             let (i0, i1) = (tp.i0 as usize, tp.i1 as usize);
             let a = r0[i0] + (r0[i1] - r0[i0]) * tp.w1;
             let b = r1[i0] + (r1[i1] - r1[i0]) * tp.w1;
