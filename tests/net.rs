@@ -331,11 +331,13 @@ fn fusion_node(site: &str, port: u16, out: &Path, extra: &[&str]) -> Node {
         "--out",
         out.to_str().unwrap(),
         "--write-frames",
-        "--no-rrd",
     ]
     .iter()
     .map(|s| s.to_string())
     .collect();
+    if !extra.contains(&"--save") {
+        args.push("--no-rrd".into());
+    }
     args.extend(extra.iter().map(|s| s.to_string()));
     spawn(&args, &out.with_extension("log"))
 }
@@ -438,8 +440,28 @@ fn three_camera_nodes_and_a_fusion_node_equal_run_and_survive_garbage() {
     ]);
     let (site, port) = ("t3", free_port());
     let out = dir.path().join("fusion");
-    let mut fusion = fusion_node(site, port, &out, &["--idle-exit-s", "3", "--deadline-ms", "4000"]);
+    let rrd = dir.path().join("fusion.rrd");
+    let mut fusion = fusion_node(
+        site,
+        port,
+        &out,
+        &["--idle-exit-s", "3", "--deadline-ms", "4000", "--save", rrd.to_str().unwrap()],
+    );
     wait_until("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
+    // A robot-side consumer of the persons messages.
+    let consumer = bodyfuse::net::Session::open(&bodyfuse::net::NetConfig {
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        ..Default::default()
+    })
+    .unwrap();
+    let persons = std::sync::Arc::new(std::sync::Mutex::new(Vec::<serde_json::Value>::new()));
+    let sink = std::sync::Arc::clone(&persons);
+    let _sub = consumer
+        .subscribe(&bodyfuse::net::persons_key(site), 1 << 24, move |r| {
+            let v = serde_json::from_slice(r.payload.as_deref().unwrap()).unwrap();
+            sink.lock().unwrap().push(v);
+        })
+        .unwrap();
     // Garbage on the view keys before and while the cameras publish.
     let garbage = bodyfuse::net::Session::open(&bodyfuse::net::NetConfig {
         connect: vec![format!("tcp/127.0.0.1:{port}")],
@@ -515,6 +537,42 @@ fn three_camera_nodes_and_a_fusion_node_equal_run_and_survive_garbage() {
     assert_eq!(refused["undecodable"]["count_exceeds_payload"], 2, "{refused}");
     assert!(sum["latency"]["median_ms"].as_f64().unwrap() > 0.0);
     assert_same_frames(&reference, &out, 3);
+    // The persons messages: one per frame set, each person with its box, parts and fit.
+    let msgs = persons.lock().unwrap().clone();
+    assert_eq!(msgs.len(), 3, "{msgs:?}");
+    for (f, m) in msgs.iter().enumerate() {
+        let from_file = json(&out.join(format!("frames/{f:06}_persons.json")));
+        let ids = |v: &serde_json::Value| {
+            v["persons"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p["track_id"].as_u64().unwrap())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(ids(m), ids(&from_file), "frame {f}");
+        assert_eq!(m["cameras"], serde_json::json!(["cam0", "cam1", "cam2"]));
+        for p in m["persons"].as_array().unwrap() {
+            assert_eq!(p["box"]["p_min"].as_array().unwrap().len(), 3);
+            assert!(
+                p["parts"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|q| q["part"] == "head" && q["ellipsoid"]["semi_axes_m"].is_array()),
+                "{p}"
+            );
+            assert_eq!(p["fit"]["ok"], true, "{p}");
+            assert!(
+                p["fit"]["params"]["betas"].is_array() && p["fit"]["params"]["transl"].is_array(),
+                "{p}"
+            );
+        }
+        assert!(m["published_unix_ns"].as_u64().unwrap() >= m["capture_unix_ns"].as_u64().unwrap());
+    }
+    let rerun = repo().join(".py/rerun_sdk/rerun_cli/rerun");
+    let v = Command::new(rerun).args(["rrd", "verify"]).arg(&rrd).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify: {}", String::from_utf8_lossy(&v.stderr));
 }
 
 #[test]
