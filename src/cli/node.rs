@@ -351,6 +351,8 @@ struct SetLine {
 #[derive(Serialize)]
 struct FusionReport<'a> {
     summary: &'a FusionNodeSummary,
+    /// Persons messages that could not be published.
+    persons_publish_errors: usize,
     site: &'a str,
     rig: String,
 }
@@ -412,9 +414,15 @@ fn fusion(a: FusionNodeArgs) -> anyhow::Result<()> {
         }
     );
     let site = a.zenoh.site.clone();
+    let mut publish_errors = 0usize;
     let on_set = |s: &FusedSet| -> anyhow::Result<Option<u64>> {
         let (payload, published) = persons_payload(&site, s, &rig, model);
-        persons.put(payload, None)?;
+        // A failed publish is reported and the node goes on (the files and the viewer still get
+        // the frame set).
+        if let Err(e) = persons.put(payload, None) {
+            publish_errors += 1;
+            eprintln!("frame set {}: {e}", s.result.report.frame);
+        }
         let missing: Vec<String> = s.missing.iter().filter_map(|&i| rig.cameras.get(i).map(|c| c.id.clone())).collect();
         let latency_ms = s.capture_unix_ns.map(|c| published.saturating_sub(c) as f64 / 1e6);
         let line = FusionLine {
@@ -452,6 +460,7 @@ fn fusion(a: FusionNodeArgs) -> anyhow::Result<()> {
     };
     let report = FusionReport {
         summary: &summary,
+        persons_publish_errors: publish_errors,
         site: &a.zenoh.site,
         rig: a.rig.display().to_string(),
     };
