@@ -1,6 +1,6 @@
 //! `bodyfuse node camera|fusion`: bodyfuse on a camera network over Zenoh ([`crate::net`]).
 
-use super::run::{exit_code, stop_flag, viewer_sinks, StageArgs, ViewerArgs};
+use super::run::{exit_code, stop_flag, viewer_sinks, BodyFitArgs, StageArgs, ViewerArgs};
 use crate::calib::Rig;
 use crate::net::camera_node::{run_camera_node, Feed, RecordingFeed};
 use crate::net::feeds::{LiveEnd, RgbdFeed, Ros2Feed};
@@ -143,15 +143,8 @@ pub struct FusionNodeArgs {
     /// Pipeline config YAML (fusion, tracking).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Body model (.npz; default: the shipped Anny model, or $BODYFUSE_MODEL).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Fitter config YAML.
-    #[arg(long)]
-    pub fit_config: Option<PathBuf>,
-    /// Fusion and tracking only.
-    #[arg(long)]
-    pub no_fit: bool,
+    #[command(flatten)]
+    pub fit: BodyFitArgs,
     /// Views within this many milliseconds of each other are one frame set.
     #[arg(long, default_value_t = 10.0)]
     pub tolerance_ms: f64,
@@ -371,7 +364,7 @@ fn fusion(a: FusionNodeArgs) -> anyhow::Result<()> {
         refine_labels: cfg.refine_labels && a.write_frames,
         ..cfg
     };
-    let fit = crate::service::load_fit(a.model.as_deref(), a.fit_config.as_deref(), a.no_fit)?;
+    let fit = crate::service::load_fit(a.fit.model.as_deref(), a.fit.fit_config.as_deref(), a.fit.no_fit)?;
     let model = fit.as_ref().map(|(m, _, _)| m);
     let stage = match &fit {
         Some((m, _, c)) => Some(crate::pipeline::FitStage::new(m, c.clone())?),

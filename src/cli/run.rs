@@ -26,6 +26,21 @@ pub struct StageArgs {
     pub ort_library: Option<PathBuf>,
 }
 
+/// The per-person fit (`run`, `eval`, `bench`, `node fusion`).
+#[derive(Args, Debug, Clone)]
+pub struct BodyFitArgs {
+    /// Body model for the per-person fit (SMPL-X-layout .npz; default: the shipped Anny model,
+    /// or $BODYFUSE_MODEL).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Fitter config YAML (see examples/fit.yaml); defaults otherwise.
+    #[arg(long)]
+    pub fit_config: Option<PathBuf>,
+    /// Skip the body-model fit (fusion and tracking only).
+    #[arg(long)]
+    pub no_fit: bool,
+}
+
 /// Options shared by `run`, `eval` and `bench`.
 #[derive(Args, Debug, Clone)]
 pub struct JobArgs {
@@ -40,16 +55,8 @@ pub struct JobArgs {
     /// Frames: `all` (default), `N`, `A..B` (B excluded), `A..=B`, or a list `a,b,c`.
     #[arg(long, default_value = "all")]
     pub frames: String,
-    /// Body model for the per-person fit (SMPL-X-layout .npz; default: the shipped Anny model,
-    /// or $BODYFUSE_MODEL).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Fitter config YAML (see examples/fit.yaml); defaults otherwise.
-    #[arg(long)]
-    pub fit_config: Option<PathBuf>,
-    /// Skip the body-model fit (fusion and tracking only).
-    #[arg(long)]
-    pub no_fit: bool,
+    #[command(flatten)]
+    pub fit: BodyFitArgs,
     /// With a ROS 2 bag (`<recording>` = a `.mcap` file): the topic mapping YAML (which topics are
     /// which rig camera, and the rig).
     #[arg(long)]
@@ -65,9 +72,9 @@ impl JobArgs {
             detector: self.stage.detector.clone(),
             frames: self.frames.clone(),
             ort_library: self.stage.ort_library.clone(),
-            model: self.model.clone(),
-            fit_config: self.fit_config.clone(),
-            no_fit: self.no_fit,
+            model: self.fit.model.clone(),
+            fit_config: self.fit.fit_config.clone(),
+            no_fit: self.fit.no_fit,
             topics: self.topics.clone(),
         }
     }
