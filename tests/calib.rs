@@ -723,3 +723,53 @@ fn cli_intrinsics_prints_and_writes() {
     assert_eq!(file.calibration.as_ref().unwrap().per_image.len(), 9);
     assert!(cam.color.fx > 400.0 && cam.color.fx < 700.0);
 }
+
+#[test]
+fn rational_model_fits_eight_coefficients() {
+    let board = sample_board();
+    let (dets, w, h) = detect_in_images(&sample_paths("left"), &board).unwrap();
+    let fit = |model| {
+        calibrate_intrinsics(
+            &dets,
+            w,
+            h,
+            &IntrinsicsOptions {
+                board,
+                model,
+                min_images: 6,
+            },
+        )
+        .unwrap()
+    };
+    let plumb = fit(LensModel::PlumbBob);
+    let rational = fit(LensModel::Rational);
+    println!(
+        "left: plumb-bob rms_px {:.4}, rational rms_px {:.4}",
+        plumb.report.rms_px, rational.report.rms_px
+    );
+    assert_eq!(rational.report.model, "rational");
+    assert!(rational.camera.dist[5..].iter().any(|d| *d != 0.0));
+    assert!(rational.report.rms_px <= plumb.report.rms_px + 1e-3);
+    let spec = bodyfuse::calib::IntrinsicsSpec::from_camera(&rational.camera);
+    assert_eq!(spec.distortion.unwrap().coeffs.len(), 8);
+}
+
+#[test]
+fn unknown_reference_camera_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let (rec, idir, _) = sample_recording(dir.path());
+    let opts = NetworkOptions {
+        board: sample_board(),
+        intrinsics_dir: Some(idir.clone()),
+        reference: Some("middle".into()),
+        extrinsics: ExtrinsicsOptions::default(),
+    };
+    let msg = calibrate_network(&rec, &opts).unwrap_err().to_string();
+    assert!(msg.contains("'middle'") && msg.contains("left"), "{msg}");
+    // A camera folder without an intrinsics file is named with the file to write.
+    std::fs::remove_file(idir.join("right.yaml")).unwrap();
+    let opts = NetworkOptions { reference: None, ..opts };
+    let msg = calibrate_network(&rec, &opts).unwrap_err().to_string();
+    println!("{msg}");
+    assert!(msg.contains("'right'") && msg.contains("right.yaml"), "{msg}");
+}
