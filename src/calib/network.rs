@@ -27,6 +27,10 @@ use std::path::{Path, PathBuf};
 pub enum NetworkError {
     #[error("{path}: no camera folders with a color/ folder of <frame>.png|.jpg images")]
     NoCameras { path: PathBuf },
+    #[error("{path}: no frames selected for the static background")]
+    NoFrames { path: PathBuf },
+    #[error(transparent)]
+    Rig(CalibError),
     #[error("{path}: cannot read: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("camera '{camera}': no intrinsics file {path} (write it with `bodyfuse calib intrinsics --out {path}`)")]
@@ -193,10 +197,7 @@ fn load_intrinsics(
     }
     let rig_path = dir.join("rig.yaml");
     if rig_path.is_file() {
-        let rig = Rig::load(&rig_path).map_err(|source| NetworkError::Intrinsics {
-            camera: String::new(),
-            source,
-        })?;
+        let rig = Rig::load(&rig_path).map_err(NetworkError::Rig)?;
         let mut out = Vec::new();
         for c in cams {
             let cam = rig.camera(&c.id).cloned().ok_or_else(|| NetworkError::MissingIntrinsics {
@@ -234,10 +235,7 @@ fn load_intrinsics(
         cameras: out,
     }
     .validate(dir)
-    .map_err(|source| NetworkError::Intrinsics {
-        camera: String::new(),
-        source,
-    })?;
+    .map_err(NetworkError::Rig)?;
     Ok((rig.cameras, "each camera's own board views".into()))
 }
 
@@ -390,7 +388,7 @@ pub fn static_background(rec: &Recording, camera: usize, frames: &[usize]) -> Re
         stack.push(d);
     }
     let Some(first) = stack.first() else {
-        return Err(NetworkError::NoCameras {
+        return Err(NetworkError::NoFrames {
             path: rec.root().to_owned(),
         });
     };
