@@ -842,3 +842,59 @@ fn rgbd_frames_from_a_capture_program_over_zenoh_feed_camera_nodes() {
     assert!(s.success(), "{}", log_of(&out.with_extension("log")));
     assert_same_frames(&reference, &out, 3);
 }
+
+#[test]
+fn camera_info_decodes_and_a_mismatch_with_the_rig_is_named() {
+    let rig = bodyfuse::calib::Rig::load(&repo().join("examples/sample/rig.yaml")).unwrap();
+    let cam = &rig.cameras[0];
+    let c = &cam.color;
+    // A CDR CameraInfo (little-endian): header, height, width, distortion model, d[5], k[9].
+    let mut b = vec![0u8, 1, 0, 0];
+    let pad = |b: &mut Vec<u8>, n: usize| {
+        while (b.len() - 4) % n != 0 {
+            b.push(0);
+        }
+    };
+    let put_u32 = |b: &mut Vec<u8>, v: u32| {
+        pad(b, 4);
+        b.extend_from_slice(&v.to_le_bytes());
+    };
+    let put_str = |b: &mut Vec<u8>, s: &str| {
+        pad(b, 4);
+        b.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+        b.extend_from_slice(s.as_bytes());
+        b.push(0);
+    };
+    put_u32(&mut b, 3);
+    put_u32(&mut b, 0);
+    put_str(&mut b, "cam0_color");
+    put_u32(&mut b, c.height);
+    put_u32(&mut b, c.width);
+    put_str(&mut b, "plumb_bob");
+    put_u32(&mut b, 5);
+    let k = |fx: f64| [fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0];
+    let with_k = |kk: [f64; 9]| {
+        let mut m = b.clone();
+        pad(&mut m, 8);
+        for v in [0.1, -0.2, 0.0, 0.0, 0.05].iter().chain(kk.iter()) {
+            m.extend_from_slice(&v.to_le_bytes());
+        }
+        m
+    };
+    let info = ros2::decode_camera_info(&with_k(k(c.fx))).unwrap();
+    assert_eq!(
+        (info.width, info.height, info.distortion_model.as_str()),
+        (c.width, c.height, "plumb_bob")
+    );
+    assert_eq!(info.d, vec![0.1, -0.2, 0.0, 0.0, 0.05]);
+    assert_eq!(info.stamp.seconds(), 3.0);
+    assert!(ros2::camera_info_mismatch(&info, cam).is_none());
+    let off = ros2::decode_camera_info(&with_k(k(c.fx * 1.1))).unwrap();
+    let why = ros2::camera_info_mismatch(&off, cam).unwrap();
+    assert!(why.contains("differs from the rig"), "{why}");
+    // Cut short anywhere: an error, never a panic.
+    let full = with_k(k(c.fx));
+    for n in 0..full.len() {
+        assert!(ros2::decode_camera_info(&full[..n]).is_err(), "{n}");
+    }
+}
