@@ -20,7 +20,8 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     // Areas are added here as they land.
-    /// Camera rigs: import other calibration formats, check a rig file.
+    /// Camera rigs: calibrate from chessboard views, check a running rig for drift, import other
+    /// calibration formats, check a rig file.
     Calib(calib::CalibArgs),
     /// Run the per-frame job on a recording: fused labelled clouds (PLY), per-person outputs, a report, an .rrd.
     Run(run::RunArgs),
