@@ -425,19 +425,19 @@ fn assert_same_frames(reference: &Path, other: &Path, frames: usize) {
     }
 }
 
+/// `bodyfuse run examples/sample` with `args` into `<dir>/<name>` (the reference of a test).
+fn sample_run(dir: &Path, name: &str, args: &[&str]) -> std::path::PathBuf {
+    let out = dir.join(name);
+    let mut all = vec!["run", "examples/sample", "--no-rrd", "--out", out.to_str().unwrap()];
+    all.extend_from_slice(args);
+    ok(&all);
+    out
+}
+
 #[test]
 fn three_camera_nodes_and_a_fusion_node_equal_run_and_survive_garbage() {
     let dir = tempfile::tempdir().unwrap();
-    let reference = dir.path().join("run");
-    ok(&[
-        "run",
-        "examples/sample",
-        "--parser",
-        "masks",
-        "--no-rrd",
-        "--out",
-        reference.to_str().unwrap(),
-    ]);
+    let reference = sample_run(dir.path(), "run", &["--parser", "masks"]);
     let (site, port) = ("t3", free_port());
     let out = dir.path().join("fusion");
     let rrd = dir.path().join("fusion.rrd");
@@ -641,8 +641,7 @@ fn py_ok(args: &[&str]) {
 #[test]
 fn an_mcap_bag_from_ros2_tooling_runs_as_the_native_recording_does() {
     let dir = tempfile::tempdir().unwrap();
-    let reference = dir.path().join("native");
-    ok(&["run", "examples/sample", "--no-rrd", "--out", reference.to_str().unwrap()]);
+    let reference = sample_run(dir.path(), "native", &[]);
     for (colour, depth) in [("rgb8", "16UC1"), ("bgr8", "32FC1")] {
         let bag = dir.path().join(format!("sample_{colour}.mcap"));
         py_ok(&[
@@ -696,15 +695,7 @@ fn an_mcap_bag_from_ros2_tooling_runs_as_the_native_recording_does() {
 #[test]
 fn live_ros2_topics_in_both_key_layouts_feed_camera_nodes() {
     let dir = tempfile::tempdir().unwrap();
-    let reference = dir.path().join("native");
-    ok(&[
-        "run",
-        "examples/sample",
-        "--no-rrd",
-        "--no-fit",
-        "--out",
-        reference.to_str().unwrap(),
-    ]);
+    let reference = sample_run(dir.path(), "native", &["--no-fit"]);
     for layout in ["rmw_zenoh", "bridge"] {
         let (site, port) = (format!("ros{}", layout.len()), free_port());
         let out = dir.path().join(format!("fusion_{layout}"));
@@ -775,15 +766,7 @@ fn live_ros2_topics_in_both_key_layouts_feed_camera_nodes() {
 fn rgbd_frames_from_a_capture_program_over_zenoh_feed_camera_nodes() {
     use bodyfuse::net::message::RgbdFrame;
     let dir = tempfile::tempdir().unwrap();
-    let reference = dir.path().join("native");
-    ok(&[
-        "run",
-        "examples/sample",
-        "--no-rrd",
-        "--no-fit",
-        "--out",
-        reference.to_str().unwrap(),
-    ]);
+    let reference = sample_run(dir.path(), "native", &["--no-fit"]);
     let (site, port) = ("rgbd", free_port());
     let out = dir.path().join("fusion");
     let mut fusion = fusion_node(site, port, &out, &["--no-fit", "--idle-exit-s", "4", "--deadline-ms", "3000"]);
