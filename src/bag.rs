@@ -235,18 +235,8 @@ impl BagFrames {
         b.latest_s = b.latest_s.max(t);
         if s.is_color { &mut b.color } else { &mut b.depth }.push((t, data));
         // The newest colour/depth pair within the tolerance is a view; older unpaired messages go.
-        let pair = b
-            .color
-            .iter()
-            .enumerate()
-            .rev()
-            .find_map(|(ci, c)| b.depth.iter().rposition(|d| (d.0 - c.0).abs() <= tol).map(|di| (ci, di)));
-        if let Some((ci, di)) = pair {
-            let c = b.color.drain(..=ci).last();
-            let d = b.depth.drain(..=di).last();
-            if let (Some(c), Some(d)) = (c, d) {
-                self.add_view(s.slot, c.0, c.1, d.1);
-            }
+        if let Some((c, d)) = crate::net::ros2::take_newest_pair(&mut b.color, &mut b.depth, tol) {
+            self.add_view(s.slot, c.0, c.1, d.1);
         }
         self.release_passed();
     }

@@ -11,7 +11,7 @@ use bodyfuse::net::group::{Arrival, FrameGrouper, GroupConfig, Release};
 use bodyfuse::net::message::{RgbdFrame, Stamp};
 use bodyfuse::net::ros2;
 use bodyfuse::pipeline::ViewResult;
-use process::{bin, json, ok, repo, wait_until};
+use process::{bin, json, ok, repo, wait_exit, wait_until};
 use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
@@ -299,20 +299,6 @@ fn spawn(args: &[String], log: &Path) -> Node {
     )
 }
 
-fn wait_exit(child: &mut Child, timeout: Duration, log: &Path) -> std::process::ExitStatus {
-    let t = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        if t.elapsed() > timeout {
-            let _ = child.kill();
-            panic!("timed out; log:\n{}", std::fs::read_to_string(log).unwrap_or_default());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 fn log_of(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
 }
@@ -514,13 +500,13 @@ fn three_camera_nodes_and_a_fusion_node_equal_run_and_survive_garbage() {
     }
     for (i, mut c) in cams.into_iter().enumerate() {
         let log = dir.path().join(format!("cam{i}.log"));
-        let s = wait_exit(&mut c, Duration::from_secs(120), &log);
+        let s = wait_exit(&mut c, Duration::from_secs(120), Some(&log));
         assert!(s.success(), "camera node {i}:\n{}", log_of(&log));
         let stats: serde_json::Value = log_of(&log).lines().rev().find_map(|l| serde_json::from_str(l).ok()).unwrap();
         assert_eq!(stats["published"], 3, "{stats}");
         assert!(stats["bytes_per_view_mean"].as_f64().unwrap() > 1e5);
     }
-    let s = wait_exit(&mut fusion, Duration::from_secs(120), &out.with_extension("log"));
+    let s = wait_exit(&mut fusion, Duration::from_secs(120), Some(&out.with_extension("log")));
     assert!(s.success(), "{}", log_of(&out.with_extension("log")));
     let report = json(&out.join("report.json"));
     let sum = &report["summary"];
@@ -582,7 +568,20 @@ fn a_camera_node_killed_mid_run_leaves_the_others_fused_and_the_loss_reported() 
     let out = dir.path().join("fusion");
     let mut fusion = fusion_node(site, port, &out, &["--no-fit", "--idle-exit-s", "3", "--deadline-ms", "300"]);
     wait_until("the fusion node", Duration::from_secs(60), || fusion_ready(&out));
-    let cam_args = ["--source", "examples/sample", "--parser", "masks", "--fps", "5", "--loop"];
+    // The three replays start at one moment, as synchronised cameras capture (a node that
+    // started earlier than the others by more than the deadline would fuse alone).
+    let start_ms = (bodyfuse::net::message::unix_ns_now() / 1_000_000 + 3000).to_string();
+    let cam_args = [
+        "--source",
+        "examples/sample",
+        "--parser",
+        "masks",
+        "--fps",
+        "5",
+        "--loop",
+        "--start-at-unix-ms",
+        &start_ms,
+    ];
     let mut cams: Vec<Node> = ["cam0", "cam1", "cam2"]
         .iter()
         .map(|c| camera_node(site, port, c, &dir.path().join(format!("{c}.log")), &cam_args))
@@ -599,7 +598,7 @@ fn a_camera_node_killed_mid_run_leaves_the_others_fused_and_the_loss_reported() 
         let _ = Command::new("kill").args(["-TERM", &c.id().to_string()]).status();
         c.wait().unwrap();
     }
-    let s = wait_exit(&mut fusion, Duration::from_secs(60), &out.with_extension("log"));
+    let s = wait_exit(&mut fusion, Duration::from_secs(60), Some(&out.with_extension("log")));
     assert!(s.success(), "{}", log_of(&out.with_extension("log")));
     let report = json(&out.join("report.json"));
     let cams = report["summary"]["cameras"].as_array().unwrap().clone();
@@ -752,11 +751,11 @@ fn live_ros2_topics_in_both_key_layouts_feed_camera_nodes() {
         ]);
         for (i, c) in cams.iter_mut().enumerate() {
             let log = dir.path().join(format!("{layout}_cam{i}.log"));
-            let s = wait_exit(c, Duration::from_secs(60), &log);
+            let s = wait_exit(c, Duration::from_secs(60), Some(&log));
             assert!(s.success(), "{}", log_of(&log));
             assert!(log_of(&log).contains("\"published\":3"), "{}", log_of(&log));
         }
-        let s = wait_exit(&mut fusion, Duration::from_secs(60), &out.with_extension("log"));
+        let s = wait_exit(&mut fusion, Duration::from_secs(60), Some(&out.with_extension("log")));
         assert!(s.success(), "{}", log_of(&out.with_extension("log")));
         assert_same_frames(&reference, &out, 3);
     }
@@ -817,11 +816,11 @@ fn rgbd_frames_from_a_capture_program_over_zenoh_feed_camera_nodes() {
     }
     for (c, n) in cams.iter().zip(&mut nodes) {
         let log = dir.path().join(format!("rgbd_{c}.log"));
-        let s = wait_exit(n, Duration::from_secs(60), &log);
+        let s = wait_exit(n, Duration::from_secs(60), Some(&log));
         assert!(s.success(), "{}", log_of(&log));
         assert!(log_of(&log).contains("\"published\":3"), "{}", log_of(&log));
     }
-    let s = wait_exit(&mut fusion, Duration::from_secs(60), &out.with_extension("log"));
+    let s = wait_exit(&mut fusion, Duration::from_secs(60), Some(&out.with_extension("log")));
     assert!(s.success(), "{}", log_of(&out.with_extension("log")));
     assert_same_frames(&reference, &out, 3);
 }

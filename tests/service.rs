@@ -6,7 +6,7 @@
 #[path = "common/process.rs"]
 mod process;
 
-use process::{bin, json, ok, repo, wait_until};
+use process::{bin, json, ok, repo, wait_exit, wait_until};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -27,20 +27,6 @@ fn report_lines(out: &Path) -> usize {
     std::fs::read_to_string(out.join("report.jsonl"))
         .map(|t| t.lines().count())
         .unwrap_or(0)
-}
-
-fn wait_exit(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
-    let t = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        if t.elapsed() > timeout {
-            let _ = child.kill();
-            panic!("bodyfuse did not exit within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 /// Every file under `dir` is complete: PLYs read back, JSONs parse, no temporary file is left.
@@ -72,7 +58,7 @@ fn sigint_mid_run_finishes_the_frame_in_hand_and_leaves_valid_files() {
         .unwrap();
     wait_until("two frame sets", Duration::from_secs(120), || report_lines(&out) >= 2);
     signal(&child, "-INT");
-    let status = wait_exit(&mut child, Duration::from_secs(60));
+    let status = wait_exit(&mut child, Duration::from_secs(60), None);
     assert_eq!(status.code(), Some(130), "exit status {status:?}");
     let report = json(&out.join("report.json"));
     assert_eq!(report["summary"]["stop"]["kind"], "signal");
@@ -164,7 +150,7 @@ fn the_service_takes_frame_sets_as_they_appear_in_a_folder_and_stops_on_sigterm(
     copy_frame(&live, 1);
     wait_until("frame 1", Duration::from_secs(60), || report_lines(&out) >= 2);
     signal(&child, "-TERM");
-    let status = wait_exit(&mut child, Duration::from_secs(60));
+    let status = wait_exit(&mut child, Duration::from_secs(60), None);
     assert_eq!(status.code(), Some(143), "exit status {status:?}");
     let report = json(&out.join("report.json"));
     assert_eq!(report["summary"]["stats"]["frames_done"], 2, "{report}");
@@ -590,9 +576,9 @@ fn run_serve_keeps_the_stream_up_for_a_viewer_that_joins_after_the_last_frame() 
         }
     }
     signal(&client, "-INT");
-    wait_exit(&mut client, Duration::from_secs(20));
+    wait_exit(&mut client, Duration::from_secs(20), None);
     signal(&child, "-INT");
-    let status = wait_exit(&mut child, Duration::from_secs(30));
+    let status = wait_exit(&mut child, Duration::from_secs(30), None);
     assert_eq!(status.code(), Some(0), "a complete run stopped while serving exits 0");
     let p = Command::new(rerun_cli())
         .args(["rrd", "print", "-vvv"])

@@ -311,11 +311,7 @@ impl LiveModels {
         let parser = open_parser(&choice, &runtime).with_context(|| format!("opening parser '{}'", a.parser))?;
         let detector =
             open_detector(a.detector.as_deref().filter(|d| *d != "yolox").map(Path::new), &runtime).context("opening the detector")?;
-        let cfg = match &a.config {
-            Some(p) => PipelineConfig::from_yaml_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?)
-                .with_context(|| format!("config {}", p.display()))?,
-            None => PipelineConfig::default(),
-        };
+        let cfg = crate::service::load_pipeline_config(a.config.as_deref())?;
         Ok(LiveModels {
             parser,
             detector: Box::new(detector),
@@ -355,11 +351,7 @@ fn fusion(a: FusionNodeArgs) -> anyhow::Result<()> {
     crate::net::check_chunk("--site", &a.zenoh.site)?;
     let stop = stop_flag()?;
     let rig = load_rig(&a.rig)?;
-    let cfg = match &a.config {
-        Some(p) => PipelineConfig::from_yaml_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?)
-            .with_context(|| format!("config {}", p.display()))?,
-        None => PipelineConfig::default(),
-    };
+    let cfg = crate::service::load_pipeline_config(a.config.as_deref())?;
     let cfg = PipelineConfig {
         refine_labels: cfg.refine_labels && a.write_frames,
         ..cfg
@@ -465,7 +457,7 @@ fn fusion(a: FusionNodeArgs) -> anyhow::Result<()> {
         summary.sets_per_s,
         summary.sets_dropped,
         summary.views_received,
-        crate::net::fusion_node::refused_total(&summary),
+        summary.refused.total(),
         summary.latency.median_ms,
         summary.latency.p95_ms,
         report_path.display()

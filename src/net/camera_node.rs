@@ -136,6 +136,8 @@ pub struct RecordingFeed<'r> {
     /// When the replay starts (Unix time, ns): camera nodes of one rig given the same start
     /// replay in step, as synchronised cameras capture. None: at the first frame asked for.
     start_unix_ns: Option<u64>,
+    /// Seconds one replay of the selection spans (the shift of each loop's timestamps).
+    replay_s: f64,
 }
 
 impl<'r> RecordingFeed<'r> {
@@ -147,7 +149,7 @@ impl<'r> RecordingFeed<'r> {
         fps: f64,
         recording_fps: f64,
     ) -> RecordingFeed<'r> {
-        RecordingFeed {
+        let mut feed = RecordingFeed {
             source,
             camera_index,
             frames,
@@ -158,7 +160,12 @@ impl<'r> RecordingFeed<'r> {
             skipped: 0,
             period_s: 1.0 / recording_fps.max(1e-3),
             start_unix_ns: None,
-        }
+            replay_s: 0.0,
+        };
+        let first = feed.frames.first().map_or(0.0, |&f| feed.own_timestamp(f));
+        let last = feed.frames.last().map_or(0.0, |&f| feed.own_timestamp(f));
+        feed.replay_s = (last - first + feed.period_s).max(feed.period_s);
+        feed
     }
 
     /// Starts the replay at `unix_ns` (see [`Self::start_unix_ns`]).
@@ -180,14 +187,15 @@ impl<'r> RecordingFeed<'r> {
     /// whole replay per loop.
     fn timestamp_of(&self, k: usize) -> f64 {
         let n = self.frames.len();
-        let frame = self.frames[k % n];
-        let rec = self.source.recording();
-        let own = rec.timestamp_of(self.camera_index, frame).unwrap_or(frame as f64 * self.period_s);
-        let first = self.frames.first().copied().unwrap_or(0);
-        let last = self.frames.last().copied().unwrap_or(0);
-        let span = |f: usize| rec.timestamp_of(self.camera_index, f).unwrap_or(f as f64 * self.period_s);
-        let replay_s = span(last) - span(first) + self.period_s;
-        own + (k / n) as f64 * replay_s.max(self.period_s)
+        self.own_timestamp(self.frames[k % n]) + (k / n) as f64 * self.replay_s
+    }
+
+    /// The recording's timestamp of `frame` (frame / fps where it has none).
+    fn own_timestamp(&self, frame: usize) -> f64 {
+        self.source
+            .recording()
+            .timestamp_of(self.camera_index, frame)
+            .unwrap_or(frame as f64 * self.period_s)
     }
 }
 

@@ -120,7 +120,8 @@ impl Feed for RgbdFeed {
 /// Raw messages of one topic, newest last.
 #[derive(Default)]
 struct Topic {
-    msgs: Vec<(f64, Vec<u8>, u64)>,
+    /// (stamp, (message, arrival Unix ns)).
+    msgs: Vec<(f64, (Vec<u8>, u64))>,
 }
 
 /// The colour/depth pairing of one ROS 2 camera.
@@ -143,25 +144,17 @@ impl Pairing {
 
     fn add(&mut self, is_color: bool, stamp_s: f64, msg: Vec<u8>) -> Option<RosPair> {
         let t = if is_color { &mut self.color } else { &mut self.depth };
-        t.msgs.push((stamp_s, msg, unix_ns_now()));
+        t.msgs.push((stamp_s, (msg, unix_ns_now())));
         if t.msgs.len() > Self::KEEP {
             t.msgs.remove(0);
         }
-        let tol = self.tolerance_s;
-        let (ci, di) = self
-            .color
-            .msgs
-            .iter()
-            .enumerate()
-            .rev()
-            .find_map(|(ci, c)| self.depth.msgs.iter().rposition(|d| (d.0 - c.0).abs() <= tol).map(|di| (ci, di)))?;
-        let c = self.color.msgs.drain(..=ci).last()?;
-        let d = self.depth.msgs.drain(..=di).last()?;
+        let ((stamp_s, (color, c_ns)), (_, (depth, d_ns))) =
+            ros2::take_newest_pair(&mut self.color.msgs, &mut self.depth.msgs, self.tolerance_s)?;
         Some(RosPair {
-            stamp_s: c.0,
-            color: c.1,
-            depth: d.1,
-            capture_unix_ns: c.2.min(d.2),
+            stamp_s,
+            color,
+            depth,
+            capture_unix_ns: c_ns.min(d_ns),
         })
     }
 }

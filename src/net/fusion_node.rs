@@ -16,7 +16,7 @@
 //! oldest waiting frame sets, and counts them.
 
 use super::group::{Arrival, CameraCounts, FrameGrouper, GroupConfig, ReadySet, Release};
-use super::message::{unix_ns_now, Stamp};
+use super::message::Stamp;
 use super::queue::{DropQueue, Pop};
 use super::session::Session;
 use crate::calib::Rig;
@@ -77,7 +77,8 @@ pub struct Refused {
 }
 
 impl Refused {
-    fn total(&self) -> usize {
+    /// Messages refused, all reasons together.
+    pub fn total(&self) -> usize {
         self.oversize + self.undecodable.values().sum::<usize>() + self.unknown_camera + self.key_mismatch + self.bad_key + self.bad_stamp
     }
     fn note(&mut self, why: String) {
@@ -412,15 +413,8 @@ fn check(rig: &Rig, opts: &FusionNodeOptions, raw: RawView, shared: &Mutex<Share
     })
 }
 
-/// Counts of refused messages, in total (for progress lines).
-pub fn refused_total(s: &FusionNodeSummary) -> usize {
-    s.refused.total()
-}
-
-/// The persons message of a fused frame set as JSON bytes, stamped now.
+/// The persons message of a fused frame set as JSON bytes, and the time it is stamped with.
 pub fn persons_payload(site: &str, set: &FusedSet, rig: &Rig, model: Option<&crate::body::BodyModel>) -> (Vec<u8>, u64) {
-    let mut m = super::persons::persons_message(site, set.result, rig, model, set.missing, set.capture_unix_ns);
-    m.published_unix_ns = unix_ns_now();
-    let t = m.published_unix_ns;
-    (serde_json::to_vec(&m).unwrap_or_default(), t)
+    let m = super::persons::persons_message(site, set.result, rig, model, set.missing, set.capture_unix_ns);
+    (serde_json::to_vec(&m).unwrap_or_default(), m.published_unix_ns)
 }

@@ -240,6 +240,20 @@ pub fn decode_camera_info(b: &[u8]) -> Result<RosCameraInfo, RosError> {
     })
 }
 
+/// Takes the newest colour/depth pair of one camera whose stamps differ by at most
+/// `tolerance_s` out of the two queues (stamp, message; oldest first), together with every older
+/// message, which can no longer pair with a newer one. None when no pair is within tolerance.
+pub fn take_newest_pair<T>(color: &mut Vec<(f64, T)>, depth: &mut Vec<(f64, T)>, tolerance_s: f64) -> Option<((f64, T), (f64, T))> {
+    let (ci, di) = color
+        .iter()
+        .enumerate()
+        .rev()
+        .find_map(|(ci, c)| depth.iter().rposition(|d| (d.0 - c.0).abs() <= tolerance_s).map(|di| (ci, di)))?;
+    let c = color.drain(..=ci).last()?;
+    let d = depth.drain(..=di).last()?;
+    Some((c, d))
+}
+
 /// What an image message must be to be a view of a rig camera.
 #[derive(Clone, Copy, Debug)]
 pub struct ImageCheck<'a> {

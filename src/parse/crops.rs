@@ -1,8 +1,8 @@
 //! Per-person (top-down) parsing: one crop per detection at the parser's input size, labels pasted
 //! back with the detection's instance.
 //!
-//! Whole-frame parsing shrinks a 1920×1080 frame to the model's ~481 px, so a person 300 px tall
-//! becomes ~6 cells of a stride-16 grid. Per person, the detection box grown by `crop_margin`
+//! Whole-frame parsing shrinks a large frame to the model's input, so a person a fraction of the
+//! frame tall covers only a few cells of the model's output grid. Per person, the detection box grown by `crop_margin`
 //! (each side, as a fraction of the box's size) and then widened or heightened to the crop
 //! input's aspect ratio is resampled to `crop_width_px × crop_height_px`: every person gets the
 //! model's full resolution. Pixels of the crop outside the image read black.

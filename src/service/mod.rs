@@ -82,6 +82,17 @@ impl BagInput {
     }
 }
 
+/// The pipeline config of a YAML file (None: the defaults), validated.
+pub fn load_pipeline_config(path: Option<&Path>) -> anyhow::Result<PipelineConfig> {
+    let cfg: PipelineConfig = match path {
+        Some(p) => read_yaml(p, "config")?,
+        None => PipelineConfig::default(),
+    };
+    cfg.validate()
+        .with_context(|| format!("config {}", path.unwrap_or(Path::new("(defaults)")).display()))?;
+    Ok(cfg)
+}
+
 /// The body model (with its file name) and fitter config a job fits with; None with `no_fit`.
 pub fn load_fit(model: Option<&Path>, fit_config: Option<&Path>, no_fit: bool) -> anyhow::Result<Option<(BodyModel, String, FitConfig)>> {
     if no_fit {
@@ -185,12 +196,7 @@ impl Job {
             let r = Recording::open(&a.recording).with_context(|| format!("opening recording {}", a.recording.display()))?;
             (None, r)
         };
-        let cfg: PipelineConfig = match &a.config {
-            Some(p) => read_yaml(p, "config")?,
-            None => PipelineConfig::default(),
-        };
-        cfg.validate()
-            .with_context(|| format!("config {}", a.config.as_deref().unwrap_or(Path::new("(defaults)")).display()))?;
+        let cfg = load_pipeline_config(a.config.as_deref())?;
         let runtime = RuntimeConfig {
             ort_library: a.ort_library.clone(),
             ..Default::default()
