@@ -7,6 +7,7 @@ pub mod fit;
 pub mod model;
 pub mod node;
 pub mod parse;
+pub mod pseudo;
 pub mod run;
 pub mod sim;
 
@@ -43,6 +44,9 @@ pub enum Command {
     Simulate(sim::SimulateArgs),
     /// Fit the body model to a labelled cloud (or to synthetic clouds, with metrics).
     Fit(fit::FitArgs),
+    /// Pseudo ground truth for the 2D parser: the fitted bodies rendered into every camera, kept
+    /// where the depth agrees (a CIHP-style training set, scored against ground truth if any).
+    Pseudolabel(pseudo::PseudoArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -58,6 +62,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Parse(a) => parse::run(a),
         Command::Simulate(a) => sim::run(a),
         Command::Fit(a) => fit::run(a),
+        Command::Pseudolabel(a) => pseudo::run(a),
     }
 }
 

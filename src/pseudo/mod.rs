@@ -1,0 +1,350 @@
+//! Pseudo ground truth for the 2D parser from the fitted bodies (seed 000 §3.7, in 2D).
+//!
+//! The fitted bodies give better part labels than the parser did; rendered back into every
+//! camera they become per-pixel training labels for the parser. Per colour pixel:
+//!
+//! 1. **Render** the frame's fitted bodies ([`crate::render`]): part, person, rendered depth,
+//!    with occlusion between people.
+//! 2. **Measure**: the view's back-projected points, projected into the colour camera, give the
+//!    measured depth at each colour pixel ([`measured_depth_in_color`]).
+//! 3. **Decide** ([`pseudo_labels`]): a rendered body pixel whose measured depth agrees with the
+//!    rendered depth (within `depth_tolerance_m`) takes the body's part and person; a pixel no
+//!    body covers is background (without a depth return too, unless `no_depth_is_background`
+//!    is off: beyond the sensor's range nothing is a person the fit missed). Everything else
+//!    is *ignore* ([`IGNORE`]): a body surface the depth does not confirm (an occluder in
+//!    front, a fit off the data, no return), a band of `boundary_px` around every rendered silhouette (the fit's
+//!    outline is uncertain by a few pixels), and the box of any detection that no rendered body
+//!    covers (a person the fit missed must not become background).
+//!
+//! [`Agreement`] scores the labels against a recording's ground truth beside the parser's own.
+
+pub mod dataset;
+
+use crate::calib::RgbdCamera;
+use crate::cloud::LabelledPoint;
+use crate::eval::seg::Confusion;
+use crate::geom::Point3;
+use crate::image::LabelImage;
+use crate::parse::PersonBox;
+use crate::parts::NUM_PARTS;
+use crate::render::BodyRender;
+use serde::{Deserialize, Serialize};
+
+/// The label of a pixel that is not to be trained on (the LIP / CIHP convention).
+pub const IGNORE: u8 = 255;
+
+/// Settings of the pseudo labels.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PseudoConfig {
+    /// A rendered body pixel is labelled when the measured depth is within this of the rendered
+    /// depth, metres (clothing and depth noise sit within it; an occluder does not).
+    pub depth_tolerance_m: f64,
+    /// Pixels within this many pixels of a rendered silhouette's edge are ignored.
+    pub boundary_px: u32,
+    /// A detection box less than this fraction covered by rendered bodies is a person the fit
+    /// missed: its pixels are ignored instead of becoming background.
+    pub min_box_coverage: f64,
+    /// Pixels no body covers and without a depth return are background (else ignored).
+    pub no_depth_is_background: bool,
+}
+
+impl Default for PseudoConfig {
+    fn default() -> Self {
+        PseudoConfig {
+            depth_tolerance_m: 0.04,
+            boundary_px: 2,
+            min_box_coverage: 0.15,
+            no_depth_is_background: true,
+        }
+    }
+}
+
+impl PseudoConfig {
+    /// Checks every field; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.depth_tolerance_m.is_finite() && self.depth_tolerance_m > 0.0) {
+            return Err(format!("depth_tolerance_m: must be > 0, got {}", self.depth_tolerance_m));
+        }
+        if self.boundary_px > 64 {
+            return Err(format!("boundary_px: at most 64, got {}", self.boundary_px));
+        }
+        if !(0.0..=1.0).contains(&self.min_box_coverage) {
+            return Err(format!("min_box_coverage: must be in [0, 1], got {}", self.min_box_coverage));
+        }
+        Ok(())
+    }
+}
+
+/// One camera's pseudo labels.
+#[derive(Clone, Debug)]
+pub struct PseudoLabels {
+    /// Canonical part id per colour pixel, [`IGNORE`] where not to train.
+    pub parts: LabelImage,
+    /// 0 = background, `person + 1` = a fitted person, [`IGNORE`] where not to train.
+    pub instances: LabelImage,
+}
+
+impl PseudoLabels {
+    /// Pixels with a label (not ignored).
+    pub fn kept(&self) -> usize {
+        self.parts.data.iter().filter(|&&l| l != IGNORE).count()
+    }
+    /// Pixels labelled as a body part.
+    pub fn body(&self) -> usize {
+        self.parts.data.iter().filter(|&&l| l != IGNORE && l != 0).count()
+    }
+}
+
+/// Half-width of the square a depth pixel covers in the colour image (0 when registered).
+fn splat_half_px(camera: &RgbdCamera) -> i64 {
+    if camera.registered || camera.depth.fx <= 0.0 {
+        return 0;
+    }
+    let ratio = camera.color.fx / camera.depth.fx;
+    ((ratio - 1.0) / 2.0).ceil().clamp(0.0, 3.0) as i64
+}
+
+/// The measured depth (colour camera z, metres; 0 = none) at each colour pixel of `camera`, from
+/// its view's back-projected world points; where several points land on a pixel the nearest wins.
+pub fn measured_depth_in_color(points: &[LabelledPoint], camera: &RgbdCamera) -> Vec<f32> {
+    let (w, h) = (camera.color.width as i64, camera.color.height as i64);
+    let mut z = vec![0.0f32; (w * h) as usize];
+    let color_from_world = camera.world_from_color.inverse();
+    let half = splat_half_px(camera);
+    for p in points {
+        let p_cam: Point3 = color_from_world * p.point();
+        let Ok(uv) = camera.color.project(&p_cam) else { continue };
+        let (u0, v0) = (uv.x.round() as i64, uv.y.round() as i64);
+        for v in (v0 - half).max(0)..=(v0 + half).min(h - 1) {
+            for u in (u0 - half).max(0)..=(u0 + half).min(w - 1) {
+                let cell = &mut z[(v * w + u) as usize];
+                if *cell == 0.0 || (p_cam.z as f32) < *cell {
+                    *cell = p_cam.z as f32;
+                }
+            }
+        }
+    }
+    z
+}
+
+/// Pixels within `radius` (Chebyshev) of a change of rendered instance.
+fn silhouette_band(render: &BodyRender, radius: u32) -> Vec<bool> {
+    let (w, h) = (render.width as usize, render.height as usize);
+    let inst = &render.instances.data;
+    let mut edge = vec![false; w * h];
+    for v in 0..h {
+        for u in 0..w {
+            let i = v * w + u;
+            let right = u + 1 < w && inst[i + 1] != inst[i];
+            let down = v + 1 < h && inst[i + w] != inst[i];
+            if right || down {
+                edge[i] = true;
+                if right {
+                    edge[i + 1] = true;
+                }
+                if down {
+                    edge[i + w] = true;
+                }
+            }
+        }
+    }
+    let r = radius as usize;
+    if r == 0 {
+        return edge;
+    }
+    // Separable dilation: rows, then columns.
+    let mut rows = vec![false; w * h];
+    for v in 0..h {
+        for u in 0..w {
+            let lo = u.saturating_sub(r);
+            let hi = (u + r).min(w - 1);
+            rows[v * w + u] = edge[v * w + lo..=v * w + hi].iter().any(|&e| e);
+        }
+    }
+    let mut band = vec![false; w * h];
+    for v in 0..h {
+        let lo = v.saturating_sub(r);
+        let hi = (v + r).min(h - 1);
+        for u in 0..w {
+            band[v * w + u] = (lo..=hi).any(|vv| rows[vv * w + u]);
+        }
+    }
+    band
+}
+
+/// Pixels inside a detection box that the rendered bodies cover less than `min_coverage` of.
+fn unexplained_boxes(render: &BodyRender, detections: &[PersonBox], min_coverage: f64) -> Vec<bool> {
+    let (w, h) = (render.width as usize, render.height as usize);
+    let mut out = vec![false; w * h];
+    for d in detections {
+        let [x0, y0, x1, y1] = d.box_px;
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+            continue;
+        }
+        let u0 = (x0.floor().max(0.0) as usize).min(w);
+        let v0 = (y0.floor().max(0.0) as usize).min(h);
+        let u1 = (x1.ceil().max(0.0) as usize).min(w);
+        let v1 = (y1.ceil().max(0.0) as usize).min(h);
+        let area = (u1.saturating_sub(u0) * v1.saturating_sub(v0)).max(1);
+        let covered = (v0..v1).flat_map(|v| (u0..u1).map(move |u| v * w + u)).filter(|&i| render.covers(i)).count();
+        if (covered as f64) < min_coverage * area as f64 {
+            for v in v0..v1 {
+                out[v * w + u0..v * w + u1].iter_mut().for_each(|x| *x = true);
+            }
+        }
+    }
+    out
+}
+
+/// The pseudo labels of one camera from its rendered fits, its measured depth per colour pixel
+/// ([`measured_depth_in_color`]) and its person detections (see the module doc for the rules).
+pub fn pseudo_labels(render: &BodyRender, measured_z_m: &[f32], detections: &[PersonBox], cfg: &PseudoConfig) -> PseudoLabels {
+    let n = (render.width * render.height) as usize;
+    let band = silhouette_band(render, cfg.boundary_px);
+    let missed = unexplained_boxes(render, detections, cfg.min_box_coverage);
+    let mut parts = LabelImage::filled(render.width, render.height, 1, IGNORE);
+    let mut instances = LabelImage::filled(render.width, render.height, 1, IGNORE);
+    let tol = cfg.depth_tolerance_m as f32;
+    for i in 0..n.min(measured_z_m.len()) {
+        let zm = measured_z_m[i];
+        if band[i] {
+            continue;
+        }
+        let has_depth = zm > 0.0;
+        if render.covers(i) {
+            if has_depth && (zm - render.z_m[i]).abs() <= tol {
+                parts.data[i] = render.parts.data[i];
+                instances.data[i] = render.instances.data[i];
+            }
+        } else if !missed[i] && (has_depth || cfg.no_depth_is_background) {
+            parts.data[i] = 0;
+            instances.data[i] = 0;
+        }
+    }
+    PseudoLabels { parts, instances }
+}
+
+/// How the pseudo labels and the parser's labels agree with a recording's ground-truth parts
+/// (canonical parts, colour pixels), summed over cameras and frames.
+#[derive(Clone, Debug)]
+pub struct Agreement {
+    /// Pseudo labels against the truth, on the labelled (not ignored) pixels.
+    pub pseudo: Confusion,
+    /// The parser against the truth on the same pixels.
+    pub parser_on_kept: Confusion,
+    /// The parser against the truth on every pixel.
+    pub parser_all: Confusion,
+    /// Pixels the truth calls body, and those of them the pseudo labels label as body.
+    pub true_body_pixels: u64,
+    pub true_body_labelled: u64,
+    pub pixels: u64,
+    pub kept_pixels: u64,
+}
+
+impl Default for Agreement {
+    fn default() -> Self {
+        Agreement {
+            pseudo: Confusion::new(NUM_PARTS),
+            parser_on_kept: Confusion::new(NUM_PARTS),
+            parser_all: Confusion::new(NUM_PARTS),
+            true_body_pixels: 0,
+            true_body_labelled: 0,
+            pixels: 0,
+            kept_pixels: 0,
+        }
+    }
+}
+
+impl Agreement {
+    /// Adds one camera's frame. The images must be the same size (the caller checks).
+    pub fn add(&mut self, pseudo: &PseudoLabels, parser: &LabelImage, truth: &LabelImage) {
+        for ((&ps, &pa), &gt) in pseudo.parts.data.iter().zip(&parser.data).zip(&truth.data) {
+            self.pixels += 1;
+            self.parser_all.add(gt, pa);
+            if gt != 0 {
+                self.true_body_pixels += 1;
+            }
+            if ps == IGNORE {
+                continue;
+            }
+            self.kept_pixels += 1;
+            self.pseudo.add(gt, ps);
+            self.parser_on_kept.add(gt, pa);
+            if gt != 0 && ps != 0 {
+                self.true_body_labelled += 1;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn render_of(inst: &[u8], parts: &[u8], z: &[f32], w: u32) -> BodyRender {
+        let h = inst.len() as u32 / w;
+        BodyRender {
+            width: w,
+            height: h,
+            parts: LabelImage::from_vec(w, h, 1, parts.to_vec()).unwrap(),
+            instances: LabelImage::from_vec(w, h, 1, inst.to_vec()).unwrap(),
+            z_m: z.to_vec(),
+        }
+    }
+
+    #[test]
+    fn agreeing_depth_labels_disagreeing_depth_ignores_and_uncovered_is_background() {
+        // 8 x 1: a body over pixels 0..4 at 2 m; measured 2.01 m on 0..2, 1.5 m (an occluder)
+        // on 2..4, the wall at 4 m on 4..8.
+        let inst = [1, 1, 1, 1, 0, 0, 0, 0];
+        let parts = [2, 2, 3, 3, 0, 0, 0, 0];
+        let z = [2.0, 2.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0];
+        let r = render_of(&inst, &parts, &z, 8);
+        let measured = [2.01, 2.01, 1.5, 1.5, 4.0, 4.0, 4.0, 0.0];
+        let cfg = PseudoConfig {
+            boundary_px: 0,
+            no_depth_is_background: false,
+            ..Default::default()
+        };
+        let l = pseudo_labels(&r, &measured, &[], &cfg);
+        // Pixels 3 and 4 are the silhouette's edge (radius 0 still marks the edge pair).
+        assert_eq!(l.parts.data, vec![2, 2, IGNORE, IGNORE, IGNORE, 0, 0, IGNORE]);
+        assert_eq!(l.instances.data, vec![1, 1, IGNORE, IGNORE, IGNORE, 0, 0, IGNORE]);
+        // Without a return, uncovered pixels are background by default; covered ones never.
+        let mut measured = measured;
+        measured[0] = 0.0;
+        let l = pseudo_labels(&r, &measured, &[], &PseudoConfig { boundary_px: 0, ..Default::default() });
+        assert_eq!(l.parts.data, vec![IGNORE, 2, IGNORE, IGNORE, IGNORE, 0, 0, 0]);
+    }
+
+    #[test]
+    fn a_detection_no_fit_explains_is_ignored_not_background() {
+        let w = 10;
+        let inst = vec![0u8; 10 * 4];
+        let r = render_of(&inst, &inst, &vec![0.0; 40], w);
+        let measured = vec![3.0f32; 40];
+        let boxes = [PersonBox {
+            box_px: [2.0, 0.0, 5.0, 4.0],
+            score: 0.9,
+        }];
+        let l = pseudo_labels(&r, &measured, &boxes, &PseudoConfig::default());
+        for v in 0..4 {
+            for u in 0..10 {
+                let want = if (2..5).contains(&u) { IGNORE } else { 0 };
+                assert_eq!(l.parts.get(u, v), want, "pixel ({u}, {v})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_band_widens_with_the_radius() {
+        let w = 9;
+        let inst: Vec<u8> = (0..9).map(|u| u8::from(u >= 4)).collect();
+        let r = render_of(&inst, &inst, &[1.0; 9], w);
+        let b1: Vec<bool> = silhouette_band(&r, 1);
+        assert_eq!(b1, vec![false, false, true, true, true, true, false, false, false]);
+        let b0 = silhouette_band(&r, 0);
+        assert_eq!(b0.iter().filter(|&&b| b).count(), 2);
+    }
+}
