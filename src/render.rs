@@ -11,7 +11,7 @@ use crate::calib::PinholeCamera;
 use crate::geom::{Isometry3, Point3};
 use crate::image::LabelImage;
 use crate::sim::mesh::{vertex_normals, Material, Mesh};
-use crate::sim::raster::{ray_table, rasterize, RasterOptions, RenderScene};
+use crate::sim::raster::{rasterize, ray_table, RasterOptions, RenderScene};
 use crate::sim::shade::label_images;
 
 /// One fitted body to render.

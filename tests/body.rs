@@ -1105,3 +1105,78 @@ fn shape_blend_with_zero_coefficients_equals_the_dense_sum() {
         }
     }
 }
+
+// ---------------------------------------------------------------- rendering fitted bodies
+
+/// The shipped sample's true bodies (naked Anny meshes) rendered by `render::render_bodies`
+/// land where the simulator drew the (clothed) people, with the simulator's part labels, and
+/// the nearer body hides the farther one.
+#[test]
+fn rendered_bodies_match_the_simulators_truth_and_occlude_each_other() {
+    use bodyfuse::render::{render_bodies, FittedBody};
+    let anny = BodyModel::load_npz(&anny_path()).unwrap();
+    let sample = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/sample");
+    let rec = bodyfuse::recording::Recording::open(&sample).unwrap();
+    let npz = sample.join("ground_truth/frames/000000_bodies.npz");
+    let vertices: Vec<Vec<Point3>> = (0..2).map(|k| read_npz_f64(&npz, &format!("vertices_{k}"))).collect();
+    let bodies: Vec<FittedBody> = vertices
+        .iter()
+        .enumerate()
+        .map(|(k, v)| FittedBody {
+            person: k as u16,
+            vertices: v,
+        })
+        .collect();
+    let mut overlaps = 0;
+    for (c, cam) in rec.rig().cameras.iter().enumerate() {
+        let r = render_bodies(&anny, &bodies, &cam.color, &cam.world_from_color);
+        let truth_inst = rec.gt_instances(c, 0).unwrap();
+        let truth_parts = rec.gt_parts(c, 0).unwrap();
+        for k in 1..=2u8 {
+            let both = r
+                .instances
+                .data
+                .iter()
+                .zip(&truth_inst.data)
+                .filter(|(a, b)| **a == k && **b == k)
+                .count();
+            let either = r
+                .instances
+                .data
+                .iter()
+                .zip(&truth_inst.data)
+                .filter(|(a, b)| **a == k || **b == k)
+                .count();
+            let iou = both as f64 / either.max(1) as f64;
+            assert!(either == 0 || iou > 0.7, "camera {c}, person {k}: mask IoU {iou:.3} with the truth");
+        }
+        let same_person: Vec<usize> = (0..r.instances.data.len())
+            .filter(|&i| r.instances.data[i] != 0 && r.instances.data[i] == truth_inst.data[i])
+            .collect();
+        let parts_agree = same_person.iter().filter(|&&i| r.parts.data[i] == truth_parts.data[i]).count();
+        let share = parts_agree as f64 / same_person.len().max(1) as f64;
+        assert!(
+            share > 0.85,
+            "camera {c}: parts agree with the truth on {share:.3} of the shared pixels"
+        );
+        // Occlusion: where both bodies alone cover a pixel, the nearer one owns it together.
+        let alone: Vec<_> = bodies
+            .iter()
+            .map(|b| render_bodies(&anny, std::slice::from_ref(b), &cam.color, &cam.world_from_color))
+            .collect();
+        let mut overlap = 0;
+        for i in 0..r.z_m.len() {
+            if alone[0].covers(i) && alone[1].covers(i) {
+                overlap += 1;
+                let nearer = if alone[0].z_m[i] <= alone[1].z_m[i] { 1 } else { 2 };
+                assert_eq!(r.instances.data[i], nearer, "camera {c}, pixel {i}: the farther body is drawn");
+                assert_eq!(r.z_m[i], alone[0].z_m[i].min(alone[1].z_m[i]));
+            }
+        }
+        overlaps += overlap;
+    }
+    assert!(
+        overlaps > 100,
+        "the bodies overlap in no view ({overlaps} pixels): the occlusion check checked nothing"
+    );
+}

@@ -503,3 +503,83 @@ fn run_refuses_empty_and_repeated_frame_selections() {
         );
     }
 }
+
+/// `pseudolabel` on the sample (BodyPix + YOLOX, then the fit): a CIHP-style set whose labels
+/// agree with the simulator's truth far better than the parser's own on the same pixels.
+#[test]
+fn pseudolabel_writes_a_training_set_that_beats_the_parser() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("pl");
+    let sample = repo().join("examples/sample");
+    bodyfuse(&[
+        "pseudolabel",
+        sample.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--frames",
+        "0..2",
+    ]);
+    let m = json(&out.join("manifest.json"));
+    assert_eq!(m["format"], "bodyfuse-pseudolabels");
+    assert_eq!(m["ignore_index"], 255);
+    assert_eq!(m["classes"].as_array().map(|c| c.len()), Some(15));
+    let entries = m["entries"].as_array().unwrap();
+    assert_eq!(entries.len(), 6, "2 frames x 3 cameras");
+    let ids = std::fs::read_to_string(out.join("train_id.txt")).unwrap();
+    assert_eq!(ids.lines().count(), 6);
+    for e in entries {
+        let labels = bodyfuse::cv::read_labels(&out.join(e["category_ids"].as_str().unwrap())).unwrap();
+        let ignore = bodyfuse::cv::read_labels(&out.join(e["ignore"].as_str().unwrap())).unwrap();
+        let image = bodyfuse::cv::read_rgb(&out.join(e["image"].as_str().unwrap())).unwrap();
+        assert_eq!((labels.width, labels.height), (image.width, image.height));
+        assert!(
+            labels.data.iter().all(|&l| l < 15 || l == 255),
+            "{}: a label outside the classes",
+            e["id"]
+        );
+        assert!(labels.data.iter().zip(&ignore.data).all(|(&l, &g)| (l == 255) == (g == 255)));
+        assert!(e["body_pixels"].as_u64().unwrap() > 1000, "{}: almost no body labelled", e["id"]);
+    }
+    let a = &json(&out.join("report.json"))["agreement"];
+    let (pseudo, parser) = (
+        a["pseudo"]["miou"].as_f64().unwrap(),
+        a["parser_on_labelled"]["miou"].as_f64().unwrap(),
+    );
+    // Measured on frames 0-1: 89 % against the parser's 48 % on the same pixels.
+    assert!(
+        pseudo > 80.0 && pseudo > parser + 25.0,
+        "pseudo-label mIoU {pseudo:.1} vs parser {parser:.1}"
+    );
+    assert!(a["pseudo"]["body_iou"].as_f64().unwrap() > 90.0);
+    assert!(a["labelled_percent"].as_f64().unwrap() > 80.0);
+}
+
+#[test]
+fn pseudolabel_rejects_bad_options_and_missing_recordings_by_name() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("pl");
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_bodyfuse"))
+            .args(args)
+            .current_dir(repo())
+            .output()
+            .unwrap()
+    };
+    let bad = run(&[
+        "pseudolabel",
+        "examples/sample",
+        "--out",
+        out.to_str().unwrap(),
+        "--depth-tolerance-m=-1",
+    ]);
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("depth_tolerance_m"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+    let missing = run(&["pseudolabel", "no/such/recording", "--out", out.to_str().unwrap()]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("no/such/recording"));
+    assert!(!out.join("manifest.json").exists());
+}

@@ -36,6 +36,12 @@ pub struct PseudoArgs {
     /// A detection box covered less than this by rendered bodies (a person the fit missed) is ignored.
     #[arg(long, default_value_t = PseudoConfig::default().min_box_coverage)]
     pub min_box_coverage: f64,
+    /// Fits whose median point-to-surface residual exceeds this are not trusted (their pixels are ignored), metres.
+    #[arg(long, default_value_t = PseudoConfig::default().max_fit_residual_m)]
+    pub max_fit_residual_m: f64,
+    /// Fits that disagree with the parser's labels on more than this fraction of their points are not trusted.
+    #[arg(long, default_value_t = PseudoConfig::default().max_relabelled_fraction)]
+    pub max_relabelled_fraction: f64,
     /// Pixels no body covers and without a depth return are ignored instead of background.
     #[arg(long)]
     pub ignore_no_depth: bool,
@@ -47,6 +53,8 @@ pub fn run(a: PseudoArgs) -> anyhow::Result<()> {
         boundary_px: a.boundary_px,
         min_box_coverage: a.min_box_coverage,
         no_depth_is_background: !a.ignore_no_depth,
+        max_fit_residual_m: a.max_fit_residual_m,
+        max_relabelled_fraction: a.max_relabelled_fraction,
     };
     cfg.validate().map_err(|e| anyhow!("pseudolabel option {e}"))?;
     let job = Job::open(&JobSpec {
@@ -91,18 +99,36 @@ pub fn run(a: PseudoArgs) -> anyhow::Result<()> {
                 }
             }
         }
-        let fitted = r.fits.as_ref().map_or(0, |f| f.persons.iter().filter(|(_, x)| x.is_ok()).count());
+        let residuals: Vec<String> = r
+            .fits
+            .iter()
+            .flat_map(|f| f.persons.iter())
+            .filter_map(|(_, x)| x.as_ref().ok())
+            .map(|x| {
+                format!(
+                    "{:.1} mm/{:.0} %",
+                    1000.0 * x.report.residual_median_m,
+                    100.0 * x.report.relabelled_fraction
+                )
+            })
+            .collect();
+        let fitted = residuals.len();
         let labelled: usize = cameras.iter().map(|c| c.labels.kept()).sum();
         let pixels: usize = cameras.iter().map(|c| c.labels.parts.data.len()).sum();
         println!(
-            "frame {frame}: {fitted} fitted person(s), {} camera image(s), {:.1} % of pixels labelled",
+            "frame {frame}: {fitted} fitted person(s) (median residual / relabelled: {}), {} camera image(s), {:.1} % of pixels labelled",
+            residuals.join(", "),
             cameras.len(),
             100.0 * labelled as f64 / pixels.max(1) as f64
         );
     }
     let rec_name = job.rec.root().display().to_string();
     dataset.finish(&rec_name, &job.parser_name, model_name, &cfg)?;
-    println!("wrote {} image(s) and {}", dataset.entries().len(), a.out.join("manifest.json").display());
+    println!(
+        "wrote {} image(s) and {}",
+        dataset.entries().len(),
+        a.out.join("manifest.json").display()
+    );
     if let Some(agree) = &agreement {
         let report = AgreementReport::of(agree);
         let table = report.table();

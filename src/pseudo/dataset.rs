@@ -52,20 +52,30 @@ pub struct CameraLabels {
 /// The pseudo labels of every camera of `r` that has a colour image, from its successful fits.
 /// A camera without colour (failed or missing) is skipped: it has nothing to train on.
 pub fn frame_labels(model: &BodyModel, rig: &Rig, r: &FrameResult, cfg: &PseudoConfig) -> Vec<CameraLabels> {
-    let fits: Vec<(u16, &[crate::geom::Point3])> = r
+    let fits: Vec<(u16, &crate::fit::FitResult)> = r
         .fits
         .iter()
         .flat_map(|f| f.persons.iter())
-        .filter_map(|(id, fit)| fit.as_ref().ok().map(|fit| (*id, fit.output.vertices.as_slice())))
+        .filter_map(|(id, fit)| fit.as_ref().ok().map(|fit| (*id, fit)))
         .collect();
-    let bodies: Vec<FittedBody> = fits.iter().map(|(person, vertices)| FittedBody { person: *person, vertices }).collect();
+    let bodies: Vec<FittedBody> = fits
+        .iter()
+        .map(|(person, fit)| FittedBody {
+            person: *person,
+            vertices: &fit.output.vertices,
+        })
+        .collect();
+    let untrusted_ids: Vec<u16> = fits.iter().filter(|(_, fit)| !cfg.trusts(&fit.report)).map(|(id, _)| *id).collect();
+    let untrusted: Vec<u8> = untrusted_ids.iter().map(|id| id.saturating_add(1).min(255) as u8).collect();
     let mut out = Vec::new();
     for (view, images) in r.views.iter().zip(&r.images) {
-        let Some(camera) = rig.cameras.get(view.camera_index) else { continue };
+        let Some(camera) = rig.cameras.get(view.camera_index) else {
+            continue;
+        };
         let Some(color) = images.color.clone() else { continue };
         let render = render_bodies(model, &bodies, &camera.color, &camera.world_from_color);
         let measured = measured_depth_in_color(&view.points, camera);
-        let labels = pseudo_labels(&render, &measured, &view.detections, cfg);
+        let labels = pseudo_labels(&render, &measured, &view.detections, &untrusted, cfg);
         out.push(CameraLabels {
             camera_index: view.camera_index,
             camera_id: view.camera_id.clone(),
@@ -73,7 +83,7 @@ pub fn frame_labels(model: &BodyModel, rig: &Rig, r: &FrameResult, cfg: &PseudoC
             labels,
             color: Some(color),
             parser: images.labels.clone(),
-            persons: bodies.iter().map(|b| b.person).collect(),
+            persons: bodies.iter().map(|b| b.person).filter(|p| !untrusted_ids.contains(p)).collect(),
         });
     }
     out

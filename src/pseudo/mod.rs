@@ -47,6 +47,13 @@ pub struct PseudoConfig {
     pub min_box_coverage: f64,
     /// Pixels no body covers and without a depth return are background (else ignored).
     pub no_depth_is_background: bool,
+    /// A fit whose median point-to-surface residual exceeds this is not trusted: its pixels are
+    /// ignored (it still hides what is behind it), metres.
+    pub max_fit_residual_m: f64,
+    /// A fit that disagrees with the parser's labels on more than this fraction of its points
+    /// (the fitter's `relabelled_fraction`) is not trusted either: a body turned the wrong way
+    /// or with swapped limbs fits the depth well and the labels badly.
+    pub max_relabelled_fraction: f64,
 }
 
 impl Default for PseudoConfig {
@@ -56,11 +63,19 @@ impl Default for PseudoConfig {
             boundary_px: 2,
             min_box_coverage: 0.15,
             no_depth_is_background: true,
+            max_fit_residual_m: 0.03,
+            max_relabelled_fraction: 0.4,
         }
     }
 }
 
 impl PseudoConfig {
+    /// Whether a fit is good enough to label from (see `max_fit_residual_m` and
+    /// `max_relabelled_fraction`).
+    pub fn trusts(&self, report: &crate::fit::FitReport) -> bool {
+        report.residual_median_m <= self.max_fit_residual_m && report.relabelled_fraction <= self.max_relabelled_fraction
+    }
+
     /// Checks every field; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.depth_tolerance_m.is_finite() && self.depth_tolerance_m > 0.0) {
@@ -68,6 +83,15 @@ impl PseudoConfig {
         }
         if self.boundary_px > 64 {
             return Err(format!("boundary_px: at most 64, got {}", self.boundary_px));
+        }
+        if !(self.max_fit_residual_m.is_finite() && self.max_fit_residual_m > 0.0) {
+            return Err(format!("max_fit_residual_m: must be > 0, got {}", self.max_fit_residual_m));
+        }
+        if !(0.0..=1.0).contains(&self.max_relabelled_fraction) {
+            return Err(format!(
+                "max_relabelled_fraction: must be in [0, 1], got {}",
+                self.max_relabelled_fraction
+            ));
         }
         if !(0.0..=1.0).contains(&self.min_box_coverage) {
             return Err(format!("min_box_coverage: must be in [0, 1], got {}", self.min_box_coverage));
@@ -187,7 +211,10 @@ fn unexplained_boxes(render: &BodyRender, detections: &[PersonBox], min_coverage
         let u1 = (x1.ceil().max(0.0) as usize).min(w);
         let v1 = (y1.ceil().max(0.0) as usize).min(h);
         let area = (u1.saturating_sub(u0) * v1.saturating_sub(v0)).max(1);
-        let covered = (v0..v1).flat_map(|v| (u0..u1).map(move |u| v * w + u)).filter(|&i| render.covers(i)).count();
+        let covered = (v0..v1)
+            .flat_map(|v| (u0..u1).map(move |u| v * w + u))
+            .filter(|&i| render.covers(i))
+            .count();
         if (covered as f64) < min_coverage * area as f64 {
             for v in v0..v1 {
                 out[v * w + u0..v * w + u1].iter_mut().for_each(|x| *x = true);
@@ -197,12 +224,47 @@ fn unexplained_boxes(render: &BodyRender, detections: &[PersonBox], min_coverage
     out
 }
 
+/// Pixels in the box around an untrusted body's silhouette (grown by a fifth of its size on
+/// each side): where a wrong fit is, the true person is near but not under it.
+fn untrusted_boxes(render: &BodyRender, untrusted: &[u8], out: &mut [bool]) {
+    let (w, h) = (render.width as usize, render.height as usize);
+    for &k in untrusted {
+        let (mut u0, mut v0, mut u1, mut v1) = (usize::MAX, usize::MAX, 0, 0);
+        for (i, _) in render.instances.data.iter().enumerate().filter(|(_, &x)| x == k) {
+            let (u, v) = (i % w, i / w);
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+        }
+        if u0 == usize::MAX {
+            continue;
+        }
+        let (mu, mv) = ((u1 - u0) / 5 + 1, (v1 - v0) / 5 + 1);
+        let (u0, v0, u1, v1) = (
+            u0.saturating_sub(mu),
+            v0.saturating_sub(mv),
+            (u1 + mu).min(w - 1),
+            (v1 + mv).min(h - 1),
+        );
+        for v in v0..=v1 {
+            out[v * w + u0..=v * w + u1].iter_mut().for_each(|x| *x = true);
+        }
+    }
+}
+
 /// The pseudo labels of one camera from its rendered fits, its measured depth per colour pixel
 /// ([`measured_depth_in_color`]) and its person detections (see the module doc for the rules).
-pub fn pseudo_labels(render: &BodyRender, measured_z_m: &[f32], detections: &[PersonBox], cfg: &PseudoConfig) -> PseudoLabels {
+/// `untrusted` lists rendered instances (`person + 1`) whose fit is not to be learned from:
+/// their pixels and the box around them are ignored.
+pub fn pseudo_labels(
+    render: &BodyRender,
+    measured_z_m: &[f32],
+    detections: &[PersonBox],
+    untrusted: &[u8],
+    cfg: &PseudoConfig,
+) -> PseudoLabels {
     let n = (render.width * render.height) as usize;
     let band = silhouette_band(render, cfg.boundary_px);
-    let missed = unexplained_boxes(render, detections, cfg.min_box_coverage);
+    let mut missed = unexplained_boxes(render, detections, cfg.min_box_coverage);
+    untrusted_boxes(render, untrusted, &mut missed);
     let mut parts = LabelImage::filled(render.width, render.height, 1, IGNORE);
     let mut instances = LabelImage::filled(render.width, render.height, 1, IGNORE);
     let tol = cfg.depth_tolerance_m as f32;
@@ -213,7 +275,8 @@ pub fn pseudo_labels(render: &BodyRender, measured_z_m: &[f32], detections: &[Pe
         }
         let has_depth = zm > 0.0;
         if render.covers(i) {
-            if has_depth && (zm - render.z_m[i]).abs() <= tol {
+            let trusted = !untrusted.contains(&render.instances.data[i]);
+            if trusted && has_depth && (zm - render.z_m[i]).abs() <= tol {
                 parts.data[i] = render.parts.data[i];
                 instances.data[i] = render.instances.data[i];
             }
@@ -307,15 +370,33 @@ mod tests {
             no_depth_is_background: false,
             ..Default::default()
         };
-        let l = pseudo_labels(&r, &measured, &[], &cfg);
+        let l = pseudo_labels(&r, &measured, &[], &[], &cfg);
         // Pixels 3 and 4 are the silhouette's edge (radius 0 still marks the edge pair).
         assert_eq!(l.parts.data, vec![2, 2, IGNORE, IGNORE, IGNORE, 0, 0, IGNORE]);
         assert_eq!(l.instances.data, vec![1, 1, IGNORE, IGNORE, IGNORE, 0, 0, IGNORE]);
         // Without a return, uncovered pixels are background by default; covered ones never.
         let mut measured = measured;
         measured[0] = 0.0;
-        let l = pseudo_labels(&r, &measured, &[], &PseudoConfig { boundary_px: 0, ..Default::default() });
+        let cfg = PseudoConfig {
+            boundary_px: 0,
+            ..Default::default()
+        };
+        let l = pseudo_labels(&r, &measured, &[], &[], &cfg);
         assert_eq!(l.parts.data, vec![IGNORE, 2, IGNORE, IGNORE, IGNORE, 0, 0, 0]);
+        // An untrusted body: its pixels and the box around it (a fifth of its size + 1) ignored.
+        let l = pseudo_labels(&r, &measured, &[], &[1], &cfg);
+        assert_eq!(l.parts.data, vec![IGNORE, IGNORE, IGNORE, IGNORE, IGNORE, 0, 0, 0]);
+        let wide = PseudoConfig {
+            boundary_px: 0,
+            ..Default::default()
+        };
+        let inst = [0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0];
+        let z = inst.map(|k| if k == 1 { 2.0f32 } else { 0.0 });
+        let r = render_of(&inst, &inst, &z, 16);
+        let l = pseudo_labels(&r, &[4.0; 16], &[], &[1], &wide);
+        // Silhouette 5..=10 (size 5): the box grows by 2 on each side, to 3..=12.
+        let want: Vec<u8> = (0..16).map(|u| if (3..=12).contains(&u) { IGNORE } else { 0 }).collect();
+        assert_eq!(l.parts.data, want);
     }
 
     #[test]
@@ -328,7 +409,7 @@ mod tests {
             box_px: [2.0, 0.0, 5.0, 4.0],
             score: 0.9,
         }];
-        let l = pseudo_labels(&r, &measured, &boxes, &PseudoConfig::default());
+        let l = pseudo_labels(&r, &measured, &boxes, &[], &PseudoConfig::default());
         for v in 0..4 {
             for u in 0..10 {
                 let want = if (2..5).contains(&u) { IGNORE } else { 0 };
