@@ -3,8 +3,17 @@
 //! poses; a pair whose clouds need a correction larger than the tolerance is misaligned, and the
 //! camera in most misaligned pairs is the one most likely to have moved. Its correction comes
 //! from aligning its cloud with all the other cameras' clouds together.
+//!
+//! With a reference (each camera's background captured when the rig was calibrated), every
+//! camera is instead aligned with its own reference: the same viewpoint, so the whole view
+//! overlaps and the move is measured directly ([`check_against_reference`]).
+//!
+//! Either way the estimate says how well the background fixes it ([`Observability`]): a floor
+//! alone fixes height, roll and pitch but not a slide or a pan, and a move the background
+//! cannot measure is reported as unobservable rather than as a number.
 
-use super::icp::{align_point_to_plane, IcpOptions, SurfaceCloud, SurfaceIndex};
+use super::icp::{align_point_to_plane, IcpOptions, IcpResult, Observability, SurfaceCloud, SurfaceIndex};
+use super::rig::RgbdCamera;
 use crate::geom::{Isometry3, Point3};
 
 /// Settings of the drift check.
@@ -19,7 +28,15 @@ pub struct DriftOptions {
     /// An overlap whose ICP conditioning is below this does not fix all six degrees of freedom
     /// (e.g. only a floor): reported, not used to name a camera.
     pub min_conditioning: f64,
+    /// The pairwise alignments (steps along weakly constrained directions refused).
     pub icp: IcpOptions,
+    /// The alignment that estimates a camera's move (jointly against the other cameras, or
+    /// against its own reference background): no direction refused, so that it can follow a
+    /// move that the overlap constrains only weakly; [`Observability`] says afterwards whether
+    /// it could.
+    pub correction_icp: IcpOptions,
+    /// A move whose weakest direction's observability is below this is reported as unobservable.
+    pub min_observability: f64,
 }
 
 impl Default for DriftOptions {
@@ -30,6 +47,12 @@ impl Default for DriftOptions {
             tolerance_mm: 10.0,
             min_conditioning: 1e-4,
             icp: IcpOptions::default(),
+            correction_icp: IcpOptions {
+                max_iterations: 100,
+                min_direction_ratio: 0.0,
+                ..IcpOptions::default()
+            },
+            min_observability: 2e-3,
         }
     }
 }
@@ -48,19 +71,46 @@ pub struct PairDrift {
     pub residual_mm: f64,
     /// False when the overlap's geometry does not fix all six degrees of freedom.
     pub well_posed: bool,
+    /// How well the overlap fixes the pair's relative motion; see [`Observability`].
+    pub observability: Observability,
 }
 
-/// The camera the check blames, and how far it moved.
+/// A camera's move as the check estimates it: its corrected pose against the rig's.
 #[derive(Clone, Debug)]
 pub struct MovedCamera {
     pub id: String,
     pub index: usize,
+    /// Mean displacement of the camera's background points by the correction, millimetres.
+    pub misalignment_mm: f64,
     /// Displacement of the camera centre from the rig's pose to the corrected one, millimetres.
     pub offset_mm: f64,
     /// Rotation between the rig's pose and the corrected one, degrees.
     pub rotation_deg: f64,
+    /// RMS point-to-plane distance after the correction, millimetres.
+    pub residual_mm: f64,
     /// The corrected pose of the camera's colour frame.
     pub world_from_color: Isometry3,
+    /// How well the aligned background fixes the move; see [`Observability`].
+    pub observability: Observability,
+    /// False when the background leaves a direction of motion unmeasured (e.g. only floor):
+    /// the offset above is then not the camera's move and must not be used.
+    pub observable: bool,
+}
+
+impl MovedCamera {
+    /// The least-constrained motion as text: what a move of 10 mm RMS along it looks like.
+    pub fn weakest_motion(&self) -> String {
+        let o = &self.observability;
+        let t = o.weakest_translation * 1000.0;
+        format!(
+            "translation [{:.1}, {:.1}, {:.1}] mm with rotation {:.2}° ({:.1} % of it seen)",
+            t.x,
+            t.y,
+            t.z,
+            o.weakest_rotation.norm().to_degrees(),
+            100.0 * o.weakest.sqrt()
+        )
+    }
 }
 
 /// What the check found.
@@ -103,6 +153,7 @@ pub fn pair_drift(ids: (&str, &str), a: &SurfaceCloud, b: &SurfaceCloud, opts: &
         rotation_deg: r.target_from_source.rotation.angle().to_degrees(),
         residual_mm: r.rms_m * 1000.0,
         well_posed: r.conditioning >= opts.min_conditioning,
+        observability: r.observability,
     })
 }
 
@@ -164,15 +215,87 @@ pub fn correct_camera(
         }
     }
     let index = SurfaceIndex::new(&others);
-    let shared = overlap(&clouds[c], &index, opts.icp.initial_gate_m);
+    let shared = overlap(&clouds[c], &index, opts.correction_icp.initial_gate_m);
     let src = clouds[c].subset(&shared);
-    let r = align_point_to_plane(&src, &others, &index, &opts.icp)?;
+    let r = align_point_to_plane(&src, &others, &index, &opts.correction_icp)?;
+    // The correction moves the cloud in the world frame: world_true = correction * world_rig.
     let corrected = r.target_from_source * world_from_color;
-    Some(MovedCamera {
+    Some(moved_camera(id, c, world_from_color, corrected, &src, &r, opts))
+}
+
+/// The move from the rig's pose `world_from_color` to `corrected`, with the alignment that found it.
+fn moved_camera(
+    id: &str,
+    index: usize,
+    world_from_color: &Isometry3,
+    corrected: Isometry3,
+    aligned: &SurfaceCloud,
+    r: &IcpResult,
+    opts: &DriftOptions,
+) -> MovedCamera {
+    MovedCamera {
         id: id.to_owned(),
-        index: c,
+        index,
+        misalignment_mm: mean_displacement_mm(&aligned.points, &r.target_from_source),
+        // The translation of world_from_color is the camera centre in the world.
         offset_mm: (corrected.translation.vector - world_from_color.translation.vector).norm() * 1000.0,
         rotation_deg: (world_from_color.inverse() * corrected).rotation.angle().to_degrees(),
+        residual_mm: r.rms_m * 1000.0,
         world_from_color: corrected,
-    })
+        observability: r.observability,
+        observable: r.observability.weakest >= opts.min_observability,
+    }
+}
+
+/// One camera as the rig being checked has it and as it was when its reference was captured.
+#[derive(Clone, Copy, Debug)]
+pub struct ReferencedCamera<'a> {
+    /// The camera in the rig being checked.
+    pub camera: &'a RgbdCamera,
+    /// The same camera in the rig of the reference recording (the rig at calibration time).
+    pub at_reference: &'a RgbdCamera,
+}
+
+/// The drift check against a reference: each camera's current static background `now[i]`
+/// aligned onto its own background `reference[i]` captured when the rig was calibrated, both in
+/// the camera's depth frame. The same viewpoint sees the same walls and furniture, so the
+/// overlap is the whole view and the move comes out in the camera's own frame; the reference
+/// rig's pose puts it in the world. The alignment starts from where the checked rig puts the
+/// camera, so a rig that already has the move (e.g. a refined one) shows none. Two alignments:
+/// the one that refuses weakly constrained steps measures the misalignment (it does not slide
+/// along a floor), the unrestricted one estimates the pose. One entry per camera (None: too
+/// little overlap to align).
+pub fn check_against_reference(
+    cameras: &[ReferencedCamera],
+    now: &[SurfaceCloud],
+    reference: &[SurfaceCloud],
+    opts: &DriftOptions,
+) -> Vec<Option<MovedCamera>> {
+    cameras
+        .iter()
+        .zip(now.iter().zip(reference))
+        .enumerate()
+        .map(|(i, (cam, (now, reference)))| camera_against_reference(i, cam, now, reference, opts))
+        .collect()
+}
+
+fn camera_against_reference(
+    index: usize,
+    cam: &ReferencedCamera,
+    now: &SurfaceCloud,
+    reference: &SurfaceCloud,
+    opts: &DriftOptions,
+) -> Option<MovedCamera> {
+    let world_from_ref_depth = cam.at_reference.world_from_depth();
+    // The current background placed in the reference depth frame by the checked rig.
+    let ref_from_rig = world_from_ref_depth.inverse() * cam.camera.world_from_depth();
+    let placed = now.transformed(&ref_from_rig);
+    let index_ref = SurfaceIndex::new(reference);
+    let detect = align_point_to_plane(&placed, reference, &index_ref, &opts.icp)?;
+    let r = align_point_to_plane(&placed, reference, &index_ref, &opts.correction_icp)?;
+    let world_from_depth = world_from_ref_depth * r.target_from_source * ref_from_rig;
+    let corrected = world_from_depth * cam.camera.color_from_depth.inverse();
+    let mut m = moved_camera(&cam.camera.id, index, &cam.camera.world_from_color, corrected, &placed, &r, opts);
+    m.misalignment_mm = mean_displacement_mm(&placed.points, &detect.target_from_source);
+    Some(m)
 }

@@ -7,7 +7,7 @@ use crate::geom::{Isometry3, Point2, Point3, Vector3};
 use crate::image::DepthImage;
 use kiddo::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector6};
 
 /// Points with unit normals (world frame).
 #[derive(Clone, Debug, Default)]
@@ -214,7 +214,67 @@ pub struct IcpResult {
     /// Smallest over largest eigenvalue of the last normal matrix (scaled): near 0 means the
     /// overlap does not fix all six degrees of freedom (e.g. a floor alone).
     pub conditioning: f64,
+    /// How well the last matches fix the motion in its least-constrained direction, and which.
+    pub observability: Observability,
     pub iterations: usize,
+}
+
+/// The least-constrained motion of an alignment: the generalised eigenvector of the point-to-plane
+/// normal matrix H against the point-displacement matrix M (`H u = λ M u`). λ is the share of a
+/// small move's mean squared point displacement that shows as point-to-plane distance: about 1
+/// along a direction the surfaces face, about 0 for a slide along a floor or a wall (the move
+/// cannot be measured there).
+#[derive(Clone, Copy, Debug)]
+pub struct Observability {
+    /// The smallest λ (0 to 1).
+    pub weakest: f64,
+    /// That direction, scaled to move the matched points by 10 mm on average: rotation about
+    /// `centre` (axis × angle, radians), then translation (metres), in the clouds' frame.
+    pub weakest_rotation: Vector3,
+    pub weakest_translation: Vector3,
+    pub centre: Point3,
+}
+
+impl Observability {
+    /// Neither matrix measured (no matches).
+    pub fn unknown() -> Self {
+        Observability {
+            weakest: 0.0,
+            weakest_rotation: Vector3::zeros(),
+            weakest_translation: Vector3::zeros(),
+            centre: Point3::origin(),
+        }
+    }
+}
+
+/// The displacement Jacobian of a point at `arm` from the rotation centre: d = ω × arm + t.
+fn displacement_jacobian(arm: &Vector3) -> Matrix3x6<f64> {
+    let mut d = Matrix3x6::<f64>::zeros();
+    let skew = Matrix3::new(0.0, arm.z, -arm.y, -arm.z, 0.0, arm.x, arm.y, -arm.x, 0.0);
+    d.fixed_view_mut::<3, 3>(0, 0).copy_from(&skew);
+    d.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+    d
+}
+
+/// The weakest direction of `h` against `m` (both summed with the same weights, `weight_sum`).
+fn observability_of(h: &Matrix6<f64>, m: &Matrix6<f64>, weight_sum: f64, centre: Point3) -> Observability {
+    let Some(chol) = m.cholesky() else {
+        return Observability::unknown();
+    };
+    let Some(l_inv) = chol.l().try_inverse() else {
+        return Observability::unknown();
+    };
+    let eig = (l_inv * h * l_inv.transpose()).symmetric_eigen();
+    let k = eig.eigenvalues.imin();
+    // u with uᵀ M u = 1: its mean squared displacement is 1 / weight_sum.
+    let u = l_inv.transpose() * eig.eigenvectors.column(k);
+    let scale = 0.01 * weight_sum.max(f64::MIN_POSITIVE).sqrt();
+    Observability {
+        weakest: eig.eigenvalues[k].clamp(0.0, 1.0),
+        weakest_rotation: Vector3::new(u[0], u[1], u[2]) * scale,
+        weakest_translation: Vector3::new(u[3], u[4], u[5]) * scale,
+        centre,
+    }
 }
 
 /// Aligns `source` onto `target` by point-to-plane ICP, starting from the identity. None when
@@ -237,6 +297,8 @@ pub fn align_point_to_plane(source: &SurfaceCloud, target: &SurfaceCloud, index:
         let c = t * centre;
         let mut h = Matrix6::<f64>::zeros();
         let mut g = Vector6::<f64>::zeros();
+        let mut displacement = Matrix6::<f64>::zeros();
+        let mut weight_sum = 0.0;
         let (mut sq, mut matches) = (0.0, 0usize);
         for (i, ((p, n_src), b)) in source.points.iter().zip(&source.normals).zip(&balance).enumerate() {
             let p = t * p;
@@ -251,6 +313,9 @@ pub fn align_point_to_plane(source: &SurfaceCloud, target: &SurfaceCloud, index:
             let jrow = Vector6::new(arm.x, arm.y, arm.z, n.x, n.y, n.z);
             h += w * jrow * jrow.transpose();
             g += w * r * jrow;
+            let d = displacement_jacobian(&(p - c));
+            displacement += w * d.transpose() * d;
+            weight_sum += w;
             sq += r * r;
             matches += 1;
         }
@@ -272,6 +337,7 @@ pub fn align_point_to_plane(source: &SurfaceCloud, target: &SurfaceCloud, index:
             matches,
             rms_m: (sq / matches as f64).sqrt(),
             conditioning,
+            observability: observability_of(&h, &displacement, weight_sum, c),
             iterations: it + 1,
         });
         let small = delta.fixed_rows::<3>(0).norm() < 1e-6 && delta.fixed_rows::<3>(3).norm() < 1e-6;

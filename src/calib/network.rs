@@ -8,7 +8,7 @@
 //! calibrated from its own board views.
 
 use super::board::Board;
-use super::drift::{check_drift, DriftOptions, DriftReport};
+use super::drift::{check_against_reference, check_drift, DriftOptions, DriftReport, MovedCamera, ReferencedCamera};
 use super::extrinsics::{
     calibrate_extrinsics, depth_plane_offset, Extrinsics, ExtrinsicsError, ExtrinsicsOptions, NetworkCamera, Observation,
 };
@@ -46,6 +46,12 @@ pub enum NetworkError {
         camera: String,
         frame: usize,
         source: CvCalibError,
+    },
+    #[error("{path}: the reference recording has no camera '{camera}' (it has: {cameras:?})")]
+    NoReferenceCamera {
+        path: PathBuf,
+        camera: String,
+        cameras: Vec<String>,
     },
     #[error("reference camera '{camera}' is not in the recording (cameras: {cameras:?})")]
     UnknownReference { camera: String, cameras: Vec<String> },
@@ -350,6 +356,8 @@ fn depth_offsets(cams: &[BoardCamera], rig: &Rig, ext: &Extrinsics, board: &Boar
 pub struct RecordingDriftOptions {
     /// Frames whose per-pixel farthest depth makes the static background (people who move are removed).
     pub frames: Vec<usize>,
+    /// The same for the reference recording of [`reference_drift`] (empty: all its frames).
+    pub reference_frames: Vec<usize>,
     /// Keep every k-th depth pixel.
     pub stride: u32,
     pub max_depth_m: f64,
@@ -360,6 +368,7 @@ impl Default for RecordingDriftOptions {
     fn default() -> Self {
         RecordingDriftOptions {
             frames: Vec::new(),
+            reference_frames: Vec::new(),
             stride: 3,
             max_depth_m: 6.0,
             drift: DriftOptions::default(),
@@ -434,25 +443,67 @@ fn mask_dilated(depth: &mut DepthImage, mask: &crate::image::LabelImage, radius:
 
 /// The drift check on a recording under its own rig.
 pub fn recording_drift(rec: &Recording, opts: &RecordingDriftOptions) -> Result<(DriftReport, Vec<SurfaceCloud>), NetworkError> {
-    let frames: Vec<usize> = if opts.frames.is_empty() {
-        (0..rec.num_frames()).collect()
-    } else {
-        opts.frames.clone()
-    };
     let rig = rec.rig();
-    let mut clouds = Vec::new();
-    for (c, cam) in rig.cameras.iter().enumerate() {
-        let bg = static_background(rec, c, &frames)?;
-        clouds.push(surface_from_depth(
-            &bg,
-            cam,
-            &cam.world_from_depth(),
-            opts.stride,
-            opts.max_depth_m,
-            |_, _| true,
-        ));
-    }
+    let clouds = background_clouds(rec, &opts.frames, opts, true)?;
     let ids: Vec<String> = rig.cameras.iter().map(|c| c.id.clone()).collect();
     let poses: Vec<_> = rig.cameras.iter().map(|c| c.world_from_color).collect();
     Ok((check_drift(&ids, &poses, &clouds, &opts.drift), clouds))
+}
+
+/// Each camera's static background as a surface cloud in its depth frame (`world: false`) or
+/// in the world under the recording's rig (`world: true`).
+fn background_clouds(
+    rec: &Recording,
+    frames: &[usize],
+    opts: &RecordingDriftOptions,
+    world: bool,
+) -> Result<Vec<SurfaceCloud>, NetworkError> {
+    let frames: Vec<usize> = if frames.is_empty() {
+        (0..rec.num_frames()).collect()
+    } else {
+        frames.to_vec()
+    };
+    let mut clouds = Vec::new();
+    for (c, cam) in rec.rig().cameras.iter().enumerate() {
+        let bg = static_background(rec, c, &frames)?;
+        let pose = if world {
+            cam.world_from_depth()
+        } else {
+            crate::geom::Isometry3::identity()
+        };
+        clouds.push(surface_from_depth(&bg, cam, &pose, opts.stride, opts.max_depth_m, |_, _| true));
+    }
+    Ok(clouds)
+}
+
+/// The drift check of `calib check --recording <now> --reference <reference>`: every camera of
+/// `now` (under its rig) aligned with the same camera's background in `reference`, a recording
+/// of the same room captured when the rig was calibrated (its `rig.yaml` the rig of that time).
+/// One entry per camera of `now`'s rig.
+pub fn reference_drift(
+    now: &Recording,
+    reference: &Recording,
+    opts: &RecordingDriftOptions,
+) -> Result<Vec<Option<MovedCamera>>, NetworkError> {
+    let ref_rig = reference.rig();
+    let ref_ids: Vec<String> = ref_rig.cameras.iter().map(|c| c.id.clone()).collect();
+    let ref_clouds = background_clouds(reference, &opts.reference_frames, opts, false)?;
+    let (mut matched, mut cameras) = (Vec::new(), Vec::new());
+    for cam in &now.rig().cameras {
+        let k = ref_ids
+            .iter()
+            .position(|id| id == &cam.id)
+            .ok_or_else(|| NetworkError::NoReferenceCamera {
+                path: reference.root().to_owned(),
+                camera: cam.id.clone(),
+                cameras: ref_ids.clone(),
+            })?;
+        matched.push(ref_clouds[k].clone());
+        cameras.push(ReferencedCamera {
+            camera: cam,
+            at_reference: &ref_rig.cameras[k],
+        });
+    }
+    let now_clouds = background_clouds(now, &opts.frames, opts, false)?;
+    Ok(check_against_reference(&cameras, &now_clouds, &matched, &opts.drift))
 }

@@ -40,7 +40,19 @@ pub struct CheckArgs {
     /// A pair misaligned by more than this is reported as drift, millimetres.
     #[arg(long, default_value_t = 10.0)]
     pub tolerance_mm: f64,
-    /// Write a corrected rig (the moved camera re-aligned) to --out.
+    /// A recording of the same room captured when the rig was calibrated (nothing moved since):
+    /// each camera's background is aligned with its own reference background instead of with
+    /// its neighbours', which measures every camera's move directly.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Frames of --reference whose static background is used (default: up to 5 spread over it).
+    #[arg(long)]
+    pub reference_frames: Option<String>,
+    /// A move whose least-constrained direction shows less than this share of its squared
+    /// displacement in the depth is reported as unobservable.
+    #[arg(long)]
+    pub min_observability: Option<f64>,
+    /// Write a corrected rig (the moved cameras re-aligned, where observable) to --out.
     #[arg(long)]
     pub refine: bool,
     /// Where --refine writes (default: <recording>/rig_refined.yaml).
@@ -315,8 +327,19 @@ fn parse_frames(s: &str) -> anyhow::Result<Vec<usize>> {
     s.split(',').map(|x| x.trim().parse::<usize>().with_context(bad)).collect()
 }
 
+/// Up to 5 frames spread over `n`, or the `--frames`-style list given.
+fn frames_or_spread(given: Option<&str>, n: usize) -> anyhow::Result<Vec<usize>> {
+    match given {
+        Some(f) => parse_frames(f),
+        None => {
+            let k = n.clamp(1, 5);
+            Ok((0..k).map(|i| i * n / k).collect())
+        }
+    }
+}
+
 fn check(a: CheckArgs) -> anyhow::Result<()> {
-    use crate::calib::network::{recording_drift, RecordingDriftOptions};
+    use crate::calib::network::RecordingDriftOptions;
     let Some(rec_dir) = &a.recording else {
         let rig_path = a.rig.clone().context("calib check: give a rig file, or --recording <dir>")?;
         let r = Rig::load(&rig_path)?;
@@ -329,30 +352,127 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
         rec_rig = Rig::load(p)?;
     }
     print!("rig: ok, {}", rec_rig.summary());
-    let n = rec.num_frames();
-    let frames = match &a.frames {
-        Some(f) => parse_frames(f)?,
-        None => {
-            let k = n.min(5).max(1);
-            (0..k).map(|i| i * n / k).collect()
-        }
-    };
     let mut opts = RecordingDriftOptions::default();
-    opts.frames = frames;
+    opts.frames = frames_or_spread(a.frames.as_deref(), rec.num_frames())?;
     opts.drift.tolerance_mm = a.tolerance_mm;
+    if let Some(m) = a.min_observability {
+        opts.drift.min_observability = m;
+    }
     let rec = rec
         .with_rig(rec_rig.clone())
         .context("calib check: the rig's camera ids differ from the recording's")?;
-    let (report, _) = recording_drift(&rec, &opts)?;
+    let moved = match &a.reference {
+        Some(ref_dir) => {
+            let reference = crate::recording::Recording::open(ref_dir).with_context(|| format!("--reference {}", ref_dir.display()))?;
+            opts.reference_frames = frames_or_spread(a.reference_frames.as_deref(), reference.num_frames())?;
+            check_reference(&rec, &reference, &opts)?
+        }
+        None => check_pairs(&rec, &opts)?,
+    };
+    if a.refine {
+        let usable: Vec<_> = moved.iter().filter(|m| m.observable).collect();
+        if usable.is_empty() {
+            println!("--refine: no camera with an observable move; no rig written");
+            return Ok(());
+        }
+        let mut fixed = rec_rig.clone();
+        for m in &usable {
+            fixed.cameras[m.index].world_from_color = m.world_from_color;
+        }
+        let out = a.out.clone().unwrap_or_else(|| rec_dir.join("rig_refined.yaml"));
+        write_text(&out, &fixed.to_yaml())?;
+        let ids: Vec<&str> = usable.iter().map(|m| m.id.as_str()).collect();
+        println!("wrote {} (re-aligned: {})", out.display(), ids.join(", "));
+    }
+    Ok(())
+}
+
+/// Prints one camera's estimated move.
+fn print_move(m: &crate::calib::drift::MovedCamera, tolerance_mm: f64) {
+    let seen = format!("misaligned by {:.1} mm, residual {:.1} mm", m.misalignment_mm, m.residual_mm);
+    let verdict = if m.misalignment_mm > tolerance_mm { "moved" } else { "not moved" };
+    if m.observable {
+        let by = if m.misalignment_mm > tolerance_mm {
+            format!(" by {:.1} mm and {:.2}° from its rig pose", m.offset_mm, m.rotation_deg)
+        } else {
+            String::new()
+        };
+        println!(
+            "camera {}: {verdict}{by} ({seen}, observability {:.1e})",
+            m.id, m.observability.weakest
+        );
+    } else {
+        println!(
+            "camera {}: {verdict} ({seen}); offset unobservable: its background does not fix the motion {} (observability {:.1e})",
+            m.id,
+            m.weakest_motion(),
+            m.observability.weakest
+        );
+    }
+}
+
+/// `--reference`: each camera against its own reference background; the cameras that moved.
+fn check_reference(
+    rec: &crate::recording::Recording,
+    reference: &crate::recording::Recording,
+    opts: &crate::calib::network::RecordingDriftOptions,
+) -> anyhow::Result<Vec<crate::calib::drift::MovedCamera>> {
+    let per_camera = crate::calib::network::reference_drift(rec, reference, opts)?;
+    let tol = opts.drift.tolerance_mm;
+    let (mut moved, mut blind) = (Vec::new(), Vec::new());
+    for (cam, m) in rec.rig().cameras.iter().zip(per_camera) {
+        let Some(m) = m else {
+            println!("camera {}: too little overlap with its reference background to align", cam.id);
+            continue;
+        };
+        print_move(&m, tol);
+        if m.misalignment_mm > tol {
+            moved.push(m);
+        } else if !m.observable {
+            blind.push(m.id.clone());
+        }
+    }
+    let named: Vec<String> = moved
+        .iter()
+        .map(|m| {
+            if m.observable {
+                format!("{} ({:.1} mm, {:.2}°)", m.id, m.offset_mm, m.rotation_deg)
+            } else {
+                format!("{} (offset unobservable)", m.id)
+            }
+        })
+        .collect();
+    if named.is_empty() {
+        println!("drift: none above {tol:.1} mm");
+    } else {
+        println!("drift: moved: {}", named.join(", "));
+    }
+    if !blind.is_empty() {
+        println!(
+            "drift: {}: no move seen, but the background leaves a direction unmeasured: a move along it would not show",
+            blind.join(", ")
+        );
+    }
+    Ok(moved)
+}
+
+/// Without a reference: pairwise alignment of neighbouring cameras; the camera most likely moved.
+fn check_pairs(
+    rec: &crate::recording::Recording,
+    opts: &crate::calib::network::RecordingDriftOptions,
+) -> anyhow::Result<Vec<crate::calib::drift::MovedCamera>> {
+    let (report, _) = crate::calib::network::recording_drift(rec, opts)?;
+    let min_obs = opts.drift.min_observability;
     for p in &report.pairs {
         println!(
-            "pair {}-{}: {} overlapping points, misaligned by {:.1} mm / {:.2}° (residual {:.1} mm){}",
+            "pair {}-{}: {} overlapping points, misaligned by {:.1} mm / {:.2}° (residual {:.1} mm, observability {:.1e}){}",
             p.a,
             p.b,
             p.overlap_points,
             p.misalignment_mm,
             p.rotation_deg,
             p.residual_mm,
+            p.observability.weakest,
             if p.well_posed {
                 ""
             } else {
@@ -360,21 +480,33 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
             }
         );
     }
-    match &report.moved {
-        None => println!("drift: none above {:.1} mm", a.tolerance_mm),
-        Some(m) => {
+    let Some(m) = report.moved else {
+        let blind: Vec<String> = report
+            .pairs
+            .iter()
+            .filter(|p| p.observability.weakest < min_obs)
+            .map(|p| format!("{}-{}", p.a, p.b))
+            .collect();
+        println!("drift: none above {:.1} mm", opts.drift.tolerance_mm);
+        if !blind.is_empty() {
             println!(
-                "drift: camera '{}' most likely moved: by {:.1} mm and {:.2}° from its rig pose",
-                m.id, m.offset_mm, m.rotation_deg
+                "drift: pairs {} overlap on a background that leaves a direction unmeasured (e.g. floor only): a move along it would not show; check against a reference recording (--reference)",
+                blind.join(", ")
             );
-            if a.refine {
-                let mut fixed = rec_rig.clone();
-                fixed.cameras[m.index].world_from_color = m.world_from_color;
-                let out = a.out.clone().unwrap_or_else(|| rec_dir.join("rig_refined.yaml"));
-                write_text(&out, &fixed.to_yaml())?;
-                println!("wrote {} (camera '{}' re-aligned)", out.display(), m.id);
-            }
         }
+        return Ok(Vec::new());
+    };
+    if m.observable {
+        println!(
+            "drift: camera '{}' most likely moved: by {:.1} mm and {:.2}° from its rig pose (observability {:.1e})",
+            m.id, m.offset_mm, m.rotation_deg, m.observability.weakest
+        );
+    } else {
+        println!(
+            "drift: camera '{}' most likely moved; its offset is unobservable from the background it shares with the others (not fixed: {}); check against a reference recording (--reference)",
+            m.id,
+            m.weakest_motion()
+        );
     }
-    Ok(())
+    Ok(vec![m])
 }

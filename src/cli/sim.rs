@@ -50,6 +50,10 @@ pub struct SimulateArgs {
     /// Drift: pan about the camera's y axis, degrees.
     #[arg(long, default_value_t = 1.0)]
     pub drift_deg: f64,
+    /// Seed of the sensor noise only (default: the scene's seed): with the same --seed, the same
+    /// scene with fresh noise (e.g. the reference recording of `calib check --reference`).
+    #[arg(long)]
+    pub noise_seed: Option<u64>,
 }
 
 fn parse_scene(s: &str) -> Result<SceneKind, String> {
@@ -76,6 +80,9 @@ pub fn config_from_args(args: &SimulateArgs) -> anyhow::Result<SimConfig> {
     }
     if let Some(s) = args.scene {
         cfg.scene = s;
+    }
+    if let Some(s) = args.noise_seed {
+        cfg.noise_seed = Some(s);
     }
     cfg.validate()?;
     Ok(cfg)

@@ -393,6 +393,10 @@ impl Default for OutputConfig {
 pub struct SimConfig {
     /// Seed of every random choice (same seed + config = byte-identical recording).
     pub seed: u64,
+    /// Seed of the per-image sensor noise only (absent: `seed`). The same `seed` with another
+    /// `noise_seed` renders the same scene and motion with fresh noise, e.g. the reference
+    /// background of the drift check captured at another time.
+    pub noise_seed: Option<u64>,
     /// Scene type (seed 003): simple | occlusions | crowd | crowd-occlusions.
     pub scene: SceneKind,
     /// Number of people (1 to 4); absent: 1 for simple/occlusions, 3 for the crowd scenes.
@@ -415,6 +419,7 @@ impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
             seed: 0,
+            noise_seed: None,
             scene: SceneKind::Simple,
             persons: None,
             frames: 4,

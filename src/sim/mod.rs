@@ -341,10 +341,11 @@ impl Simulator {
         let scene = self.scene_at(i, &persons);
         let mut views = Vec::with_capacity(self.rig.cameras.len());
         let mut points = LabelledCloud::default();
+        let noise_seed = self.config.noise_seed.unwrap_or(self.config.seed);
         for (c, (camera, rays)) in self.rig.cameras.iter().zip(&self.rays).enumerate() {
             let seeds = ViewSeeds {
-                color: shade::image_seed(self.config.seed, i, c, 1),
-                depth: shade::image_seed(self.config.seed, i, c, 2),
+                color: shade::image_seed(noise_seed, i, c, 1),
+                depth: shade::image_seed(noise_seed, i, c, 2),
             };
             let view = render_view(&scene, camera, rays, &self.config, &self.lighting, seeds);
             points.points.extend(measured_points(
