@@ -4,11 +4,11 @@
 //! camera moved, ICP and bundle-adjustment maths, and the error cases.
 
 use bodyfuse::calib::board::{Board, BoardCorners};
-use bodyfuse::calib::drift::DriftOptions;
+use bodyfuse::calib::drift::{correct_camera, DriftOptions};
 use bodyfuse::calib::extrinsics::{calibrate_extrinsics, rotation_deg, ExtrinsicsError, ExtrinsicsOptions, NetworkCamera, Observation};
 use bodyfuse::calib::icp::{align_point_to_plane, IcpOptions, SurfaceCloud, SurfaceIndex};
 use bodyfuse::calib::intrinsics::{calibrate_intrinsics, detect_in_images, IntrinsicsError, IntrinsicsFile, IntrinsicsOptions};
-use bodyfuse::calib::network::{calibrate_network, recording_drift, NetworkOptions, RecordingDriftOptions};
+use bodyfuse::calib::network::{calibrate_network, recording_drift, reference_drift, NetworkOptions, RecordingDriftOptions};
 use bodyfuse::calib::{RgbdCamera, Rig};
 use bodyfuse::cv::calib::{stereo_calibrate, LensModel};
 use bodyfuse::geom::{Isometry3, Point2, Point3, Vector3};
@@ -631,9 +631,11 @@ fn drift_check_names_the_moved_camera() {
         );
     }
     let moved = report.moved.as_ref().expect("a moved camera");
+    let t: &RgbdCamera = &truth.cameras[1];
+    let err = pose_error(&t.world_from_color, &moved.world_from_color);
     println!(
-        "moved: {} by {:.1} mm and {:.2}° (true: 30 mm, 1°)",
-        moved.id, moved.offset_mm, moved.rotation_deg
+        "moved: {} by {:.1} mm and {:.2}° (true: 30 mm, 1°), observable {} ({:.1e}); corrected pose vs true: {:.1} mm, {:.2}°",
+        moved.id, moved.offset_mm, moved.rotation_deg, moved.observable, moved.observability.weakest, err.centre_mm, err.rotation_deg
     );
     assert_eq!(moved.id, "cam1");
     // Both pairs with the moved camera are over the tolerance, the third is within it.
@@ -642,19 +644,128 @@ fn drift_check_names_the_moved_camera() {
         let with_moved = p.a == "cam1" || p.b == "cam1";
         assert_eq!(p.misalignment_mm > tol, with_moved, "{}-{}: {} mm", p.a, p.b, p.misalignment_mm);
     }
-    // The size of the correction is of the order of the move. Its direction is not reliable on
-    // this scene (the shared background is mostly floor, and the sideways shift and the pan
-    // nearly cancel on the far surfaces): the corrected pose is printed, not checked.
-    assert!(moved.offset_mm > 10.0 && moved.offset_mm < 100.0, "{} mm", moved.offset_mm);
-    assert!(moved.rotation_deg > 0.3 && moved.rotation_deg < 3.0, "{}°", moved.rotation_deg);
-    // The corrected pose is close to the true (moved) one.
-    let t: &RgbdCamera = &truth.cameras[1];
-    let err = t.world_from_color.inverse() * moved.world_from_color;
-    println!(
-        "corrected pose vs true: {:.1} mm, {:.2}°",
-        err.translation.vector.norm() * 1000.0,
-        rotation_deg(&err)
+    // The background the cameras share is mostly floor: the joint alignment may not fix the
+    // move, but an offset it calls observable must be the true one.
+    assert!(
+        !moved.observable || (err.centre_mm < 5.0 && err.rotation_deg < 0.2),
+        "confident but wrong: {err:?}"
     );
+}
+
+/// Centre distance and rotation between two poses of a camera.
+#[derive(Debug)]
+struct PoseError {
+    centre_mm: f64,
+    rotation_deg: f64,
+}
+
+fn pose_error(a: &Isometry3, b: &Isometry3) -> PoseError {
+    PoseError {
+        centre_mm: (a.translation.vector - b.translation.vector).norm() * 1000.0,
+        rotation_deg: rotation_deg(&(a.inverse() * b)),
+    }
+}
+
+/// The test scene of the drift check with cam1 moved by 3 cm and 1°, written to `now`, and the
+/// same scene unmoved with other sensor noise (the calibration-time reference) to `reference`.
+fn drift_recordings(now: &Path, reference: &Path, frames: usize) {
+    let mut cfg = SimConfig::default();
+    cfg.seed = 2;
+    cfg.frames = frames;
+    cfg.cameras.count = 3;
+    cfg.cameras.distance_m = [2.0, 2.4];
+    cfg.clutter.background_objects = 12;
+    let drift = bodyfuse::sim::CameraDrift {
+        camera: "cam1".into(),
+        shift_m: 0.03,
+        pan_deg: 1.0,
+    };
+    bodyfuse::sim::simulate_with_drift(&cfg, now, Some(&drift)).unwrap();
+    cfg.noise_seed = Some(7);
+    bodyfuse::sim::simulate(&cfg, reference).unwrap();
+}
+
+fn reference_check(now: &Path, rig: &Rig, reference: &Path) -> Vec<bodyfuse::calib::drift::MovedCamera> {
+    let rec = bodyfuse::recording::Recording::open(now).unwrap().with_rig(rig.clone()).unwrap();
+    let reference = bodyfuse::recording::Recording::open(reference).unwrap();
+    let per_camera = reference_drift(&rec, &reference, &RecordingDriftOptions::default()).unwrap();
+    per_camera
+        .into_iter()
+        .map(|m| m.expect("every camera aligns with its reference"))
+        .collect()
+}
+
+#[test]
+fn drift_check_against_a_reference_measures_the_move() {
+    let (now, reference) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    drift_recordings(now.path(), reference.path(), 6);
+    let tol = DriftOptions::default().tolerance_mm;
+    let calibrated = Rig::load(&now.path().join("rig.yaml")).unwrap();
+    let truth = Rig::load(&now.path().join("ground_truth/rig.yaml")).unwrap();
+    let cams = reference_check(now.path(), &calibrated, reference.path());
+    for m in &cams {
+        println!(
+            "{}: misaligned {:.1} mm, moved {:.1} mm / {:.3}°, observability {:.1e}",
+            m.id, m.misalignment_mm, m.offset_mm, m.rotation_deg, m.observability.weakest
+        );
+        assert!(m.observable, "{}: {:.1e}", m.id, m.observability.weakest);
+        assert_eq!(m.misalignment_mm > tol, m.id == "cam1", "{}: {} mm", m.id, m.misalignment_mm);
+    }
+    // The offset of the camera centre and the rotation (simulated: 30 mm along its x, 1° pan).
+    let cam1 = &cams[1];
+    assert!((cam1.offset_mm - 30.0).abs() < 5.0, "{} mm", cam1.offset_mm);
+    assert!((cam1.rotation_deg - 1.0).abs() < 0.2, "{}°", cam1.rotation_deg);
+    let err = pose_error(&truth.cameras[1].world_from_color, &cam1.world_from_color);
+    println!("corrected pose vs true: {err:?}");
+    assert!(err.centre_mm < 5.0 && err.rotation_deg < 0.2, "{err:?}");
+    // The refined rig: nothing moved against the reference, and every pair aligned.
+    let mut refined = calibrated.clone();
+    refined.cameras[1].world_from_color = cam1.world_from_color;
+    for m in reference_check(now.path(), &refined, reference.path()) {
+        assert!(m.misalignment_mm < tol, "refined, {}: {} mm", m.id, m.misalignment_mm);
+    }
+    let rec = bodyfuse::recording::Recording::open(now.path()).unwrap().with_rig(refined).unwrap();
+    let (pairs, _) = recording_drift(&rec, &RecordingDriftOptions::default()).unwrap();
+    for p in &pairs.pairs {
+        println!("refined rig: pair {}-{}: {:.1} mm", p.a, p.b, p.misalignment_mm);
+        assert!(p.misalignment_mm < tol, "{}-{}: {} mm", p.a, p.b, p.misalignment_mm);
+    }
+    assert!(pairs.moved.is_none(), "{:?}", pairs.moved);
+    // Under the true rig nothing has moved.
+    for m in reference_check(now.path(), &truth, reference.path()) {
+        assert!(
+            m.misalignment_mm < tol && m.offset_mm < 5.0,
+            "true rig, {}: {} mm",
+            m.id,
+            m.offset_mm
+        );
+    }
+}
+
+#[test]
+fn a_move_along_a_floor_alone_is_unobservable() {
+    let opts = DriftOptions::default();
+    let id = Isometry3::identity();
+    // A slide with a pan, as a camera knocked sideways.
+    let motion = Isometry3::new(Vector3::new(0.03, -0.02, 0.0), Vector3::new(0.0, 0.0, 1f64.to_radians()));
+    let corner = corner_scene();
+    let m = correct_camera(1, "b", &id, &[corner.clone(), corner.transformed(&motion)], &opts).unwrap();
+    println!(
+        "corner: observability {:.2e}, offset {:.2} mm",
+        m.observability.weakest, m.offset_mm
+    );
+    assert!(m.observable, "{:.2e}", m.observability.weakest);
+    let err = m.world_from_color * motion;
+    assert!(err.translation.vector.norm() < 1e-4 && err.rotation.angle() < 1e-4, "{err:?}");
+    let floor_idx: Vec<usize> = (0..corner.len())
+        .filter(|&i| corner.normals[i].z > 0.9 && corner.points[i].z == 0.0)
+        .collect();
+    let floor = corner.subset(&floor_idx);
+    let m = correct_camera(1, "b", &id, &[floor.clone(), floor.transformed(&motion)], &opts).unwrap();
+    println!("floor: observability {:.2e}: {}", m.observability.weakest, m.weakest_motion());
+    assert!(!m.observable, "{:.2e}", m.observability.weakest);
+    // The unmeasured motion lies in the floor plane.
+    assert!(m.observability.weakest_translation.z.abs() < 1e-3, "{:?}", m.observability);
 }
 
 #[test]

@@ -31,7 +31,7 @@ pub struct DriftOptions {
     /// The pairwise alignments (steps along weakly constrained directions refused).
     pub icp: IcpOptions,
     /// The alignment that estimates a camera's move (jointly against the other cameras, or
-    /// against its own reference background): no direction refused, so that it can follow a
+    /// against its own reference background): only degenerate directions refused, so that it can follow a
     /// move that the overlap constrains only weakly; [`Observability`] says afterwards whether
     /// it could.
     pub correction_icp: IcpOptions,
@@ -49,7 +49,8 @@ impl Default for DriftOptions {
             icp: IcpOptions::default(),
             correction_icp: IcpOptions {
                 max_iterations: 100,
-                min_direction_ratio: 0.0,
+                // Only numerically degenerate directions (e.g. exactly planar data) are refused.
+                min_direction_ratio: 1e-6,
                 ..IcpOptions::default()
             },
             min_observability: 2e-3,

@@ -395,7 +395,10 @@ fn print_move(m: &crate::calib::drift::MovedCamera, tolerance_mm: f64) {
         let by = if m.misalignment_mm > tolerance_mm {
             format!(" by {:.1} mm and {:.2}° from its rig pose", m.offset_mm, m.rotation_deg)
         } else {
-            String::new()
+            format!(
+                " (pose estimate {:.1} mm and {:.2}° from its rig pose)",
+                m.offset_mm, m.rotation_deg
+            )
         };
         println!(
             "camera {}: {verdict}{by} ({seen}, observability {:.1e})",
