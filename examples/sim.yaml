@@ -1,8 +1,9 @@
 # bodyfuse simulate: the documented default configuration (identical to SimConfig::default()).
 # Every field is optional; unknown fields are an error. Flags override: --seed --persons
-# --cameras --frames --scene. World frame: floor z = 0, z up, origin at the scene centre, metres.
+# --cameras --frames --scene --noise-seed. World frame: floor z = 0, z up, origin at the scene centre, metres.
 
 seed: 0                    # every random choice (same seed + config = identical recording)
+noise_seed: null           # sensor noise only; null = seed (another value: the same scene, fresh noise)
 scene: simple              # simple | occlusions | crowd | crowd-occlusions (seed 003's scene types)
 persons: null              # 1..4; null = 1 for simple/occlusions, 3 for the crowd scenes
 frames: 4                  # 1..1000

@@ -777,6 +777,17 @@ fn cli_parses_the_calibration_commands() {
         vec![
             "bodyfuse",
             "calib",
+            "check",
+            "--recording",
+            "rec",
+            "--reference",
+            "ref",
+            "--min-observability",
+            "0.01",
+        ],
+        vec![
+            "bodyfuse",
+            "calib",
             "intrinsics",
             "--images",
             "a*.jpg",
