@@ -228,7 +228,7 @@ pub struct IcpResult {
 pub struct Observability {
     /// The smallest λ (0 to 1).
     pub weakest: f64,
-    /// That direction, scaled to move the matched points by 10 mm on average: rotation about
+    /// That direction, scaled to move the matched points by 10 mm RMS: rotation about
     /// `centre` (axis × angle, radians), then translation (metres), in the clouds' frame.
     pub weakest_rotation: Vector3,
     pub weakest_translation: Vector3,
