@@ -459,14 +459,9 @@ fn check_reference(
     Ok(moved)
 }
 
-/// Without a reference: pairwise alignment of neighbouring cameras; the camera most likely moved.
-fn check_pairs(
-    rec: &crate::recording::Recording,
-    opts: &crate::calib::network::RecordingDriftOptions,
-) -> anyhow::Result<Vec<crate::calib::drift::MovedCamera>> {
-    let (report, _) = crate::calib::network::recording_drift(rec, opts)?;
-    let min_obs = opts.drift.min_observability;
-    for p in &report.pairs {
+/// One line per compared camera pair.
+fn print_pairs(pairs: &[crate::calib::drift::PairDrift]) {
+    for p in pairs {
         println!(
             "pair {}-{}: {} overlapping points, misaligned by {:.1} mm / {:.2}° (residual {:.1} mm, observability {:.1e}){}",
             p.a,
@@ -483,6 +478,16 @@ fn check_pairs(
             }
         );
     }
+}
+
+/// Without a reference: pairwise alignment of neighbouring cameras; the camera most likely moved.
+fn check_pairs(
+    rec: &crate::recording::Recording,
+    opts: &crate::calib::network::RecordingDriftOptions,
+) -> anyhow::Result<Vec<crate::calib::drift::MovedCamera>> {
+    let (report, _) = crate::calib::network::recording_drift(rec, opts)?;
+    let min_obs = opts.drift.min_observability;
+    print_pairs(&report.pairs);
     let Some(m) = report.moved else {
         let blind: Vec<String> = report
             .pairs
