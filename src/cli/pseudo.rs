@@ -36,6 +36,12 @@ pub struct PseudoArgs {
     /// A detection box covered less than this by rendered bodies (a person the fit missed) is ignored.
     #[arg(long, default_value_t = PseudoConfig::default().min_box_coverage)]
     pub min_box_coverage: f64,
+    /// Uncovered pixels this close to a rendered body, at its depth (see --clothing-margin-m), are ignored (clothing, hair).
+    #[arg(long, default_value_t = PseudoConfig::default().clothing_band_px)]
+    pub clothing_band_px: u32,
+    /// How close to the nearby body's depth such a pixel must be, metres (0 with --clothing-band-px 0: off).
+    #[arg(long, default_value_t = PseudoConfig::default().clothing_margin_m)]
+    pub clothing_margin_m: f64,
     /// Fits whose median point-to-surface residual exceeds this are not trusted (their pixels are ignored), metres.
     #[arg(long, default_value_t = PseudoConfig::default().max_fit_residual_m)]
     pub max_fit_residual_m: f64,
@@ -52,6 +58,8 @@ pub fn run(a: PseudoArgs) -> anyhow::Result<()> {
         depth_tolerance_m: a.depth_tolerance_m,
         boundary_px: a.boundary_px,
         min_box_coverage: a.min_box_coverage,
+        clothing_band_px: a.clothing_band_px,
+        clothing_margin_m: a.clothing_margin_m,
         no_depth_is_background: !a.ignore_no_depth,
         max_fit_residual_m: a.max_fit_residual_m,
         max_relabelled_fraction: a.max_relabelled_fraction,

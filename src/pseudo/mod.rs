@@ -45,6 +45,11 @@ pub struct PseudoConfig {
     /// A detection box less than this fraction covered by rendered bodies is a person the fit
     /// missed: its pixels are ignored instead of becoming background.
     pub min_box_coverage: f64,
+    /// Pixels no body covers, within this many pixels of a rendered body and ...
+    pub clothing_band_px: u32,
+    /// ... with a measured depth within this of that body's depth, metres, are ignored: loose
+    /// clothing and hair that the naked fitted body does not cover are not background.
+    pub clothing_margin_m: f64,
     /// Pixels no body covers and without a depth return are background (else ignored).
     pub no_depth_is_background: bool,
     /// A fit whose median point-to-surface residual exceeds this is not trusted: its pixels are
@@ -62,6 +67,8 @@ impl Default for PseudoConfig {
             depth_tolerance_m: 0.04,
             boundary_px: 2,
             min_box_coverage: 0.15,
+            clothing_band_px: 20,
+            clothing_margin_m: 0.15,
             no_depth_is_background: true,
             max_fit_residual_m: 0.03,
             max_relabelled_fraction: 0.4,
@@ -83,6 +90,12 @@ impl PseudoConfig {
         }
         if self.boundary_px > 64 {
             return Err(format!("boundary_px: at most 64, got {}", self.boundary_px));
+        }
+        if self.clothing_band_px > 256 {
+            return Err(format!("clothing_band_px: at most 256, got {}", self.clothing_band_px));
+        }
+        if !(self.clothing_margin_m.is_finite() && self.clothing_margin_m >= 0.0) {
+            return Err(format!("clothing_margin_m: must be >= 0, got {}", self.clothing_margin_m));
         }
         if !(self.max_fit_residual_m.is_finite() && self.max_fit_residual_m > 0.0) {
             return Err(format!("max_fit_residual_m: must be > 0, got {}", self.max_fit_residual_m));
@@ -150,6 +163,29 @@ pub fn measured_depth_in_color(points: &[LabelledPoint], camera: &RgbdCamera) ->
         }
     }
     z
+}
+
+/// Per pixel, the nearest rendered depth within `radius` pixels (Chebyshev; 0 = no body near):
+/// a separable minimum over the covered pixels, rows then columns.
+fn nearby_body_depth(render: &BodyRender, radius: u32) -> Vec<f32> {
+    let (w, h, r) = (render.width as usize, render.height as usize, radius as usize);
+    let z = |i: usize| if render.covers(i) { render.z_m[i] } else { f32::INFINITY };
+    let mut rows = vec![f32::INFINITY; w * h];
+    for v in 0..h {
+        for u in 0..w {
+            let (lo, hi) = (u.saturating_sub(r), (u + r).min(w - 1));
+            rows[v * w + u] = (lo..=hi).map(|uu| z(v * w + uu)).fold(f32::INFINITY, f32::min);
+        }
+    }
+    let mut out = vec![0.0f32; w * h];
+    for v in 0..h {
+        let (lo, hi) = (v.saturating_sub(r), (v + r).min(h - 1));
+        for u in 0..w {
+            let m = (lo..=hi).map(|vv| rows[vv * w + u]).fold(f32::INFINITY, f32::min);
+            out[v * w + u] = if m.is_finite() { m } else { 0.0 };
+        }
+    }
+    out
 }
 
 /// Pixels within `radius` (Chebyshev) of a change of rendered instance.
@@ -263,6 +299,8 @@ pub fn pseudo_labels(
 ) -> PseudoLabels {
     let n = (render.width * render.height) as usize;
     let band = silhouette_band(render, cfg.boundary_px);
+    let near_z = nearby_body_depth(render, cfg.clothing_band_px);
+    let clothing_m = cfg.clothing_margin_m as f32;
     let mut missed = unexplained_boxes(render, detections, cfg.min_box_coverage);
     untrusted_boxes(render, untrusted, &mut missed);
     let mut parts = LabelImage::filled(render.width, render.height, 1, IGNORE);
@@ -280,6 +318,8 @@ pub fn pseudo_labels(
                 parts.data[i] = render.parts.data[i];
                 instances.data[i] = render.instances.data[i];
             }
+        } else if has_depth && near_z[i] > 0.0 && (zm - near_z[i]).abs() <= clothing_m {
+            // Beside a body at the body's depth: clothing or hair the naked fit does not cover.
         } else if !missed[i] && (has_depth || cfg.no_depth_is_background) {
             parts.data[i] = 0;
             instances.data[i] = 0;
@@ -416,6 +456,51 @@ mod tests {
                 assert_eq!(l.parts.get(u, v), want, "pixel ({u}, {v})");
             }
         }
+    }
+
+    #[test]
+    fn beside_a_body_at_its_depth_is_clothing_not_background() {
+        // A body over pixels 0..4 at 2 m; pixels 4..12 uncovered: 2.08 m (a skirt) then the wall.
+        let inst: Vec<u8> = (0..12).map(|u| u8::from(u < 4)).collect();
+        let z: Vec<f32> = inst.iter().map(|&k| if k == 1 { 2.0 } else { 0.0 }).collect();
+        let r = render_of(&inst, &inst, &z, 12);
+        let measured: Vec<f32> = (0..12)
+            .map(|u| {
+                if u < 4 {
+                    2.01
+                } else if u < 8 {
+                    2.08
+                } else {
+                    4.0
+                }
+            })
+            .collect();
+        let cfg = PseudoConfig {
+            boundary_px: 0,
+            clothing_band_px: 5,
+            ..Default::default()
+        };
+        let l = pseudo_labels(&r, &measured, &[], &[], &cfg);
+        // 3 and 4: the edge; 5..=7: at the body's depth within 5 px; 8..: the wall, background.
+        let want: Vec<u8> = (0..12)
+            .map(|u| {
+                if u < 3 {
+                    1
+                } else if u < 8 {
+                    IGNORE
+                } else {
+                    0
+                }
+            })
+            .collect();
+        assert_eq!(l.parts.data, want);
+        let off = PseudoConfig {
+            clothing_band_px: 0,
+            clothing_margin_m: 0.0,
+            ..cfg
+        };
+        let l = pseudo_labels(&r, &measured, &[], &[], &off);
+        assert_eq!(l.parts.data[5], 0, "with the rule off the skirt is background");
     }
 
     #[test]
