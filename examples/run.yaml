@@ -109,3 +109,25 @@ fusion:
   min_part_points: 10
   # Ellipsoid semi-axes in standard deviations along each principal axis.
   ellipsoid_sigma: 2.0
+  # Where the fused points' part labels come from. hard: each point keeps its own view's argmax
+  # label. soft: the camera stage keeps BodyPix's probabilities (P(person) and the top 3 parts
+  # per pixel, whole-frame parsing; sent to the fusion node in view format version 2), and each
+  # body point takes the part of the largest sum over the views of their mean weighted
+  # log-probability in its cell (see README, "Soft labels").
+  labels: hard
+  # Soft label fusion (labels: soft).
+  soft:
+    # Edge of the cells in which the views' distributions are fused (metres).
+    cell_m: 0.02
+    # Probabilities are floored at this before their logarithm.
+    min_probability: 0.01
+    # Depth weight: a point farther than this from its camera weighs (this / distance)²
+    # (metres; 0 = off).
+    depth_reference_m: 0.0
+    # Viewing-angle weight: |cos| between surface normal and ray (floored at 0.1).
+    viewing_angle: false
+    # Depth-edge weight: a point d depth pixels from a depth jump (depth_edges.relative_jump) or
+    # a pixel without depth weighs min(1, (d + 1) / edge_ramp_px); 0 = off.
+    edge_ramp_px: 0
+    # A cell whose fused distribution favours background makes its body points outliers.
+    background_wins: false

@@ -11,6 +11,50 @@ use std::path::{Path, PathBuf};
 /// `person` value of a point that belongs to no person.
 pub const NO_PERSON: u16 = u16::MAX;
 
+/// Slots of a [`SoftLabel`]: the most probable body parts kept per pixel or point.
+pub const SOFT_TOP_K: usize = 3;
+
+/// A parser's compact part distribution at one pixel (or a point back-projected from it):
+/// P(person) and the [`SOFT_TOP_K`] most probable canonical body parts given a person, each
+/// probability quantised to 1/255. Unused slots have part 0 and probability 0; the mass the
+/// slots leave is spread evenly over the other body parts when it is read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SoftLabel {
+    /// Canonical body part ids (1..NUM_PARTS), most probable first; 0 = unused slot.
+    pub parts: [u8; SOFT_TOP_K],
+    /// P(part | person) × 255 of each slot.
+    pub probs_u8: [u8; SOFT_TOP_K],
+    /// P(person) × 255.
+    pub person_u8: u8,
+}
+
+impl SoftLabel {
+    /// The distribution of a hard label (a parser without probabilities): certain.
+    pub fn certain(part: u8) -> SoftLabel {
+        if part == 0 {
+            return SoftLabel::default();
+        }
+        SoftLabel {
+            parts: [part, 0, 0],
+            probs_u8: [255, 0, 0],
+            person_u8: 255,
+        }
+    }
+}
+
+/// A point's soft label and what says how far its view can be trusted there, made by the
+/// camera stage (see [`crate::fuse::soft`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SoftPoint {
+    pub label: SoftLabel,
+    /// |cos| of the angle between the surface normal and the depth camera's ray × 255;
+    /// 0 = the colour camera did not see the point (no evidence).
+    pub cos_view_u8: u8,
+    /// Distance of the point's depth pixel to the nearest depth edge, in depth pixels (capped
+    /// at 255).
+    pub edge_distance_px: u8,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LabelledPoint {
     pub p_world: [f32; 3],

@@ -10,7 +10,7 @@
 //! [`DecodeLimits::max_notes`]. [`check_against_rig`] then checks that the view comes from a
 //! camera the rig knows.
 //!
-//! # Message format, version 1
+//! # Message format, versions 1 and 2
 //!
 //! All numbers little-endian; `f32`/`f64` are IEEE 754 bit patterns; no padding, no alignment.
 //! `str` is a `u32` byte length followed by that many bytes of UTF-8. Sections follow each other
@@ -19,8 +19,8 @@
 //! | Section | Bytes | Field | Type | Notes |
 //! |---|---|---|---|---|
 //! | header | 4 | magic | `b"BFVR"` | refused otherwise ([`WireError::BadMagic`]) |
-//! | | 2 | version | `u16` | `1`; any other is [`WireError::UnsupportedVersion`] |
-//! | | 2 | flags | `u16` | bit 0: `timestamp_s` present; bit 1: `boxes` present; bit 2: person column constant; bit 3: camera column constant; other bits must be 0 |
+//! | | 2 | version | `u16` | `1`, or `2` for a view with soft labels; any other is [`WireError::UnsupportedVersion`] |
+//! | | 2 | flags | `u16` | bit 0: `timestamp_s` present; bit 1: `boxes` present; bit 2: person column constant; bit 3: camera column constant; bit 4: soft labels present (set exactly in version 2, which needs N > 0); other bits must be 0 |
 //! | | 8 | camera_index | `u64` | index of the camera in the rig |
 //! | | 8 | frame | `u64` | frame set index |
 //! | | 8 | frame_index | `u64` | the camera's own frame index |
@@ -35,6 +35,11 @@
 //! | | N | part | `u8` × N | < `parts::NUM_PARTS` |
 //! | | 2·N, or 2 | person | `u16` × N | `0xFFFF` = no person; one `u16` for all when flag bit 2 |
 //! | | N, or 1 | camera | `u8` × N | one `u8` for all when flag bit 3 |
+//! | soft labels (only if flag bit 4) | 3·N | parts | `[u8; 3]` × N | [`SoftLabel::parts`]; each < `parts::NUM_PARTS` |
+//! | | 3·N | probs | `[u8; 3]` × N | [`SoftLabel::probs_u8`] |
+//! | | N | person | `u8` × N | [`SoftLabel::person_u8`] |
+//! | | N | cos_view | `u8` × N | [`SoftPoint::cos_view_u8`] |
+//! | | N | edge_distance_px | `u8` × N | [`SoftPoint::edge_distance_px`] |
 //! | depth pixels | 4·M | depth_pixels | `u32` × M | `v · width + u` |
 //! | detections | 20·D | box_px, score | `[f32; 4]`, `f32` | per detection; finite |
 //! | times | 32 | parse_ms, backproject_ms, boxes_ms, total_ms | `f64` × 4 | |
@@ -70,7 +75,7 @@
 //! refused with [`WireError::UnsupportedVersion`], naming the version it sent.
 
 use crate::calib::Rig;
-use crate::cloud::LabelledPoint;
+use crate::cloud::{LabelledPoint, SoftLabel, SoftPoint, SOFT_TOP_K};
 use crate::fuse::{PartCentre, PersonBox3, ViewBoxResult, ViewBoxes, ViewNote};
 use crate::geom::Point3;
 use crate::parse::PersonBox;
@@ -79,8 +84,12 @@ use crate::pipeline::{CameraNote, CameraTimes, ViewResult};
 
 /// The first four bytes of every view message.
 pub const MAGIC: [u8; 4] = *b"BFVR";
-/// The format version this build writes and reads.
-pub const VERSION: u16 = 1;
+/// The newest format version this build writes and reads: version 1 and the soft-label section
+/// (flag bit 4). A view without soft labels is written as version 1, byte for byte as before,
+/// so nodes of either version exchange such views.
+pub const VERSION: u16 = 2;
+/// The version of views without soft labels.
+pub const VERSION_WITHOUT_SOFT: u16 = 1;
 
 /// Flag bit: the message holds `timestamp_s`.
 const FLAG_TIMESTAMP: u16 = 1 << 0;
@@ -91,7 +100,11 @@ const FLAG_BOXES: u16 = 1 << 1;
 const FLAG_PERSON_CONSTANT: u16 = 1 << 2;
 /// Flag bit: every point has the same `camera` (a camera stage's points all have its own).
 const FLAG_CAMERA_CONSTANT: u16 = 1 << 3;
-const KNOWN_FLAGS: u16 = FLAG_TIMESTAMP | FLAG_BOXES | FLAG_PERSON_CONSTANT | FLAG_CAMERA_CONSTANT;
+/// Flag bit (version 2 only, and there always set): the soft-label section follows the points.
+const FLAG_SOFT: u16 = 1 << 4;
+const KNOWN_FLAGS: u16 = FLAG_TIMESTAMP | FLAG_BOXES | FLAG_PERSON_CONSTANT | FLAG_CAMERA_CONSTANT | FLAG_SOFT;
+/// Bytes per point of the soft-label section: parts 3, probabilities 3, person, cos, edge.
+pub const SOFT_POINT_BYTES: usize = 2 * SOFT_TOP_K + 3;
 
 /// Bytes of the fixed part of the header (magic to n_notes, before camera_id).
 const HEADER_BYTES: usize = 4 + 2 + 2 + 8 * 4 + 4 * 4;
@@ -155,7 +168,7 @@ impl Default for DecodeLimits {
 pub enum WireError {
     #[error("not a bodyfuse view message: starts with {found:02x?}, expected \"BFVR\"")]
     BadMagic { found: [u8; 4] },
-    #[error("view message format version {found}; this build reads version {supported}")]
+    #[error("view message format version {found}; this build reads versions 1 to {supported}")]
     UnsupportedVersion { found: u16, supported: u16 },
     #[error("view message cut short in `{field}`: needs {needed} bytes, {available} left")]
     Truncated { field: String, needed: u64, available: u64 },
@@ -176,6 +189,8 @@ pub enum WireError {
     BadValue { field: String, value: u64, reason: &'static str },
     #[error("`{field}` is not a finite number")]
     NotFinite { field: String },
+    #[error("the view has {points} points and {soft} soft labels; soft labels are one per point or none")]
+    SoftLength { points: u64, soft: u64 },
     #[error("`{field}` has {count} entries; the format holds at most {} (u32)", u32::MAX)]
     TooLargeToEncode { field: &'static str, count: u64 },
     #[error("view from camera {camera_index} `{camera_id}`, which the rig does not have (rig cameras: {rig_cameras})")]
@@ -212,10 +227,20 @@ pub fn try_encode_view(view: &ViewResult) -> Result<Vec<u8>, WireError> {
     let m = count32("depth_pixels", view.depth_pixels.len())?;
     let d = count32("detections", view.detections.len())?;
     let k = count32("notes", view.notes.len())?;
+    let has_soft = !view.soft.is_empty();
+    if has_soft && view.soft.len() != view.points.len() {
+        return Err(WireError::SoftLength {
+            points: view.points.len() as u64,
+            soft: view.soft.len() as u64,
+        });
+    }
     let mut w = Vec::with_capacity(encoded_len_estimate(view));
     w.extend_from_slice(&MAGIC);
-    put_u16(&mut w, VERSION);
+    put_u16(&mut w, if has_soft { VERSION } else { VERSION_WITHOUT_SOFT });
     let mut flags = 0;
+    if has_soft {
+        flags |= FLAG_SOFT;
+    }
     if view.timestamp_s.is_some() {
         flags |= FLAG_TIMESTAMP;
     }
@@ -265,6 +290,9 @@ pub fn try_encode_view(view: &ViewResult) -> Result<Vec<u8>, WireError> {
         w.push(pts[0].camera);
     } else {
         w.extend(pts.iter().map(|p| p.camera));
+    }
+    if has_soft {
+        put_soft(&mut w, &view.soft);
     }
     for &px in &view.depth_pixels {
         put_u32(&mut w, px);
@@ -317,11 +345,25 @@ fn encoded_len_estimate(view: &ViewResult) -> usize {
         + 4
         + view.camera_id.len()
         + POINT_BYTES * view.points.len()
+        + SOFT_POINT_BYTES * view.soft.len()
         + 4 * view.depth_pixels.len()
         + DETECTION_BYTES * view.detections.len()
         + TIMES_BYTES
         + boxes
         + view.notes.len() * 16
+}
+
+/// The soft-label section, one array per field like the point block.
+fn put_soft(w: &mut Vec<u8>, soft: &[SoftPoint]) {
+    for s in soft {
+        w.extend_from_slice(&s.label.parts);
+    }
+    for s in soft {
+        w.extend_from_slice(&s.label.probs_u8);
+    }
+    w.extend(soft.iter().map(|s| s.label.person_u8));
+    w.extend(soft.iter().map(|s| s.cos_view_u8));
+    w.extend(soft.iter().map(|s| s.edge_distance_px));
 }
 
 fn put_boxes(w: &mut Vec<u8>, b: &ViewBoxResult) -> Result<(), WireError> {
@@ -450,7 +492,7 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
         return Err(WireError::BadMagic { found: magic });
     }
     let version = r.u16("version")?;
-    if version != VERSION {
+    if version != VERSION && version != VERSION_WITHOUT_SOFT {
         return Err(WireError::UnsupportedVersion {
             found: version,
             supported: VERSION,
@@ -462,6 +504,14 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
             field: "flags".into(),
             value: flags as u64,
             reason: "unknown flag bits set",
+        });
+    }
+    let has_soft = flags & FLAG_SOFT != 0;
+    if has_soft != (version == VERSION) {
+        return Err(WireError::BadValue {
+            field: "flags".into(),
+            value: flags as u64,
+            reason: "bit 4 (soft labels) is set exactly in version 2 messages",
         });
     }
     let camera_index = r.usize("camera_index")?;
@@ -498,8 +548,16 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
             reason: "a constant point column in a view without points",
         });
     }
+    if has_soft && n == 0 {
+        return Err(WireError::BadValue {
+            field: "flags".into(),
+            value: flags as u64,
+            reason: "soft labels in a view without points (such a view is version 1)",
+        });
+    }
     // A constant column costs its one value in total instead of its size per point.
-    let point_bytes = POINT_BYTES - if person_constant { 2 } else { 0 } - if camera_constant { 1 } else { 0 };
+    let point_bytes = POINT_BYTES - if person_constant { 2 } else { 0 } - if camera_constant { 1 } else { 0 }
+        + if has_soft { SOFT_POINT_BYTES } else { 0 };
     let constant_bytes = if person_constant { 2 } else { 0 } + if camera_constant { 1 } else { 0 };
     let header_counts = [
         ("points", n, limits.max_points, point_bytes),
@@ -571,6 +629,8 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
         return Err(non_canonical("points.camera", points[0].camera as u64));
     }
 
+    let soft = if has_soft { read_soft(&mut r, n)? } else { Vec::new() };
+
     let depth_pixels = r
         .take(m * 4, "depth_pixels")?
         .chunks_exact(4)
@@ -624,11 +684,39 @@ pub fn decode_view(bytes: &[u8], limits: &DecodeLimits) -> Result<ViewResult, Wi
         timestamp_s,
         points,
         depth_pixels,
+        soft,
         detections,
         boxes,
         times,
         notes,
     })
+}
+
+/// The soft-label section of `n` points (its size was checked with the header's counts).
+fn read_soft(r: &mut Reader, n: usize) -> Result<Vec<SoftPoint>, WireError> {
+    let parts = r.take(n * SOFT_TOP_K, "soft.parts")?;
+    let probs = r.take(n * SOFT_TOP_K, "soft.probs")?;
+    let person = r.take(n, "soft.person")?;
+    let cos = r.take(n, "soft.cos_view")?;
+    let edge = r.take(n, "soft.edge_distance_px")?;
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut label = SoftLabel {
+            person_u8: person[i],
+            ..SoftLabel::default()
+        };
+        label.parts.copy_from_slice(&parts[SOFT_TOP_K * i..SOFT_TOP_K * (i + 1)]);
+        label.probs_u8.copy_from_slice(&probs[SOFT_TOP_K * i..SOFT_TOP_K * (i + 1)]);
+        if let Some(&p) = label.parts.iter().find(|p| **p as usize >= NUM_PARTS) {
+            return Err(bad_part(format!("soft.parts[{i}]"), p));
+        }
+        out.push(SoftPoint {
+            label,
+            cos_view_u8: cos[i],
+            edge_distance_px: edge[i],
+        });
+    }
+    Ok(out)
 }
 
 fn read_boxes(r: &mut Reader, limits: &DecodeLimits, n_detections: usize) -> Result<ViewBoxResult, WireError> {

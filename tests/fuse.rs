@@ -476,6 +476,7 @@ fn fuse(views: Vec<SyntheticView>, cfg: &FuseConfig) -> Fused {
                 labels: Some(&v.labels),
                 detections: d,
                 points: &v.points,
+                soft: &[],
             })
             .collect();
         fuse_views(&inputs, cfg).unwrap()
@@ -694,6 +695,7 @@ fn a_camera_without_depth_or_labels_is_noted_and_the_others_go_on() {
             labels: Some(&views[0].labels),
             detections: &dets[0],
             points: &none,
+            soft: &[],
         },
         ViewInput {
             camera_index: 1,
@@ -701,6 +703,7 @@ fn a_camera_without_depth_or_labels_is_noted_and_the_others_go_on() {
             labels: None,
             detections: &dets[1],
             points: &views[1].points,
+            soft: &[],
         },
         ViewInput {
             camera_index: 2,
@@ -708,6 +711,7 @@ fn a_camera_without_depth_or_labels_is_noted_and_the_others_go_on() {
             labels: Some(&views[2].labels),
             detections: &dets[2],
             points: &views[2].points,
+            soft: &[],
         },
     ];
     let out = fuse_views(&inputs, &FuseConfig::default()).unwrap();
@@ -740,6 +744,7 @@ fn a_detector_that_finds_nothing_leaves_no_person_and_says_so() {
             labels: Some(&v.labels),
             detections: &[],
             points: &v.points,
+            soft: &[],
         })
         .collect();
     let out = fuse_views(&inputs, &FuseConfig::default()).unwrap();
@@ -921,6 +926,13 @@ mod pipeline {
             .contains("voxel_size_m"));
         assert!(PipelineConfig::from_yaml_str("depth_limits:\n  min_depth_m: 3.0\n  max_depth_m: 1.0\n").is_err());
         assert!(PipelineConfig::from_yaml_str("fusoin: {}\n").is_err());
+        assert!(PipelineConfig::from_yaml_str("fusion:\n  soft: {cell_m: 0}\n")
+            .unwrap_err()
+            .to_string()
+            .contains("soft.cell_m"));
+        assert!(PipelineConfig::from_yaml_str("fusion:\n  labels: argmax\n").is_err());
+        let soft = PipelineConfig::from_yaml_str("fusion:\n  labels: soft\n").unwrap();
+        assert_eq!(soft.fusion.labels, bodyfuse::fuse::LabelFusion::Soft);
     }
 }
 

@@ -211,6 +211,44 @@ fn the_fit_puts_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
 }
 
 #[test]
+fn soft_label_fusion_on_the_sample_relabels_points_and_keeps_the_persons() {
+    // `fusion: {labels: soft}`: the camera stage keeps BodyPix's probabilities and fusion takes
+    // each point's part from the views' distributions in its cell. Measured on the sample: fused
+    // mIoU 46.7 (hard) → 47.2 (soft), about 1 900 points relabelled per frame set, persons 6/6.
+    let (tmp, hard) = eval_sample("bodypix");
+    let cfg = tmp.path().join("soft.yaml");
+    std::fs::write(&cfg, "fusion: {labels: soft}\n").unwrap();
+    let out = tmp.path().join("soft");
+    let sample = repo().join("examples/sample");
+    bodyfuse(&[
+        "eval",
+        sample.to_str().unwrap(),
+        "--parser",
+        "bodypix",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let soft = json(&out.join("metrics.json"));
+    let miou = |m: &serde_json::Value| m["segmentation"]["with_mvr"]["miou"].as_f64().unwrap();
+    let report = std::fs::read_to_string(out.join("report.jsonl")).unwrap();
+    let relabelled: u64 = report
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|r| r["fusion"]["soft_relabelled"].as_u64())
+        .sum();
+    eprintln!(
+        "fused mIoU hard {:.2}, soft {:.2}; {relabelled} points relabelled",
+        miou(&hard),
+        miou(&soft)
+    );
+    assert!(relabelled > 0, "soft fusion changed no label");
+    assert!(miou(&soft) > miou(&hard), "soft {:.2} vs hard {:.2}", miou(&soft), miou(&hard));
+    assert_eq!(soft["persons"]["true"], soft["persons"]["found"]);
+}
+
+#[test]
 fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_person_scene() {
     // Two people, one reaching a leg across the other's (simulator, simple scene, seed 21,
     // 4 frames, ground-truth masks): fusion gives most of the reaching leg to the other person,

@@ -6,13 +6,16 @@
 //! `cargo test --release --test wire -- --nocapture` prints the encoded size of the sample
 //! recording's views; `-- --ignored --nocapture` also times encoding and decoding.
 
-use bodyfuse::cloud::{LabelledPoint, NO_PERSON};
+use bodyfuse::cloud::{LabelledPoint, SoftLabel, SoftPoint, NO_PERSON};
 use bodyfuse::fuse::{PartCentre, PersonBox3, ViewBoxResult, ViewBoxes, ViewNote};
 use bodyfuse::geom::Point3;
 use bodyfuse::parse::{InstanceBoxDetector, MaskParser, PersonBox};
 use bodyfuse::pipeline::{run_cameras, CameraNote, CameraTimes, Pipeline, PipelineConfig, RecordingSource, TruthInputs, ViewResult};
 use bodyfuse::recording::Recording;
-use bodyfuse::wire::{check_against_rig, decode_view, encode_view, DecodeLimits, WireError, POINT_BYTES, VERSION};
+use bodyfuse::wire::{
+    check_against_rig, decode_view, encode_view, try_encode_view, DecodeLimits, WireError, POINT_BYTES, SOFT_POINT_BYTES, VERSION,
+    VERSION_WITHOUT_SOFT,
+};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 use std::path::Path;
@@ -166,6 +169,7 @@ fn view(n: usize, camera_index: usize, timestamp_s: Option<f64>, seed: u64) -> V
         timestamp_s,
         points,
         depth_pixels,
+        soft: Vec::new(),
         detections,
         boxes: Some(boxes),
         times: CameraTimes {
@@ -185,6 +189,56 @@ fn round_trip(v: &ViewResult) -> Vec<u8> {
     // Canonical: re-encoding the decoded view gives the same bytes.
     assert_eq!(encode_view(&back), b);
     b
+}
+
+/// `v` with a soft label per point (varied bytes, part ids in range).
+fn with_soft(mut v: ViewResult, seed: u64) -> ViewResult {
+    let mut g = Lcg(seed);
+    v.soft = (0..v.points.len())
+        .map(|_| SoftPoint {
+            label: SoftLabel {
+                parts: [1 + (g.next() % 14) as u8, (g.next() % 15) as u8, 0],
+                probs_u8: [g.next() as u8, g.next() as u8, 0],
+                person_u8: g.next() as u8,
+            },
+            cos_view_u8: g.next() as u8,
+            edge_distance_px: g.next() as u8,
+        })
+        .collect();
+    v
+}
+
+#[test]
+fn soft_labels_travel_as_version_2_and_views_without_them_stay_version_1() {
+    let plain = view(500, 1, Some(2.5), 5);
+    let b1 = round_trip(&plain);
+    assert_eq!(u16::from_le_bytes([b1[4], b1[5]]), VERSION_WITHOUT_SOFT);
+    let soft = with_soft(plain.clone(), 9);
+    let b2 = round_trip(&soft);
+    assert_eq!(u16::from_le_bytes([b2[4], b2[5]]), VERSION);
+    assert_eq!(b2.len(), b1.len() + SOFT_POINT_BYTES * soft.points.len());
+    // The flag and the version go together.
+    let flags = |b: &[u8]| u16::from_le_bytes([b[6], b[7]]);
+    let mut v1_with_flag = b1.clone();
+    v1_with_flag[6..8].copy_from_slice(&(flags(&b1) | 1 << 4).to_le_bytes());
+    assert!(matches!(
+        decode_view(&v1_with_flag, &DecodeLimits::default()),
+        Err(WireError::BadValue { .. })
+    ));
+    let mut v2_without_flag = b2.clone();
+    v2_without_flag[6..8].copy_from_slice(&(flags(&b2) & !(1 << 4)).to_le_bytes());
+    assert!(matches!(
+        decode_view(&v2_without_flag, &DecodeLimits::default()),
+        Err(WireError::BadValue { .. })
+    ));
+    // A soft part id out of range is refused; so is a soft list of the wrong length.
+    let mut bad = soft.clone();
+    bad.soft[3].label.parts[1] = 15;
+    let e = decode_view(&encode_view(&bad), &DecodeLimits::default()).unwrap_err();
+    assert!(matches!(&e, WireError::BadValue { field, .. } if field == "soft.parts[3]"), "{e}");
+    let mut short = soft;
+    short.soft.pop();
+    assert!(matches!(try_encode_view(&short), Err(WireError::SoftLength { .. })));
 }
 
 #[test]
@@ -301,7 +355,7 @@ fn small_view_layout_matches_the_documented_offsets() {
         assert_eq!(u32_at(at), want, "{name} at {at}");
     }
     assert_eq!(&s.bytes[0..4], b"BFVR");
-    assert_eq!(u16::from_le_bytes([s.bytes[4], s.bytes[5]]), VERSION);
+    assert_eq!(u16::from_le_bytes([s.bytes[4], s.bytes[5]]), VERSION_WITHOUT_SOFT);
     assert_eq!(s.bytes[s.notes_at()], 0, "first note is kind 0 (source)");
     let tail = 1 + 4 + 1 + 1 + 1 + 4 + 5 + 4 + 2;
     assert_eq!(s.bytes.len(), s.notes_at() + tail);
@@ -466,7 +520,7 @@ fn wrong_magic_and_version() {
         decode_view(&json, &DecodeLimits::default()),
         Err(WireError::BadMagic { .. })
     ));
-    for version in [0u16, 2, 0x0100, u16::MAX] {
+    for version in [0u16, 3, 0x0100, u16::MAX] {
         let mut b = s.bytes.clone();
         b[4..6].copy_from_slice(&version.to_le_bytes());
         let e = decode_view(&b, &DecodeLimits::default()).unwrap_err();
@@ -474,7 +528,7 @@ fn wrong_magic_and_version() {
             e,
             WireError::UnsupportedVersion {
                 found: version,
-                supported: 1
+                supported: VERSION
             }
         );
         assert!(e.to_string().contains(&format!("version {version}")), "{e}");
@@ -672,6 +726,7 @@ fn fuzz_mutated_messages() {
         encode_view(&no_boxes),
         encode_view(&ViewResult::default()),
         encode_view(&view(2_000, 2, Some(1.5), 13)),
+        encode_view(&with_soft(view(300, 1, None, 17), 3)),
     ];
     let cases: u32 = std::env::var("BODYFUSE_FUZZ_CASES")
         .ok()

@@ -56,6 +56,7 @@ pub mod outlier;
 pub mod person;
 pub mod pieces;
 pub mod proj32;
+pub mod soft;
 pub mod synthetic;
 pub mod voxel;
 
@@ -68,6 +69,7 @@ use serde::{Deserialize, Serialize};
 pub use boxes::{PartCentre, PersonBox3, ViewBoxes};
 pub use label::{OverlapRule, PointAssignment};
 pub use person::{PartCentroid, PartEllipsoid, PersonOutput};
+pub use soft::{LabelFusion, SoftFusionConfig};
 
 /// Errors of the fusion stage (only configuration can be wrong: data problems are notes).
 #[derive(Debug, thiserror::Error)]
@@ -160,6 +162,12 @@ pub struct FuseConfig {
     pub min_part_points: usize,
     /// Ellipsoid semi-axes are this many standard deviations along each principal axis.
     pub ellipsoid_sigma: f64,
+    /// Where the fused points' part labels come from: each view's argmax (`hard`) or the
+    /// views' part distributions fused per cell (`soft`, [`soft`]; the camera stage then keeps
+    /// the parser's probabilities).
+    pub labels: LabelFusion,
+    /// Soft label fusion's settings.
+    pub soft: SoftFusionConfig,
 }
 
 impl Default for FuseConfig {
@@ -182,6 +190,8 @@ impl Default for FuseConfig {
             label_transfer_cell_m: 0.015,
             min_part_points: 10,
             ellipsoid_sigma: 2.0,
+            labels: LabelFusion::Hard,
+            soft: SoftFusionConfig::default(),
         }
     }
 }
@@ -241,6 +251,9 @@ impl FuseConfig {
             nonneg("outlier.min_threshold_m", self.outlier.min_threshold_m)?;
             nonneg("outlier.cell_m", self.outlier.cell_m)?;
         }
+        self.soft
+            .validate()
+            .map_err(|(field, message)| FuseError::Config { field, message })?;
         if self.min_part_points < 3 {
             return Err(FuseError::Config {
                 field: "min_part_points",
@@ -264,6 +277,9 @@ pub struct ViewInput<'a> {
     pub detections: &'a [[f32; 4]],
     /// This view's back-projected points in the world frame, labelled by the colour camera.
     pub points: &'a [LabelledPoint],
+    /// Soft labels of the points (one per point), for `labels: soft`; empty: the points' hard
+    /// labels count as certain.
+    pub soft: &'a [crate::cloud::SoftPoint],
 }
 
 /// Something about one view worth telling the user (not an error: fusion went on).
@@ -291,12 +307,21 @@ pub struct FusionStats {
     /// Points their own colour camera did not see that took another view's label (label
     /// completion, `label_transfer_cell_m`).
     pub label_transferred: usize,
+    /// Body points whose part soft label fusion changed (`labels: soft`).
+    #[serde(default)]
+    pub soft_relabelled: usize,
+    /// Body points soft label fusion made outliers (`soft.background_wins`).
+    #[serde(default)]
+    pub soft_to_background: usize,
     pub body_points_out: usize,
     /// Milliseconds in Algorithm 1 (all views), box merging, point labelling, per-person outputs.
     pub boxes_ms: f64,
     pub merge_ms: f64,
     pub label_ms: f64,
     pub persons_ms: f64,
+    /// Milliseconds in soft label fusion.
+    #[serde(default)]
+    pub soft_ms: f64,
 }
 
 /// Result of fusing one frame set.
@@ -429,6 +454,14 @@ pub fn fuse_with_view_boxes(views: &[ViewInput], view_boxes: Vec<ViewBoxResult>,
     out.stats.label_ms = ms(t);
     out.stats.outside_boxes = labelled.outside;
     out.stats.ambiguous = labelled.ambiguous;
+    let mut labelled = labelled;
+    if cfg.labels == LabelFusion::Soft {
+        let t = std::time::Instant::now();
+        let s = soft::relabel_soft(views, &mut labelled.assignments, &out.boxes, cfg);
+        out.stats.soft_relabelled = s.relabelled;
+        out.stats.soft_to_background = s.to_background;
+        out.stats.soft_ms = ms(t);
+    }
     // 4. Per person: down-sample, filter, centroids, ellipsoids.
     let t = std::time::Instant::now();
     let unseen = if transfer {

@@ -364,6 +364,7 @@ pub fn view_inputs<'a>(views: &'a [SyntheticView], dets: &'a [Vec<[f32; 4]>]) ->
             labels: Some(&v.labels),
             detections: d,
             points: &v.points,
+            soft: &[],
         })
         .collect()
 }

@@ -174,6 +174,7 @@ fn wire_kind(e: &WireError) -> &'static str {
         WireError::BadValue { .. } => "bad_value",
         WireError::NotFinite { .. } => "not_finite",
         WireError::TooLargeToEncode { .. } => "too_large",
+        WireError::SoftLength { .. } => "soft_length",
         WireError::UnknownCamera { .. } => "unknown_camera",
         WireError::WrongCamera { .. } => "wrong_camera",
     }

@@ -27,6 +27,7 @@ pub mod crops;
 pub mod masks;
 pub mod model;
 pub mod runtime;
+pub mod soft;
 pub mod spec;
 pub mod tensor;
 
@@ -34,6 +35,7 @@ pub use crops::{ParseMode, ParsingConfig, PersonLabels};
 pub use masks::{boxes_from_instances, InstanceBoxDetector, MaskParser};
 pub use model::{SpecDetector, SpecParser};
 pub use runtime::{ExecutionProvider, RuntimeConfig};
+pub use soft::SoftLabelImage;
 pub use spec::{DetectorSpec, ParserSpec};
 
 use crate::image::{LabelImage, RgbImage};
@@ -91,6 +93,14 @@ pub trait Parser: Send + Sync {
     fn name(&self) -> &str;
     /// `masks`: a precomputed label image for this view, used by the `masks` backend only.
     fn parse(&self, image: &RgbImage, masks: Option<&LabelImage>) -> Result<LabelImage, ParseError>;
+    /// Labels and, where the parser has probabilities, soft labels ([`soft`]) of one image.
+    /// Parsers without probabilities (the `masks` backend) give their labels and no soft labels.
+    fn parse_soft(&self, image: &RgbImage, masks: Option<&LabelImage>) -> Result<SoftParse, ParseError> {
+        Ok(SoftParse {
+            labels: self.parse(image, masks)?,
+            soft: None,
+        })
+    }
     /// Whether the labels carry left/right (false for Pascal-Person-Part models, whose limbs are
     /// written as the left part).
     fn has_left_right(&self) -> bool {
@@ -112,6 +122,13 @@ pub trait Parser: Send + Sync {
             instances: None,
         })
     }
+}
+
+/// What [`Parser::parse_soft`] gives: the hard labels and, if the parser has them, the soft ones.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SoftParse {
+    pub labels: LabelImage,
+    pub soft: Option<SoftLabelImage>,
 }
 
 /// Colour image → person boxes in colour pixels.

@@ -5,12 +5,13 @@
 use crate::image::{LabelImage, RgbImage};
 use crate::parse::crops::{crop_region, resample_crop, CropRegion, ParsingConfig, PasteBoard, PersonLabels};
 use crate::parse::runtime::{RuntimeConfig, SessionPool};
+use crate::parse::soft::decode_soft;
 use crate::parse::spec::{DetectorSpec, InputSize, InputSpec, Layout, ParserSpec, ResizeMode};
 use crate::parse::tensor::{
     decode_boxes, decode_parts, decode_parts_window, prepare_input, upsample_channel, BoxDecode, Grid, InputGeometry, InputTensor,
     PartDecode,
 };
-use crate::parse::{Detector, ParseError, Parser, PersonBox};
+use crate::parse::{Detector, ParseError, Parser, PersonBox, SoftParse};
 use ort::session::{OutputSelector, RunOptions, Session};
 use ort::value::{TensorElementType, TensorRef, ValueType};
 use std::path::{Path, PathBuf};
@@ -325,6 +326,16 @@ impl SpecParser {
         Ok(decode_parts(&logits, person.as_ref(), &input.geometry, &self.part_decode()))
     }
 
+    /// Labels and soft labels of one colour image (one model run; see [`crate::parse::soft`]).
+    pub fn parse_soft_rgb(&self, image: &RgbImage) -> Result<SoftParse, ParseError> {
+        let (input, out) = self.run_raw(image)?;
+        let (logits, person) = self.output_grids(&out)?;
+        let decode = self.part_decode();
+        let labels = decode_parts(&logits, person.as_ref(), &input.geometry, &decode);
+        let soft = decode_soft(&logits, person.as_ref(), &input.geometry, &decode);
+        Ok(SoftParse { labels, soft: Some(soft) })
+    }
+
     fn part_decode(&self) -> PartDecode<'_> {
         let o = &self.spec.output;
         let threshold = o.person.as_ref().map_or(0.5, |p| p.threshold);
@@ -469,6 +480,9 @@ impl Parser for SpecParser {
     }
     fn parse(&self, image: &RgbImage, _masks: Option<&LabelImage>) -> Result<LabelImage, ParseError> {
         self.parse_rgb(image)
+    }
+    fn parse_soft(&self, image: &RgbImage, _masks: Option<&LabelImage>) -> Result<SoftParse, ParseError> {
+        self.parse_soft_rgb(image)
     }
     fn has_left_right(&self) -> bool {
         self.spec.has_left_right()

@@ -10,11 +10,14 @@
 //! ```
 
 use crate::calib::RgbdCamera;
-use crate::cloud::{LabelledPoint, NO_PERSON};
+use crate::cloud::{LabelledPoint, SoftPoint, NO_PERSON};
 use crate::depth_edges::{filter_depth_edges, DepthEdgeConfig};
 use crate::fuse::proj32::Projector32;
+use crate::fuse::soft::{view_soft_points, SoftView};
+use crate::fuse::LabelFusion;
 use crate::fuse::{FuseConfig, ViewBoxResult, ViewInput};
 use crate::image::{DepthImage, LabelImage, RgbImage};
+use crate::parse::SoftLabelImage;
 use crate::parse::{Detector, ParseMode, Parser, ParsingConfig, PersonBox};
 use crate::project::{backproject_with_pixels, DepthLimits};
 use crate::recording::ViewFrame;
@@ -134,6 +137,9 @@ pub struct ViewResult {
     pub points: Vec<LabelledPoint>,
     /// Depth pixel index (v · width + u) of each point.
     pub depth_pixels: Vec<u32>,
+    /// Soft label of each point (`fusion.labels: soft`; empty otherwise).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub soft: Vec<SoftPoint>,
     /// Person detections kept (score ≥ `min_detection_score`), colour pixels.
     pub detections: Vec<PersonBox>,
     /// Algorithm 1's single-view boxes (None when the view had no labels or MVR is off).
@@ -234,9 +240,9 @@ impl<'a> CameraStage<'a> {
         let parsed = color
             .as_ref()
             .and_then(|c| self.parse_and_detect(c, input.masks.as_ref(), input.instances.as_ref(), &mut r));
-        let (labels, crop_instances) = match parsed {
-            Some((l, i)) => (Some(l), i),
-            None => (None, None),
+        let (labels, crop_instances, soft_labels) = match parsed {
+            Some(p) => (Some(p.labels), p.instances, p.soft),
+            None => (None, None, None),
         };
         r.times.parse_ms = ms(tp);
         let tb = Instant::now();
@@ -264,6 +270,18 @@ impl<'a> CameraStage<'a> {
                     }
                     r.points = points;
                     r.depth_pixels = px;
+                    if self.cfg.fusion.labels == LabelFusion::Soft && labels.is_some() {
+                        r.soft = view_soft_points(&SoftView {
+                            camera: &self.camera,
+                            depth: d,
+                            points: &r.points,
+                            depth_pixels: &r.depth_pixels,
+                            soft: soft_labels.as_ref(),
+                            relative_jump: self.cfg.depth_edges.relative_jump,
+                            viewing_angle: self.cfg.fusion.soft.viewing_angle,
+                            edge_distance: self.cfg.fusion.soft.edge_ramp_px > 0,
+                        });
+                    }
                     if let Some(inst) = crop_instances.as_ref().filter(|_| self.cfg.parsing.use_instances) {
                         tag_detections(&self.camera, inst, &mut r.points);
                     }
@@ -281,6 +299,7 @@ impl<'a> CameraStage<'a> {
                 labels: labels.as_ref(),
                 detections: &detections,
                 points: &r.points,
+                soft: &r.soft,
             };
             let b = crate::fuse::view_boxes(&view, &self.cfg.fusion);
             r.boxes = Some(b);
@@ -302,7 +321,7 @@ impl<'a> CameraStage<'a> {
         masks: Option<&LabelImage>,
         instances: Option<&LabelImage>,
         r: &mut ViewResult,
-    ) -> Option<(LabelImage, Option<LabelImage>)> {
+    ) -> Option<ParsedView> {
         let (w, h) = (self.camera.color.width, self.camera.color.height);
         let check = |l: LabelImage| -> Result<LabelImage, String> {
             if (l.width, l.height) != (w, h) {
@@ -311,11 +330,25 @@ impl<'a> CameraStage<'a> {
             Ok(l)
         };
         let min_score = self.cfg.min_detection_score;
+        let soft = self.cfg.fusion.labels == LabelFusion::Soft;
         let (labels, dets) = match self.cfg.parsing.mode.for_image(color.width, color.height, &self.cfg.parsing) {
             ParseMode::WholeFrame => rayon::join(
                 || {
+                    if soft {
+                        let p = self.parser.parse_soft(color, masks).map_err(|e| e.to_string())?;
+                        let soft = p.soft.filter(|s| (s.width, s.height) == (w, h));
+                        return Ok(ParsedView {
+                            labels: check(p.labels)?,
+                            instances: None,
+                            soft,
+                        });
+                    }
                     let l = self.parser.parse(color, masks).map_err(|e| e.to_string());
-                    l.and_then(check).map(|l| (l, None))
+                    l.and_then(check).map(|labels| ParsedView {
+                        labels,
+                        instances: None,
+                        soft: None,
+                    })
                 },
                 || self.detector.detect_view(color, instances),
             ),
@@ -329,7 +362,13 @@ impl<'a> CameraStage<'a> {
                     .parser
                     .parse_persons(color, &kept, &self.cfg.parsing, masks)
                     .map_err(|e| e.to_string())
-                    .and_then(|p| Ok((check(p.labels)?, p.instances)));
+                    .and_then(|p| {
+                        Ok(ParsedView {
+                            labels: check(p.labels)?,
+                            instances: p.instances,
+                            soft: None,
+                        })
+                    });
                 (labels, dets)
             }
         };
@@ -351,6 +390,14 @@ impl<'a> CameraStage<'a> {
             }
         }
     }
+}
+
+/// What the parser gave for one view: labels, the crops' instances (per-person parsing) and
+/// soft labels (`fusion.labels: soft`, whole-frame parsing with a model parser).
+struct ParsedView {
+    labels: LabelImage,
+    instances: Option<LabelImage>,
+    soft: Option<SoftLabelImage>,
 }
 
 /// Per-person parsing: each body-labelled point takes the index of the detection whose crop

@@ -179,6 +179,7 @@ fn view_input<'a>(v: &'a ViewResult, camera: &'a RgbdCamera, detections: &'a [[f
         labels: None,
         detections,
         points: &v.points,
+        soft: &v.soft,
     }
 }
 
