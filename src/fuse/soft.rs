@@ -443,14 +443,14 @@ pub fn relabel_soft(views: &[ViewInput], assignments: &mut [PointAssignment], bo
     }
     let mut stats = SoftStats::default();
     let first = if sc.background_wins { 0 } else { 1 };
-    for a in assignments.iter_mut().filter(|a| a.person != NO_PERSON) {
-        let Some(p) = views.get(a.view as usize).and_then(|v| v.points.get(a.index as usize)) else {
-            continue;
-        };
+    // The fused label of each cell, computed when one of its points first asks (None: no
+    // weighted evidence there).
+    let mut fused_of: HashMap<u64, Option<u8>, FxBuild> = HashMap::with_capacity_and_hasher(occupied.len(), FxBuild::default());
+    let fuse_cell = |p: &[f32; 3]| -> Option<u8> {
         let mut fused = [0f32; NUM_PARTS];
         let mut weight = 0f32;
         for vi in 0..views.len() {
-            if let Some(e) = cells.get(&cell_view_key(&p.p_world, inv, vi)).filter(|e| e.n > 0) {
+            if let Some(e) = cells.get(&cell_view_key(p, inv, vi)).filter(|e| e.n > 0) {
                 weight += e.weight;
                 for (f, l) in fused.iter_mut().zip(e.log_p) {
                     *f += l / e.n as f32;
@@ -458,10 +458,19 @@ pub fn relabel_soft(views: &[ViewInput], assignments: &mut [PointAssignment], bo
             }
         }
         if weight <= 0.0 {
-            continue;
+            return None;
         }
         let best = (first..NUM_PARTS).max_by(|x, y| fused[*x].total_cmp(&fused[*y]).then(y.cmp(x)));
-        let Some(best) = best.map(|b| b as u8) else { continue };
+        best.map(|b| b as u8)
+    };
+    for a in assignments.iter_mut().filter(|a| a.person != NO_PERSON) {
+        let Some(p) = views.get(a.view as usize).and_then(|v| v.points.get(a.index as usize)) else {
+            continue;
+        };
+        let cell = voxel_key(&p.p_world, inv);
+        let Some(best) = *fused_of.entry(cell).or_insert_with(|| fuse_cell(&p.p_world)) else {
+            continue;
+        };
         if best == a.part {
             continue;
         }

@@ -4,7 +4,7 @@
 //! The class logits and the person logit are interpolated to the pixel exactly as the hard
 //! decoder ([`super::tensor::decode_parts_window`]) interpolates them; the class softmax is
 //! summed into canonical parts (BodyPix's left and right face are both the head) and the
-//! [`SOFT_TOP_K`] largest are kept. A spec without a person output takes P(person) as one minus
+//! [`SOFT_TOP_K`] largest are kept (where P(person) ≥ 30 %). A spec without a person output takes P(person) as one minus
 //! the probability of its background classes.
 
 use crate::cloud::{SoftLabel, SOFT_TOP_K};
@@ -16,8 +16,10 @@ use rayon::prelude::*;
 /// Per-pixel soft labels at colour resolution.
 pub type SoftLabelImage = Image<SoftLabel>;
 
-/// Pixels whose P(person) is below this keep only P(person): their part slots stay empty.
-const MIN_PERSON_FOR_PARTS: f32 = 0.05;
+/// Pixels whose P(person) is below this keep only P(person): their part slots stay empty, so
+/// a view that sees no person at a point has no say in which body part it is (and the decode
+/// costs one sigmoid there).
+const MIN_PERSON_FOR_PARTS: f32 = 0.3;
 
 fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
@@ -67,7 +69,7 @@ fn part_probabilities(l: &[f32], class_parts: &[u8]) -> ([f32; NUM_PARTS], f32) 
 
 /// Soft labels of the whole image (`geometry.image_width` × `image_height` pixels), the class
 /// and person logits interpolated as the hard decoder interpolates them (so the soft label's
-/// first part is the hard label). Pixels whose P(person) is below 5 % only carry P(person)
+/// first part is the hard label). Pixels whose P(person) is below 30 % only carry P(person)
 /// (with a person output; without one every pixel gets its parts).
 pub fn decode_soft(logits: &Grid, person: Option<&Grid>, geometry: &InputGeometry, d: &PartDecode) -> SoftLabelImage {
     let (w, h) = (geometry.image_width, geometry.image_height);
@@ -171,7 +173,7 @@ mod tests {
         let sum: f32 = e.iter().sum();
         assert_eq!(s.probs_u8[0], quantise((e[0] + e[1]) / sum));
         assert_eq!(s.person_u8, quantise(sigmoid(2.0)));
-        // Below 5 % person probability only P(person) is kept.
+        // Below 30 % person probability only P(person) is kept.
         let img = decode_soft(&one_cell(&l), Some(&one_cell(&[-4.0])), &geometry(2, 2), &d);
         assert_eq!(img.get(0, 0).parts, [0, 0, 0]);
     }
