@@ -71,8 +71,9 @@
 //! # Versioning
 //! The version is bumped whenever the layout changes (a field added to [`ViewResult`] or one of
 //! its parts, or a new [`CameraNote`] kind: the encoder matches every kind exhaustively, so the
-//! compiler points here). A decoder reads its own version only; a node of another version is
-//! refused with [`WireError::UnsupportedVersion`], naming the version it sent.
+//! compiler points here). This build reads versions 1 and 2 (2 = 1 plus the soft-label
+//! section) and writes 1 for views without soft labels; a node of any other version is refused
+//! with [`WireError::UnsupportedVersion`], naming the version it sent.
 
 use crate::calib::Rig;
 use crate::cloud::{LabelledPoint, SoftLabel, SoftPoint, SOFT_TOP_K};
