@@ -590,30 +590,13 @@ fn point_to_plane_icp_recovers_a_known_motion_and_flags_a_plane() {
     assert!((t.z + 0.01).abs() < 1e-6 && t.x.abs() < 1e-7 && t.y.abs() < 1e-7, "{t:?}");
 }
 
-#[test]
-fn drift_check_names_the_moved_camera() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut cfg = SimConfig::default();
-    // Six frames (the per-pixel median background averages the depth noise down), three
-    // cameras 2.0–2.4 m from the centre, twelve pieces of furniture.
-    cfg.seed = 2;
-    cfg.frames = 6;
-    cfg.cameras.count = 3;
-    cfg.cameras.distance_m = [2.0, 2.4];
-    cfg.clutter.background_objects = 12;
-    let drift = bodyfuse::sim::CameraDrift {
-        camera: "cam1".into(),
-        shift_m: 0.03,
-        pan_deg: 1.0,
-    };
-    bodyfuse::sim::simulate_with_drift(&cfg, dir.path(), Some(&drift)).unwrap();
+/// Without a reference: the pairwise check under the true rig names nothing; under the
+/// calibrated rig it names cam1 (pairs with cam1 misaligned, the others not).
+fn pairwise_check_names_cam1(now: &Path) {
     let opts = RecordingDriftOptions::default();
-    let truth = Rig::load(&dir.path().join("ground_truth/rig.yaml")).unwrap();
+    let truth = Rig::load(&now.join("ground_truth/rig.yaml")).unwrap();
     // Under the true rig nothing has moved.
-    let rec_true = bodyfuse::recording::Recording::open(dir.path())
-        .unwrap()
-        .with_rig(truth.clone())
-        .unwrap();
+    let rec_true = bodyfuse::recording::Recording::open(now).unwrap().with_rig(truth.clone()).unwrap();
     let (report, _) = recording_drift(&rec_true, &opts).unwrap();
     for p in &report.pairs {
         println!(
@@ -622,7 +605,7 @@ fn drift_check_names_the_moved_camera() {
         );
     }
     assert!(report.moved.is_none(), "{:?}", report.moved);
-    let rec = bodyfuse::recording::Recording::open(dir.path()).unwrap();
+    let rec = bodyfuse::recording::Recording::open(now).unwrap();
     let (report, _) = recording_drift(&rec, &opts).unwrap();
     for p in &report.pairs {
         println!(
@@ -695,10 +678,14 @@ fn reference_check(now: &Path, rig: &Rig, reference: &Path) -> Vec<bodyfuse::cal
         .collect()
 }
 
+/// Six frames (the per-pixel median background averages the depth noise down), three cameras
+/// 2.0–2.4 m from the centre, twelve pieces of furniture, cam1 moved by 3 cm and 1°: one pair of
+/// recordings for the pairwise check and the reference check (each takes tens of seconds).
 #[test]
-fn drift_check_against_a_reference_measures_the_move() {
+fn drift_check_names_the_moved_camera_and_a_reference_measures_the_move() {
     let (now, reference) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     drift_recordings(now.path(), reference.path(), 6);
+    pairwise_check_names_cam1(now.path());
     let tol = DriftOptions::default().tolerance_mm;
     let calibrated = Rig::load(&now.path().join("rig.yaml")).unwrap();
     let truth = Rig::load(&now.path().join("ground_truth/rig.yaml")).unwrap();
