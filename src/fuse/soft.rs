@@ -506,6 +506,20 @@ mod tests {
         }
     }
 
+    /// One view per camera, with its points and their soft labels.
+    fn soft_views<'a>(cams: &'a [RgbdCamera], pts: &'a [Vec<LabelledPoint>], sp: &'a [Vec<SoftPoint>]) -> Vec<ViewInput<'a>> {
+        (0..pts.len())
+            .map(|k| ViewInput {
+                camera_index: k as u8,
+                camera: &cams[k],
+                labels: None,
+                detections: &[],
+                points: &pts[k],
+                soft: &sp[k],
+            })
+            .collect()
+    }
+
     fn point(x: f32, part: Part, camera: u8) -> LabelledPoint {
         LabelledPoint {
             p_world: [x, 0.0, 1.0],
@@ -548,16 +562,7 @@ mod tests {
             vec![soft([r, l], [0.9, 0.05], 0.9)],
             vec![soft([r, l], [0.8, 0.1], 0.9)],
         ];
-        let views: Vec<ViewInput> = (0..3)
-            .map(|k| ViewInput {
-                camera_index: k as u8,
-                camera: &cams[k],
-                labels: None,
-                detections: &[],
-                points: &pts[k],
-                soft: &sp[k],
-            })
-            .collect();
+        let views = soft_views(&cams, &pts, &sp);
         let mut a: Vec<PointAssignment> = (0..3)
             .map(|k| PointAssignment {
                 view: k as u8,
@@ -604,16 +609,7 @@ mod tests {
             vec![soft([Part::HandLeft, Part::Torso], [0.9, 0.1], 0.55)],
             vec![soft([Part::HandLeft, Part::Torso], [0.5, 0.5], 0.02)],
         ];
-        let views: Vec<ViewInput> = (0..2)
-            .map(|k| ViewInput {
-                camera_index: k as u8,
-                camera: &cams[k],
-                labels: None,
-                detections: &[],
-                points: &pts[k],
-                soft: &sp[k],
-            })
-            .collect();
+        let views = soft_views(&cams, &pts, &sp);
         let one = PointAssignment {
             view: 0,
             index: 0,
