@@ -82,7 +82,14 @@ pub fn run(a: PseudoArgs) -> anyhow::Result<()> {
     let mut dataset = Dataset::create(&a.out).with_context(|| format!("creating the training set in {}", a.out.display()))?;
     let mut agreement = job.rec.has_ground_truth().then(Agreement::default);
     let mut notes: Vec<String> = Vec::new();
+    // SIGINT / SIGTERM end the loop after the frame set in hand; the manifest and report of what
+    // was written are still written.
+    let stop = super::run::stop_flag()?;
     for (k, input) in job.source(1).enumerate() {
+        if let Some(signal) = stop.signal() {
+            notes.push(format!("stopped by signal {signal} before frame set {k}"));
+            break;
+        }
         let input = match input {
             Ok(i) => i,
             Err(e) => {
@@ -147,6 +154,9 @@ pub fn run(a: PseudoArgs) -> anyhow::Result<()> {
     }
     for n in &notes {
         eprintln!("note: {n}");
+    }
+    if let Some(signal) = stop.signal() {
+        std::process::exit(128 + signal as i32);
     }
     Ok(())
 }
