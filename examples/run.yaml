@@ -131,3 +131,23 @@ fusion:
     edge_ramp_px: 0
     # A cell whose fused distribution favours background makes its body points outliers.
     background_wins: false
+
+# The tracked bodies as a prior on the parser's labels (issue 17 item 3): the previous frame
+# set's trusted fits are rendered into every depth camera; a body-labelled point that no
+# predicted body explains (not at its pixel's rendered depth and farther than
+# max_body_distance_m from every body) but within max_reach_m of one becomes background.
+# Needs the fit. Off by default (docs/results.md, "The tracked body as a prior").
+prior:
+  enabled: false
+  # A point this close to its pixel's rendered surface, along the depth camera's axis (m), is explained.
+  depth_tolerance_m: 0.05
+  # A point this close to a predicted body's vertices (m) is explained.
+  max_body_distance_m: 0.2
+  # Unexplained points farther than this from every predicted body are left alone (m).
+  max_reach_m: 0.6
+  # A fit is a prior for the next frame set when its median residual is at most this (m)...
+  max_fit_residual_m: 0.03
+  # ...and it relabelled at most this fraction of its points.
+  max_relabelled_fraction: 0.4
+  # A track whose prior explained less than this fraction of its fused body points gets none next frame set.
+  min_explained_fraction: 0.5

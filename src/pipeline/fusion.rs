@@ -4,12 +4,14 @@
 //! bodies. It needs the rig (for the cameras' poses) and the body model; nothing else.
 
 use super::camera::{CameraNote, ViewImages, ViewResult};
+use super::prior::{apply_prior, explained_fraction, PriorBody};
+use super::prior::{PriorConfig, PriorStats};
 use super::track::{TrackId, Tracker};
 use super::{CameraReport, FrameReport, FrameResult, PersonFitSummary, PipelineConfig, PipelineError};
 use crate::body::BodyModel;
 use crate::calib::{RgbdCamera, Rig};
 use crate::cloud::NO_PERSON;
-use crate::fit::{FitConfig, FitError, Fitter, PersonInput};
+use crate::fit::{FitConfig, FitError, Fitter, FrameFit, PersonInput};
 use crate::fuse::{fuse_with_view_boxes, FusionOutput, ViewBoxResult, ViewInput};
 use std::time::Instant;
 
@@ -40,13 +42,21 @@ pub struct FusionStage<'m> {
     cfg: PipelineConfig,
     fit: Option<FitStage<'m>>,
     tracker: Tracker,
+    /// The predicted bodies for the next frame set (`prior.enabled`; empty on the first).
+    prior: Vec<PriorBody>,
 }
 
 impl<'m> FusionStage<'m> {
     /// `cfg` must be validated ([`PipelineConfig::validate`]).
     pub fn new(rig: Rig, cfg: PipelineConfig, fit: Option<FitStage<'m>>) -> FusionStage<'m> {
         let tracker = Tracker::new(cfg.tracking.clone());
-        FusionStage { rig, cfg, fit, tracker }
+        FusionStage {
+            rig,
+            cfg,
+            fit,
+            tracker,
+            prior: Vec::new(),
+        }
     }
 
     pub fn rig(&self) -> &Rig {
@@ -61,6 +71,11 @@ impl<'m> FusionStage<'m> {
         &self.tracker
     }
 
+    /// The predicted bodies the next frame set's prior will use.
+    pub fn prior_bodies(&self) -> &[PriorBody] {
+        &self.prior
+    }
+
     /// Fuses, tracks, fits and refines one frame set. `views` may miss cameras (a camera that
     /// failed or was late) or be empty; `images` (same order, may be empty) are carried into
     /// the result for the viewer. Only a bad configuration is an error.
@@ -68,7 +83,7 @@ impl<'m> FusionStage<'m> {
         &mut self,
         frame: usize,
         timestamp_s: Option<f64>,
-        views: Vec<ViewResult>,
+        mut views: Vec<ViewResult>,
         images: Vec<ViewImages>,
     ) -> Result<FrameResult, PipelineError> {
         let t0 = Instant::now();
@@ -84,6 +99,20 @@ impl<'m> FusionStage<'m> {
             report.times.boxes_ms = report.times.boxes_ms.max(v.times.boxes_ms);
             report.times.camera_ms = report.times.camera_ms.max(v.times.total_ms);
         }
+        // 0. Prior: body points no tracked body explains become background.
+        let tp = Instant::now();
+        let prior = std::mem::take(&mut self.prior);
+        if let (true, Some(stage)) = (self.cfg.prior.enabled, &self.fit) {
+            let stats = apply_prior(stage.model, &self.rig, &prior, &mut views, &self.cfg.prior);
+            if stats.dropped > 0 {
+                report.notes.push(format!(
+                    "prior: {} of {} body points no tracked body explains became background",
+                    stats.dropped, stats.body_points
+                ));
+            }
+            report.prior = Some(stats);
+        }
+        report.times.prior_ms = ms(tp);
         // 1. Fusion (the views' Algorithm 1 boxes came with them).
         let tf = Instant::now();
         let mut fusion = self.fuse(&views)?;
@@ -97,6 +126,7 @@ impl<'m> FusionStage<'m> {
         report.persons = fusion.persons.len();
         report.tracks = ids.clone();
         report.fusion = fusion.stats.clone();
+        let reinitialised = self.disagreeing_tracks(&prior, &fusion, report.prior.as_ref());
         if fusion.persons.is_empty() {
             report.notes.push("no person found in this frame".into());
         }
@@ -129,6 +159,9 @@ impl<'m> FusionStage<'m> {
             for (k, r) in &fits.persons {
                 self.tracker.set_fit(*k, r.as_ref().ok().map(|f| f.params.clone()));
             }
+            if self.cfg.prior.enabled {
+                self.prior = next_prior(&self.cfg.prior, &fits, &reinitialised);
+            }
             result.report.times.fit_ms = ms(tfit);
             result.report.notes.extend(fits.claims.iter().map(|c| format!("fit: {c}")));
             result.report.fits = fits.persons.iter().map(|(k, r)| PersonFitSummary::of(*k, r)).collect();
@@ -151,6 +184,20 @@ impl<'m> FusionStage<'m> {
         Ok(result)
     }
 
+    /// Tracks whose prior disagreed with the data: in the views (stage 0), or with their
+    /// person's fused body points.
+    fn disagreeing_tracks(&self, prior: &[PriorBody], fusion: &FusionOutput, stats: Option<&PriorStats>) -> Vec<TrackId> {
+        let cfg = &self.cfg.prior;
+        let in_views: Vec<TrackId> = stats.map(|s| s.reinitialised.clone()).unwrap_or_default();
+        let in_fusion = prior.iter().filter(|b| !in_views.contains(&b.person)).filter(|b| {
+            fusion.persons.iter().find(|p| p.id == b.person).is_some_and(|p| {
+                explained_fraction(b, &p.cloud.points, cfg.max_body_distance_m).is_some_and(|f| f < cfg.min_explained_fraction)
+            })
+        });
+        let in_fusion: Vec<TrackId> = in_fusion.map(|b| b.person).collect();
+        in_views.into_iter().chain(in_fusion).collect()
+    }
+
     fn fuse(&self, views: &[ViewResult]) -> Result<FusionOutput, PipelineError> {
         let detections: Vec<Vec<[f32; 4]>> = views.iter().map(|v| v.detections.iter().map(|d| d.box_px).collect()).collect();
         let mut inputs = Vec::with_capacity(views.len());
@@ -170,6 +217,21 @@ impl<'m> FusionStage<'m> {
         }
         Ok(fuse_with_view_boxes(&inputs, local, &self.cfg.fusion)?)
     }
+}
+
+/// Next frame set's predicted bodies: this frame set's trusted fits (constant position),
+/// except those of `reinitialised` tracks.
+fn next_prior(cfg: &PriorConfig, fits: &FrameFit, reinitialised: &[TrackId]) -> Vec<PriorBody> {
+    fits.persons
+        .iter()
+        .filter(|(k, _)| !reinitialised.contains(k))
+        .filter_map(|(k, r)| r.as_ref().ok().map(|f| (k, f)))
+        .filter(|(_, f)| cfg.trusts(&f.report))
+        .map(|(k, f)| PriorBody {
+            person: *k,
+            vertices: f.output.vertices.clone(),
+        })
+        .collect()
 }
 
 fn view_input<'a>(v: &'a ViewResult, camera: &'a RgbdCamera, detections: &'a [[f32; 4]]) -> ViewInput<'a> {

@@ -22,11 +22,13 @@
 
 pub mod camera;
 pub mod fusion;
+pub mod prior;
 pub mod source;
 pub mod track;
 
 pub use camera::{CameraConfig, CameraInput, CameraNote, CameraOutput, CameraStage, CameraTimes, ViewImages, ViewResult};
 pub use fusion::{FitStage, FusionStage};
+pub use prior::{PriorConfig, PriorStats};
 pub use source::{RecordingSource, TruthInputs};
 pub use track::{TrackConfig, TrackId, Tracker};
 
@@ -61,6 +63,8 @@ pub struct PipelineConfig {
     pub refine_labels: bool,
     /// Voxel edge for the background part of the written scene cloud; 0 = full resolution.
     pub scene_voxel_size_m: f64,
+    /// The tracked bodies (previous frame set's trusted fits) as a prior on the parser's labels.
+    pub prior: PriorConfig,
 }
 
 impl Default for PipelineConfig {
@@ -74,6 +78,7 @@ impl Default for PipelineConfig {
             tracking: TrackConfig::default(),
             refine_labels: true,
             scene_voxel_size_m: 0.02,
+            prior: PriorConfig::default(),
         }
     }
 }
@@ -122,6 +127,9 @@ impl PipelineConfig {
             field: "tracking",
             message,
         })?;
+        self.prior
+            .validate()
+            .map_err(|message| PipelineError::Config { field: "prior", message })?;
         self.fusion.validate()?;
         Ok(())
     }
@@ -188,6 +196,9 @@ pub struct StageTimes {
     pub fuse_ms: f64,
     pub fit_ms: f64,
     pub refine_ms: f64,
+    /// The tracked-body prior (stage 0 of the fusion stage).
+    #[serde(default)]
+    pub prior_ms: f64,
     /// The whole fusion stage (fusion, tracking, fit, refinement).
     pub fusion_stage_ms: f64,
     /// Camera stage + fusion stage: the frame set's latency when nothing waits.
@@ -245,6 +256,9 @@ pub struct FrameReport {
     pub fusion: FusionStats,
     /// Per person: the fit (when the fit runs).
     pub fits: Vec<PersonFitSummary>,
+    /// What the tracked-body prior did (when it is on).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<PriorStats>,
     pub times: StageTimes,
 }
 

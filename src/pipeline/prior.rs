@@ -1,0 +1,383 @@
+//! The tracked body as a prior (issue 17 item 3): the previous frame set's trusted fits,
+//! predicted forward (constant position), rendered into every view's depth camera with
+//! occlusion between people ([`crate::render`]). A view point the parser labelled as a body
+//! part that no predicted body explains — its pixel's rendered surface is not at its depth,
+//! and it is farther than `max_body_distance_m` from every predicted body — but that lies
+//! within `max_reach_m` of one (a limb label spilling onto furniture, an instrument, an
+//! occluder next to a known person) becomes background. Points beyond the reach of every
+//! predicted body are left to the parser: they may be a person the prior does not know yet.
+//!
+//! Guards against feedback (the fusion stage applies them): no prior on the first frame set or
+//! for a new track (there is no previous fit), none from a fit that fails the trust gate
+//! ([`PriorConfig::trusts`]), and none next frame set for a track whose prior explained less
+//! than `min_explained_fraction` of its person's fused body points this frame set (the data
+//! disagree with the prior: the track re-initialises from the parser alone).
+
+use super::camera::ViewResult;
+use super::track::TrackId;
+use crate::body::BodyModel;
+use crate::calib::Rig;
+use crate::cloud::{LabelledPoint, NO_PERSON};
+use crate::fit::FitReport;
+use crate::geom::Point3;
+use crate::render::{render_bodies, BodyRender, FittedBody};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// Settings of the prior (`prior` in the pipeline config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PriorConfig {
+    /// Off by default (docs/results.md, "The tracked body as a prior").
+    pub enabled: bool,
+    /// A point within this of its pixel's rendered surface (along the depth camera's axis, m)
+    /// is explained by the body seen there.
+    pub depth_tolerance_m: f64,
+    /// A point within this of a predicted body's vertices (m) is explained by that body.
+    pub max_body_distance_m: f64,
+    /// Unexplained body points within this of a predicted body (m) become background; farther
+    /// ones are left alone (they may be a person without a prior).
+    pub max_reach_m: f64,
+    /// Trust gate of the fit a prior comes from: median data residual at most this (m)…
+    pub max_fit_residual_m: f64,
+    /// …and at most this fraction of its points relabelled by the fit.
+    pub max_relabelled_fraction: f64,
+    /// A track whose prior explained less than this fraction of its person's fused body points
+    /// gets no prior next frame set.
+    pub min_explained_fraction: f64,
+}
+
+impl Default for PriorConfig {
+    fn default() -> Self {
+        PriorConfig {
+            enabled: false,
+            depth_tolerance_m: 0.05,
+            max_body_distance_m: 0.2,
+            max_reach_m: 0.6,
+            max_fit_residual_m: 0.03,
+            max_relabelled_fraction: 0.4,
+            min_explained_fraction: 0.5,
+        }
+    }
+}
+
+impl PriorConfig {
+    /// Whether a fit may serve as next frame set's prior (the pseudo labels' gate).
+    pub fn trusts(&self, report: &FitReport) -> bool {
+        report.residual_median_m <= self.max_fit_residual_m && report.relabelled_fraction <= self.max_relabelled_fraction
+    }
+
+    /// Checks every field; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("depth_tolerance_m", self.depth_tolerance_m),
+            ("max_body_distance_m", self.max_body_distance_m),
+            ("max_reach_m", self.max_reach_m),
+            ("max_fit_residual_m", self.max_fit_residual_m),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name}: must be > 0, got {v}"));
+            }
+        }
+        if self.max_reach_m < self.max_body_distance_m {
+            return Err(format!(
+                "max_reach_m: must be ≥ max_body_distance_m ({}), got {}",
+                self.max_body_distance_m, self.max_reach_m
+            ));
+        }
+        for (name, v) in [
+            ("max_relabelled_fraction", self.max_relabelled_fraction),
+            ("min_explained_fraction", self.min_explained_fraction),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{name}: must be in 0..=1, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One tracked person's predicted body.
+#[derive(Clone, Debug)]
+pub struct PriorBody {
+    pub person: TrackId,
+    /// Predicted mesh vertices (world frame, the model's vertex order).
+    pub vertices: Vec<Point3>,
+}
+
+/// What the prior did in one frame set.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PriorStats {
+    /// Predicted bodies rendered.
+    pub bodies: usize,
+    /// View points labelled as a body part by the parser.
+    pub body_points: usize,
+    /// Of those, points no predicted body explains that became background.
+    pub dropped: usize,
+    /// Tracks whose prior explained too little this frame set: it changed nothing, and they
+    /// get no prior next frame set.
+    pub reinitialised: Vec<TrackId>,
+    /// Per predicted body: how well it explains the data.
+    pub agreement: Vec<BodyAgreement>,
+}
+
+/// The predicted bodies' vertices bucketed in cubes of `cell_m`: exact nearest-vertex
+/// distances up to `cell_m`.
+struct VertexGrid {
+    cell_m: f64,
+    cells: HashMap<[i32; 3], Vec<(usize, Point3)>>,
+}
+
+impl VertexGrid {
+    fn new(bodies: &[PriorBody], cell_m: f64) -> VertexGrid {
+        let mut cells: HashMap<[i32; 3], Vec<(usize, Point3)>> = HashMap::new();
+        for (b, body) in bodies.iter().enumerate() {
+            for v in &body.vertices {
+                cells.entry(cell_of(v, cell_m)).or_default().push((b, *v));
+            }
+        }
+        VertexGrid { cell_m, cells }
+    }
+
+    /// A body with a vertex within `cell_m` of `p`, if any.
+    fn nearest_body(&self, p: &Point3) -> Option<usize> {
+        let c = cell_of(p, self.cell_m);
+        let r2 = self.cell_m * self.cell_m;
+        let mut best: Option<(usize, f64)> = None;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                        continue;
+                    };
+                    for (b, v) in list {
+                        let d2 = (v - p).norm_squared();
+                        if d2 <= r2 && best.is_none_or(|(_, e)| d2 < e) {
+                            best = Some((*b, d2));
+                        }
+                    }
+                }
+            }
+        }
+        best.map(|(b, _)| b)
+    }
+
+    /// Whether a vertex (of body `only`, or of any body) lies within `cell_m` of `p`.
+    fn near(&self, p: &Point3, only: Option<usize>) -> bool {
+        let c = cell_of(p, self.cell_m);
+        let r2 = self.cell_m * self.cell_m;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                        continue;
+                    };
+                    if list
+                        .iter()
+                        .any(|(b, v)| only.is_none_or(|o| o == *b) && (v - p).norm_squared() <= r2)
+                    {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+fn cell_of(p: &Point3, cell_m: f64) -> [i32; 3] {
+    [
+        (p.x / cell_m).floor() as i32,
+        (p.y / cell_m).floor() as i32,
+        (p.z / cell_m).floor() as i32,
+    ]
+}
+
+/// One predicted body's agreement with this frame set's data.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BodyAgreement {
+    pub person: TrackId,
+    /// Body points (all views) within `max_reach_m` of the body's box, nearest to it.
+    pub body_points: usize,
+    /// Fraction of those the body explains.
+    pub explained_fraction: f64,
+}
+
+/// Where a body point stands with respect to the predicted bodies.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Explanation {
+    /// Body `b` explains it.
+    Explained(usize),
+    /// No body explains it; body `b` is the nearest within reach.
+    Unexplained(usize),
+    /// No body is within reach.
+    OutOfReach,
+}
+
+/// The predicted bodies' boxes grown by the reach, with their centroids.
+struct Reach {
+    lo: Vec<Point3>,
+    hi: Vec<Point3>,
+    centroid: Vec<Point3>,
+}
+
+impl Reach {
+    fn new(bodies: &[PriorBody], reach_m: f64) -> Reach {
+        let mut r = Reach {
+            lo: Vec::new(),
+            hi: Vec::new(),
+            centroid: Vec::new(),
+        };
+        for b in bodies {
+            let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+            let mut hi = Point3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+            let mut sum = nalgebra::Vector3::zeros();
+            for v in &b.vertices {
+                lo = lo.inf(v);
+                hi = hi.sup(v);
+                sum += v.coords;
+            }
+            let grow = nalgebra::Vector3::repeat(reach_m);
+            r.lo.push(lo - grow);
+            r.hi.push(hi + grow);
+            r.centroid.push(Point3::from(sum / b.vertices.len().max(1) as f64));
+        }
+        r
+    }
+
+    /// The body whose grown box holds `p` and whose centroid is nearest.
+    fn nearest(&self, p: &Point3) -> Option<usize> {
+        (0..self.lo.len())
+            .filter(|&b| (0..3).all(|a| p[a] >= self.lo[b][a] && p[a] <= self.hi[b][a]))
+            .min_by(|&a, &b| {
+                (self.centroid[a] - p)
+                    .norm_squared()
+                    .total_cmp(&(self.centroid[b] - p).norm_squared())
+            })
+    }
+}
+
+/// Applies the prior to the views' points in place (see the module docs); `bodies` are the
+/// predicted bodies of `model`. Views of cameras not in `rig` are left alone. A body that
+/// explains less than `min_explained_fraction` of the body points nearest to it changes
+/// nothing and is listed in [`PriorStats::reinitialised`].
+pub fn apply_prior(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &mut [ViewResult], cfg: &PriorConfig) -> PriorStats {
+    let mut stats = PriorStats {
+        bodies: bodies.len(),
+        ..Default::default()
+    };
+    if bodies.is_empty() {
+        return stats;
+    }
+    let explanations = explain_views(model, rig, bodies, views, cfg);
+    let mut counts = vec![[0usize; 2]; bodies.len()];
+    for e in explanations.iter().flatten() {
+        match e {
+            Explanation::Explained(b) => counts[*b][1] += 1,
+            Explanation::Unexplained(b) => counts[*b][0] += 1,
+            Explanation::OutOfReach => {}
+        }
+    }
+    let mut agrees = vec![true; bodies.len()];
+    for (b, [unexplained, explained]) in counts.iter().enumerate() {
+        let total = unexplained + explained;
+        let fraction = if total == 0 { 1.0 } else { *explained as f64 / total as f64 };
+        agrees[b] = fraction >= cfg.min_explained_fraction;
+        if !agrees[b] {
+            stats.reinitialised.push(bodies[b].person);
+        }
+        stats.agreement.push(BodyAgreement {
+            person: bodies[b].person,
+            body_points: total,
+            explained_fraction: fraction,
+        });
+    }
+    for (view, expl) in views.iter_mut().zip(&explanations) {
+        let body_points = view.points.iter_mut().filter(|p| p.part != 0);
+        for (p, e) in body_points.zip(expl) {
+            stats.body_points += 1;
+            if let Explanation::Unexplained(b) = e {
+                if agrees[*b] {
+                    p.part = 0;
+                    p.person = NO_PERSON;
+                    stats.dropped += 1;
+                }
+            }
+        }
+    }
+    stats
+}
+
+/// Per view, per body point (in order): how the predicted bodies explain it.
+fn explain_views(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &[ViewResult], cfg: &PriorConfig) -> Vec<Vec<Explanation>> {
+    let near = VertexGrid::new(bodies, cfg.max_body_distance_m);
+    let reach = Reach::new(bodies, cfg.max_reach_m);
+    let fitted: Vec<FittedBody> = bodies
+        .iter()
+        .map(|b| FittedBody {
+            person: b.person,
+            vertices: &b.vertices,
+        })
+        .collect();
+    let mut out = Vec::with_capacity(views.len());
+    for view in views {
+        let body_points = view.points.iter().zip(&view.depth_pixels).filter(|(p, _)| p.part != 0);
+        let Some(cam) = rig.cameras.get(view.camera_index) else {
+            out.push(body_points.map(|_| Explanation::OutOfReach).collect());
+            continue;
+        };
+        let world_from_depth = cam.world_from_depth();
+        let render = render_bodies(model, &fitted, &cam.depth, &world_from_depth);
+        let seen = ViewGeometry {
+            render: &render,
+            depth_from_world: world_from_depth.inverse(),
+        };
+        let explain = |p: &LabelledPoint, px: usize| {
+            let p_world = p.point();
+            let by_depth = seen
+                .explains(&p_world, px, cfg.depth_tolerance_m)
+                .and_then(|person| bodies.iter().position(|b| b.person == person));
+            if let Some(b) = by_depth.or_else(|| near.nearest_body(&p_world)) {
+                return Explanation::Explained(b);
+            }
+            match reach.nearest(&p_world) {
+                Some(b) => Explanation::Unexplained(b),
+                None => Explanation::OutOfReach,
+            }
+        };
+        out.push(body_points.map(|(p, &px)| explain(p, px as usize)).collect());
+    }
+    out
+}
+
+/// The rendered bodies of one view and the view's depth camera pose.
+struct ViewGeometry<'a> {
+    render: &'a BodyRender,
+    depth_from_world: crate::geom::Isometry3,
+}
+
+impl ViewGeometry<'_> {
+    /// The person whose rendered surface at pixel `px` lies within `tolerance_m` of `p_world`
+    /// in depth, if any.
+    fn explains(&self, p_world: &Point3, px: usize, tolerance_m: f64) -> Option<TrackId> {
+        let (&z_m, &instance) = self.render.z_m.get(px).zip(self.render.instances.data.get(px))?;
+        if instance == 0 || z_m <= 0.0 {
+            return None;
+        }
+        let p_depth = self.depth_from_world * p_world;
+        ((p_depth.z - z_m as f64).abs() <= tolerance_m).then_some(instance as TrackId - 1)
+    }
+}
+
+/// The fraction of `points`' body points within `max_distance_m` of `body`'s vertices; None
+/// when there are no body points.
+pub fn explained_fraction(body: &PriorBody, points: &[LabelledPoint], max_distance_m: f64) -> Option<f64> {
+    let grid = VertexGrid::new(std::slice::from_ref(body), max_distance_m);
+    let body_points: Vec<Point3> = points.iter().filter(|p| p.part != 0).map(|p| p.point()).collect();
+    if body_points.is_empty() {
+        return None;
+    }
+    let explained = body_points.iter().filter(|p| grid.near(p, None)).count();
+    Some(explained as f64 / body_points.len() as f64)
+}
