@@ -142,9 +142,9 @@ prior:
   # A point this close to its pixel's rendered surface, along the depth camera's axis (m), is explained.
   depth_tolerance_m: 0.05
   # A point this close to a predicted body's vertices (m) is explained.
-  max_body_distance_m: 0.2
+  max_body_distance_m: 0.15
   # Unexplained points farther than this from every predicted body are left alone (m).
-  max_reach_m: 0.6
+  max_reach_m: 0.4
   # A fit is a prior for the next frame set when its median residual is at most this (m)...
   max_fit_residual_m: 0.03
   # ...and it relabelled at most this fraction of its points.

@@ -4,7 +4,7 @@
 //! bodies. It needs the rig (for the cameras' poses) and the body model; nothing else.
 
 use super::camera::{CameraNote, ViewImages, ViewResult};
-use super::prior::{apply_prior, explained_fraction, PriorBody};
+use super::prior::{apply_prior, explained_fraction, next_prior, PriorBody, PriorCandidate};
 use super::prior::{PriorConfig, PriorStats};
 use super::track::{TrackId, Tracker};
 use super::{CameraReport, FrameReport, FrameResult, PersonFitSummary, PipelineConfig, PipelineError};
@@ -160,7 +160,7 @@ impl<'m> FusionStage<'m> {
                 self.tracker.set_fit(*k, r.as_ref().ok().map(|f| f.params.clone()));
             }
             if self.cfg.prior.enabled {
-                self.prior = next_prior(&self.cfg.prior, &fits, &reinitialised);
+                self.prior = next_prior_of(&self.cfg.prior, &fits, &reinitialised);
             }
             result.report.times.fit_ms = ms(tfit);
             result.report.notes.extend(fits.claims.iter().map(|c| format!("fit: {c}")));
@@ -221,17 +221,16 @@ impl<'m> FusionStage<'m> {
 
 /// Next frame set's predicted bodies: this frame set's trusted fits (constant position),
 /// except those of `reinitialised` tracks.
-fn next_prior(cfg: &PriorConfig, fits: &FrameFit, reinitialised: &[TrackId]) -> Vec<PriorBody> {
-    fits.persons
-        .iter()
-        .filter(|(k, _)| !reinitialised.contains(k))
-        .filter_map(|(k, r)| r.as_ref().ok().map(|f| (k, f)))
-        .filter(|(_, f)| cfg.trusts(&f.report))
-        .map(|(k, f)| PriorBody {
+fn next_prior_of(cfg: &PriorConfig, fits: &FrameFit, reinitialised: &[TrackId]) -> Vec<PriorBody> {
+    let candidates = fits.persons.iter().filter_map(|(k, r)| {
+        r.as_ref().ok().map(|f| PriorCandidate {
             person: *k,
-            vertices: f.output.vertices.clone(),
+            residual_median_m: f.report.residual_median_m,
+            relabelled_fraction: f.report.relabelled_fraction,
+            vertices: &f.output.vertices,
         })
-        .collect()
+    });
+    next_prior(cfg, candidates, reinitialised)
 }
 
 fn view_input<'a>(v: &'a ViewResult, camera: &'a RgbdCamera, detections: &'a [[f32; 4]]) -> ViewInput<'a> {

@@ -52,8 +52,8 @@ impl Default for PriorConfig {
         PriorConfig {
             enabled: false,
             depth_tolerance_m: 0.05,
-            max_body_distance_m: 0.2,
-            max_reach_m: 0.6,
+            max_body_distance_m: 0.15,
+            max_reach_m: 0.4,
             max_fit_residual_m: 0.03,
             max_relabelled_fraction: 0.4,
             min_explained_fraction: 0.5,
@@ -64,7 +64,12 @@ impl Default for PriorConfig {
 impl PriorConfig {
     /// Whether a fit may serve as next frame set's prior (the pseudo labels' gate).
     pub fn trusts(&self, report: &FitReport) -> bool {
-        report.residual_median_m <= self.max_fit_residual_m && report.relabelled_fraction <= self.max_relabelled_fraction
+        self.trusts_figures(report.residual_median_m, report.relabelled_fraction)
+    }
+
+    /// The same gate on a fit's median residual (m) and relabelled fraction.
+    pub fn trusts_figures(&self, residual_median_m: f64, relabelled_fraction: f64) -> bool {
+        residual_median_m <= self.max_fit_residual_m && relabelled_fraction <= self.max_relabelled_fraction
     }
 
     /// Checks every field; the error names the field.
@@ -263,6 +268,46 @@ impl Reach {
 /// explains less than `min_explained_fraction` of the body points nearest to it changes
 /// nothing and is listed in [`PriorStats::reinitialised`].
 pub fn apply_prior(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &mut [ViewResult], cfg: &PriorConfig) -> PriorStats {
+    if bodies.is_empty() {
+        return PriorStats::default();
+    }
+    let renders = render_views(model, rig, bodies, views);
+    apply_prior_with_renders(bodies, &renders, views, cfg)
+}
+
+/// A view's rendered predicted bodies and the pose of its depth camera.
+pub struct ViewRender {
+    pub render: BodyRender,
+    pub world_from_depth: crate::geom::Isometry3,
+}
+
+/// The predicted bodies rendered into each view's depth camera (None: camera not in the rig).
+fn render_views(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &[ViewResult]) -> Vec<Option<ViewRender>> {
+    let fitted: Vec<FittedBody> = bodies
+        .iter()
+        .map(|b| FittedBody {
+            person: b.person,
+            vertices: &b.vertices,
+        })
+        .collect();
+    views
+        .iter()
+        .map(|v| {
+            let cam = rig.cameras.get(v.camera_index)?;
+            let world_from_depth = cam.world_from_depth();
+            let render = render_bodies(model, &fitted, &cam.depth, &world_from_depth);
+            Some(ViewRender { render, world_from_depth })
+        })
+        .collect()
+}
+
+/// [`apply_prior`] with the views' renders given (`renders[i]` belongs to `views[i]`).
+pub fn apply_prior_with_renders(
+    bodies: &[PriorBody],
+    renders: &[Option<ViewRender>],
+    views: &mut [ViewResult],
+    cfg: &PriorConfig,
+) -> PriorStats {
     let mut stats = PriorStats {
         bodies: bodies.len(),
         ..Default::default()
@@ -270,7 +315,7 @@ pub fn apply_prior(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &m
     if bodies.is_empty() {
         return stats;
     }
-    let explanations = explain_views(model, rig, bodies, views, cfg);
+    let explanations = explain_views(bodies, renders, views, cfg);
     let mut counts = vec![[0usize; 2]; bodies.len()];
     for e in explanations.iter().flatten() {
         match e {
@@ -310,28 +355,19 @@ pub fn apply_prior(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &m
 }
 
 /// Per view, per body point (in order): how the predicted bodies explain it.
-fn explain_views(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &[ViewResult], cfg: &PriorConfig) -> Vec<Vec<Explanation>> {
+fn explain_views(bodies: &[PriorBody], renders: &[Option<ViewRender>], views: &[ViewResult], cfg: &PriorConfig) -> Vec<Vec<Explanation>> {
     let near = VertexGrid::new(bodies, cfg.max_body_distance_m);
     let reach = Reach::new(bodies, cfg.max_reach_m);
-    let fitted: Vec<FittedBody> = bodies
-        .iter()
-        .map(|b| FittedBody {
-            person: b.person,
-            vertices: &b.vertices,
-        })
-        .collect();
     let mut out = Vec::with_capacity(views.len());
-    for view in views {
+    for (i, view) in views.iter().enumerate() {
         let body_points = view.points.iter().zip(&view.depth_pixels).filter(|(p, _)| p.part != 0);
-        let Some(cam) = rig.cameras.get(view.camera_index) else {
+        let Some(Some(vr)) = renders.get(i) else {
             out.push(body_points.map(|_| Explanation::OutOfReach).collect());
             continue;
         };
-        let world_from_depth = cam.world_from_depth();
-        let render = render_bodies(model, &fitted, &cam.depth, &world_from_depth);
         let seen = ViewGeometry {
-            render: &render,
-            depth_from_world: world_from_depth.inverse(),
+            render: &vr.render,
+            depth_from_world: vr.world_from_depth.inverse(),
         };
         let explain = |p: &LabelledPoint, px: usize| {
             let p_world = p.point();
@@ -380,4 +416,201 @@ pub fn explained_fraction(body: &PriorBody, points: &[LabelledPoint], max_distan
     }
     let explained = body_points.iter().filter(|p| grid.near(p, None)).count();
     Some(explained as f64 / body_points.len() as f64)
+}
+
+/// A fit that may become a prior body.
+#[derive(Clone, Copy, Debug)]
+pub struct PriorCandidate<'a> {
+    pub person: TrackId,
+    pub residual_median_m: f64,
+    pub relabelled_fraction: f64,
+    /// The fitted vertices (world frame).
+    pub vertices: &'a [Point3],
+}
+
+/// Next frame set's predicted bodies (constant position): the trusted candidates, except those
+/// of `reinitialised` tracks.
+pub fn next_prior<'a>(
+    cfg: &PriorConfig,
+    candidates: impl IntoIterator<Item = PriorCandidate<'a>>,
+    reinitialised: &[TrackId],
+) -> Vec<PriorBody> {
+    candidates
+        .into_iter()
+        .filter(|c| !reinitialised.contains(&c.person))
+        .filter(|c| cfg.trusts_figures(c.residual_median_m, c.relabelled_fraction))
+        .map(|c| PriorBody {
+            person: c.person,
+            vertices: c.vertices.to_vec(),
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::LabelImage;
+
+    /// A body: a 0.3 m cube of vertices (5 cm apart) centred at `centre`.
+    fn cube_body(person: TrackId, centre: Point3) -> PriorBody {
+        let mut vertices = Vec::new();
+        for i in 0..7 {
+            for j in 0..7 {
+                for k in 0..7 {
+                    let o = nalgebra::Vector3::new(i as f64, j as f64, k as f64) * 0.05 - nalgebra::Vector3::repeat(0.15);
+                    vertices.push(centre + o);
+                }
+            }
+        }
+        PriorBody { person, vertices }
+    }
+
+    fn point(p: [f32; 3], part: u8) -> LabelledPoint {
+        LabelledPoint {
+            p_world: p,
+            rgb: [0; 3],
+            part,
+            person: 0,
+            camera: 0,
+        }
+    }
+
+    fn view(points: Vec<LabelledPoint>) -> ViewResult {
+        ViewResult {
+            depth_pixels: vec![0; points.len()],
+            points,
+            ..Default::default()
+        }
+    }
+
+    /// A 1×1 render that covers nothing.
+    fn empty_render() -> Option<ViewRender> {
+        Some(ViewRender {
+            render: BodyRender {
+                width: 1,
+                height: 1,
+                parts: LabelImage::new(1, 1, 1),
+                instances: LabelImage::new(1, 1, 1),
+                z_m: vec![0.0],
+            },
+            world_from_depth: crate::geom::Isometry3::identity(),
+        })
+    }
+
+    /// On-body points at the cube's surface, then the clutter points.
+    fn views_with(clutter: &[[f32; 3]], on_body: usize) -> Vec<ViewResult> {
+        let mut points: Vec<LabelledPoint> = (0..on_body)
+            .map(|i| point([0.15, -0.15 + 0.3 * i as f32 / on_body as f32, 0.0], 5))
+            .collect();
+        points.extend(clutter.iter().map(|&p| point(p, 7)));
+        vec![view(points)]
+    }
+
+    #[test]
+    fn clutter_near_a_body_but_unexplained_is_dropped_and_points_on_it_are_kept() {
+        let cfg = PriorConfig {
+            enabled: true,
+            ..Default::default()
+        };
+        let bodies = [cube_body(3, Point3::origin())];
+        // 0.3 m from the cube's face: beyond max_body_distance_m, within max_reach_m.
+        // 3 m away: out of reach (maybe a person without a prior), left alone.
+        let mut views = views_with(&[[0.45, 0.0, 0.0], [3.0, 0.0, 0.0]], 20);
+        let stats = apply_prior_with_renders(&bodies, &[empty_render()], &mut views, &cfg);
+        let pts = &views[0].points;
+        assert_eq!(stats.dropped, 1);
+        assert!(stats.reinitialised.is_empty());
+        assert!(pts[..20].iter().all(|p| p.part == 5), "points on the body keep their labels");
+        assert_eq!(
+            (pts[20].part, pts[20].person),
+            (0, NO_PERSON),
+            "clutter next to the body became background"
+        );
+        assert_eq!(pts[21].part, 7, "points out of every body's reach are left to the parser");
+    }
+
+    #[test]
+    fn a_rendered_surface_at_the_points_depth_explains_it() {
+        let cfg = PriorConfig::default();
+        let body = cube_body(3, Point3::new(0.0, 0.0, 1.0));
+        let mut views = views_with(&[[0.45, 0.0, 1.0]], 20);
+        for p in views[0].points[..20].iter_mut() {
+            p.p_world[2] = 1.0;
+        }
+        // The depth camera sits at the world origin; pixel 0 sees person 3's surface at z 1 m.
+        let mut vr = empty_render();
+        if let Some(v) = vr.as_mut() {
+            v.render.instances.data[0] = 4;
+            v.render.z_m[0] = 1.0;
+        }
+        let stats = apply_prior_with_renders(std::slice::from_ref(&body), &[vr], &mut views, &cfg);
+        assert_eq!(stats.dropped, 0);
+        assert_eq!(views[0].points[20].part, 7);
+    }
+
+    #[test]
+    fn no_prior_bodies_change_nothing() {
+        let cfg = PriorConfig::default();
+        let mut views = views_with(&[[0.6, 0.0, 0.0]], 20);
+        let before = views[0].points.clone();
+        let stats = apply_prior_with_renders(&[], &[empty_render()], &mut views, &cfg);
+        assert_eq!((stats.bodies, stats.dropped), (0, 0));
+        assert_eq!(views[0].points, before);
+    }
+
+    #[test]
+    fn a_body_the_data_disagree_with_changes_nothing_and_is_reinitialised() {
+        let cfg = PriorConfig::default();
+        let bodies = [cube_body(3, Point3::origin())];
+        // Most body points lie 0.3 m off the predicted body: the fit is wrong, not the data.
+        let clutter: Vec<[f32; 3]> = (0..30).map(|i| [0.45, 0.01 * i as f32, 0.0]).collect();
+        let mut views = views_with(&clutter, 5);
+        let stats = apply_prior_with_renders(&bodies, &[empty_render()], &mut views, &cfg);
+        assert_eq!(stats.dropped, 0);
+        assert_eq!(stats.reinitialised, vec![3]);
+        let next = next_prior(
+            &cfg,
+            [PriorCandidate {
+                person: 3,
+                residual_median_m: 0.01,
+                relabelled_fraction: 0.1,
+                vertices: &bodies[0].vertices,
+            }],
+            &stats.reinitialised,
+        );
+        assert!(next.is_empty(), "a re-initialised track gets no prior next frame set");
+    }
+
+    #[test]
+    fn only_trusted_fits_become_priors() {
+        let cfg = PriorConfig::default();
+        let body = cube_body(1, Point3::origin());
+        let candidate = |person, residual_median_m, relabelled_fraction| PriorCandidate {
+            person,
+            residual_median_m,
+            relabelled_fraction,
+            vertices: &body.vertices,
+        };
+        let next = next_prior(
+            &cfg,
+            [candidate(1, 0.01, 0.1), candidate(2, 0.08, 0.1), candidate(3, 0.01, 0.5)],
+            &[],
+        );
+        assert_eq!(next.iter().map(|b| b.person).collect::<Vec<_>>(), vec![1]);
+    }
+
+    #[test]
+    fn the_config_rejects_bad_fields_by_name() {
+        let bad = PriorConfig {
+            max_reach_m: 0.1,
+            ..Default::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("max_reach_m"));
+        let bad = PriorConfig {
+            min_explained_fraction: 1.5,
+            ..Default::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("min_explained_fraction"));
+        assert!(PriorConfig::default().validate().is_ok());
+    }
 }
