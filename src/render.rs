@@ -11,7 +11,8 @@ use crate::calib::PinholeCamera;
 use crate::geom::{Isometry3, Point3};
 use crate::image::LabelImage;
 use crate::sim::mesh::{vertex_normals, Material, Mesh};
-use crate::sim::raster::{rasterize, ray_table, RasterOptions, RenderScene};
+pub use crate::sim::raster::ray_table;
+use crate::sim::raster::{rasterize, RasterOptions, RenderScene};
 use crate::sim::shade::label_images;
 
 /// One fitted body to render.
@@ -61,12 +62,23 @@ fn body_mesh(model: &BodyModel, body: &FittedBody) -> Mesh {
 /// Renders `bodies` (fits of `model`) into `camera` placed at `world_from_cam`. Bodies whose
 /// vertex count is not the model's are skipped (they cannot carry its faces).
 pub fn render_bodies(model: &BodyModel, bodies: &[FittedBody], camera: &PinholeCamera, world_from_cam: &Isometry3) -> BodyRender {
+    render_bodies_with_rays(model, bodies, camera, world_from_cam, &ray_table(camera))
+}
+
+/// [`render_bodies`] with the camera's ray table ([`ray_table`]) given, for callers that render
+/// into the same camera every frame.
+pub fn render_bodies_with_rays(
+    model: &BodyModel,
+    bodies: &[FittedBody],
+    camera: &PinholeCamera,
+    world_from_cam: &Isometry3,
+    rays: &[[f64; 2]],
+) -> BodyRender {
     let mut scene = RenderScene::new(vec![Material::solid([0.5; 3])]);
     for b in bodies.iter().filter(|b| b.vertices.len() == model.num_vertices()) {
         scene.add(&body_mesh(model, b));
     }
-    let rays = ray_table(camera);
-    let vis = rasterize(&scene, camera, &world_from_cam.inverse(), &rays, &RasterOptions::default());
+    let vis = rasterize(&scene, camera, &world_from_cam.inverse(), rays, &RasterOptions::default());
     let (parts, instances) = label_images(&scene, &vis, camera.width, camera.height, 1);
     BodyRender {
         width: camera.width,
