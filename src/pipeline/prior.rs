@@ -1,0 +1,630 @@
+//! The tracked body as a prior (issue 17 item 3): the previous frame set's trusted fits,
+//! predicted forward (constant position), rendered into every view's depth camera with
+//! occlusion between people ([`crate::render`]). A view point the parser labelled as a body
+//! part that no predicted body explains — its pixel's rendered surface is not at its depth,
+//! and it is farther than `max_body_distance_m` from every predicted body — but that lies
+//! within `max_reach_m` of one (a limb label spilling onto furniture, an instrument, an
+//! occluder next to a known person) becomes background. Points beyond the reach of every
+//! predicted body are left to the parser: they may be a person the prior does not know yet.
+//!
+//! Guards against feedback (the fusion stage applies them): no prior on the first frame set or
+//! for a new track (there is no previous fit), none from a fit that fails the trust gate
+//! ([`PriorConfig::trusts`]), and none next frame set for a track whose prior explained less
+//! than `min_explained_fraction` of its person's fused body points this frame set (the data
+//! disagree with the prior: the track re-initialises from the parser alone).
+
+use super::camera::ViewResult;
+use super::track::TrackId;
+use crate::body::BodyModel;
+use crate::calib::Rig;
+use crate::cloud::{LabelledPoint, NO_PERSON};
+use crate::fit::FitReport;
+use crate::geom::Point3;
+use crate::render::{ray_table, render_bodies_with_rays, BodyRender, FittedBody};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// Settings of the prior (`prior` in the pipeline config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PriorConfig {
+    /// Off by default (docs/results.md, "The tracked body as a prior").
+    pub enabled: bool,
+    /// A point within this of its pixel's rendered surface (along the depth camera's axis, m)
+    /// is explained by the body seen there.
+    pub depth_tolerance_m: f64,
+    /// A point within this of a predicted body's vertices (m) is explained by that body.
+    pub max_body_distance_m: f64,
+    /// Unexplained body points within this of a predicted body (m) become background; farther
+    /// ones are left alone (they may be a person without a prior).
+    pub max_reach_m: f64,
+    /// Trust gate of the fit a prior comes from: median data residual at most this (m)…
+    pub max_fit_residual_m: f64,
+    /// …and at most this fraction of its points relabelled by the fit.
+    pub max_relabelled_fraction: f64,
+    /// A track whose prior explained less than this fraction of its person's fused body points
+    /// gets no prior next frame set.
+    pub min_explained_fraction: f64,
+}
+
+impl Default for PriorConfig {
+    fn default() -> Self {
+        PriorConfig {
+            enabled: false,
+            depth_tolerance_m: 0.05,
+            max_body_distance_m: 0.15,
+            max_reach_m: 0.4,
+            max_fit_residual_m: 0.03,
+            max_relabelled_fraction: 0.4,
+            min_explained_fraction: 0.5,
+        }
+    }
+}
+
+impl PriorConfig {
+    /// Whether a fit may serve as next frame set's prior (the pseudo labels' gate).
+    pub fn trusts(&self, report: &FitReport) -> bool {
+        self.trusts_figures(report.residual_median_m, report.relabelled_fraction)
+    }
+
+    /// The same gate on a fit's median residual (m) and relabelled fraction.
+    pub fn trusts_figures(&self, residual_median_m: f64, relabelled_fraction: f64) -> bool {
+        residual_median_m <= self.max_fit_residual_m && relabelled_fraction <= self.max_relabelled_fraction
+    }
+
+    /// Checks every field; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("depth_tolerance_m", self.depth_tolerance_m),
+            ("max_body_distance_m", self.max_body_distance_m),
+            ("max_reach_m", self.max_reach_m),
+            ("max_fit_residual_m", self.max_fit_residual_m),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name}: must be > 0, got {v}"));
+            }
+        }
+        if self.max_reach_m < self.max_body_distance_m {
+            return Err(format!(
+                "max_reach_m: must be ≥ max_body_distance_m ({}), got {}",
+                self.max_body_distance_m, self.max_reach_m
+            ));
+        }
+        for (name, v) in [
+            ("max_relabelled_fraction", self.max_relabelled_fraction),
+            ("min_explained_fraction", self.min_explained_fraction),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(format!("{name}: must be in 0..=1, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One tracked person's predicted body.
+#[derive(Clone, Debug)]
+pub struct PriorBody {
+    pub person: TrackId,
+    /// Predicted mesh vertices (world frame, the model's vertex order).
+    pub vertices: Vec<Point3>,
+}
+
+/// What the prior did in one frame set.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PriorStats {
+    /// Predicted bodies rendered.
+    pub bodies: usize,
+    /// View points labelled as a body part by the parser.
+    pub body_points: usize,
+    /// Of those, points no predicted body explains that became background.
+    pub dropped: usize,
+    /// Tracks whose prior explained too little this frame set: it changed nothing, and they
+    /// get no prior next frame set.
+    pub reinitialised: Vec<TrackId>,
+    /// Per predicted body: how well it explains the data.
+    pub agreement: Vec<BodyAgreement>,
+}
+
+/// The predicted bodies' vertices bucketed in cubes of `cell_m`: exact nearest-vertex
+/// distances up to `cell_m`.
+struct VertexGrid {
+    cell_m: f64,
+    cells: HashMap<[i32; 3], Vec<(usize, Point3)>>,
+}
+
+impl VertexGrid {
+    fn new(bodies: &[PriorBody], cell_m: f64) -> VertexGrid {
+        let mut cells: HashMap<[i32; 3], Vec<(usize, Point3)>> = HashMap::new();
+        for (b, body) in bodies.iter().enumerate() {
+            for v in &body.vertices {
+                cells.entry(cell_of(v, cell_m)).or_default().push((b, *v));
+            }
+        }
+        VertexGrid { cell_m, cells }
+    }
+
+    /// A body with a vertex within `cell_m` of `p`, if any.
+    fn nearest_body(&self, p: &Point3) -> Option<usize> {
+        let c = cell_of(p, self.cell_m);
+        let r2 = self.cell_m * self.cell_m;
+        let mut best: Option<(usize, f64)> = None;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                        continue;
+                    };
+                    for (b, v) in list {
+                        let d2 = (v - p).norm_squared();
+                        if d2 <= r2 && best.is_none_or(|(_, e)| d2 < e) {
+                            best = Some((*b, d2));
+                        }
+                    }
+                }
+            }
+        }
+        best.map(|(b, _)| b)
+    }
+
+    /// Whether a vertex (of body `only`, or of any body) lies within `cell_m` of `p`.
+    fn near(&self, p: &Point3, only: Option<usize>) -> bool {
+        let c = cell_of(p, self.cell_m);
+        let r2 = self.cell_m * self.cell_m;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                        continue;
+                    };
+                    if list
+                        .iter()
+                        .any(|(b, v)| only.is_none_or(|o| o == *b) && (v - p).norm_squared() <= r2)
+                    {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+fn cell_of(p: &Point3, cell_m: f64) -> [i32; 3] {
+    [
+        (p.x / cell_m).floor() as i32,
+        (p.y / cell_m).floor() as i32,
+        (p.z / cell_m).floor() as i32,
+    ]
+}
+
+/// One predicted body's agreement with this frame set's data.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BodyAgreement {
+    pub person: TrackId,
+    /// Body points (all views) within `max_reach_m` of the body's box, nearest to it.
+    pub body_points: usize,
+    /// Fraction of those the body explains.
+    pub explained_fraction: f64,
+}
+
+/// Where a body point stands with respect to the predicted bodies.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Explanation {
+    /// Body `b` explains it.
+    Explained(usize),
+    /// No body explains it; body `b` is the nearest within reach.
+    Unexplained(usize),
+    /// No body is within reach.
+    OutOfReach,
+}
+
+/// The predicted bodies' boxes grown by the reach, with their centroids.
+struct Reach {
+    lo: Vec<Point3>,
+    hi: Vec<Point3>,
+    centroid: Vec<Point3>,
+}
+
+impl Reach {
+    fn new(bodies: &[PriorBody], reach_m: f64) -> Reach {
+        let mut r = Reach {
+            lo: Vec::new(),
+            hi: Vec::new(),
+            centroid: Vec::new(),
+        };
+        for b in bodies {
+            let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+            let mut hi = Point3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+            let mut sum = nalgebra::Vector3::zeros();
+            for v in &b.vertices {
+                lo = lo.inf(v);
+                hi = hi.sup(v);
+                sum += v.coords;
+            }
+            let grow = nalgebra::Vector3::repeat(reach_m);
+            r.lo.push(lo - grow);
+            r.hi.push(hi + grow);
+            r.centroid.push(Point3::from(sum / b.vertices.len().max(1) as f64));
+        }
+        r
+    }
+
+    /// The body whose grown box holds `p` and whose centroid is nearest.
+    fn nearest(&self, p: &Point3) -> Option<usize> {
+        (0..self.lo.len())
+            .filter(|&b| (0..3).all(|a| p[a] >= self.lo[b][a] && p[a] <= self.hi[b][a]))
+            .min_by(|&a, &b| {
+                (self.centroid[a] - p)
+                    .norm_squared()
+                    .total_cmp(&(self.centroid[b] - p).norm_squared())
+            })
+    }
+}
+
+/// Applies the prior to the views' points in place (see the module docs); `bodies` are the
+/// predicted bodies of `model`. Views of cameras not in `rig` are left alone. A body that
+/// explains less than `min_explained_fraction` of the body points nearest to it changes
+/// nothing and is listed in [`PriorStats::reinitialised`].
+pub fn apply_prior(
+    model: &BodyModel,
+    rig: &Rig,
+    rays: &mut RayCache,
+    bodies: &[PriorBody],
+    views: &mut [ViewResult],
+    cfg: &PriorConfig,
+) -> PriorStats {
+    if bodies.is_empty() {
+        return PriorStats::default();
+    }
+    let renders = render_views(model, rig, rays, bodies, views);
+    apply_prior_with_renders(bodies, &renders, views, cfg)
+}
+
+/// A view's rendered predicted bodies and the pose of its depth camera.
+pub struct ViewRender {
+    pub render: BodyRender,
+    pub world_from_depth: crate::geom::Isometry3,
+}
+
+/// The predicted bodies rendered into each view's depth camera (None: camera not in the rig).
+/// The depth cameras' ray tables, computed on first use (per rig camera index).
+#[derive(Debug, Default)]
+pub struct RayCache {
+    tables: HashMap<usize, Vec<[f64; 2]>>,
+}
+
+fn render_views(model: &BodyModel, rig: &Rig, rays: &mut RayCache, bodies: &[PriorBody], views: &[ViewResult]) -> Vec<Option<ViewRender>> {
+    let fitted: Vec<FittedBody> = bodies
+        .iter()
+        .map(|b| FittedBody {
+            person: b.person,
+            vertices: &b.vertices,
+        })
+        .collect();
+    views
+        .iter()
+        .map(|v| {
+            let cam = rig.cameras.get(v.camera_index)?;
+            let world_from_depth = cam.world_from_depth();
+            let table = rays.tables.entry(v.camera_index).or_insert_with(|| ray_table(&cam.depth));
+            let render = render_bodies_with_rays(model, &fitted, &cam.depth, &world_from_depth, table);
+            Some(ViewRender { render, world_from_depth })
+        })
+        .collect()
+}
+
+/// [`apply_prior`] with the views' renders given (`renders[i]` belongs to `views[i]`).
+pub fn apply_prior_with_renders(
+    bodies: &[PriorBody],
+    renders: &[Option<ViewRender>],
+    views: &mut [ViewResult],
+    cfg: &PriorConfig,
+) -> PriorStats {
+    let mut stats = PriorStats {
+        bodies: bodies.len(),
+        ..Default::default()
+    };
+    if bodies.is_empty() {
+        return stats;
+    }
+    let explanations = explain_views(bodies, renders, views, cfg);
+    let mut counts = vec![[0usize; 2]; bodies.len()];
+    for e in explanations.iter().flatten() {
+        match e {
+            Explanation::Explained(b) => counts[*b][1] += 1,
+            Explanation::Unexplained(b) => counts[*b][0] += 1,
+            Explanation::OutOfReach => {}
+        }
+    }
+    let mut agrees = vec![true; bodies.len()];
+    for (b, [unexplained, explained]) in counts.iter().enumerate() {
+        let total = unexplained + explained;
+        let fraction = if total == 0 { 1.0 } else { *explained as f64 / total as f64 };
+        agrees[b] = fraction >= cfg.min_explained_fraction;
+        if !agrees[b] {
+            stats.reinitialised.push(bodies[b].person);
+        }
+        stats.agreement.push(BodyAgreement {
+            person: bodies[b].person,
+            body_points: total,
+            explained_fraction: fraction,
+        });
+    }
+    for (view, expl) in views.iter_mut().zip(&explanations) {
+        let body_points = view.points.iter_mut().filter(|p| p.part != 0);
+        for (p, e) in body_points.zip(expl) {
+            stats.body_points += 1;
+            if let Explanation::Unexplained(b) = e {
+                if agrees[*b] {
+                    p.part = 0;
+                    p.person = NO_PERSON;
+                    stats.dropped += 1;
+                }
+            }
+        }
+    }
+    stats
+}
+
+/// Per view, per body point (in order): how the predicted bodies explain it.
+fn explain_views(bodies: &[PriorBody], renders: &[Option<ViewRender>], views: &[ViewResult], cfg: &PriorConfig) -> Vec<Vec<Explanation>> {
+    let near = VertexGrid::new(bodies, cfg.max_body_distance_m);
+    let reach = Reach::new(bodies, cfg.max_reach_m);
+    let mut out = Vec::with_capacity(views.len());
+    for (i, view) in views.iter().enumerate() {
+        let body_points = view.points.iter().zip(&view.depth_pixels).filter(|(p, _)| p.part != 0);
+        let Some(Some(vr)) = renders.get(i) else {
+            out.push(body_points.map(|_| Explanation::OutOfReach).collect());
+            continue;
+        };
+        let seen = ViewGeometry {
+            render: &vr.render,
+            depth_from_world: vr.world_from_depth.inverse(),
+        };
+        let explain = |p: &LabelledPoint, px: usize| {
+            let p_world = p.point();
+            let by_depth = seen
+                .explains(&p_world, px, cfg.depth_tolerance_m)
+                .and_then(|person| bodies.iter().position(|b| b.person == person));
+            if let Some(b) = by_depth.or_else(|| near.nearest_body(&p_world)) {
+                return Explanation::Explained(b);
+            }
+            match reach.nearest(&p_world) {
+                Some(b) => Explanation::Unexplained(b),
+                None => Explanation::OutOfReach,
+            }
+        };
+        out.push(body_points.map(|(p, &px)| explain(p, px as usize)).collect());
+    }
+    out
+}
+
+/// The rendered bodies of one view and the view's depth camera pose.
+struct ViewGeometry<'a> {
+    render: &'a BodyRender,
+    depth_from_world: crate::geom::Isometry3,
+}
+
+impl ViewGeometry<'_> {
+    /// The person whose rendered surface at pixel `px` lies within `tolerance_m` of `p_world`
+    /// in depth, if any.
+    fn explains(&self, p_world: &Point3, px: usize, tolerance_m: f64) -> Option<TrackId> {
+        let (&z_m, &instance) = self.render.z_m.get(px).zip(self.render.instances.data.get(px))?;
+        if instance == 0 || z_m <= 0.0 {
+            return None;
+        }
+        let p_depth = self.depth_from_world * p_world;
+        ((p_depth.z - z_m as f64).abs() <= tolerance_m).then_some(instance as TrackId - 1)
+    }
+}
+
+/// The fraction of `points`' body points within `max_distance_m` of `body`'s vertices; None
+/// when there are no body points.
+pub fn explained_fraction(body: &PriorBody, points: &[LabelledPoint], max_distance_m: f64) -> Option<f64> {
+    let grid = VertexGrid::new(std::slice::from_ref(body), max_distance_m);
+    let body_points: Vec<Point3> = points.iter().filter(|p| p.part != 0).map(|p| p.point()).collect();
+    if body_points.is_empty() {
+        return None;
+    }
+    let explained = body_points.iter().filter(|p| grid.near(p, None)).count();
+    Some(explained as f64 / body_points.len() as f64)
+}
+
+/// A fit that may become a prior body.
+#[derive(Clone, Copy, Debug)]
+pub struct PriorCandidate<'a> {
+    pub person: TrackId,
+    pub residual_median_m: f64,
+    pub relabelled_fraction: f64,
+    /// The fitted vertices (world frame).
+    pub vertices: &'a [Point3],
+}
+
+/// Next frame set's predicted bodies (constant position): the trusted candidates, except those
+/// of `reinitialised` tracks.
+pub fn next_prior<'a>(
+    cfg: &PriorConfig,
+    candidates: impl IntoIterator<Item = PriorCandidate<'a>>,
+    reinitialised: &[TrackId],
+) -> Vec<PriorBody> {
+    candidates
+        .into_iter()
+        .filter(|c| !reinitialised.contains(&c.person))
+        .filter(|c| cfg.trusts_figures(c.residual_median_m, c.relabelled_fraction))
+        .map(|c| PriorBody {
+            person: c.person,
+            vertices: c.vertices.to_vec(),
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::LabelImage;
+
+    /// A body: a 0.3 m cube of vertices (5 cm apart) centred at `centre`.
+    fn cube_body(person: TrackId, centre: Point3) -> PriorBody {
+        let mut vertices = Vec::new();
+        for i in 0..7 {
+            for j in 0..7 {
+                for k in 0..7 {
+                    let o = nalgebra::Vector3::new(i as f64, j as f64, k as f64) * 0.05 - nalgebra::Vector3::repeat(0.15);
+                    vertices.push(centre + o);
+                }
+            }
+        }
+        PriorBody { person, vertices }
+    }
+
+    fn point(p: [f32; 3], part: u8) -> LabelledPoint {
+        LabelledPoint {
+            p_world: p,
+            rgb: [0; 3],
+            part,
+            person: 0,
+            camera: 0,
+        }
+    }
+
+    fn view(points: Vec<LabelledPoint>) -> ViewResult {
+        ViewResult {
+            depth_pixels: vec![0; points.len()],
+            points,
+            ..Default::default()
+        }
+    }
+
+    /// A 1×1 render that covers nothing.
+    fn empty_render() -> Option<ViewRender> {
+        Some(ViewRender {
+            render: BodyRender {
+                width: 1,
+                height: 1,
+                parts: LabelImage::new(1, 1, 1),
+                instances: LabelImage::new(1, 1, 1),
+                z_m: vec![0.0],
+            },
+            world_from_depth: crate::geom::Isometry3::identity(),
+        })
+    }
+
+    /// On-body points at the cube's surface, then the clutter points.
+    fn views_with(clutter: &[[f32; 3]], on_body: usize) -> Vec<ViewResult> {
+        let mut points: Vec<LabelledPoint> = (0..on_body)
+            .map(|i| point([0.15, -0.15 + 0.3 * i as f32 / on_body as f32, 0.0], 5))
+            .collect();
+        points.extend(clutter.iter().map(|&p| point(p, 7)));
+        vec![view(points)]
+    }
+
+    #[test]
+    fn clutter_near_a_body_but_unexplained_is_dropped_and_points_on_it_are_kept() {
+        let cfg = PriorConfig {
+            enabled: true,
+            ..Default::default()
+        };
+        let bodies = [cube_body(3, Point3::origin())];
+        // 0.3 m from the cube's face: beyond max_body_distance_m, within max_reach_m.
+        // 3 m away: out of reach (maybe a person without a prior), left alone.
+        let mut views = views_with(&[[0.45, 0.0, 0.0], [3.0, 0.0, 0.0]], 20);
+        let stats = apply_prior_with_renders(&bodies, &[empty_render()], &mut views, &cfg);
+        let pts = &views[0].points;
+        assert_eq!(stats.dropped, 1);
+        assert!(stats.reinitialised.is_empty());
+        assert!(pts[..20].iter().all(|p| p.part == 5), "points on the body keep their labels");
+        assert_eq!(
+            (pts[20].part, pts[20].person),
+            (0, NO_PERSON),
+            "clutter next to the body became background"
+        );
+        assert_eq!(pts[21].part, 7, "points out of every body's reach are left to the parser");
+    }
+
+    #[test]
+    fn a_rendered_surface_at_the_points_depth_explains_it() {
+        let cfg = PriorConfig::default();
+        let body = cube_body(3, Point3::new(0.0, 0.0, 1.0));
+        let mut views = views_with(&[[0.45, 0.0, 1.0]], 20);
+        for p in views[0].points[..20].iter_mut() {
+            p.p_world[2] = 1.0;
+        }
+        // The depth camera sits at the world origin; pixel 0 sees person 3's surface at z 1 m.
+        let mut vr = empty_render();
+        if let Some(v) = vr.as_mut() {
+            v.render.instances.data[0] = 4;
+            v.render.z_m[0] = 1.0;
+        }
+        let stats = apply_prior_with_renders(std::slice::from_ref(&body), &[vr], &mut views, &cfg);
+        assert_eq!(stats.dropped, 0);
+        assert_eq!(views[0].points[20].part, 7);
+    }
+
+    #[test]
+    fn no_prior_bodies_change_nothing() {
+        let cfg = PriorConfig::default();
+        let mut views = views_with(&[[0.6, 0.0, 0.0]], 20);
+        let before = views[0].points.clone();
+        let stats = apply_prior_with_renders(&[], &[empty_render()], &mut views, &cfg);
+        assert_eq!((stats.bodies, stats.dropped), (0, 0));
+        assert_eq!(views[0].points, before);
+    }
+
+    #[test]
+    fn a_body_the_data_disagree_with_changes_nothing_and_is_reinitialised() {
+        let cfg = PriorConfig::default();
+        let bodies = [cube_body(3, Point3::origin())];
+        // Most body points lie 0.3 m off the predicted body: the fit is wrong, not the data.
+        let clutter: Vec<[f32; 3]> = (0..30).map(|i| [0.45, 0.01 * i as f32, 0.0]).collect();
+        let mut views = views_with(&clutter, 5);
+        let stats = apply_prior_with_renders(&bodies, &[empty_render()], &mut views, &cfg);
+        assert_eq!(stats.dropped, 0);
+        assert_eq!(stats.reinitialised, vec![3]);
+        let next = next_prior(
+            &cfg,
+            [PriorCandidate {
+                person: 3,
+                residual_median_m: 0.01,
+                relabelled_fraction: 0.1,
+                vertices: &bodies[0].vertices,
+            }],
+            &stats.reinitialised,
+        );
+        assert!(next.is_empty(), "a re-initialised track gets no prior next frame set");
+    }
+
+    #[test]
+    fn only_trusted_fits_become_priors() {
+        let cfg = PriorConfig::default();
+        let body = cube_body(1, Point3::origin());
+        let candidate = |person, residual_median_m, relabelled_fraction| PriorCandidate {
+            person,
+            residual_median_m,
+            relabelled_fraction,
+            vertices: &body.vertices,
+        };
+        let next = next_prior(
+            &cfg,
+            [candidate(1, 0.01, 0.1), candidate(2, 0.08, 0.1), candidate(3, 0.01, 0.5)],
+            &[],
+        );
+        assert_eq!(next.iter().map(|b| b.person).collect::<Vec<_>>(), vec![1]);
+    }
+
+    #[test]
+    fn the_config_rejects_bad_fields_by_name() {
+        let bad = PriorConfig {
+            max_reach_m: 0.1,
+            ..Default::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("max_reach_m"));
+        let bad = PriorConfig {
+            min_explained_fraction: 1.5,
+            ..Default::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("min_explained_fraction"));
+        assert!(PriorConfig::default().validate().is_ok());
+    }
+}
