@@ -575,17 +575,22 @@ fn run_serve_keeps_the_stream_up_for_a_viewer_that_joins_after_the_last_frame() 
             break;
         }
     }
-    // On a loaded machine the viewer may miss an interrupt that arrives while it is still
-    // setting up: ask again every 10 s (it flushes and exits on the first one it handles).
+    // The viewer is asked to stop (it flushes and exits on an interrupt it handles). On a fresh
+    // machine's first run it has been seen to ignore interrupts; what it saved is on disk by
+    // now (the file stopped growing), so it is then killed and its file read as it is.
     let t_stop = Instant::now();
-    while client.try_wait().unwrap().is_none() && t_stop.elapsed() < Duration::from_secs(60) {
+    while client.try_wait().unwrap().is_none() && t_stop.elapsed() < Duration::from_secs(20) {
         signal(&client, "-INT");
         let t_ask = Instant::now();
         while client.try_wait().unwrap().is_none() && t_ask.elapsed() < Duration::from_secs(10) {
             std::thread::sleep(Duration::from_millis(100));
         }
     }
-    wait_exit(&mut client, Duration::from_secs(1), None);
+    if client.try_wait().unwrap().is_none() {
+        eprintln!("the rerun viewer ignored SIGINT for 20 s: killed");
+        let _ = client.kill();
+    }
+    wait_exit(&mut client, Duration::from_secs(10), None);
     signal(&child, "-INT");
     let status = wait_exit(&mut child, Duration::from_secs(30), None);
     assert_eq!(status.code(), Some(0), "a complete run stopped while serving exits 0");
