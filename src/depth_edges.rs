@@ -12,8 +12,7 @@
 //! isolated dropouts (dark cloth, random) would otherwise eat holes around every missing sample.
 //! Marked pixels read 0 (no return) in the filtered image.
 
-use crate::image::DepthImage;
-use rayon::prelude::*;
+use crate::image::{dilate_mask, DepthImage};
 use serde::{Deserialize, Serialize};
 
 /// Settings of the depth-edge filter (part of the pipeline's `run.yaml`: `depth_edges`).
@@ -84,29 +83,7 @@ pub fn edge_mask(depth: &DepthImage, cfg: &DepthEdgeConfig) -> Vec<bool> {
             }
         }
     }
-    dilate(&mark, w, h, cfg.radius_px as usize)
-}
-
-/// Binary dilation by a `(2r + 1)²` square, separably (rows, then columns).
-fn dilate(mark: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
-    if r == 0 {
-        return mark.to_vec();
-    }
-    let mut rows = vec![false; w * h];
-    rows.par_chunks_mut(w).enumerate().for_each(|(v, out)| {
-        let src = &mark[v * w..(v + 1) * w];
-        for (u, o) in out.iter_mut().enumerate() {
-            *o = src[u.saturating_sub(r)..(u + r + 1).min(w)].iter().any(|m| *m);
-        }
-    });
-    let mut out = vec![false; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(v, o_row)| {
-        let (v0, v1) = (v.saturating_sub(r), (v + r + 1).min(h));
-        for (u, o) in o_row.iter_mut().enumerate() {
-            *o = (v0..v1).any(|vv| rows[vv * w + u]);
-        }
-    });
-    out
+    dilate_mask(&mark, w, h, cfg.radius_px as usize)
 }
 
 /// What the filter did to one depth image.

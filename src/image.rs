@@ -1,4 +1,7 @@
-//! Plain image buffers used by the core (no OpenCV types): row-major, top-left origin.
+//! Plain image buffers used by the core (no OpenCV types): row-major, top-left origin, and
+//! the window filters over them.
+
+use rayon::prelude::*;
 
 /// A row-major image of `T` with `channels` values per pixel.
 #[derive(Clone, Debug, PartialEq)]
@@ -84,4 +87,53 @@ impl<T: Copy + Default> Image<T> {
         }
         Some(self.get(ui as u32, vi as u32))
     }
+}
+
+/// Binary dilation of a `w × h` mask by a `(2r + 1)²` square, separably (rows, then columns).
+pub fn dilate_mask(mark: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
+    if r == 0 {
+        return mark.to_vec();
+    }
+    let mut rows = vec![false; w * h];
+    rows.par_chunks_mut(w).enumerate().for_each(|(v, out)| {
+        let src = &mark[v * w..(v + 1) * w];
+        for (u, o) in out.iter_mut().enumerate() {
+            *o = src[u.saturating_sub(r)..(u + r + 1).min(w)].iter().any(|m| *m);
+        }
+    });
+    let mut out = vec![false; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(v, o_row)| {
+        let (v0, v1) = (v.saturating_sub(r), (v + r + 1).min(h));
+        for (u, o) in o_row.iter_mut().enumerate() {
+            *o = (v0..v1).any(|vv| rows[vv * w + u]);
+        }
+    });
+    out
+}
+
+/// Minimum over a `(2r + 1)²` window of a `w × h` image, separably (rows, then columns).
+pub fn min_filter(src: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {
+    if r == 0 || w == 0 || h == 0 {
+        return src.to_vec();
+    }
+    let mut tmp = vec![f32::INFINITY; w * h];
+    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        let s = &src[y * w..(y + 1) * w];
+        for x in 0..w {
+            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
+            row[x] = s[a..=b].iter().copied().fold(f32::INFINITY, f32::min);
+        }
+    });
+    let mut out = vec![f32::INFINITY; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
+        for (x, o) in row.iter_mut().enumerate() {
+            let mut m = f32::INFINITY;
+            for yy in a..=b {
+                m = m.min(tmp[yy * w + x]);
+            }
+            *o = m;
+        }
+    });
+    out
 }

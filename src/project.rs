@@ -28,7 +28,7 @@
 use crate::calib::{PinholeCamera, RgbdCamera};
 use crate::cloud::{LabelledPoint, NO_PERSON};
 use crate::geom::{Isometry3, Point2, Point3};
-use crate::image::{DepthImage, LabelImage, RgbImage};
+use crate::image::{min_filter, DepthImage, LabelImage, RgbImage};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -449,7 +449,7 @@ impl Backprojector {
                 }
             });
             let raw: Vec<f32> = buf.into_iter().map(|a| f32::from_bits(a.into_inner())).collect();
-            Some(dilate_min(&raw, gw, gh, self.occlusion.dilate_cells as usize))
+            Some(min_filter(&raw, gw, gh, self.occlusion.dilate_cells as usize))
         } else {
             None
         };
@@ -528,33 +528,6 @@ fn surface_slope(z_img: &[f32], w: usize, h: usize, pixel: usize, z: f32) -> f32
     let sy = diff(v > 0, pixel.wrapping_sub(w)).min(diff(v + 1 < h, pixel + w));
     let fin = |x: f32| if x.is_finite() { x } else { 0.0 };
     fin(sx).max(fin(sy))
-}
-
-/// Separable min-filter with a (2r+1)² window.
-fn dilate_min(src: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {
-    if r == 0 || w == 0 || h == 0 {
-        return src.to_vec();
-    }
-    let mut tmp = vec![f32::INFINITY; w * h];
-    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let s = &src[y * w..(y + 1) * w];
-        for x in 0..w {
-            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
-            row[x] = s[a..=b].iter().copied().fold(f32::INFINITY, f32::min);
-        }
-    });
-    let mut out = vec![f32::INFINITY; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
-        for (x, o) in row.iter_mut().enumerate() {
-            let mut m = f32::INFINITY;
-            for yy in a..=b {
-                m = m.min(tmp[yy * w + x]);
-            }
-            *o = m;
-        }
-    });
-    out
 }
 
 /// Back-projects one view (the pipeline contract). Ray tables are cached across calls.

@@ -24,7 +24,7 @@ use crate::calib::RgbdCamera;
 use crate::cloud::LabelledPoint;
 use crate::eval::seg::Confusion;
 use crate::geom::Point3;
-use crate::image::LabelImage;
+use crate::image::{dilate_mask, min_filter, LabelImage};
 use crate::parse::PersonBox;
 use crate::parts::NUM_PARTS;
 use crate::render::BodyRender;
@@ -165,27 +165,16 @@ pub fn measured_depth_in_color(points: &[LabelledPoint], camera: &RgbdCamera) ->
     z
 }
 
-/// Per pixel, the nearest rendered depth within `radius` pixels (Chebyshev; 0 = no body near):
-/// a separable minimum over the covered pixels, rows then columns.
+/// Per pixel, the nearest rendered depth within `radius` pixels (Chebyshev; 0 = no body near).
 fn nearby_body_depth(render: &BodyRender, radius: u32) -> Vec<f32> {
-    let (w, h, r) = (render.width as usize, render.height as usize, radius as usize);
-    let z = |i: usize| if render.covers(i) { render.z_m[i] } else { f32::INFINITY };
-    let mut rows = vec![f32::INFINITY; w * h];
-    for v in 0..h {
-        for u in 0..w {
-            let (lo, hi) = (u.saturating_sub(r), (u + r).min(w - 1));
-            rows[v * w + u] = (lo..=hi).map(|uu| z(v * w + uu)).fold(f32::INFINITY, f32::min);
-        }
-    }
-    let mut out = vec![0.0f32; w * h];
-    for v in 0..h {
-        let (lo, hi) = (v.saturating_sub(r), (v + r).min(h - 1));
-        for u in 0..w {
-            let m = (lo..=hi).map(|vv| rows[vv * w + u]).fold(f32::INFINITY, f32::min);
-            out[v * w + u] = if m.is_finite() { m } else { 0.0 };
-        }
-    }
-    out
+    let (w, h) = (render.width as usize, render.height as usize);
+    let z: Vec<f32> = (0..w * h)
+        .map(|i| if render.covers(i) { render.z_m[i] } else { f32::INFINITY })
+        .collect();
+    min_filter(&z, w, h, radius as usize)
+        .into_iter()
+        .map(|m| if m.is_finite() { m } else { 0.0 })
+        .collect()
 }
 
 /// Pixels within `radius` (Chebyshev) of a change of rendered instance.
@@ -209,28 +198,7 @@ fn silhouette_band(render: &BodyRender, radius: u32) -> Vec<bool> {
             }
         }
     }
-    let r = radius as usize;
-    if r == 0 {
-        return edge;
-    }
-    // Separable dilation: rows, then columns.
-    let mut rows = vec![false; w * h];
-    for v in 0..h {
-        for u in 0..w {
-            let lo = u.saturating_sub(r);
-            let hi = (u + r).min(w - 1);
-            rows[v * w + u] = edge[v * w + lo..=v * w + hi].iter().any(|&e| e);
-        }
-    }
-    let mut band = vec![false; w * h];
-    for v in 0..h {
-        let lo = v.saturating_sub(r);
-        let hi = (v + r).min(h - 1);
-        for u in 0..w {
-            band[v * w + u] = (lo..=hi).any(|vv| rows[vv * w + u]);
-        }
-    }
-    band
+    dilate_mask(&edge, w, h, radius as usize)
 }
 
 /// Pixels inside a detection box that the rendered bodies cover less than `min_coverage` of.
