@@ -119,6 +119,9 @@ pub struct FitMetrics {
     pub fit_cpu_ms_median: Option<f64>,
     /// V2V of every matched fit (mm), in frame order: the medians above hide how many fits fail.
     pub v2v_mm_per_fit: Vec<f64>,
+    /// Per matched fit (same order), the three parts with the largest mean vertex error, as
+    /// "part:mm": says whether a bad fit is one limb, a side swap or the whole body.
+    pub worst_parts_per_fit: Vec<String>,
     pub notes: Vec<String>,
 }
 
@@ -506,6 +509,29 @@ fn vertex_centroid(v: &[Point3]) -> Point3 {
     crate::fuse::mean_point(v.iter().copied()).unwrap_or_else(Point3::origin)
 }
 
+/// The `n` parts with the largest mean vertex error of `est` against `gt`, as "part:mm" joined by
+/// spaces (largest first).
+fn worst_parts(model: &BodyModel, est: &[Point3], gt: &[Point3], n: usize) -> String {
+    let mut sum = [0.0f64; crate::parts::NUM_PARTS];
+    let mut count = [0usize; crate::parts::NUM_PARTS];
+    for ((a, b), part) in est.iter().zip(gt).zip(model.vertex_parts()) {
+        sum[*part as usize] += (a - b).norm();
+        count[*part as usize] += 1;
+    }
+    let mut by_part: Vec<(f64, crate::parts::Part)> = crate::parts::Part::ALL
+        .iter()
+        .filter(|p| count[**p as usize] > 0)
+        .map(|p| (1e3 * sum[*p as usize] / count[*p as usize] as f64, *p))
+        .collect();
+    by_part.sort_by(|a, b| b.0.total_cmp(&a.0));
+    by_part
+        .iter()
+        .take(n)
+        .map(|(e, p)| format!("{}:{e:.0}", p.name()))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// Compares one frame's fits with the ground-truth bodies and accumulates the errors.
 fn score_fits(model: &BodyModel, fits: &FrameFit, gt: &GtFrame, acc: &mut FitAccumulator, m: &mut FitMetrics) {
     use crate::eval::body::{cloud_distances, j2j_mm, pa_mpjpe_mm, segfit_rms_per_coordinate_mm, v2v_mm};
@@ -544,6 +570,7 @@ fn score_fits(model: &BodyModel, fits: &FrameFit, gt: &GtFrame, acc: &mut FitAcc
             Ok(e) => {
                 m.persons_matched += 1;
                 acc.v2v.push(e);
+                m.worst_parts_per_fit.push(worst_parts(model, &f.output.vertices, gv, 3));
                 if let Ok(e) = segfit_rms_per_coordinate_mm(&f.output.vertices, gv) {
                     acc.segfit.push(e);
                 }

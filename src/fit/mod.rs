@@ -12,6 +12,7 @@
 //! Entry points: [`fit_person`], [`fit_frame`], and [`Fitter`] (the precomputed per-model state
 //! that both use; build it once per model and configuration when fitting many clouds).
 
+pub mod free_space;
 mod multi;
 pub mod prior;
 pub mod relabel;
@@ -21,7 +22,8 @@ pub mod sides;
 mod solver;
 pub mod synth;
 
-pub use multi::{fit_frame, fit_frame_with, split_by_person, FrameFit, LimbClaim, PersonInput};
+pub use free_space::{DepthView, FreeSpace};
+pub use multi::{fit_frame, fit_frame_seen, fit_frame_with, split_by_person, FrameFit, LimbClaim, PersonInput};
 pub use prior::{PosePrior, PriorError};
 pub use relabel::refine_frame_cloud;
 pub use robust::RobustKernel;
@@ -79,6 +81,11 @@ pub enum SideMode {
     AsLabelled,
     /// Always re-derive sides from the geometry (two hypotheses, the better fit wins).
     Resolve,
+    /// Where the labels have sides, fit twice — trusting them and re-deriving them from the
+    /// geometry — and keep the fit with the lower side test score (see
+    /// [`ResearchConfig::side_test_weight`]): a parser that hands some of a limb's points to
+    /// the other side pulls a sided fit's limb away, while a side-free fit follows the points.
+    Test,
 }
 
 /// Fitter configuration (`fit.yaml`, see `examples/fit.yaml`), in sections. All weights refer to
@@ -315,6 +322,24 @@ pub struct ResearchConfig {
     /// occluder, pull the mean off the part — a second start from the median centroids is
     /// fitted too and the fit with the lower data cost is kept; 0 = off.
     pub robust_start_m: f64,
+    /// With `sides: test`: the score of a fit is the mean over the person's labelled points of
+    /// the Geman-McClure cost d²/(d² + δ²) (δ = `data.robust_scale_m`) of the distance d to the
+    /// nearest fitted vertex of the point's part group (a limb's two sides together), plus this
+    /// for every point whose nearest vertex is on the other side from its label.
+    pub side_test_weight: f64,
+    /// After the fit, each limb (arm or leg, from the shoulder or hip) is reset to the pose
+    /// prior's mean (the rest pose without a prior) and re-fitted warm; the re-fit is kept
+    /// where its side test score (see `side_test_weight`) is lower by more than
+    /// `limb_test_margin` (a fraction): a limb that stray labels pulled away gets a start
+    /// near the body.
+    pub limb_test: bool,
+    /// See `limb_test`.
+    pub limb_test_margin: f64,
+    /// The side and limb tests add this times the fraction of the body's vertices that a
+    /// depth camera saw through ([`FreeSpace`]; where the caller gives the depth views).
+    pub free_space_weight: f64,
+    /// A camera saw through a vertex when its measured depth lies this far beyond it (m).
+    pub free_space_tolerance_m: f64,
     /// Fit the shape coefficients (else they stay at the warm start / zero).
     pub fit_betas: bool,
     /// Free joints by name (global orient is always the root); `None` = the model's body joints.
@@ -327,6 +352,11 @@ impl Default for ResearchConfig {
             ablation: Ablation::Full,
             sides: SideMode::Auto,
             robust_start_m: 0.05,
+            side_test_weight: 0.5,
+            limb_test: false,
+            limb_test_margin: 0.01,
+            free_space_weight: 2.0,
+            free_space_tolerance_m: 0.1,
             fit_betas: true,
             free_joints: None,
         }
@@ -381,6 +411,10 @@ impl FitConfig {
             ("priors.centroid_pose_reg_weight", self.priors.centroid_pose_reg_weight),
             ("optimiser.rel_tolerance", self.optimiser.rel_tolerance),
             ("research.robust_start_m", self.research.robust_start_m),
+            ("research.side_test_weight", self.research.side_test_weight),
+            ("research.limb_test_margin", self.research.limb_test_margin),
+            ("research.free_space_weight", self.research.free_space_weight),
+            ("research.free_space_tolerance_m", self.research.free_space_tolerance_m),
         ] {
             if !nonneg(v) {
                 return bad(f, "must be finite and non-negative");
@@ -470,6 +504,17 @@ pub struct FitReport {
     pub start_data_costs: Vec<f64>,
     /// Whether the sides were re-derived from the geometry.
     pub sides_resolved: bool,
+    /// With `sides: test`: the side test scores of the fit as labelled and of the fit with the
+    /// sides re-derived, in that order (the lower won); empty when the test did not run.
+    #[serde(default)]
+    pub side_test_scores: Vec<f64>,
+    /// With `limb_test`: the score of the fit before the limb test, then of each limb's
+    /// re-fit in the order left arm, right arm, left leg, right leg (see
+    /// [`ResearchConfig::limb_test`]), and how many re-fits were kept.
+    #[serde(default)]
+    pub limb_test_scores: Vec<f64>,
+    #[serde(default)]
+    pub limbs_refitted: usize,
     /// Whether the warm start was used.
     pub warm_started: bool,
     /// Fraction of the person's points whose label the refinement changed.
@@ -498,6 +543,9 @@ impl FitReport {
         self.hypotheses = first.hypotheses;
         self.chosen_hypothesis = first.chosen_hypothesis;
         self.sides_resolved = first.sides_resolved;
+        self.side_test_scores = first.side_test_scores.clone();
+        self.limb_test_scores = first.limb_test_scores.clone();
+        self.limbs_refitted = first.limbs_refitted;
         self.warm_started = first.warm_started;
         self.relabel_refits += first.relabel_refits;
     }

@@ -3,7 +3,7 @@
 //! penalty against the others' first-round bodies (seed 001 §6.1's idea, one Jacobi round).
 
 use super::sample::vertex_normals;
-use super::{FitConfig, FitError, FitResult, Fitter, OtherBody};
+use super::{FitConfig, FitError, FitResult, Fitter, FreeSpace, OtherBody};
 use crate::body::{BodyModel, BodyParams};
 use crate::cloud::LabelledPoint;
 use crate::geom::{Point3, Vector3};
@@ -259,13 +259,18 @@ pub fn fit_frame(model: &BodyModel, persons: &[PersonInput], config: &FitConfig)
 
 /// [`fit_frame`] with a [`Fitter`] built once (per model and configuration) for many frames.
 pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
+    fit_frame_seen(fitter, persons, None)
+}
+
+/// [`fit_frame_with`] with the frame set's depth views (see [`Fitter::fit_seen`]).
+pub fn fit_frame_seen(fitter: &Fitter, persons: &[PersonInput], seen: Option<&FreeSpace>) -> FrameFit {
     let t0 = Instant::now();
     let model = fitter.model();
     let config = fitter.config();
     let first: Vec<Result<FitResult, FitError>> = persons
         .par_iter()
         .enumerate()
-        .map(|(i, p)| fitter.fit(&p.points, p.warm_start.as_ref(), &[], i))
+        .map(|(i, p)| fitter.fit_seen(&p.points, p.warm_start.as_ref(), &[], i, seen))
         .collect();
     // Unexplained limb points claimed by a person without that limb: the claimant is fitted
     // again from its part centroids (its limb must travel to the points, which a robust kernel
@@ -320,15 +325,16 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     // From the part centroids and, where there is one, from the previous
                     // frame's fit (it holds the limb where the last frame's claim put it); the
                     // lower final objective is kept.
-                    let cold = fitter.fit(pts, None, &[], i);
-                    match persons[i].warm_start.as_ref().map(|w| fitter.fit(pts, Some(w), &[], i)) {
+                    let cold = fitter.fit_seen(pts, None, &[], i, seen);
+                    match persons[i].warm_start.as_ref().map(|w| fitter.fit_seen(pts, Some(w), &[], i, seen)) {
                         Some(Ok(warm)) if cold.as_ref().map_or(true, |c| warm.report.final_cost < c.report.final_cost) => Ok(warm),
                         _ => cold,
                     }
                 } else {
-                    let warm = first[i].as_ref().ok().map(|f| f.params.clone());
-                    let hold = first[i].as_ref().is_ok_and(|f| f.report.warm_started);
-                    fitter.fit_rounds(pts, warm.as_ref(), &[], i, config.multi_person.contact_outer_iterations, true, hold)
+                    match first[i].as_ref() {
+                        Ok(f) => fitter.refit(pts, f, &[], i, config.multi_person.contact_outer_iterations),
+                        Err(_) => fitter.fit_rounds(pts, None, &[], i, config.multi_person.contact_outer_iterations, true, false),
+                    }
                 })
             })
             .collect();
@@ -378,15 +384,7 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
                     }
                     let first_fit = first[i].as_ref().ok()?;
                     let others: Vec<OtherBody> = contacts[i].iter().filter_map(|&j| bodies[j].clone()).collect();
-                    Some(fitter.fit_rounds(
-                        points_of(i),
-                        Some(&first_fit.params),
-                        &others,
-                        i,
-                        config.multi_person.contact_outer_iterations,
-                        true,
-                        first_fit.report.warm_started,
-                    ))
+                    Some(fitter.refit(points_of(i), first_fit, &others, i, config.multi_person.contact_outer_iterations))
                 })
                 .collect();
             first

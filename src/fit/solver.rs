@@ -3,13 +3,13 @@
 
 use super::prior::PosePrior;
 use super::sides::needs_side_resolution;
-use super::{Ablation, FitConfig, FitError, FitReport, FitResult, Optimiser, ResidualKind, SideMode};
+use super::{Ablation, FitConfig, FitError, FitReport, FitResult, FreeSpace, Optimiser, ResidualKind, SideMode};
 use crate::body::{BodyModel, BodyOutput, BodyParams, JacobianRequest};
 use crate::cloud::LabelledPoint;
 use crate::eval::body::umeyama;
 use crate::fit::sample::vertex_normals;
 use crate::geom::{Matrix3, Point3, Rotation3, Vector3};
-use crate::parts::{Part, PascalPart, NUM_PARTS, NUM_PASCAL_PARTS};
+use crate::parts::{Part, PascalPart, Side, NUM_PARTS, NUM_PASCAL_PARTS};
 
 /// Match classes: canonical part ids 0..15 (0 = every part), then 15 + Pascal group id (both
 /// sides of a limb, for clouds without sides).
@@ -33,6 +33,27 @@ fn means_off_medians(mean: &[Option<(Vector3, usize)>], median: &[Option<(Vector
     mean.iter()
         .zip(median)
         .any(|(a, b)| matches!((a, b), (Some(a), Some(b)) if (a.0 - b.0).norm() > min_shift_m))
+}
+
+/// Labelled points a side test scores at most (an even stride over the person's).
+const SIDE_TEST_POINTS: usize = 3000;
+
+/// The settings of one stage of a fit ([`Fitter::fit_rounds`]).
+#[derive(Clone, Copy, Debug)]
+struct Rounds {
+    /// Correspondence rounds of the full stage.
+    outer: usize,
+    /// Use the pose prior's mixture components (else its single Gaussian).
+    mixture: bool,
+    /// The warm start is the previous frame's fit: unseen joints hold it.
+    hold: bool,
+    /// Limb points match either side's vertices of their Pascal group.
+    unsided: bool,
+}
+
+/// The canonical part of every point (an unknown id reads as background).
+fn part_labels(points: &[LabelledPoint]) -> Vec<Part> {
+    points.iter().map(|p| Part::from_u8(p.part).unwrap_or(Part::Background)).collect()
 }
 
 /// Points per part for measuring its coverage.
@@ -499,6 +520,138 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
     ) -> Result<FitResult, FitError> {
+        self.fit_seen(points, warm, others, person, None)
+    }
+
+    /// [`Fitter::fit`] with the frame set's depth views, whose free space the side and limb
+    /// tests count against a body (see [`FreeSpace`]).
+    pub fn fit_seen(
+        &self,
+        points: &[LabelledPoint],
+        warm: Option<&BodyParams>,
+        others: &[OtherBody],
+        person: usize,
+        seen: Option<&FreeSpace>,
+    ) -> Result<FitResult, FitError> {
+        let (t0, cpu0) = (Instant::now(), thread_cpu_ns());
+        let labels = part_labels(points);
+        let full = self.cfg.research.ablation == Ablation::Full;
+        let testing = self.cfg.research.sides == SideMode::Test && full && !needs_side_resolution(&labels);
+        let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
+        let fit = if testing {
+            // The side test: both fits, the lower score kept. A failure of one leaves the other.
+            let as_labelled = self.fit_sided(points, warm, others, person, false);
+            let resolved = self.fit_sided(points, warm, others, person, true);
+            match (as_labelled, resolved) {
+                (Ok(mut a), Ok(mut b)) => {
+                    let scores = vec![
+                        self.test_score(&a.output, &pts, &labels, seen),
+                        self.test_score(&b.output, &pts, &labels, seen),
+                    ];
+                    a.report.side_test_scores = scores.clone();
+                    b.report.side_test_scores = scores.clone();
+                    if scores[1] < scores[0] {
+                        b
+                    } else {
+                        a
+                    }
+                }
+                (a, Err(_)) => a?,
+                (Err(_), b) => b?,
+            }
+        } else {
+            self.fit_sided(points, warm, others, person, self.unsided_for(&labels))?
+        };
+        if !(testing || (self.cfg.research.limb_test && full)) {
+            return Ok(fit);
+        }
+        let mut fit = if self.cfg.research.limb_test && full {
+            self.limb_test(points, &pts, &labels, fit, others, person, seen)
+        } else {
+            fit
+        };
+        // Every hypothesis' time counts.
+        fit.report.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+        fit.report.cpu_ms = match (cpu0, thread_cpu_ns()) {
+            (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e6),
+            _ => None,
+        };
+        Ok(fit)
+    }
+
+    /// The limb test ([`super::ResearchConfig::limb_test`]) on the fit `best` of `points`
+    /// (positions `pts`, labels `labels`).
+    #[allow(clippy::too_many_arguments)]
+    fn limb_test(
+        &self,
+        points: &[LabelledPoint],
+        pts: &[Vector3],
+        labels: &[Part],
+        mut best: FitResult,
+        others: &[OtherBody],
+        person: usize,
+        seen: Option<&FreeSpace>,
+    ) -> FitResult {
+        use Part::*;
+        const LIMBS: [[Part; 3]; 4] = [
+            [UpperArmLeft, LowerArmLeft, HandLeft],
+            [UpperArmRight, LowerArmRight, HandRight],
+            [UpperLegLeft, LowerLegLeft, FootLeft],
+            [UpperLegRight, LowerLegRight, FootRight],
+        ];
+        let mut best_score = self.test_score(&best.output, pts, labels, seen);
+        let mut scores = vec![best_score];
+        let mut kept = 0;
+        for limb in LIMBS {
+            // The free joints that move the limb's parts most.
+            let joints: Vec<usize> = self
+                .free_joints
+                .iter()
+                .zip(&self.joint_parts)
+                .filter(|(_, &part)| limb.iter().any(|l| *l as usize == part))
+                .map(|(&j, _)| j)
+                .collect();
+            if joints.is_empty() {
+                continue;
+            }
+            let mut start = best.params.clone();
+            for &j in &joints {
+                start.pose[j] = self.reference_pose(j);
+            }
+            let rounds = Rounds {
+                outer: self.cfg.multi_person.contact_outer_iterations,
+                mixture: true,
+                hold: false,
+                unsided: best.report.sides_resolved,
+            };
+            let Ok(mut refit) = self.rounds(points, Some(&start), others, person, rounds) else {
+                scores.push(f64::INFINITY);
+                continue;
+            };
+            let s = self.test_score(&refit.output, pts, labels, seen);
+            scores.push(s);
+            if s < best_score * (1.0 - self.cfg.research.limb_test_margin) {
+                refit.report.follows(&best.report);
+                refit.report.warm_started = best.report.warm_started;
+                best = refit;
+                best_score = s;
+                kept += 1;
+            }
+        }
+        best.report.limb_test_scores = scores;
+        best.report.limbs_refitted = kept;
+        best
+    }
+
+    /// [`Fitter::fit`] with the sides as given: `unsided` — limb points match either side.
+    fn fit_sided(
+        &self,
+        points: &[LabelledPoint],
+        warm: Option<&BodyParams>,
+        others: &[OtherBody],
+        person: usize,
+        unsided: bool,
+    ) -> Result<FitResult, FitError> {
         let hold = warm.is_some();
         let outer = match warm {
             Some(_) => self.cfg.optimiser.warm_outer_iterations,
@@ -507,8 +660,70 @@ impl<'m> Fitter<'m> {
         // A warm fit starts at the previous frame's pose, whose mixture component is a safe
         // pick: with `warm_single_stage` it uses the mixture at once and re-fits only for labels.
         let single = warm.is_some() && self.cfg.optimiser.warm_single_stage;
-        let first = self.fit_rounds(points, warm, others, person, outer, single, hold)?;
+        let first = self.rounds(
+            points,
+            warm,
+            others,
+            person,
+            Rounds {
+                outer,
+                mixture: single,
+                hold,
+                unsided,
+            },
+        )?;
         self.second_stage(points, first, others, person, hold, single)
+    }
+
+    /// Whether the configured side mode lets limb points match either side for these labels.
+    fn unsided_for(&self, labels: &[Part]) -> bool {
+        self.cfg.research.ablation != Ablation::NoParts
+            && match self.cfg.research.sides {
+                SideMode::Auto | SideMode::Test => needs_side_resolution(labels),
+                SideMode::Resolve => true,
+                SideMode::AsLabelled => false,
+            }
+    }
+
+    /// The score of the side and limb tests (lower is better): [`Fitter::side_test_score`] plus
+    /// `free_space_weight` times the fraction of the body's anchor vertices that a depth
+    /// camera saw through.
+    fn test_score(&self, out: &BodyOutput, pts: &[Vector3], labels: &[Part], seen: Option<&FreeSpace>) -> f64 {
+        let free = seen.map_or(0.0, |fs| fs.seen_through_fraction(&out.vertices, &self.anchors[0]));
+
+        self.side_test_score(out, pts, labels) + self.cfg.research.free_space_weight * free
+    }
+
+    /// The side test's score of a fitted body (lower is better; see
+    /// [`super::ResearchConfig::side_test_weight`]) over at most `SIDE_TEST_POINTS` of the
+    /// labelled points (an even stride).
+    fn side_test_score(&self, out: &BodyOutput, pts: &[Vector3], labels: &[Part]) -> f64 {
+        let delta2 = self.cfg.data.robust_scale_m.powi(2);
+        let vparts = self.model.vertex_parts();
+        let labelled: Vec<usize> = (0..pts.len()).filter(|&i| labels[i] != Part::Background).collect();
+        let step = labelled.len().div_ceil(SIDE_TEST_POINTS).max(1);
+        let mut by_group: Vec<Vec<usize>> = vec![Vec::new(); NUM_CLASSES];
+        for &i in labelled.iter().step_by(step) {
+            by_group[pascal_class(labels[i])].push(i);
+        }
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (k, ix) in by_group.iter().enumerate() {
+            if ix.is_empty() || self.anchors[k].is_empty() {
+                continue;
+            }
+            let anchor_pos: Vec<Vector3> = self.anchors[k].iter().map(|&a| out.vertices[a].coords).collect();
+            let tree = tree_of(&anchor_pos);
+            for &i in ix {
+                let q = pts[i];
+                let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
+                let vertex_side = vparts.get(self.anchors[k][nn.item as usize]).map_or(Side::Centre, |p| p.side());
+                let label_side = labels[i].side();
+                let mismatch = vertex_side != Side::Centre && label_side != Side::Centre && vertex_side != label_side;
+                sum += nn.distance / (nn.distance + delta2) + if mismatch { self.cfg.research.side_test_weight } else { 0.0 };
+                n += 1;
+            }
+        }
+        sum / n.max(1) as f64
     }
 
     /// The second stage, warm from the first: SegFit's refinement fed back (§3.6 → §3.5) —
@@ -547,15 +762,15 @@ impl<'m> Fitter<'m> {
         } else {
             points
         };
-        let Ok(mut second) = self.fit_rounds(
-            input,
-            Some(&first.params),
-            others,
-            person,
-            self.cfg.multi_person.contact_outer_iterations,
-            true,
+        // Refined labels carry the sides the first fit gave them; `resolve` keeps re-deriving them.
+        let unsided = first.report.sides_resolved && (!relabel || self.cfg.research.sides == SideMode::Resolve);
+        let rounds = Rounds {
+            outer: self.cfg.multi_person.contact_outer_iterations,
+            mixture: true,
             hold,
-        ) else {
+            unsided,
+        };
+        let Ok(mut second) = self.rounds(input, Some(&first.params), others, person, rounds) else {
             return Ok(first);
         };
         let changed = second.refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
@@ -585,10 +800,61 @@ impl<'m> Fitter<'m> {
         mixture: bool,
         hold: bool,
     ) -> Result<FitResult, FitError> {
+        let unsided = self.unsided_for(&part_labels(points));
+        self.rounds(
+            points,
+            warm,
+            others,
+            person,
+            Rounds {
+                outer,
+                mixture,
+                hold,
+                unsided,
+            },
+        )
+    }
+
+    /// A warm re-fit from `from` (one stage of `outer` rounds, the pose prior's mixture), with
+    /// the sides as `from` had them (see [`SideMode::Test`]): contact and limb-claim re-fits.
+    pub fn refit(
+        &self,
+        points: &[LabelledPoint],
+        from: &FitResult,
+        others: &[OtherBody],
+        person: usize,
+        outer: usize,
+    ) -> Result<FitResult, FitError> {
+        let rounds = Rounds {
+            outer,
+            mixture: true,
+            hold: from.report.warm_started,
+            unsided: from.report.sides_resolved,
+        };
+        let mut r = self.rounds(points, Some(&from.params), others, person, rounds)?;
+        r.report.side_test_scores = from.report.side_test_scores.clone();
+        Ok(r)
+    }
+
+    /// One stage (see [`Fitter::fit_rounds`]).
+    fn rounds(
+        &self,
+        points: &[LabelledPoint],
+        warm: Option<&BodyParams>,
+        others: &[OtherBody],
+        person: usize,
+        rounds: Rounds,
+    ) -> Result<FitResult, FitError> {
+        let Rounds {
+            outer,
+            mixture,
+            hold,
+            unsided,
+        } = rounds;
         let t0 = Instant::now();
         let cpu0 = thread_cpu_ns();
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
-        let labels: Vec<Part> = points.iter().map(|p| Part::from_u8(p.part).unwrap_or(Part::Background)).collect();
+        let labels = part_labels(points);
         let use_parts = self.cfg.research.ablation != Ablation::NoParts;
         let labelled = labels.iter().filter(|p| **p != Part::Background).count();
         let usable = if use_parts { labelled } else { points.len() };
@@ -601,12 +867,7 @@ impl<'m> Fitter<'m> {
         }
         let warm = warm.filter(|w| w.pose.len() == self.model.num_joints() && w.betas.len() == self.model.num_betas());
         // Without sides, limb points match either side's vertices of their Pascal group.
-        let unsided = use_parts
-            && match self.cfg.research.sides {
-                SideMode::Auto => needs_side_resolution(&labels),
-                SideMode::Resolve => true,
-                SideMode::AsLabelled => false,
-            };
+        let unsided = use_parts && unsided;
         let classes: Vec<usize> = labels
             .iter()
             .map(|&p| {
@@ -772,6 +1033,9 @@ impl<'m> Fitter<'m> {
             chosen_hypothesis: chosen,
             start_data_costs,
             sides_resolved: unsided,
+            side_test_scores: Vec::new(),
+            limb_test_scores: Vec::new(),
+            limbs_refitted: 0,
             warm_started: warm.is_some(),
             relabelled_fraction: changed as f64 / points.len().max(1) as f64,
             penetrating_vertices: penetrating,

@@ -158,7 +158,8 @@ impl<'m> FusionStage<'m> {
                     warm_start: warm,
                 })
                 .collect();
-            let fits = crate::fit::fit_frame_with(&stage.fitter, &persons);
+            let seen = free_space(&self.rig, &result.views, stage.config());
+            let fits = crate::fit::fit_frame_seen(&stage.fitter, &persons, seen.as_ref());
             for (k, r) in &fits.persons {
                 self.tracker.set_fit(*k, r.as_ref().ok().map(|f| f.params.clone()));
             }
@@ -253,6 +254,32 @@ pub(super) fn inputs<'a>(rig: &'a Rig, views: &'a [ViewResult]) -> Vec<ViewInput
         .iter()
         .filter_map(|v| rig.cameras.get(v.camera_index).map(|c| view_input(v, c, &[])))
         .collect()
+}
+
+/// The views' depth maps for the fitter's side and limb tests (None when neither runs).
+fn free_space(rig: &Rig, views: &[ViewResult], cfg: &crate::fit::FitConfig) -> Option<crate::fit::FreeSpace> {
+    let r = &cfg.research;
+    if !(r.limb_test || r.sides == crate::fit::SideMode::Test) || r.free_space_weight <= 0.0 {
+        return None;
+    }
+    let views = views
+        .iter()
+        .filter_map(|v| {
+            let cam = rig.cameras.get(v.camera_index)?;
+            let depth_from_world = cam.world_from_depth().inverse();
+            let p_world = v.points.iter().map(|p| p.point());
+            Some(crate::fit::DepthView::from_points(
+                cam.depth.clone(),
+                depth_from_world,
+                p_world,
+                &v.depth_pixels,
+            ))
+        })
+        .collect();
+    Some(crate::fit::FreeSpace {
+        views,
+        tolerance_m: r.free_space_tolerance_m,
+    })
 }
 
 pub(super) fn camera_u8(i: usize) -> u8 {
