@@ -69,7 +69,18 @@ refinement:
 # Research switches (seed 000 Table 2 ablations: full | no_parts | no_centroid_init | centroid_only).
 research:
   ablation: full
-  sides: auto                   # auto (resolve when the labels have no right side) | as_labelled | resolve
+  sides: test                   # test (fit as labelled and side-free, keep the better score) | auto (resolve when the labels have no right side) | as_labelled | resolve
   robust_start_m: 0.05          # cold fits: also start from the parts' median centroids when a part's mean is this far from its median (m); 0 = off
+  side_test_weight: 0.5         # test score: added per point whose nearest fitted vertex is on the other side from its label
+  side_test_margin: 0.02        # the side-free fit must lower the score by this fraction
+  limb_test: true               # re-fit each limb from the prior's mean pose; keep it where the test score is lower
+  limb_test_margin: 0.01        # a limb re-fit must lower the score by this fraction
+  limb_test_min_seen_through: 0.05  # warm fits: test a limb only when this fraction of its vertices is in seen-through space
+  side_test_min_seen_through: 0.04  # warm fits: fit side-free only when this fraction of the fit as labelled is seen through
+  free_space_weight: 2.0        # test score: weight of the fraction of the body's vertices a depth camera saw through (0 = off)
+  free_space_tolerance_m: 0.1   # a camera saw through a vertex when its measured depth lies this far beyond it (m)
+  free_space_fit_weight: 0.0    # free space as a term of the fit: seen-through vertices pulled sideways out of it (0 = off; measured, left off)
+  free_space_radius_px: 20      # ...to the nearest depth pixel within this many that did not see through them
+  free_space_margin_px: 1       # ...only where every pixel within this many of the vertex's saw through it
   fit_betas: true
   free_joints: null             # null = the model's body joints; or a list of joint names

@@ -1025,10 +1025,15 @@ fn a_stray_limb_triggers_the_median_centroid_start_and_the_lower_data_cost_is_ke
         1,
         3,
     )[0];
-    let r = fit::Fitter::new(m, FitConfig::default())
-        .unwrap()
-        .fit(&sp.points, None, &[], 0)
-        .unwrap();
+    // (Sides as labelled: the side test's side-free fit has starts of its own.)
+    let cfg = FitConfig {
+        research: bodyfuse::fit::ResearchConfig {
+            sides: bodyfuse::fit::SideMode::AsLabelled,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let r = fit::Fitter::new(m, cfg).unwrap().fit(&sp.points, None, &[], 0).unwrap();
     assert_eq!(r.report.hypotheses, 1);
 }
 

@@ -255,10 +255,19 @@ fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_perso
     // and the cold fits' part centroids are pulled off the parts. A cold fit whose part means
     // lie > 5 cm from their medians is also fitted from the medians (`robust_start_m`), and the
     // lower data cost picks the median start in all three cold fits here. Measured: V2V median
-    // 24.2 mm with the second start (default), 39.1 without.
+    // 24.2 mm with the second start (default), 39.1 without. The side and limb tests mend these
+    // fits too (16.1 mm with the second start, 15.8 without), so both runs leave them off.
     let tmp = tempfile::tempdir().unwrap();
     let rec = simulate(tmp.path(), "simple", 21, 2, 4);
-    let (on, off) = eval_on_and_off(tmp.path(), &rec, &[], "--fit-config", "research:\n  robust_start_m: 0.0\n");
+    let no_tests = "research:\n  sides: auto\n  limb_test: false\n";
+    let eval = |name: &str, yaml: &str| {
+        let (cfg, out) = (tmp.path().join(format!("{name}.yaml")), tmp.path().join(name));
+        std::fs::write(&cfg, yaml).unwrap();
+        let (rec, cfg, out) = (rec.to_str().unwrap(), cfg.to_str().unwrap(), out.to_str().unwrap());
+        bodyfuse(&["eval", rec, "--parser", "masks", "--fit-config", cfg, "--out", out]);
+        json(&tmp.path().join(name).join("metrics.json"))
+    };
+    let (on, off) = (eval("on", no_tests), eval("off", &format!("{no_tests}  robust_start_m: 0.0\n")));
     let v2v = |m: &serde_json::Value| m["fit"]["v2v_mm_median"].as_f64().unwrap();
     let (on, off) = (v2v(&on), v2v(&off));
     eprintln!("V2V median: {on:.1} mm with the median start, {off:.1} without");
@@ -267,6 +276,37 @@ fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_perso
         on < off - 5.0,
         "with {on:.1} vs without {off:.1}: the scene no longer tests the median start"
     );
+}
+
+#[test]
+fn the_side_and_limb_tests_mend_bodypix_fits_in_a_simulated_crowd() {
+    // Three people (simulator, crowd scene, seed 11, 4 frames, BodyPix + YOLOX): BodyPix hands
+    // parts of limbs to the other side and to neighbours, and the sided fits put those limbs
+    // where no camera saw a body. The side test (a side-free fit beside the sided one) and the
+    // limb test (each limb re-fitted from the prior's mean), scored with the depth cameras'
+    // free space, keep the fits that explain the points without filling seen-through space.
+    // Measured: V2V median 17.2 mm with the tests (default), 46.2 without.
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = simulate(tmp.path(), "crowd", 11, 3, 4);
+    let off_cfg = tmp.path().join("off.yaml");
+    std::fs::write(&off_cfg, "research:\n  sides: auto\n  limb_test: false\n").unwrap();
+    let eval = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut a = vec!["eval", rec.to_str().unwrap(), "--parser", "bodypix", "--out", out.to_str().unwrap()];
+        a.extend_from_slice(extra);
+        bodyfuse(&a);
+        json(&out.join("metrics.json"))
+    };
+    let (on, off) = (eval("on", &[]), eval("off", &["--fit-config", off_cfg.to_str().unwrap()]));
+    let v2v = |m: &serde_json::Value| m["fit"]["v2v_mm_median"].as_f64().unwrap();
+    let (v_on, v_off) = (v2v(&on), v2v(&off));
+    eprintln!("V2V median: {v_on:.1} mm with the side and limb tests, {v_off:.1} without");
+    assert!(v_on < 30.0, "V2V {v_on:.1} mm with the tests");
+    assert!(
+        v_on < v_off - 10.0,
+        "with {v_on:.1} vs without {v_off:.1}: the scene no longer tests them"
+    );
+    assert_eq!(on["fit"]["persons_matched"], off["fit"]["persons_matched"]);
 }
 
 #[test]

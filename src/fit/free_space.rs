@@ -46,16 +46,66 @@ impl DepthView {
 
     /// Whether this camera saw through `p_world`: the measured depth at its pixel lies more
     /// than `tolerance_m` beyond it.
-    fn sees_through(&self, p_world: &Point3, tolerance_m: f64) -> bool {
+    fn sees_through(&self, p_world: &Point3, tolerance_m: f64, margin_px: i64) -> bool {
         let p = self.depth_from_world * p_world;
         let Ok(uv) = self.camera.project(&p) else {
             return false;
         };
-        let (u, v) = (uv.x.round() as usize, uv.y.round() as usize);
-        match self.z_m.get(v * self.camera.width as usize + u) {
-            Some(&z) if z > 0.0 => z as f64 > p.z + tolerance_m,
-            _ => false,
+        let (u, v) = (uv.x.round() as i64, uv.y.round() as i64);
+        self.free_around(u, v, p.z + tolerance_m, margin_px)
+    }
+
+    /// Whether every pixel within `margin_px` of (u, v) measured depth beyond `z_m`: a vertex
+    /// at a silhouette, whose pixel may miss the body by a pixel, is not seen through.
+    fn free_around(&self, u: i64, v: i64, z_m: f64, margin_px: i64) -> bool {
+        (-margin_px..=margin_px).all(|dv| (-margin_px..=margin_px).all(|du| self.free_at(u + du, v + dv, z_m)))
+    }
+
+    /// Whether pixel (u, v) measured depth beyond `z_m` (no measurement, or outside: no).
+    fn free_at(&self, u: i64, v: i64, z_m: f64) -> bool {
+        let (w, h) = (self.camera.width as i64, self.camera.height as i64);
+        if u < 0 || v < 0 || u >= w || v >= h {
+            return false;
         }
+        let z = self.z_m[(v * w + u) as usize];
+        z > 0.0 && z as f64 > z_m
+    }
+
+    /// Where `p_world` would leave the space this camera saw through: at the same depth,
+    /// behind the nearest pixel within `radius_px` (Chebyshev rings, nearest first in image
+    /// distance) that did not measure depth beyond it. None when the camera did not see through
+    /// the point, or no such pixel is that near.
+    fn exit(&self, p_world: &Point3, tolerance_m: f64, margin_px: i64, radius_px: i64) -> Option<Point3> {
+        let p = self.depth_from_world * p_world;
+        let uv = self.camera.project(&p).ok()?;
+        let (u0, v0) = (uv.x.round() as i64, uv.y.round() as i64);
+        let z = p.z + tolerance_m;
+        if !self.free_around(u0, v0, z, margin_px) {
+            return None;
+        }
+        for r in 1..=radius_px {
+            let mut best: Option<(i64, i64, i64)> = None;
+            for dv in -r..=r {
+                for du in -r..=r {
+                    if du.abs().max(dv.abs()) != r || self.free_at(u0 + du, v0 + dv, z) {
+                        continue;
+                    }
+                    let (u, v) = (u0 + du, v0 + dv);
+                    if u < 0 || v < 0 || u >= self.camera.width as i64 || v >= self.camera.height as i64 {
+                        continue;
+                    }
+                    let d2 = du * du + dv * dv;
+                    if best.is_none_or(|b| d2 < b.2) {
+                        best = Some((u, v, d2));
+                    }
+                }
+            }
+            if let Some((u, v, _)) = best {
+                let q_depth = self.camera.unproject(&crate::geom::Point2::new(u as f64, v as f64), p.z);
+                return Some(self.depth_from_world.inverse() * q_depth);
+            }
+        }
+        None
     }
 }
 
@@ -66,6 +116,10 @@ pub struct FreeSpace {
     /// Measured depth must lie this far beyond a vertex (m) for the camera to have seen
     /// through it (depth noise, clothing and the silhouette's mixed pixels stay below it).
     pub tolerance_m: f64,
+    /// The fit's free-space term ([`FreeSpace::exits`]) pulls a vertex only where every pixel
+    /// within this many of its own (depth pixels) saw through it: a vertex at a silhouette,
+    /// whose pixel may miss the body by a pixel, is not pulled.
+    pub margin_px: u32,
 }
 
 impl FreeSpace {
@@ -74,9 +128,19 @@ impl FreeSpace {
         let hit = subset
             .iter()
             .filter_map(|&i| vertices.get(i))
-            .filter(|v| self.views.iter().any(|view| view.sees_through(v, self.tolerance_m)))
+            .filter(|v| self.views.iter().any(|view| view.sees_through(v, self.tolerance_m, 0)))
             .count();
         hit as f64 / subset.len().max(1) as f64
+    }
+
+    /// Per camera that saw through `p_world`: the nearest point at the same depth behind a
+    /// pixel within `radius_px` that did not (see the free-space term of the fit,
+    /// [`super::ResearchConfig::free_space_fit_weight`]).
+    pub fn exits(&self, p_world: &Point3, radius_px: i64) -> Vec<Point3> {
+        self.views
+            .iter()
+            .filter_map(|v| v.exit(p_world, self.tolerance_m, self.margin_px as i64, radius_px))
+            .collect()
     }
 }
 
@@ -95,6 +159,7 @@ mod tests {
                 z_m,
             }],
             tolerance_m: 0.1,
+            margin_px: 0,
         }
     }
 
@@ -115,6 +180,28 @@ mod tests {
         fs.views[0].z_m.iter_mut().for_each(|z| *z = 0.0);
         let v = vec![Point3::new(0.0, 0.0, 2.0), Point3::new(50.0, 0.0, 2.0), Point3::new(0.0, 0.0, -1.0)];
         assert_eq!(fs.seen_through_fraction(&v, &[0, 1, 2]), 0.0);
+    }
+
+    #[test]
+    fn a_vertex_in_free_space_exits_beside_the_nearest_occupied_pixel_at_its_depth() {
+        // The wall at 3 m, and a post in front of it (1.5 m) from column 40 on.
+        let mut fs = wall();
+        for v in 0..48 {
+            for u in 40..64 {
+                fs.views[0].z_m[v * 64 + u] = 1.5;
+            }
+        }
+        // Column 36 (u = 50 x / z + 31.5), 2 m away: 4 px from the post.
+        let x = Point3::new(4.5 * 2.0 / 50.0, 0.0, 2.0);
+        let exits = fs.exits(&x, 10);
+        assert_eq!(exits.len(), 1);
+        let e = exits[0];
+        assert!((e.z - 2.0).abs() < 1e-9, "{e:?}");
+        let u = 50.0 * e.x / e.z + 31.5;
+        assert!((u - 40.0).abs() < 1e-9, "exit column {u}");
+        // Too far from the post for the radius: no exit; behind the post: not in free space.
+        assert!(fs.exits(&x, 3).is_empty());
+        assert!(fs.exits(&Point3::new(0.5, 0.0, 2.0), 10).is_empty());
     }
 
     #[test]

@@ -75,7 +75,7 @@ pub enum Ablation {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SideMode {
-    /// Resolve sides when the cloud has limb labels but no right-side label (default).
+    /// Resolve sides when the cloud has limb labels but no right-side label.
     Auto,
     /// Trust the labels' sides.
     AsLabelled,
@@ -85,6 +85,7 @@ pub enum SideMode {
     /// geometry — and keep the fit with the lower side test score (see
     /// [`ResearchConfig::side_test_weight`]): a parser that hands some of a limb's points to
     /// the other side pulls a sided fit's limb away, while a side-free fit follows the points.
+    /// Labels without sides are resolved as with `auto`. The default.
     Test,
 }
 
@@ -327,6 +328,9 @@ pub struct ResearchConfig {
     /// nearest fitted vertex of the point's part group (a limb's two sides together), plus this
     /// for every point whose nearest vertex is on the other side from its label.
     pub side_test_weight: f64,
+    /// The side-free fit is kept only when its score is lower than the sided fit's by more
+    /// than this fraction.
+    pub side_test_margin: f64,
     /// After the fit, each limb (arm or leg, from the shoulder or hip) is reset to the pose
     /// prior's mean (the rest pose without a prior) and re-fitted warm; the re-fit is kept
     /// where its side test score (see `side_test_weight`) is lower by more than
@@ -335,11 +339,28 @@ pub struct ResearchConfig {
     pub limb_test: bool,
     /// See `limb_test`.
     pub limb_test_margin: f64,
+    /// With depth views, a warm-started fit's limb is tested only when at least this fraction
+    /// of its vertices was seen through (see `free_space_weight`); 0 = every limb. Cold fits
+    /// test every limb.
+    pub limb_test_min_seen_through: f64,
+    /// With depth views, a warm-started side test fits without sides only when at least this
+    /// fraction of the fit as labelled was seen through; 0 = always. Cold fits always do.
+    pub side_test_min_seen_through: f64,
     /// The side and limb tests add this times the fraction of the body's vertices that a
     /// depth camera saw through ([`FreeSpace`]; where the caller gives the depth views).
     pub free_space_weight: f64,
     /// A camera saw through a vertex when its measured depth lies this far beyond it (m).
     pub free_space_tolerance_m: f64,
+    /// Weight of the fit's free-space term (m² per unit, as the data term; 0 = off): with
+    /// depth views, every vertex a camera saw through is pulled sideways, at its depth, to
+    /// the nearest pixel within `free_space_radius_px` that did not see through it (a hinge:
+    /// no pull once it is out).
+    pub free_space_fit_weight: f64,
+    /// See `free_space_fit_weight` (depth pixels).
+    pub free_space_radius_px: u32,
+    /// The free-space term pulls a vertex only where every depth pixel within this many of the
+    /// vertex's pixel measured beyond it (silhouette vertices may miss the body by a pixel).
+    pub free_space_margin_px: u32,
     /// Fit the shape coefficients (else they stay at the warm start / zero).
     pub fit_betas: bool,
     /// Free joints by name (global orient is always the root); `None` = the model's body joints.
@@ -350,13 +371,19 @@ impl Default for ResearchConfig {
     fn default() -> Self {
         ResearchConfig {
             ablation: Ablation::Full,
-            sides: SideMode::Auto,
+            sides: SideMode::Test,
             robust_start_m: 0.05,
             side_test_weight: 0.5,
-            limb_test: false,
+            side_test_margin: 0.02,
+            limb_test: true,
             limb_test_margin: 0.01,
+            limb_test_min_seen_through: 0.05,
+            side_test_min_seen_through: 0.04,
             free_space_weight: 2.0,
             free_space_tolerance_m: 0.1,
+            free_space_fit_weight: 0.0,
+            free_space_radius_px: 20,
+            free_space_margin_px: 1,
             fit_betas: true,
             free_joints: None,
         }
@@ -412,9 +439,13 @@ impl FitConfig {
             ("optimiser.rel_tolerance", self.optimiser.rel_tolerance),
             ("research.robust_start_m", self.research.robust_start_m),
             ("research.side_test_weight", self.research.side_test_weight),
+            ("research.side_test_margin", self.research.side_test_margin),
             ("research.limb_test_margin", self.research.limb_test_margin),
+            ("research.limb_test_min_seen_through", self.research.limb_test_min_seen_through),
+            ("research.side_test_min_seen_through", self.research.side_test_min_seen_through),
             ("research.free_space_weight", self.research.free_space_weight),
             ("research.free_space_tolerance_m", self.research.free_space_tolerance_m),
+            ("research.free_space_fit_weight", self.research.free_space_fit_weight),
         ] {
             if !nonneg(v) {
                 return bad(f, "must be finite and non-negative");

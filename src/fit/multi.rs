@@ -332,7 +332,7 @@ pub fn fit_frame_seen(fitter: &Fitter, persons: &[PersonInput], seen: Option<&Fr
                     }
                 } else {
                     match first[i].as_ref() {
-                        Ok(f) => fitter.refit(pts, f, &[], i, config.multi_person.contact_outer_iterations),
+                        Ok(f) => fitter.refit(pts, f, &[], i, config.multi_person.contact_outer_iterations, seen),
                         Err(_) => fitter.fit_rounds(pts, None, &[], i, config.multi_person.contact_outer_iterations, true, false),
                     }
                 })
@@ -384,7 +384,14 @@ pub fn fit_frame_seen(fitter: &Fitter, persons: &[PersonInput], seen: Option<&Fr
                     }
                     let first_fit = first[i].as_ref().ok()?;
                     let others: Vec<OtherBody> = contacts[i].iter().filter_map(|&j| bodies[j].clone()).collect();
-                    Some(fitter.refit(points_of(i), first_fit, &others, i, config.multi_person.contact_outer_iterations))
+                    Some(fitter.refit(
+                        points_of(i),
+                        first_fit,
+                        &others,
+                        i,
+                        config.multi_person.contact_outer_iterations,
+                        seen,
+                    ))
                 })
                 .collect();
             first

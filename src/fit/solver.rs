@@ -40,7 +40,7 @@ const SIDE_TEST_POINTS: usize = 3000;
 
 /// The settings of one stage of a fit ([`Fitter::fit_rounds`]).
 #[derive(Clone, Copy, Debug)]
-struct Rounds {
+struct Rounds<'s> {
     /// Correspondence rounds of the full stage.
     outer: usize,
     /// Use the pose prior's mixture components (else its single Gaussian).
@@ -49,6 +49,9 @@ struct Rounds {
     hold: bool,
     /// Limb points match either side's vertices of their Pascal group.
     unsided: bool,
+    /// The depth views: vertices in their free space are pulled out of it
+    /// (`free_space_fit_weight`).
+    seen: Option<&'s FreeSpace>,
 }
 
 /// The canonical part of every point (an unknown id reads as background).
@@ -214,7 +217,7 @@ struct Corr {
     outside_weight: f64,
 }
 
-struct Prepared {
+struct Prepared<'s> {
     /// Subsampled points: position and part id used for matching (0 = any part).
     pts: Vec<(Vector3, usize)>,
     /// Per canonical part: up to `COVER_POINTS` of its points, to measure how much of the part
@@ -224,6 +227,18 @@ struct Prepared {
     mixture: bool,
     /// The warm start is the previous frame's fit: joints the cameras do not see hold it.
     hold: bool,
+    /// The depth views whose free space the fit keeps out of (`free_space_fit_weight`).
+    seen: Option<&'s FreeSpace>,
+}
+
+/// What the second stage of a fit inherits from the first.
+#[derive(Clone, Copy)]
+struct Stage2<'s> {
+    /// The warm start is the previous frame's fit.
+    hold: bool,
+    /// The first stage used the pose prior's mixture already.
+    mixture_done: bool,
+    seen: Option<&'s FreeSpace>,
 }
 
 impl<'m> Fitter<'m> {
@@ -464,7 +479,7 @@ impl<'m> Fitter<'m> {
         p
     }
 
-    fn prepare(&self, pts: &[Vector3], classes: &[usize], use_parts: bool) -> Prepared {
+    fn prepare(&self, pts: &[Vector3], classes: &[usize], use_parts: bool) -> Prepared<'static> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.cfg.optimiser.seed);
         let mut by_part: Vec<Vec<usize>> = vec![Vec::new(); NUM_CLASSES];
         for (i, &k) in classes.iter().enumerate() {
@@ -508,6 +523,7 @@ impl<'m> Fitter<'m> {
             cover_pts,
             mixture: false,
             hold: false,
+            seen: None,
         }
     }
 
@@ -540,8 +556,18 @@ impl<'m> Fitter<'m> {
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
         let fit = if testing {
             // The side test: both fits, the lower score kept. A failure of one leaves the other.
-            let as_labelled = self.fit_sided(points, warm, others, person, false);
-            let resolved = self.fit_sided(points, warm, others, person, true);
+            // The side-free fit only where the cameras saw through the fit as labelled.
+            let as_labelled = self.fit_sided(points, warm, others, person, false, seen);
+            let suspect = |f: &FitResult| {
+                warm.is_none()
+                    || seen.is_none_or(|fs| {
+                        fs.seen_through_fraction(&f.output.vertices, &self.anchors[0]) >= self.cfg.research.side_test_min_seen_through
+                    })
+            };
+            let resolved = match &as_labelled {
+                Ok(a) if !suspect(a) => Err(FitError::Diverged { person }),
+                _ => self.fit_sided(points, warm, others, person, true, seen),
+            };
             match (as_labelled, resolved) {
                 (Ok(mut a), Ok(mut b)) => {
                     let scores = vec![
@@ -550,7 +576,7 @@ impl<'m> Fitter<'m> {
                     ];
                     a.report.side_test_scores = scores.clone();
                     b.report.side_test_scores = scores.clone();
-                    if scores[1] < scores[0] {
+                    if scores[1] < scores[0] * (1.0 - self.cfg.research.side_test_margin) {
                         b
                     } else {
                         a
@@ -560,7 +586,7 @@ impl<'m> Fitter<'m> {
                 (Err(_), b) => b?,
             }
         } else {
-            self.fit_sided(points, warm, others, person, self.unsided_for(&labels))?
+            self.fit_sided(points, warm, others, person, self.unsided_for(&labels), seen)?
         };
         if !(testing || (self.cfg.research.limb_test && full)) {
             return Ok(fit);
@@ -614,6 +640,14 @@ impl<'m> Fitter<'m> {
             if joints.is_empty() {
                 continue;
             }
+            // Only limbs the cameras saw through (where there are depth views to say so).
+            if let (Some(fs), true) = (seen, best.report.warm_started) {
+                let anchors: Vec<usize> = limb.iter().flat_map(|p| self.anchors[*p as usize].iter().copied()).collect();
+                if fs.seen_through_fraction(&best.output.vertices, &anchors) < self.cfg.research.limb_test_min_seen_through {
+                    scores.push(f64::NAN);
+                    continue;
+                }
+            }
             let mut start = best.params.clone();
             for &j in &joints {
                 start.pose[j] = self.reference_pose(j);
@@ -623,6 +657,7 @@ impl<'m> Fitter<'m> {
                 mixture: true,
                 hold: false,
                 unsided: best.report.sides_resolved,
+                seen,
             };
             let Ok(mut refit) = self.rounds(points, Some(&start), others, person, rounds) else {
                 scores.push(f64::INFINITY);
@@ -651,6 +686,7 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
         unsided: bool,
+        seen: Option<&FreeSpace>,
     ) -> Result<FitResult, FitError> {
         let hold = warm.is_some();
         let outer = match warm {
@@ -670,9 +706,20 @@ impl<'m> Fitter<'m> {
                 mixture: single,
                 hold,
                 unsided,
+                seen,
             },
         )?;
-        self.second_stage(points, first, others, person, hold, single)
+        self.second_stage(
+            points,
+            first,
+            others,
+            person,
+            Stage2 {
+                hold,
+                mixture_done: single,
+                seen,
+            },
+        )
     }
 
     /// Whether the configured side mode lets limb points match either side for these labels.
@@ -694,6 +741,13 @@ impl<'m> Fitter<'m> {
         self.side_test_score(out, pts, labels) + self.cfg.research.free_space_weight * free
     }
 
+    /// The positions of class `k`'s anchor vertices in `out`, and their k-d tree.
+    fn anchor_tree(&self, out: &BodyOutput, k: usize) -> (Vec<Vector3>, Tree) {
+        let pos: Vec<Vector3> = self.anchors[k].iter().map(|&a| out.vertices[a].coords).collect();
+        let tree = tree_of(&pos);
+        (pos, tree)
+    }
+
     /// The side test's score of a fitted body (lower is better; see
     /// [`super::ResearchConfig::side_test_weight`]) over at most `SIDE_TEST_POINTS` of the
     /// labelled points (an even stride).
@@ -711,8 +765,7 @@ impl<'m> Fitter<'m> {
             if ix.is_empty() || self.anchors[k].is_empty() {
                 continue;
             }
-            let anchor_pos: Vec<Vector3> = self.anchors[k].iter().map(|&a| out.vertices[a].coords).collect();
-            let tree = tree_of(&anchor_pos);
+            let (_, tree) = self.anchor_tree(out, k);
             for &i in ix {
                 let q = pts[i];
                 let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
@@ -737,13 +790,13 @@ impl<'m> Fitter<'m> {
         first: FitResult,
         others: &[OtherBody],
         person: usize,
-        hold: bool,
-        mixture_done: bool,
+        stage: Stage2,
     ) -> Result<FitResult, FitError> {
         // The centroid-only ablation has no full fit, so no re-fit either.
         let relabel = self.cfg.research.ablation != Ablation::CentroidOnly
             && first.report.relabelled_fraction >= self.cfg.refinement.relabel_refit_min_fraction
             && first.refined_labels.len() == points.len();
+        let Stage2 { hold, mixture_done, seen } = stage;
         let mixture = !mixture_done
             && self.cfg.priors.pose_prior_weight > 0.0
             && self.cfg.research.ablation != Ablation::CentroidOnly
@@ -769,6 +822,7 @@ impl<'m> Fitter<'m> {
             mixture: true,
             hold,
             unsided,
+            seen,
         };
         let Ok(mut second) = self.rounds(input, Some(&first.params), others, person, rounds) else {
             return Ok(first);
@@ -811,6 +865,7 @@ impl<'m> Fitter<'m> {
                 mixture,
                 hold,
                 unsided,
+                seen: None,
             },
         )
     }
@@ -824,12 +879,14 @@ impl<'m> Fitter<'m> {
         others: &[OtherBody],
         person: usize,
         outer: usize,
+        seen: Option<&FreeSpace>,
     ) -> Result<FitResult, FitError> {
         let rounds = Rounds {
             outer,
             mixture: true,
             hold: from.report.warm_started,
             unsided: from.report.sides_resolved,
+            seen,
         };
         let mut r = self.rounds(points, Some(&from.params), others, person, rounds)?;
         r.report.side_test_scores = from.report.side_test_scores.clone();
@@ -850,6 +907,7 @@ impl<'m> Fitter<'m> {
             mixture,
             hold,
             unsided,
+            seen,
         } = rounds;
         let t0 = Instant::now();
         let cpu0 = thread_cpu_ns();
@@ -882,6 +940,7 @@ impl<'m> Fitter<'m> {
             .collect();
         let mut prep = self.prepare(&pts, &classes, use_parts);
         prep.mixture = mixture;
+        prep.seen = seen;
         prep.hold = hold && warm.is_some();
         let ti = Instant::now();
         let mut centroid_iterations = 0;
@@ -1272,8 +1331,7 @@ impl<'m> Fitter<'m> {
             if ix.is_empty() || self.anchors[k].is_empty() {
                 continue;
             }
-            let anchor_pos: Vec<Vector3> = self.anchors[k].iter().map(|&a| out.vertices[a].coords).collect();
-            let tree = tree_of(&anchor_pos);
+            let (anchor_pos, tree) = self.anchor_tree(out, k);
             for &i in ix {
                 let q = prep.pts[i].0;
                 let nn = tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y, q.z]);
@@ -1347,7 +1405,36 @@ impl<'m> Fitter<'m> {
                 }
             }
         }
+        if let (Some(fs), true) = (prep.seen, self.cfg.research.free_space_fit_weight > 0.0) {
+            corr.extend(self.free_space_rows(fs, out));
+        }
         corr
+    }
+
+    /// Free-space rows: every anchor vertex that a depth camera saw through is pulled, as a
+    /// hinge, towards the nearest point at its depth behind a pixel that did not see through
+    /// it (within `free_space_radius_px`), until it passes that point.
+    fn free_space_rows(&self, fs: &FreeSpace, out: &BodyOutput) -> Vec<Corr> {
+        let mut rows = Vec::new();
+        for &a in &self.anchors[0] {
+            let x = out.vertices[a];
+            for exit in fs.exits(&x, self.cfg.research.free_space_radius_px as i64) {
+                let to_exit = exit - x;
+                let Some(n) = to_exit.try_normalize(1e-9) else { continue };
+                rows.push(Corr {
+                    vertex: a,
+                    target: exit.coords,
+                    normal: n,
+                    weight: 0.0,
+                    hinge: true,
+                    data: false,
+                    outside_weight: 1.0,
+                });
+            }
+        }
+        let w = self.cfg.research.free_space_fit_weight / self.anchors[0].len().max(1) as f64;
+        rows.iter_mut().for_each(|r| r.weight = w);
+        rows
     }
 
     /// Weight factor of a data row by side: a cloud point more than `outside_band_m` outside the

@@ -259,7 +259,8 @@ pub(super) fn inputs<'a>(rig: &'a Rig, views: &'a [ViewResult]) -> Vec<ViewInput
 /// The views' depth maps for the fitter's side and limb tests (None when neither runs).
 fn free_space(rig: &Rig, views: &[ViewResult], cfg: &crate::fit::FitConfig) -> Option<crate::fit::FreeSpace> {
     let r = &cfg.research;
-    if !(r.limb_test || r.sides == crate::fit::SideMode::Test) || r.free_space_weight <= 0.0 {
+    let tests = (r.limb_test || r.sides == crate::fit::SideMode::Test) && r.free_space_weight > 0.0;
+    if !tests && r.free_space_fit_weight <= 0.0 {
         return None;
     }
     let views = views
@@ -279,6 +280,7 @@ fn free_space(rig: &Rig, views: &[ViewResult], cfg: &crate::fit::FitConfig) -> O
     Some(crate::fit::FreeSpace {
         views,
         tolerance_m: r.free_space_tolerance_m,
+        margin_px: r.free_space_margin_px,
     })
 }
 
