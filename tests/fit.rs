@@ -894,8 +894,9 @@ fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
     );
     assert!(v2v1 < v2v1_without + 5.0, "the donor's fit: {v2v1:.1} vs {v2v1_without:.1} mm");
     // The next frame, warm from this one, fusion again giving the shin away: the claimant is
-    // fitted from its last fit too (which holds the shin where the claim put it) and keeps
-    // the better, so the track does not restart cold every frame.
+    // fitted from its last fit too (which holds the shin where the claim put it) and from its
+    // part centroids, and keeps the lower objective; either way the shin stays where the claim
+    // put it. (With the side and limb tests the cold fit finds it as well, 3 mm, and may win.)
     let first = fit::fit_frame(m, &inputs, &FitConfig::default()).unwrap();
     let next: Vec<fit::PersonInput> = inputs
         .iter()
@@ -910,7 +911,11 @@ fn a_shin_fusion_gave_to_the_neighbour_is_claimed_back() {
     let ankle_next = (claimant.output.joints[ankle] - gts[0].gt.joints[ankle]).norm() * 1e3;
     eprintln!("next frame: ankle {ankle_next:.0} mm, warm {}", claimant.report.warm_started);
     assert!(frame.claims.iter().any(|c| c.to == 0 && c.part == Part::LowerLegRight as u8));
-    assert!(claimant.report.warm_started && ankle_next < 60.0, "ankle {ankle_next:.0} mm");
+    assert!(
+        ankle_next < 60.0,
+        "ankle {ankle_next:.0} mm (warm: {})",
+        claimant.report.warm_started
+    );
 }
 
 /// Data cost of a body against labelled points, of the fitter's form: the mean over the
