@@ -155,24 +155,39 @@ fn ray_key(cam: &PinholeCamera) -> RayKey {
     (cam.width, cam.height, k)
 }
 
+/// Per-pixel tables of a camera (its rays), computed once per exact set of intrinsics and
+/// shared by every caller; at most 64 cameras are kept. One `static` per kind of table.
+pub(crate) struct RayTables<T>(OnceLock<Mutex<HashMap<RayKey, Arc<Vec<T>>>>>);
+
+impl<T> RayTables<T> {
+    pub(crate) const fn new() -> Self {
+        RayTables(OnceLock::new())
+    }
+
+    /// `cam`'s table, from `compute` the first time.
+    pub(crate) fn get(&self, cam: &PinholeCamera, compute: impl FnOnce(&PinholeCamera) -> Vec<T>) -> Arc<Vec<T>> {
+        let cache = self.0.get_or_init(|| Mutex::new(HashMap::new()));
+        let key = ray_key(cam);
+        if let Ok(map) = cache.lock() {
+            if let Some(t) = map.get(&key) {
+                return t.clone();
+            }
+        }
+        let table = Arc::new(compute(cam));
+        if let Ok(mut map) = cache.lock() {
+            if map.len() >= 64 {
+                map.clear();
+            }
+            map.insert(key, table.clone());
+        }
+        table
+    }
+}
+
 /// Ray tables shared across calls of [`backproject`] (keyed by the exact intrinsics).
 fn cached_ray_table(cam: &PinholeCamera) -> Arc<Vec<[f32; 2]>> {
-    static CACHE: OnceLock<Mutex<HashMap<RayKey, Arc<Vec<[f32; 2]>>>>> = OnceLock::new();
-    let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
-    let key = ray_key(cam);
-    if let Ok(map) = cache.lock() {
-        if let Some(t) = map.get(&key) {
-            return t.clone();
-        }
-    }
-    let table = Arc::new(compute_ray_table(cam));
-    if let Ok(mut map) = cache.lock() {
-        if map.len() >= 64 {
-            map.clear();
-        }
-        map.insert(key, table.clone());
-    }
-    table
+    static TABLES: RayTables<[f32; 2]> = RayTables::new();
+    TABLES.get(cam, compute_ray_table)
 }
 
 /// Back-projection for one RGB-D camera with its ray table precomputed.

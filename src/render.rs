@@ -10,6 +10,7 @@ use crate::body::BodyModel;
 use crate::calib::PinholeCamera;
 use crate::geom::{Isometry3, Point3};
 use crate::image::LabelImage;
+use crate::project::RayTables;
 use crate::sim::mesh::{vertex_normals, Material, Mesh};
 pub use crate::sim::raster::ray_table;
 use crate::sim::raster::{rasterize, RasterOptions, RenderScene};
@@ -60,25 +61,16 @@ fn body_mesh(model: &BodyModel, body: &FittedBody) -> Mesh {
 }
 
 /// Renders `bodies` (fits of `model`) into `camera` placed at `world_from_cam`. Bodies whose
-/// vertex count is not the model's are skipped (they cannot carry its faces).
+/// vertex count is not the model's are skipped (they cannot carry its faces). The camera's ray
+/// table is computed once per camera and shared by later calls.
 pub fn render_bodies(model: &BodyModel, bodies: &[FittedBody], camera: &PinholeCamera, world_from_cam: &Isometry3) -> BodyRender {
-    render_bodies_with_rays(model, bodies, camera, world_from_cam, &ray_table(camera))
-}
-
-/// [`render_bodies`] with the camera's ray table ([`ray_table`]) given, for callers that render
-/// into the same camera every frame.
-pub fn render_bodies_with_rays(
-    model: &BodyModel,
-    bodies: &[FittedBody],
-    camera: &PinholeCamera,
-    world_from_cam: &Isometry3,
-    rays: &[[f64; 2]],
-) -> BodyRender {
+    static RAYS: RayTables<[f64; 2]> = RayTables::new();
+    let rays = RAYS.get(camera, ray_table);
     let mut scene = RenderScene::new(vec![Material::solid([0.5; 3])]);
     for b in bodies.iter().filter(|b| b.vertices.len() == model.num_vertices()) {
         scene.add(&body_mesh(model, b));
     }
-    let vis = rasterize(&scene, camera, &world_from_cam.inverse(), rays, &RasterOptions::default());
+    let vis = rasterize(&scene, camera, &world_from_cam.inverse(), &rays, &RasterOptions::default());
     let (parts, instances) = label_images(&scene, &vis, camera.width, camera.height, 1);
     BodyRender {
         width: camera.width,

@@ -554,44 +554,16 @@ impl<'m> Fitter<'m> {
         let full = self.cfg.research.ablation == Ablation::Full;
         let testing = self.cfg.research.sides == SideMode::Test && full && !needs_side_resolution(&labels);
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
+        let limbs = self.cfg.research.limb_test && full;
         let fit = if testing {
-            // The side test: both fits, the lower score kept. A failure of one leaves the other.
-            // The side-free fit only where the cameras saw through the fit as labelled.
-            let as_labelled = self.fit_sided(points, warm, others, person, false, seen);
-            let suspect = |f: &FitResult| {
-                warm.is_none()
-                    || seen.is_none_or(|fs| {
-                        fs.seen_through_fraction(&f.output.vertices, &self.anchors[0]) >= self.cfg.research.side_test_min_seen_through
-                    })
-            };
-            let resolved = match &as_labelled {
-                Ok(a) if !suspect(a) => Err(FitError::Diverged { person }),
-                _ => self.fit_sided(points, warm, others, person, true, seen),
-            };
-            match (as_labelled, resolved) {
-                (Ok(mut a), Ok(mut b)) => {
-                    let scores = vec![
-                        self.test_score(&a.output, &pts, &labels, seen),
-                        self.test_score(&b.output, &pts, &labels, seen),
-                    ];
-                    a.report.side_test_scores = scores.clone();
-                    b.report.side_test_scores = scores.clone();
-                    if scores[1] < scores[0] * (1.0 - self.cfg.research.side_test_margin) {
-                        b
-                    } else {
-                        a
-                    }
-                }
-                (a, Err(_)) => a?,
-                (Err(_), b) => b?,
-            }
+            self.side_test(points, &pts, &labels, warm, others, person, seen)?
         } else {
             self.fit_sided(points, warm, others, person, self.unsided_for(&labels), seen)?
         };
-        if !(testing || (self.cfg.research.limb_test && full)) {
+        if !(testing || limbs) {
             return Ok(fit);
         }
-        let mut fit = if self.cfg.research.limb_test && full {
+        let mut fit = if limbs {
             self.limb_test(points, &pts, &labels, fit, others, person, seen)
         } else {
             fit
@@ -603,6 +575,45 @@ impl<'m> Fitter<'m> {
             _ => None,
         };
         Ok(fit)
+    }
+
+    /// The side test ([`SideMode::Test`]) of `points` (positions `pts`, labels `labels`): the
+    /// fit as labelled and, where it is cold or the cameras saw through it, a side-free fit;
+    /// the lower score is kept. A failure of one leaves the other.
+    #[allow(clippy::too_many_arguments)]
+    fn side_test(
+        &self,
+        points: &[LabelledPoint],
+        pts: &[Vector3],
+        labels: &[Part],
+        warm: Option<&BodyParams>,
+        others: &[OtherBody],
+        person: usize,
+        seen: Option<&FreeSpace>,
+    ) -> Result<FitResult, FitError> {
+        let mut a = match self.fit_sided(points, warm, others, person, false, seen) {
+            Ok(a) => a,
+            Err(_) => return self.fit_sided(points, warm, others, person, true, seen),
+        };
+        let free_a = self.seen_through(&a.output, seen);
+        if warm.is_some() && seen.is_some() && free_a < self.cfg.research.side_test_min_seen_through {
+            return Ok(a);
+        }
+        let Ok(mut b) = self.fit_sided(points, warm, others, person, true, seen) else {
+            return Ok(a);
+        };
+        let free_b = self.seen_through(&b.output, seen);
+        let scores = vec![
+            self.test_score(&a.output, pts, labels, free_a),
+            self.test_score(&b.output, pts, labels, free_b),
+        ];
+        a.report.side_test_scores = scores.clone();
+        b.report.side_test_scores = scores.clone();
+        Ok(if scores[1] < scores[0] * (1.0 - self.cfg.research.side_test_margin) {
+            b
+        } else {
+            a
+        })
     }
 
     /// The limb test ([`super::ResearchConfig::limb_test`]) on the fit `best` of `points`
@@ -625,7 +636,7 @@ impl<'m> Fitter<'m> {
             [UpperLegLeft, LowerLegLeft, FootLeft],
             [UpperLegRight, LowerLegRight, FootRight],
         ];
-        let mut best_score = self.test_score(&best.output, pts, labels, seen);
+        let mut best_score = self.test_score(&best.output, pts, labels, self.seen_through(&best.output, seen));
         let mut scores = vec![best_score];
         let mut kept = 0;
         for limb in LIMBS {
@@ -663,7 +674,7 @@ impl<'m> Fitter<'m> {
                 scores.push(f64::INFINITY);
                 continue;
             };
-            let s = self.test_score(&refit.output, pts, labels, seen);
+            let s = self.test_score(&refit.output, pts, labels, self.seen_through(&refit.output, seen));
             scores.push(s);
             if s < best_score * (1.0 - self.cfg.research.limb_test_margin) {
                 refit.report.follows(&best.report);
@@ -732,13 +743,16 @@ impl<'m> Fitter<'m> {
             }
     }
 
-    /// The score of the side and limb tests (lower is better): [`Fitter::side_test_score`] plus
-    /// `free_space_weight` times the fraction of the body's anchor vertices that a depth
-    /// camera saw through.
-    fn test_score(&self, out: &BodyOutput, pts: &[Vector3], labels: &[Part], seen: Option<&FreeSpace>) -> f64 {
-        let free = seen.map_or(0.0, |fs| fs.seen_through_fraction(&out.vertices, &self.anchors[0]));
+    /// The fraction of the body's anchor vertices that a depth camera saw through (0 without
+    /// depth views).
+    fn seen_through(&self, out: &BodyOutput, seen: Option<&FreeSpace>) -> f64 {
+        seen.map_or(0.0, |fs| fs.seen_through_fraction(&out.vertices, &self.anchors[0]))
+    }
 
-        self.side_test_score(out, pts, labels) + self.cfg.research.free_space_weight * free
+    /// The score of the side and limb tests (lower is better): [`Fitter::side_test_score`] plus
+    /// `free_space_weight` times `seen_through` ([`Fitter::seen_through`] of the same body).
+    fn test_score(&self, out: &BodyOutput, pts: &[Vector3], labels: &[Part], seen_through: f64) -> f64 {
+        self.side_test_score(out, pts, labels) + self.cfg.research.free_space_weight * seen_through
     }
 
     /// The positions of class `k`'s anchor vertices in `out`, and their k-d tree.

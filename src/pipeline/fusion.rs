@@ -4,7 +4,7 @@
 //! bodies. It needs the rig (for the cameras' poses) and the body model; nothing else.
 
 use super::camera::{CameraNote, ViewImages, ViewResult};
-use super::prior::{apply_prior, explained_fraction, next_prior, PriorBody, PriorCandidate, RayCache};
+use super::prior::{apply_prior, explained_fraction, next_prior, PriorBody, PriorCandidate};
 use super::prior::{PriorConfig, PriorStats};
 use super::track::{TrackId, Tracker};
 use super::{CameraReport, FrameReport, FrameResult, PersonFitSummary, PipelineConfig, PipelineError};
@@ -44,8 +44,6 @@ pub struct FusionStage<'m> {
     tracker: Tracker,
     /// The predicted bodies for the next frame set (`prior.enabled`; empty on the first).
     prior: Vec<PriorBody>,
-    /// The depth cameras' ray tables for the prior's renders.
-    prior_rays: RayCache,
 }
 
 impl<'m> FusionStage<'m> {
@@ -58,7 +56,6 @@ impl<'m> FusionStage<'m> {
             fit,
             tracker,
             prior: Vec::new(),
-            prior_rays: RayCache::default(),
         }
     }
 
@@ -106,7 +103,7 @@ impl<'m> FusionStage<'m> {
         let tp = Instant::now();
         let prior = std::mem::take(&mut self.prior);
         if let (true, Some(stage)) = (self.cfg.prior.enabled, &self.fit) {
-            let stats = apply_prior(stage.model, &self.rig, &mut self.prior_rays, &prior, &mut views, &self.cfg.prior);
+            let stats = apply_prior(stage.model, &self.rig, &prior, &mut views, &self.cfg.prior);
             if stats.dropped > 0 {
                 report.notes.push(format!(
                     "prior: {} of {} body points no tracked body explains became background",

@@ -20,7 +20,7 @@ use crate::calib::Rig;
 use crate::cloud::{LabelledPoint, NO_PERSON};
 use crate::fit::FitReport;
 use crate::geom::Point3;
-use crate::render::{ray_table, render_bodies_with_rays, BodyRender, FittedBody};
+use crate::render::{render_bodies, BodyRender, FittedBody};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -267,18 +267,11 @@ impl Reach {
 /// predicted bodies of `model`. Views of cameras not in `rig` are left alone. A body that
 /// explains less than `min_explained_fraction` of the body points nearest to it changes
 /// nothing and is listed in [`PriorStats::reinitialised`].
-pub fn apply_prior(
-    model: &BodyModel,
-    rig: &Rig,
-    rays: &mut RayCache,
-    bodies: &[PriorBody],
-    views: &mut [ViewResult],
-    cfg: &PriorConfig,
-) -> PriorStats {
+pub fn apply_prior(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &mut [ViewResult], cfg: &PriorConfig) -> PriorStats {
     if bodies.is_empty() {
         return PriorStats::default();
     }
-    let renders = render_views(model, rig, rays, bodies, views);
+    let renders = render_views(model, rig, bodies, views);
     apply_prior_with_renders(bodies, &renders, views, cfg)
 }
 
@@ -289,13 +282,7 @@ pub struct ViewRender {
 }
 
 /// The predicted bodies rendered into each view's depth camera (None: camera not in the rig).
-/// The depth cameras' ray tables, computed on first use (per rig camera index).
-#[derive(Debug, Default)]
-pub struct RayCache {
-    tables: HashMap<usize, Vec<[f64; 2]>>,
-}
-
-fn render_views(model: &BodyModel, rig: &Rig, rays: &mut RayCache, bodies: &[PriorBody], views: &[ViewResult]) -> Vec<Option<ViewRender>> {
+fn render_views(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &[ViewResult]) -> Vec<Option<ViewRender>> {
     let fitted: Vec<FittedBody> = bodies
         .iter()
         .map(|b| FittedBody {
@@ -308,8 +295,7 @@ fn render_views(model: &BodyModel, rig: &Rig, rays: &mut RayCache, bodies: &[Pri
         .map(|v| {
             let cam = rig.cameras.get(v.camera_index)?;
             let world_from_depth = cam.world_from_depth();
-            let table = rays.tables.entry(v.camera_index).or_insert_with(|| ray_table(&cam.depth));
-            let render = render_bodies_with_rays(model, &fitted, &cam.depth, &world_from_depth, table);
+            let render = render_bodies(model, &fitted, &cam.depth, &world_from_depth);
             Some(ViewRender { render, world_from_depth })
         })
         .collect()
