@@ -248,6 +248,22 @@ fn soft_label_fusion_on_the_sample_relabels_points_and_keeps_the_persons() {
     assert_eq!(soft["persons"]["true"], soft["persons"]["found"]);
 }
 
+/// The fitter's settings that switch the side and limb tests off (the fitter before them).
+const NO_SIDE_OR_LIMB_TESTS: &str = "research:\n  sides: auto\n  limb_test: false\n";
+
+/// `bodyfuse eval` of `rec` with `parser` into `<dir>/<name>`, with `fit_yaml` (written to
+/// `<dir>/<name>.yaml`) as `--fit-config` when given: its `metrics.json`.
+fn eval_with_fit_config(dir: &Path, rec: &Path, parser: &str, name: &str, fit_yaml: Option<&str>) -> serde_json::Value {
+    let (cfg, out) = (dir.join(format!("{name}.yaml")), dir.join(name));
+    let mut a = vec!["eval", rec.to_str().unwrap(), "--parser", parser, "--out", out.to_str().unwrap()];
+    if let Some(yaml) = fit_yaml {
+        std::fs::write(&cfg, yaml).unwrap();
+        a.extend_from_slice(&["--fit-config", cfg.to_str().unwrap()]);
+    }
+    bodyfuse(&a);
+    json(&out.join("metrics.json"))
+}
+
 #[test]
 fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_person_scene() {
     // Two people, one reaching a leg across the other's (simulator, simple scene, seed 21,
@@ -259,15 +275,9 @@ fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_perso
     // fits too (16.1 mm with the second start, 15.8 without), so both runs leave them off.
     let tmp = tempfile::tempdir().unwrap();
     let rec = simulate(tmp.path(), "simple", 21, 2, 4);
-    let no_tests = "research:\n  sides: auto\n  limb_test: false\n";
-    let eval = |name: &str, yaml: &str| {
-        let (cfg, out) = (tmp.path().join(format!("{name}.yaml")), tmp.path().join(name));
-        std::fs::write(&cfg, yaml).unwrap();
-        let (rec, cfg, out) = (rec.to_str().unwrap(), cfg.to_str().unwrap(), out.to_str().unwrap());
-        bodyfuse(&["eval", rec, "--parser", "masks", "--fit-config", cfg, "--out", out]);
-        json(&tmp.path().join(name).join("metrics.json"))
-    };
-    let (on, off) = (eval("on", no_tests), eval("off", &format!("{no_tests}  robust_start_m: 0.0\n")));
+    let off_yaml = format!("{NO_SIDE_OR_LIMB_TESTS}  robust_start_m: 0.0\n");
+    let eval = |name: &str, yaml: &str| eval_with_fit_config(tmp.path(), &rec, "masks", name, Some(yaml));
+    let (on, off) = (eval("on", NO_SIDE_OR_LIMB_TESTS), eval("off", &off_yaml));
     let v2v = |m: &serde_json::Value| m["fit"]["v2v_mm_median"].as_f64().unwrap();
     let (on, off) = (v2v(&on), v2v(&off));
     eprintln!("V2V median: {on:.1} mm with the median start, {off:.1} without");
@@ -288,16 +298,8 @@ fn the_side_and_limb_tests_mend_bodypix_fits_in_a_simulated_crowd() {
     // Measured: V2V median 17.2 mm with the tests (default), 46.2 without.
     let tmp = tempfile::tempdir().unwrap();
     let rec = simulate(tmp.path(), "crowd", 11, 3, 4);
-    let off_cfg = tmp.path().join("off.yaml");
-    std::fs::write(&off_cfg, "research:\n  sides: auto\n  limb_test: false\n").unwrap();
-    let eval = |name: &str, extra: &[&str]| {
-        let out = tmp.path().join(name);
-        let mut a = vec!["eval", rec.to_str().unwrap(), "--parser", "bodypix", "--out", out.to_str().unwrap()];
-        a.extend_from_slice(extra);
-        bodyfuse(&a);
-        json(&out.join("metrics.json"))
-    };
-    let (on, off) = (eval("on", &[]), eval("off", &["--fit-config", off_cfg.to_str().unwrap()]));
+    let eval = |name: &str, yaml: Option<&str>| eval_with_fit_config(tmp.path(), &rec, "bodypix", name, yaml);
+    let (on, off) = (eval("on", None), eval("off", Some(NO_SIDE_OR_LIMB_TESTS)));
     let v2v = |m: &serde_json::Value| m["fit"]["v2v_mm_median"].as_f64().unwrap();
     let (v_on, v_off) = (v2v(&on), v2v(&off));
     eprintln!("V2V median: {v_on:.1} mm with the side and limb tests, {v_off:.1} without");
