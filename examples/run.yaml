@@ -136,9 +136,12 @@ fusion:
 # set's trusted fits are rendered into every depth camera; a body-labelled point that no
 # predicted body explains (not at its pixel's rendered depth and farther than
 # max_body_distance_m from every body) but within max_reach_m of one becomes background.
-# Needs the fit. Off by default (docs/results.md, "The tracked body as a prior").
+# Then the fused cloud's points near their person's predicted body take its part and side,
+# and background points on it join the person (the fit still reads the parser's parts).
+# Needs the fit; nothing happens on the first frame set (docs/results.md, "The tracked body
+# as a prior").
 prior:
-  enabled: false
+  enabled: true
   # A point this close to its pixel's rendered surface, along the depth camera's axis (m), is explained.
   depth_tolerance_m: 0.05
   # A point this close to a predicted body's vertices (m) is explained.
@@ -151,3 +154,11 @@ prior:
   max_relabelled_fraction: 0.4
   # A track whose prior explained less than this fraction of its fused body points gets none next frame set.
   min_explained_fraction: 0.5
+  # The part half: fused body points within part_distance_m of their person's predicted body
+  # take its part, with its side...
+  parts: true
+  part_distance_m: 0.1
+  # ...except where a vertex of the parser's part lies within this beyond the nearest (m; 0: always the body's).
+  part_keep_radius_m: 0.0
+  # Background points this close to a predicted body (m) join its person with its part; 0 = off.
+  claim_distance_m: 0.05

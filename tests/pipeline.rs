@@ -133,13 +133,28 @@ fn eval_on_and_off(dir: &Path, rec: &Path, args: &[&str], flag: &str, off_yaml: 
 /// `bodyfuse eval` of the shipped sample with `parser` into `<tmp>/eval`: the folder and its
 /// `metrics.json`.
 fn eval_sample(parser: &str) -> (tempfile::TempDir, serde_json::Value) {
+    eval_sample_with(parser, None)
+}
+
+/// `bodyfuse eval` of the sample into `<tmp>/eval`, with `config` (pipeline YAML) when given.
+fn eval_sample_with(parser: &str, config: Option<&str>) -> (tempfile::TempDir, serde_json::Value) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("eval");
     let sample = repo().join("examples/sample");
-    bodyfuse(&["eval", sample.to_str().unwrap(), "--parser", parser, "--out", out.to_str().unwrap()]);
+    let cfg = tmp.path().join("run.yaml");
+    let mut args = vec!["eval", sample.to_str().unwrap(), "--parser", parser, "--out", out.to_str().unwrap()];
+    if let Some(yaml) = config {
+        std::fs::write(&cfg, yaml).unwrap();
+        args.extend(["--config", cfg.to_str().unwrap()]);
+    }
+    bodyfuse(&args);
     let m = json(&out.join("metrics.json"));
     (tmp, m)
 }
+
+/// The pipeline config without the tracked body's part half (the fused cloud keeps the
+/// parser's parts).
+const NO_PRIOR_PARTS: &str = "prior: {parts: false}\n";
 
 #[test]
 fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
@@ -191,14 +206,15 @@ fn eval_with_ground_truth_masks_meets_the_fusion_target_and_reports_the_fit() {
 }
 
 #[test]
-fn the_fit_puts_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
+fn the_fit_and_the_tracked_body_put_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
     // BodyPix decides left and right per image and swaps them for whole limbs in some views;
-    // the fit (one body explains both sides) and the labels refined from it undo that. Measured
-    // on the sample: 7.7 % of BodyPix's limb points on the wrong side after fusion, 0.4 % refined
-    // (bounds: more than 3 % fused, under 1.5 % refined).
-    let (_tmp, m) = eval_sample("bodypix");
-    let swapped = |key: &str| m["segmentation"][key]["side_swapped_percent"].as_f64().unwrap();
-    let (fused, refined) = (swapped("with_mvr"), swapped("refined"));
+    // the fit (one body explains both sides) and the labels refined from it undo that, and so
+    // does the previous frame set's body for the fused cloud (the prior's part half). Measured
+    // on the sample, the fused cloud with the parser's parts: 7.7 % of the limb points on the
+    // wrong side, 0.4 % refined (bounds: more than 3 % fused, under 1.5 % refined).
+    let (_tmp, parser) = eval_sample_with("bodypix", Some(NO_PRIOR_PARTS));
+    let swapped = |m: &serde_json::Value, key: &str| m["segmentation"][key]["side_swapped_percent"].as_f64().unwrap();
+    let (fused, refined) = (swapped(&parser, "with_mvr"), swapped(&parser, "refined"));
     assert!(
         fused > 3.0,
         "BodyPix swapped only {fused:.1} % of the limb points: the sample no longer tests this"
@@ -207,17 +223,45 @@ fn the_fit_puts_limbs_bodypix_gave_the_wrong_side_back_on_their_side() {
         refined < 1.5,
         "after the fit {refined:.1} % of the limb points are on the wrong side (fused: {fused:.1} %)"
     );
-    assert_eq!(m["persons"]["true"], m["persons"]["found"]);
+    assert_eq!(parser["persons"]["true"], parser["persons"]["found"]);
+    // With the part half (the default), frame sets 1 and 2 of 3 take their fused parts from
+    // the tracked bodies. Measured: swapped 7.7 → 2.3 %, fused mIoU 47.1 → 66.1 %, Body IoU
+    // 88.6 → 91.0 %; the fits are the same, since the fit reads the parser's parts.
+    let (_tmp2, tracked) = eval_sample("bodypix");
+    let miou = |m: &serde_json::Value| m["segmentation"]["with_mvr"]["miou"].as_f64().unwrap();
+    let body = |m: &serde_json::Value| m["segmentation"]["with_mvr"]["body_iou"].as_f64().unwrap();
+    let swapped_tracked = swapped(&tracked, "with_mvr");
+    assert!(
+        swapped_tracked < 4.0,
+        "with the tracked body's parts {swapped_tracked:.1} % are on the wrong side"
+    );
+    assert!(
+        miou(&tracked) > miou(&parser) + 10.0,
+        "fused mIoU {:.2} with the tracked body's parts, {:.2} with the parser's",
+        miou(&tracked),
+        miou(&parser)
+    );
+    assert!(
+        body(&tracked) > body(&parser) + 1.0,
+        "Body IoU {:.2} vs {:.2}",
+        body(&tracked),
+        body(&parser)
+    );
+    assert_eq!(
+        tracked["fit"]["v2v_mm_per_fit"], parser["fit"]["v2v_mm_per_fit"],
+        "the part half changed the fits: the fit must read the parser's parts"
+    );
 }
 
 #[test]
 fn soft_label_fusion_on_the_sample_relabels_points_and_keeps_the_persons() {
     // `fusion: {labels: soft}`: the camera stage keeps BodyPix's probabilities and fusion takes
     // each point's part from the views' distributions in its cell. Measured on the sample: fused
-    // mIoU 46.7 (hard) → 47.2 (soft), about 1 900 points relabelled per frame set, persons 6/6.
-    let (tmp, hard) = eval_sample("bodypix");
+    // mIoU 47.1 (hard) → 47.7 (soft), about 1 900 points relabelled per frame set, persons 6/6
+    // (both without the tracked body's parts, which replace most of them from frame set 1).
+    let (tmp, hard) = eval_sample_with("bodypix", Some(NO_PRIOR_PARTS));
     let cfg = tmp.path().join("soft.yaml");
-    std::fs::write(&cfg, "fusion: {labels: soft}\n").unwrap();
+    std::fs::write(&cfg, format!("fusion: {{labels: soft}}\n{NO_PRIOR_PARTS}")).unwrap();
     let out = tmp.path().join("soft");
     let sample = repo().join("examples/sample");
     bodyfuse(&[

@@ -4,7 +4,7 @@
 //! bodies. It needs the rig (for the cameras' poses) and the body model; nothing else.
 
 use super::camera::{CameraNote, ViewImages, ViewResult};
-use super::prior::{apply_prior, explained_fraction, next_prior, PriorBody, PriorCandidate};
+use super::prior::{apply_prior, explained_fraction, next_prior, take_parts, PriorBody, PriorCandidate};
 use super::prior::{PriorConfig, PriorStats};
 use super::track::{TrackId, Tracker};
 use super::{CameraReport, FrameReport, FrameResult, PersonFitSummary, PipelineConfig, PipelineError};
@@ -141,6 +141,17 @@ impl<'m> FusionStage<'m> {
             let inputs = inputs(&self.rig, &result.views);
             result.fusion.labelled_cloud(&inputs)
         };
+        // 2b. Prior, part half: the fused cloud's body points take their predicted body's part.
+        if let (true, true, Some(stage)) = (self.cfg.prior.enabled, self.cfg.prior.parts, &self.fit) {
+            let tp = Instant::now();
+            let agreeing: Vec<PriorBody> = prior.into_iter().filter(|b| !reinitialised.contains(&b.person)).collect();
+            let taken = take_parts(&mut result.cloud, &agreeing, stage.model.vertex_parts(), &self.cfg.prior);
+            if let Some(stats) = result.report.prior.as_mut() {
+                stats.relabelled = taken.relabelled;
+                stats.claimed = taken.claimed;
+            }
+            result.report.times.prior_ms += ms(tp);
+        }
         // 3. Fit, warm-started from the tracks; 4. labels refined from the fits.
         if let Some(stage) = &self.fit {
             let tfit = Instant::now();

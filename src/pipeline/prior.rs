@@ -7,6 +7,13 @@
 //! occluder next to a known person) becomes background. Points beyond the reach of every
 //! predicted body are left to the parser: they may be a person the prior does not know yet.
 //!
+//! With `parts` on, each point of the fused cloud within `part_distance_m` of its person's
+//! predicted body also takes its part from that body ([`take_parts`]): its parser's part where
+//! a vertex of that part (either side) lies within `part_keep_radius_m` beyond the nearest
+//! vertex, with the body's side, else the nearest vertex's part. The parser's labels bleed
+//! across part boundaries and swap sides; a trusted fit of the previous frame set places both
+//! where the body was. The fit still reads the parser's parts.
+//!
 //! Guards against feedback (the fusion stage applies them): no prior on the first frame set or
 //! for a new track (there is no previous fit), none from a fit that fails the trust gate
 //! ([`PriorConfig::trusts`]), and none next frame set for a track whose prior explained less
@@ -17,18 +24,21 @@ use super::camera::ViewResult;
 use super::track::TrackId;
 use crate::body::BodyModel;
 use crate::calib::Rig;
-use crate::cloud::{LabelledPoint, NO_PERSON};
+use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
 use crate::fit::FitReport;
-use crate::geom::Point3;
+use crate::fit::{claim_background, refine_labels, Refinement};
+use crate::geom::{Point3, Vector3};
+use crate::parts::Part;
 use crate::render::{render_bodies, BodyRender, FittedBody};
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
+use kiddo::SquaredEuclidean;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 
 /// Settings of the prior (`prior` in the pipeline config).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PriorConfig {
-    /// Off by default (docs/results.md, "The tracked body as a prior").
+    /// On by default (docs/results.md, "The tracked body as a prior").
     pub enabled: bool,
     /// A point within this of its pixel's rendered surface (along the depth camera's axis, m)
     /// is explained by the body seen there.
@@ -45,18 +55,32 @@ pub struct PriorConfig {
     /// A track whose prior explained less than this fraction of its person's fused body points
     /// gets no prior next frame set.
     pub min_explained_fraction: f64,
+    /// Explained body points take their part from the predicted body (see the module docs).
+    pub parts: bool,
+    /// Only points within this of the predicted body's vertices (m) take its part.
+    pub part_distance_m: f64,
+    /// A point keeps its parser's part (with the body's side) when a vertex of that part lies
+    /// within this (m) beyond its nearest vertex.
+    pub part_keep_radius_m: f64,
+    /// With `parts`: background points within this of a predicted body (m) join its person
+    /// with its part (feet claim nothing: beside a sole lies the floor); 0 = off.
+    pub claim_distance_m: f64,
 }
 
 impl Default for PriorConfig {
     fn default() -> Self {
         PriorConfig {
-            enabled: false,
+            enabled: true,
             depth_tolerance_m: 0.05,
             max_body_distance_m: 0.15,
             max_reach_m: 0.4,
             max_fit_residual_m: 0.03,
             max_relabelled_fraction: 0.4,
             min_explained_fraction: 0.5,
+            parts: true,
+            part_distance_m: 0.1,
+            part_keep_radius_m: 0.0,
+            claim_distance_m: 0.05,
         }
     }
 }
@@ -79,6 +103,7 @@ impl PriorConfig {
             ("max_body_distance_m", self.max_body_distance_m),
             ("max_reach_m", self.max_reach_m),
             ("max_fit_residual_m", self.max_fit_residual_m),
+            ("part_distance_m", self.part_distance_m),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -90,6 +115,14 @@ impl PriorConfig {
                 "max_reach_m: must be ≥ max_body_distance_m ({}), got {}",
                 self.max_body_distance_m, self.max_reach_m
             ));
+        }
+        for (name, v) in [
+            ("part_keep_radius_m", self.part_keep_radius_m),
+            ("claim_distance_m", self.claim_distance_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name}: must be ≥ 0, got {v}"));
+            }
         }
         for (name, v) in [
             ("max_relabelled_fraction", self.max_relabelled_fraction),
@@ -120,6 +153,12 @@ pub struct PriorStats {
     pub body_points: usize,
     /// Of those, points no predicted body explains that became background.
     pub dropped: usize,
+    /// Of those, fused points whose part the predicted bodies changed (`parts`).
+    #[serde(default)]
+    pub relabelled: usize,
+    /// Fused background points a predicted body claimed (`parts`).
+    #[serde(default)]
+    pub claimed: usize,
     /// Tracks whose prior explained too little this frame set: it changed nothing, and they
     /// get no prior next frame set.
     pub reinitialised: Vec<TrackId>,
@@ -127,76 +166,42 @@ pub struct PriorStats {
     pub agreement: Vec<BodyAgreement>,
 }
 
-/// The predicted bodies' vertices bucketed in cubes of `cell_m`: exact nearest-vertex
-/// distances up to `cell_m`.
+/// The predicted bodies' vertices in one k-d tree: which body has a vertex within
+/// `radius_m` of a point.
 struct VertexGrid {
-    cell_m: f64,
-    cells: HashMap<[i32; 3], Vec<(usize, Point3)>>,
+    radius_m: f64,
+    tree: ImmutableKdTree<f64, u64, 3, 32>,
+    body_of: Vec<usize>,
 }
 
 impl VertexGrid {
-    fn new(bodies: &[PriorBody], cell_m: f64) -> VertexGrid {
-        let mut cells: HashMap<[i32; 3], Vec<(usize, Point3)>> = HashMap::new();
+    fn new(bodies: &[PriorBody], radius_m: f64) -> VertexGrid {
+        let mut pts: Vec<[f64; 3]> = Vec::new();
+        let mut body_of = Vec::new();
         for (b, body) in bodies.iter().enumerate() {
-            for v in &body.vertices {
-                cells.entry(cell_of(v, cell_m)).or_default().push((b, *v));
-            }
+            pts.extend(body.vertices.iter().map(|v| [v.x, v.y, v.z]));
+            body_of.extend(std::iter::repeat_n(b, body.vertices.len()));
         }
-        VertexGrid { cell_m, cells }
+        VertexGrid {
+            radius_m,
+            tree: ImmutableKdTree::new_from_slice(&pts),
+            body_of,
+        }
     }
 
-    /// A body with a vertex within `cell_m` of `p`, if any.
+    /// The body with the nearest vertex to `p`, if that vertex lies within `radius_m`.
     fn nearest_body(&self, p: &Point3) -> Option<usize> {
-        let c = cell_of(p, self.cell_m);
-        let r2 = self.cell_m * self.cell_m;
-        let mut best: Option<(usize, f64)> = None;
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                        continue;
-                    };
-                    for (b, v) in list {
-                        let d2 = (v - p).norm_squared();
-                        if d2 <= r2 && best.is_none_or(|(_, e)| d2 < e) {
-                            best = Some((*b, d2));
-                        }
-                    }
-                }
-            }
+        if self.body_of.is_empty() {
+            return None;
         }
-        best.map(|(b, _)| b)
+        let nn = self.tree.nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z]);
+        (nn.distance <= self.radius_m * self.radius_m).then(|| self.body_of[nn.item as usize])
     }
 
-    /// Whether a vertex (of body `only`, or of any body) lies within `cell_m` of `p`.
-    fn near(&self, p: &Point3, only: Option<usize>) -> bool {
-        let c = cell_of(p, self.cell_m);
-        let r2 = self.cell_m * self.cell_m;
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                        continue;
-                    };
-                    if list
-                        .iter()
-                        .any(|(b, v)| only.is_none_or(|o| o == *b) && (v - p).norm_squared() <= r2)
-                    {
-                        return true;
-                    }
-                }
-            }
-        }
-        false
+    /// Whether a vertex of any body lies within `radius_m` of `p`.
+    fn near(&self, p: &Point3) -> bool {
+        self.nearest_body(p).is_some()
     }
-}
-
-fn cell_of(p: &Point3, cell_m: f64) -> [i32; 3] {
-    [
-        (p.x / cell_m).floor() as i32,
-        (p.y / cell_m).floor() as i32,
-        (p.z / cell_m).floor() as i32,
-    ]
 }
 
 /// One predicted body's agreement with this frame set's data.
@@ -354,6 +359,84 @@ pub fn apply_prior_with_renders(
     stats
 }
 
+/// What [`take_parts`] changed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PartsTaken {
+    /// Body points whose part changed.
+    pub relabelled: usize,
+    /// Background points claimed by a body.
+    pub claimed: usize,
+}
+
+/// The part half (`parts`), on the fused cloud after tracking (person ids are track ids):
+/// each body point of a predicted body's person within `part_distance_m` of it takes its part
+/// ([`refine_labels`] with the body's side), and background points within `claim_distance_m`
+/// of a body join its person ([`claim_background`], the nearest body's). The fit reads the
+/// parser's parts (the fused persons' clouds), so a wrong fit cannot confirm itself through
+/// the labels it gave.
+pub fn take_parts(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_parts: &[Part], cfg: &PriorConfig) -> PartsTaken {
+    let rule = Refinement {
+        keep_radius_m: cfg.part_keep_radius_m,
+        max_distance_m: f64::INFINITY,
+        explain_distance_m: f64::INFINITY,
+        trust_agreement: f64::INFINITY,
+        unsided: true,
+    };
+    let mut taken = PartsTaken::default();
+    for body in bodies {
+        let near = VertexGrid::new(std::slice::from_ref(body), cfg.part_distance_m);
+        let at: Vec<usize> = (0..cloud.points.len())
+            .filter(|&i| {
+                let p = &cloud.points[i];
+                p.person == body.person && p.part != 0 && near.near(&p.point())
+            })
+            .collect();
+        let pts: Vec<Vector3> = at.iter().map(|&i| cloud.points[i].point().coords).collect();
+        let input: Vec<u8> = at.iter().map(|&i| cloud.points[i].part).collect();
+        let parts = refine_labels(&body.vertices, vertex_parts, &pts, &input, &rule);
+        for (&i, part) in at.iter().zip(parts) {
+            let p = &mut cloud.points[i];
+            if part != 0 && part != p.part {
+                p.part = part;
+                taken.relabelled += 1;
+            }
+        }
+    }
+    taken.claimed = claim_for_bodies(cloud, bodies, vertex_parts, cfg.claim_distance_m);
+    taken
+}
+
+/// Background points of `cloud` within `max_distance_m` of a body: each to the nearest body.
+fn claim_for_bodies(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_parts: &[Part], max_distance_m: f64) -> usize {
+    if max_distance_m <= 0.0 || bodies.is_empty() {
+        return 0;
+    }
+    let bg: Vec<usize> = (0..cloud.points.len())
+        .filter(|&i| cloud.points[i].person == NO_PERSON && cloud.points[i].part == 0)
+        .collect();
+    let pts: Vec<Vector3> = bg.iter().map(|&i| cloud.points[i].point().coords).collect();
+    let mut best: Vec<Option<(u8, f64, TrackId)>> = vec![None; bg.len()];
+    for body in bodies {
+        let claimed = claim_background(&body.vertices, vertex_parts, &pts, max_distance_m);
+        for (b, c) in best.iter_mut().zip(claimed) {
+            if let Some((part, d)) = c {
+                if b.is_none_or(|(_, bd, _)| d < bd) {
+                    *b = Some((part, d, body.person));
+                }
+            }
+        }
+    }
+    let mut n = 0;
+    for (&i, b) in bg.iter().zip(best) {
+        if let Some((part, _, person)) = b {
+            cloud.points[i].part = part;
+            cloud.points[i].person = person;
+            n += 1;
+        }
+    }
+    n
+}
+
 /// Per view, per body point (in order): how the predicted bodies explain it.
 fn explain_views(bodies: &[PriorBody], renders: &[Option<ViewRender>], views: &[ViewResult], cfg: &PriorConfig) -> Vec<Vec<Explanation>> {
     let near = VertexGrid::new(bodies, cfg.max_body_distance_m);
@@ -414,7 +497,7 @@ pub fn explained_fraction(body: &PriorBody, points: &[LabelledPoint], max_distan
     if body_points.is_empty() {
         return None;
     }
-    let explained = body_points.iter().filter(|p| grid.near(p, None)).count();
+    let explained = body_points.iter().filter(|p| grid.near(p)).count();
     Some(explained as f64 / body_points.len() as f64)
 }
 
@@ -546,6 +629,52 @@ mod tests {
         let stats = apply_prior_with_renders(std::slice::from_ref(&body), &[vr], &mut views, &cfg);
         assert_eq!(stats.dropped, 0);
         assert_eq!(views[0].points[20].part, 7);
+    }
+
+    #[test]
+    fn a_persons_points_take_its_predicted_bodys_part_and_side() {
+        let cfg = PriorConfig::default();
+        let body = cube_body(3, Point3::origin());
+        // The cube's x > 0 half is the right upper leg, the rest the torso.
+        let vertex_parts: Vec<Part> = body
+            .vertices
+            .iter()
+            .map(|v| if v.x > 0.01 { Part::UpperLegRight } else { Part::Torso })
+            .collect();
+        let of = |p: [f32; 3], part: Part, person| LabelledPoint {
+            person,
+            ..point(p, part as u8)
+        };
+        let mut cloud = LabelledCloud {
+            points: vec![
+                // On the right leg, labelled left leg (a swapped side) and hand (bleeding).
+                of([0.15, 0.0, 0.0], Part::UpperLegLeft, 3),
+                of([0.15, 0.05, 0.0], Part::HandLeft, 3),
+                // On the torso, labelled torso: kept.
+                of([-0.15, 0.0, 0.0], Part::Torso, 3),
+                // 0.15 m off the body: beyond part_distance_m, the parser's part stays.
+                of([0.3, 0.0, 0.0], Part::HandLeft, 3),
+                // Another person's point on the body, and a background point: left alone.
+                of([0.15, 0.0, 0.0], Part::UpperLegLeft, 4),
+                // Background on the body (claimed) and 0.1 m off it (left alone).
+                of([-0.15, 0.02, 0.0], Part::Background, NO_PERSON),
+                of([-0.25, 0.0, 0.0], Part::Background, NO_PERSON),
+            ],
+        };
+        let taken = take_parts(&mut cloud, std::slice::from_ref(&body), &vertex_parts, &cfg);
+        let parts: Vec<u8> = cloud.points.iter().map(|p| p.part).collect();
+        let want = [
+            Part::UpperLegRight,
+            Part::UpperLegRight,
+            Part::Torso,
+            Part::HandLeft,
+            Part::UpperLegLeft,
+            Part::Torso,
+            Part::Background,
+        ];
+        assert_eq!(parts, want.map(|p| p as u8));
+        assert_eq!(taken, PartsTaken { relabelled: 2, claimed: 1 });
+        assert_eq!((cloud.points[5].person, cloud.points[6].person), (3, NO_PERSON));
     }
 
     #[test]
