@@ -160,5 +160,6 @@ prior:
   part_distance_m: 0.1
   # ...except where a vertex of the parser's part lies within this beyond the nearest (m; 0: always the body's).
   part_keep_radius_m: 0.0
-  # Background points this close to a predicted body (m) join its person with its part; 0 = off.
+  # Background points this close to a predicted body (m) join its person with its part (beside
+  # a foot only 4 cm or more above the body's soles); 0 = off.
   claim_distance_m: 0.05

@@ -225,8 +225,8 @@ fn the_fit_and_the_tracked_body_put_limbs_bodypix_gave_the_wrong_side_back_on_th
     );
     assert_eq!(parser["persons"]["true"], parser["persons"]["found"]);
     // With the part half (the default), frame sets 1 and 2 of 3 take their fused parts from
-    // the tracked bodies. Measured: swapped 7.7 → 2.3 %, fused mIoU 47.1 → 66.1 %, Body IoU
-    // 88.6 → 91.0 %; the fits are the same, since the fit reads the parser's parts.
+    // the tracked bodies. Measured: swapped 7.7 → 2.2 %, fused mIoU 47.1 → 68.1 %, Body IoU
+    // 88.6 → 92.0 %; the fits are the same, since the fit reads the parser's parts.
     let (_tmp2, tracked) = eval_sample("bodypix");
     let miou = |m: &serde_json::Value| m["segmentation"]["with_mvr"]["miou"].as_f64().unwrap();
     let body = |m: &serde_json::Value| m["segmentation"]["with_mvr"]["body_iou"].as_f64().unwrap();

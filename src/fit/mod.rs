@@ -548,6 +548,10 @@ pub struct FitReport {
     pub limbs_refitted: usize,
     /// Whether the warm start was used.
     pub warm_started: bool,
+    /// Fraction of the fitted body's anchor vertices lying in space a depth camera saw
+    /// through ([`FreeSpace`]); None without depth views.
+    #[serde(default)]
+    pub seen_through_fraction: Option<f64>,
     /// Fraction of the person's points whose label the refinement changed.
     pub relabelled_fraction: f64,
     /// Vertices of this body inside another person's body at the end (multi-person only).

@@ -555,12 +555,13 @@ impl<'m> Fitter<'m> {
         let testing = self.cfg.research.sides == SideMode::Test && full && !needs_side_resolution(&labels);
         let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
         let limbs = self.cfg.research.limb_test && full;
-        let fit = if testing {
+        let mut fit = if testing {
             self.side_test(points, &pts, &labels, warm, others, person, seen)?
         } else {
             self.fit_sided(points, warm, others, person, self.unsided_for(&labels), seen)?
         };
         if !(testing || limbs) {
+            fit.report.seen_through_fraction = seen.map(|_| self.seen_through(&fit.output, seen));
             return Ok(fit);
         }
         let mut fit = if limbs {
@@ -568,6 +569,7 @@ impl<'m> Fitter<'m> {
         } else {
             fit
         };
+        fit.report.seen_through_fraction = seen.map(|_| self.seen_through(&fit.output, seen));
         // Every hypothesis' time counts.
         fit.report.time_ms = t0.elapsed().as_secs_f64() * 1e3;
         fit.report.cpu_ms = match (cpu0, thread_cpu_ns()) {
@@ -904,6 +906,7 @@ impl<'m> Fitter<'m> {
         };
         let mut r = self.rounds(points, Some(&from.params), others, person, rounds)?;
         r.report.side_test_scores = from.report.side_test_scores.clone();
+        r.report.seen_through_fraction = seen.map(|_| self.seen_through(&r.output, seen));
         Ok(r)
     }
 
@@ -1110,6 +1113,7 @@ impl<'m> Fitter<'m> {
             limb_test_scores: Vec::new(),
             limbs_refitted: 0,
             warm_started: warm.is_some(),
+            seen_through_fraction: None,
             relabelled_fraction: changed as f64 / points.len().max(1) as f64,
             penetrating_vertices: penetrating,
             unseen_joints,

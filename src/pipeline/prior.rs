@@ -26,7 +26,7 @@ use crate::body::BodyModel;
 use crate::calib::Rig;
 use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
 use crate::fit::FitReport;
-use crate::fit::{claim_background, refine_labels, Refinement};
+use crate::fit::{refine_labels, Refinement};
 use crate::geom::{Point3, Vector3};
 use crate::parts::Part;
 use crate::render::{render_bodies, BodyRender, FittedBody};
@@ -63,7 +63,8 @@ pub struct PriorConfig {
     /// within this (m) beyond its nearest vertex.
     pub part_keep_radius_m: f64,
     /// With `parts`: background points within this of a predicted body (m) join its person
-    /// with its part (feet claim nothing: beside a sole lies the floor); 0 = off.
+    /// with its part (beside a foot only above the body's soles: below them lies the floor);
+    /// 0 = off.
     pub claim_distance_m: f64,
 }
 
@@ -371,7 +372,7 @@ pub struct PartsTaken {
 /// The part half (`parts`), on the fused cloud after tracking (person ids are track ids):
 /// each body point of a predicted body's person within `part_distance_m` of it takes its part
 /// ([`refine_labels`] with the body's side), and background points within `claim_distance_m`
-/// of a body join its person ([`claim_background`], the nearest body's). The fit reads the
+/// of a body join its person (the nearest body's, see [`claim_for_bodies`]). The fit reads the
 /// parser's parts (the fused persons' clouds), so a wrong fit cannot confirm itself through
 /// the labels it gave.
 pub fn take_parts(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_parts: &[Part], cfg: &PriorConfig) -> PartsTaken {
@@ -407,6 +408,8 @@ pub fn take_parts(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_parts:
 }
 
 /// Background points of `cloud` within `max_distance_m` of a body: each to the nearest body.
+/// A point whose nearest vertex is a foot's is claimed only above the body's soles (by
+/// `SOLE_CLEARANCE_M` along the body's feet-to-head axis): beside a shoe lies the floor.
 fn claim_for_bodies(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_parts: &[Part], max_distance_m: f64) -> usize {
     if max_distance_m <= 0.0 || bodies.is_empty() {
         return 0;
@@ -414,14 +417,15 @@ fn claim_for_bodies(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_part
     let bg: Vec<usize> = (0..cloud.points.len())
         .filter(|&i| cloud.points[i].person == NO_PERSON && cloud.points[i].part == 0)
         .collect();
-    let pts: Vec<Vector3> = bg.iter().map(|&i| cloud.points[i].point().coords).collect();
     let mut best: Vec<Option<(u8, f64, TrackId)>> = vec![None; bg.len()];
     for body in bodies {
-        let claimed = claim_background(&body.vertices, vertex_parts, &pts, max_distance_m);
-        for (b, c) in best.iter_mut().zip(claimed) {
-            if let Some((part, d)) = c {
+        let Some(claims) = BodyClaims::new(body, vertex_parts, max_distance_m) else {
+            continue;
+        };
+        for (b, &i) in best.iter_mut().zip(&bg) {
+            if let Some((part, d)) = claims.claim(&cloud.points[i].point()) {
                 if b.is_none_or(|(_, bd, _)| d < bd) {
-                    *b = Some((part, d, body.person));
+                    *b = Some((part as u8, d, body.person));
                 }
             }
         }
@@ -435,6 +439,80 @@ fn claim_for_bodies(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_part
         }
     }
     n
+}
+
+/// How far above its soles (m) a point beside a foot must lie to be claimed.
+const SOLE_CLEARANCE_M: f64 = 0.04;
+
+/// One body's vertices for claiming background points.
+struct BodyClaims<'a> {
+    tree: ImmutableKdTree<f64, u64, 3, 32>,
+    parts: &'a [Part],
+    max_distance_m: f64,
+    /// The vertices' box grown by `max_distance_m`: nothing outside it is claimed.
+    lo: Point3,
+    hi: Point3,
+    /// The body's feet-to-head axis and the height of its soles along it (None: the model's
+    /// parts do not name a head and feet; feet then claim nothing).
+    soles: Option<(Vector3, f64)>,
+}
+
+impl<'a> BodyClaims<'a> {
+    /// None when the body has no vertices.
+    fn new(body: &PriorBody, parts: &'a [Part], max_distance_m: f64) -> Option<BodyClaims<'a>> {
+        if body.vertices.is_empty() {
+            return None;
+        }
+        let mean = |want: &dyn Fn(Part) -> bool| {
+            let vs: Vec<Vector3> = body
+                .vertices
+                .iter()
+                .zip(parts)
+                .filter(|(_, p)| want(**p))
+                .map(|(v, _)| v.coords)
+                .collect();
+            (!vs.is_empty()).then(|| vs.iter().sum::<Vector3>() / vs.len() as f64)
+        };
+        let is_foot = |p: Part| matches!(p, Part::FootLeft | Part::FootRight);
+        let up = mean(&|p| p == Part::Head)
+            .zip(mean(&is_foot))
+            .and_then(|(head, feet)| (head - feet).try_normalize(1e-9));
+        let soles = up.map(|up| {
+            let sole_height_m = body
+                .vertices
+                .iter()
+                .zip(parts)
+                .filter(|(_, p)| is_foot(**p))
+                .map(|(v, _)| v.coords.dot(&up))
+                .fold(f64::INFINITY, f64::min);
+            (up, sole_height_m)
+        });
+        let pts: Vec<[f64; 3]> = body.vertices.iter().map(|v| [v.x, v.y, v.z]).collect();
+        let grow = Vector3::repeat(max_distance_m);
+        let lo = body.vertices.iter().fold(Point3::from(grow * f64::INFINITY), |a, v| a.inf(v)) - grow;
+        let hi = body.vertices.iter().fold(Point3::from(grow * f64::NEG_INFINITY), |a, v| a.sup(v)) + grow;
+        Some(BodyClaims {
+            tree: ImmutableKdTree::new_from_slice(&pts),
+            parts,
+            max_distance_m,
+            lo,
+            hi,
+            soles,
+        })
+    }
+
+    /// The part of the nearest vertex and its distance (m), when `p` is claimed.
+    fn claim(&self, p: &Point3) -> Option<(Part, f64)> {
+        if (0..3).any(|k| p[k] < self.lo[k] || p[k] > self.hi[k]) {
+            return None;
+        }
+        let nn = self.tree.nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z]);
+        let part = *self.parts.get(nn.item as usize)?;
+        let d = nn.distance.sqrt();
+        let foot = matches!(part, Part::FootLeft | Part::FootRight);
+        let above_soles = self.soles.is_some_and(|(up, sole)| p.coords.dot(&up) > sole + SOLE_CLEARANCE_M);
+        (d <= self.max_distance_m && part != Part::Background && (!foot || above_soles)).then_some((part, d))
+    }
 }
 
 /// Per view, per body point (in order): how the predicted bodies explain it.
@@ -675,6 +753,34 @@ mod tests {
         assert_eq!(parts, want.map(|p| p as u8));
         assert_eq!(taken, PartsTaken { relabelled: 2, claimed: 1 });
         assert_eq!((cloud.points[5].person, cloud.points[6].person), (3, NO_PERSON));
+    }
+
+    #[test]
+    fn background_beside_a_foot_is_claimed_only_above_the_soles() {
+        let cfg = PriorConfig::default();
+        let body = cube_body(3, Point3::origin());
+        // Head on top, feet at the bottom (z −0.15 and −0.10), torso between.
+        let vertex_parts: Vec<Part> = body
+            .vertices
+            .iter()
+            .map(|v| match v.z {
+                z if z > 0.09 => Part::Head,
+                z if z < -0.09 => Part::FootLeft,
+                _ => Part::Torso,
+            })
+            .collect();
+        let bg = |p: [f32; 3]| LabelledPoint {
+            person: NO_PERSON,
+            ..point(p, 0)
+        };
+        // Beside the foot at the soles' height (the floor), beside it 5 cm higher, beside the torso.
+        let mut cloud = LabelledCloud {
+            points: vec![bg([0.17, 0.0, -0.15]), bg([0.17, 0.0, -0.10]), bg([0.17, 0.0, 0.0])],
+        };
+        let taken = take_parts(&mut cloud, std::slice::from_ref(&body), &vertex_parts, &cfg);
+        let parts: Vec<u8> = cloud.points.iter().map(|p| p.part).collect();
+        assert_eq!(parts, [Part::Background, Part::FootLeft, Part::Torso].map(|p| p as u8));
+        assert_eq!(taken.claimed, 2);
     }
 
     #[test]
