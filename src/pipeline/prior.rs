@@ -26,7 +26,6 @@ use crate::body::BodyModel;
 use crate::calib::Rig;
 use crate::cloud::{LabelledCloud, LabelledPoint, NO_PERSON};
 use crate::fit::FitReport;
-use crate::fit::{refine_labels, Refinement};
 use crate::geom::{Point3, Vector3};
 use crate::parts::Part;
 use crate::render::{render_bodies, BodyRender, FittedBody};
@@ -296,8 +295,9 @@ fn render_views(model: &BodyModel, rig: &Rig, bodies: &[PriorBody], views: &[Vie
             vertices: &b.vertices,
         })
         .collect();
+    use rayon::prelude::*;
     views
-        .iter()
+        .par_iter()
         .map(|v| {
             let cam = rig.cameras.get(v.camera_index)?;
             let world_from_depth = cam.world_from_depth();
@@ -371,85 +371,72 @@ pub struct PartsTaken {
 
 /// The part half (`parts`), on the fused cloud after tracking (person ids are track ids):
 /// each body point of a predicted body's person within `part_distance_m` of it takes its part
-/// ([`refine_labels`] with the body's side), and background points within `claim_distance_m`
-/// of a body join its person (the nearest body's, see [`claim_for_bodies`]). The fit reads the
-/// parser's parts (the fused persons' clouds), so a wrong fit cannot confirm itself through
-/// the labels it gave.
+/// with the body's side (see [`BodyTree::part_at`]), and background points within
+/// `claim_distance_m` of a body join its person (the nearest body's, see
+/// [`BodyTree::claim`]). The fit reads the parser's parts (the fused persons' clouds), so a
+/// wrong fit cannot confirm itself through the labels it gave.
 pub fn take_parts(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_parts: &[Part], cfg: &PriorConfig) -> PartsTaken {
-    let rule = Refinement {
-        keep_radius_m: cfg.part_keep_radius_m,
-        max_distance_m: f64::INFINITY,
-        explain_distance_m: f64::INFINITY,
-        trust_agreement: f64::INFINITY,
-        unsided: true,
-    };
+    use rayon::prelude::*;
+    let grow_m = cfg.part_distance_m.max(cfg.claim_distance_m);
+    let trees: Vec<Option<BodyTree>> = bodies.par_iter().map(|b| BodyTree::new(b, vertex_parts, grow_m)).collect();
     let mut taken = PartsTaken::default();
-    for body in bodies {
-        let near = VertexGrid::new(std::slice::from_ref(body), cfg.part_distance_m);
-        let at: Vec<usize> = (0..cloud.points.len())
-            .filter(|&i| {
-                let p = &cloud.points[i];
-                p.person == body.person && p.part != 0 && near.near(&p.point())
+    // Body points: their own person's body.
+    let relabel: Vec<Option<u8>> = cloud
+        .points
+        .par_iter()
+        .map(|p| {
+            if p.part == 0 {
+                return None;
+            }
+            let b = bodies.iter().position(|b| b.person == p.person)?;
+            let part = trees[b].as_ref()?.part_at(&p.point(), p.part, cfg)?;
+            (part as u8 != p.part).then_some(part as u8)
+        })
+        .collect();
+    for (p, r) in cloud.points.iter_mut().zip(relabel) {
+        if let Some(part) = r {
+            p.part = part;
+            taken.relabelled += 1;
+        }
+    }
+    // Background points: the nearest body that claims them.
+    if cfg.claim_distance_m > 0.0 {
+        let claims: Vec<Option<(u8, TrackId)>> = cloud
+            .points
+            .par_iter()
+            .map(|p| {
+                if p.person != NO_PERSON || p.part != 0 {
+                    return None;
+                }
+                let q = p.point();
+                let claims = trees
+                    .iter()
+                    .zip(bodies)
+                    .filter_map(|(t, b)| Some((t.as_ref()?.claim(&q, cfg.claim_distance_m)?, b.person)));
+                claims
+                    .min_by(|a, b| a.0 .1.total_cmp(&b.0 .1))
+                    .map(|((part, _), person)| (part as u8, person))
             })
             .collect();
-        let pts: Vec<Vector3> = at.iter().map(|&i| cloud.points[i].point().coords).collect();
-        let input: Vec<u8> = at.iter().map(|&i| cloud.points[i].part).collect();
-        let parts = refine_labels(&body.vertices, vertex_parts, &pts, &input, &rule);
-        for (&i, part) in at.iter().zip(parts) {
-            let p = &mut cloud.points[i];
-            if part != 0 && part != p.part {
+        for (p, c) in cloud.points.iter_mut().zip(claims) {
+            if let Some((part, person)) = c {
                 p.part = part;
-                taken.relabelled += 1;
+                p.person = person;
+                taken.claimed += 1;
             }
         }
     }
-    taken.claimed = claim_for_bodies(cloud, bodies, vertex_parts, cfg.claim_distance_m);
     taken
-}
-
-/// Background points of `cloud` within `max_distance_m` of a body: each to the nearest body.
-/// A point whose nearest vertex is a foot's is claimed only above the body's soles (by
-/// `SOLE_CLEARANCE_M` along the body's feet-to-head axis): beside a shoe lies the floor.
-fn claim_for_bodies(cloud: &mut LabelledCloud, bodies: &[PriorBody], vertex_parts: &[Part], max_distance_m: f64) -> usize {
-    if max_distance_m <= 0.0 || bodies.is_empty() {
-        return 0;
-    }
-    let bg: Vec<usize> = (0..cloud.points.len())
-        .filter(|&i| cloud.points[i].person == NO_PERSON && cloud.points[i].part == 0)
-        .collect();
-    let mut best: Vec<Option<(u8, f64, TrackId)>> = vec![None; bg.len()];
-    for body in bodies {
-        let Some(claims) = BodyClaims::new(body, vertex_parts, max_distance_m) else {
-            continue;
-        };
-        for (b, &i) in best.iter_mut().zip(&bg) {
-            if let Some((part, d)) = claims.claim(&cloud.points[i].point()) {
-                if b.is_none_or(|(_, bd, _)| d < bd) {
-                    *b = Some((part as u8, d, body.person));
-                }
-            }
-        }
-    }
-    let mut n = 0;
-    for (&i, b) in bg.iter().zip(best) {
-        if let Some((part, _, person)) = b {
-            cloud.points[i].part = part;
-            cloud.points[i].person = person;
-            n += 1;
-        }
-    }
-    n
 }
 
 /// How far above its soles (m) a point beside a foot must lie to be claimed.
 const SOLE_CLEARANCE_M: f64 = 0.04;
 
-/// One body's vertices for claiming background points.
-struct BodyClaims<'a> {
+/// One predicted body's vertices in a k-d tree, with their parts.
+struct BodyTree<'a> {
     tree: ImmutableKdTree<f64, u64, 3, 32>,
     parts: &'a [Part],
-    max_distance_m: f64,
-    /// The vertices' box grown by `max_distance_m`: nothing outside it is claimed.
+    /// The vertices' box grown by the largest distance asked for: nothing outside is near.
     lo: Point3,
     hi: Point3,
     /// The body's feet-to-head axis and the height of its soles along it (None: the model's
@@ -457,74 +444,113 @@ struct BodyClaims<'a> {
     soles: Option<(Vector3, f64)>,
 }
 
-impl<'a> BodyClaims<'a> {
+impl<'a> BodyTree<'a> {
     /// None when the body has no vertices.
-    fn new(body: &PriorBody, parts: &'a [Part], max_distance_m: f64) -> Option<BodyClaims<'a>> {
+    fn new(body: &PriorBody, parts: &'a [Part], grow_m: f64) -> Option<BodyTree<'a>> {
         if body.vertices.is_empty() {
             return None;
         }
-        let mean = |want: &dyn Fn(Part) -> bool| {
-            let vs: Vec<Vector3> = body
-                .vertices
-                .iter()
-                .zip(parts)
-                .filter(|(_, p)| want(**p))
-                .map(|(v, _)| v.coords)
-                .collect();
-            (!vs.is_empty()).then(|| vs.iter().sum::<Vector3>() / vs.len() as f64)
-        };
-        let is_foot = |p: Part| matches!(p, Part::FootLeft | Part::FootRight);
-        let up = mean(&|p| p == Part::Head)
-            .zip(mean(&is_foot))
-            .and_then(|(head, feet)| (head - feet).try_normalize(1e-9));
-        let soles = up.map(|up| {
-            let sole_height_m = body
-                .vertices
-                .iter()
-                .zip(parts)
-                .filter(|(_, p)| is_foot(**p))
-                .map(|(v, _)| v.coords.dot(&up))
-                .fold(f64::INFINITY, f64::min);
-            (up, sole_height_m)
-        });
         let pts: Vec<[f64; 3]> = body.vertices.iter().map(|v| [v.x, v.y, v.z]).collect();
-        let grow = Vector3::repeat(max_distance_m);
+        let grow = Vector3::repeat(grow_m);
         let lo = body.vertices.iter().fold(Point3::from(grow * f64::INFINITY), |a, v| a.inf(v)) - grow;
         let hi = body.vertices.iter().fold(Point3::from(grow * f64::NEG_INFINITY), |a, v| a.sup(v)) + grow;
-        Some(BodyClaims {
+        Some(BodyTree {
             tree: ImmutableKdTree::new_from_slice(&pts),
             parts,
-            max_distance_m,
             lo,
             hi,
-            soles,
+            soles: soles_of(body, parts),
         })
     }
 
-    /// The part of the nearest vertex and its distance (m), when `p` is claimed.
-    fn claim(&self, p: &Point3) -> Option<(Part, f64)> {
+    /// The nearest vertex to `p` (index, distance in m), if `p` lies in the grown box.
+    fn nearest(&self, p: &Point3) -> Option<(usize, f64)> {
         if (0..3).any(|k| p[k] < self.lo[k] || p[k] > self.hi[k]) {
             return None;
         }
         let nn = self.tree.nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z]);
-        let part = *self.parts.get(nn.item as usize)?;
-        let d = nn.distance.sqrt();
-        let foot = matches!(part, Part::FootLeft | Part::FootRight);
-        let above_soles = self.soles.is_some_and(|(up, sole)| p.coords.dot(&up) > sole + SOLE_CLEARANCE_M);
-        (d <= self.max_distance_m && part != Part::Background && (!foot || above_soles)).then_some((part, d))
+        Some((nn.item as usize, nn.distance.sqrt()))
     }
+
+    fn part(&self, vertex: usize) -> Part {
+        self.parts.get(vertex).copied().unwrap_or(Part::Background)
+    }
+
+    /// The body's part for a point labelled `parser_part` within `part_distance_m` of it: the
+    /// nearest vertex's part, or, where a vertex of the parser's Pascal group lies within
+    /// `part_keep_radius_m` beyond the nearest, the nearest such vertex's part (the parser's
+    /// part with the body's side). None beyond `part_distance_m` or on a vertex without part.
+    fn part_at(&self, p: &Point3, parser_part: u8, cfg: &PriorConfig) -> Option<Part> {
+        let (v, d) = self.nearest(p)?;
+        if d > cfg.part_distance_m {
+            return None;
+        }
+        let nearest = self.part(v);
+        let want = Part::from_u8(parser_part).unwrap_or(Part::Background);
+        if cfg.part_keep_radius_m > 0.0 && want != Part::Background && nearest.pascal() != want.pascal() {
+            let r = d + cfg.part_keep_radius_m;
+            let kept = self
+                .tree
+                .within_unsorted::<SquaredEuclidean>(&[p.x, p.y, p.z], r * r)
+                .into_iter()
+                .filter(|n| self.part(n.item as usize).pascal() == want.pascal())
+                .min_by(|a, b| a.distance.total_cmp(&b.distance));
+            if let Some(n) = kept {
+                return Some(self.part(n.item as usize));
+            }
+        }
+        (nearest != Part::Background).then_some(nearest)
+    }
+
+    /// The nearest vertex's part and its distance (m), when a background point at `p` is
+    /// claimed: within `max_distance_m` and more than `SOLE_CLEARANCE_M` above the soles (below
+    /// lies the floor; a body without soles claims nothing beside its feet).
+    fn claim(&self, p: &Point3, max_distance_m: f64) -> Option<(Part, f64)> {
+        let above_soles = self.soles.map(|(up, sole)| p.coords.dot(&up) > sole + SOLE_CLEARANCE_M);
+        if above_soles == Some(false) {
+            return None;
+        }
+        let (v, d) = self.nearest(p)?;
+        let part = self.part(v);
+        let foot = matches!(part, Part::FootLeft | Part::FootRight);
+        (d <= max_distance_m && part != Part::Background && (!foot || above_soles.is_some())).then_some((part, d))
+    }
+}
+
+/// A body's feet-to-head axis (head centroid minus feet centroid) and the lowest foot vertex's
+/// height along it; None when the parts name no head or no feet.
+fn soles_of(body: &PriorBody, parts: &[Part]) -> Option<(Vector3, f64)> {
+    let is_foot = |p: Part| matches!(p, Part::FootLeft | Part::FootRight);
+    let mean = |want: &dyn Fn(Part) -> bool| {
+        let vs: Vec<Vector3> = body
+            .vertices
+            .iter()
+            .zip(parts)
+            .filter(|(_, p)| want(**p))
+            .map(|(v, _)| v.coords)
+            .collect();
+        (!vs.is_empty()).then(|| vs.iter().sum::<Vector3>() / vs.len() as f64)
+    };
+    let up = (mean(&|p| p == Part::Head)? - mean(&is_foot)?).try_normalize(1e-9)?;
+    let sole = body
+        .vertices
+        .iter()
+        .zip(parts)
+        .filter(|(_, p)| is_foot(**p))
+        .map(|(v, _)| v.coords.dot(&up))
+        .fold(f64::INFINITY, f64::min);
+    Some((up, sole))
 }
 
 /// Per view, per body point (in order): how the predicted bodies explain it.
 fn explain_views(bodies: &[PriorBody], renders: &[Option<ViewRender>], views: &[ViewResult], cfg: &PriorConfig) -> Vec<Vec<Explanation>> {
     let near = VertexGrid::new(bodies, cfg.max_body_distance_m);
     let reach = Reach::new(bodies, cfg.max_reach_m);
-    let mut out = Vec::with_capacity(views.len());
-    for (i, view) in views.iter().enumerate() {
-        let body_points = view.points.iter().zip(&view.depth_pixels).filter(|(p, _)| p.part != 0);
+    use rayon::prelude::*;
+    let explain_view = |i: usize, view: &ViewResult| -> Vec<Explanation> {
+        let body_points: Vec<(&LabelledPoint, &u32)> = view.points.iter().zip(&view.depth_pixels).filter(|(p, _)| p.part != 0).collect();
         let Some(Some(vr)) = renders.get(i) else {
-            out.push(body_points.map(|_| Explanation::OutOfReach).collect());
-            continue;
+            return vec![Explanation::OutOfReach; body_points.len()];
         };
         let seen = ViewGeometry {
             render: &vr.render,
@@ -543,9 +569,9 @@ fn explain_views(bodies: &[PriorBody], renders: &[Option<ViewRender>], views: &[
                 None => Explanation::OutOfReach,
             }
         };
-        out.push(body_points.map(|(p, &px)| explain(p, px as usize)).collect());
-    }
-    out
+        body_points.par_iter().map(|(p, &px)| explain(p, px as usize)).collect()
+    };
+    views.par_iter().enumerate().map(|(i, v)| explain_view(i, v)).collect()
 }
 
 /// The rendered bodies of one view and the view's depth camera pose.
