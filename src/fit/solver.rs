@@ -560,22 +560,18 @@ impl<'m> Fitter<'m> {
         } else {
             self.fit_sided(points, warm, others, person, self.unsided_for(&labels), seen)?
         };
-        if !(testing || limbs) {
-            fit.report.seen_through_fraction = seen.map(|_| self.seen_through(&fit.output, seen));
-            return Ok(fit);
+        if limbs {
+            fit = self.limb_test(points, &pts, &labels, fit, others, person, seen);
         }
-        let mut fit = if limbs {
-            self.limb_test(points, &pts, &labels, fit, others, person, seen)
-        } else {
-            fit
-        };
-        fit.report.seen_through_fraction = seen.map(|_| self.seen_through(&fit.output, seen));
-        // Every hypothesis' time counts.
-        fit.report.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-        fit.report.cpu_ms = match (cpu0, thread_cpu_ns()) {
-            (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e6),
-            _ => None,
-        };
+        fit.report.seen_through_fraction = self.seen_through_of(&fit.output, seen);
+        if testing || limbs {
+            // Every hypothesis' time counts.
+            fit.report.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+            fit.report.cpu_ms = match (cpu0, thread_cpu_ns()) {
+                (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e6),
+                _ => None,
+            };
+        }
         Ok(fit)
     }
 
@@ -745,10 +741,15 @@ impl<'m> Fitter<'m> {
             }
     }
 
-    /// The fraction of the body's anchor vertices that a depth camera saw through (0 without
-    /// depth views).
+    /// The fraction of the body's anchor vertices that a depth camera saw through (None
+    /// without depth views).
+    fn seen_through_of(&self, out: &BodyOutput, seen: Option<&FreeSpace>) -> Option<f64> {
+        seen.map(|fs| fs.seen_through_fraction(&out.vertices, &self.anchors[0]))
+    }
+
+    /// [`Fitter::seen_through_of`], 0 without depth views.
     fn seen_through(&self, out: &BodyOutput, seen: Option<&FreeSpace>) -> f64 {
-        seen.map_or(0.0, |fs| fs.seen_through_fraction(&out.vertices, &self.anchors[0]))
+        self.seen_through_of(out, seen).unwrap_or(0.0)
     }
 
     /// The score of the side and limb tests (lower is better): [`Fitter::side_test_score`] plus
@@ -906,7 +907,7 @@ impl<'m> Fitter<'m> {
         };
         let mut r = self.rounds(points, Some(&from.params), others, person, rounds)?;
         r.report.side_test_scores = from.report.side_test_scores.clone();
-        r.report.seen_through_fraction = seen.map(|_| self.seen_through(&r.output, seen));
+        r.report.seen_through_fraction = self.seen_through_of(&r.output, seen);
         Ok(r)
     }
 

@@ -168,21 +168,21 @@ pub struct PriorStats {
 
 /// The predicted bodies' vertices in one k-d tree: which body has a vertex within
 /// `radius_m` of a point.
-struct VertexGrid {
+struct VertexTree {
     radius_m: f64,
     tree: ImmutableKdTree<f64, u64, 3, 32>,
     body_of: Vec<usize>,
 }
 
-impl VertexGrid {
-    fn new(bodies: &[PriorBody], radius_m: f64) -> VertexGrid {
+impl VertexTree {
+    fn new(bodies: &[PriorBody], radius_m: f64) -> VertexTree {
         let mut pts: Vec<[f64; 3]> = Vec::new();
         let mut body_of = Vec::new();
         for (b, body) in bodies.iter().enumerate() {
             pts.extend(body.vertices.iter().map(|v| [v.x, v.y, v.z]));
             body_of.extend(std::iter::repeat_n(b, body.vertices.len()));
         }
-        VertexGrid {
+        VertexTree {
             radius_m,
             tree: ImmutableKdTree::new_from_slice(&pts),
             body_of,
@@ -544,7 +544,7 @@ fn soles_of(body: &PriorBody, parts: &[Part]) -> Option<(Vector3, f64)> {
 
 /// Per view, per body point (in order): how the predicted bodies explain it.
 fn explain_views(bodies: &[PriorBody], renders: &[Option<ViewRender>], views: &[ViewResult], cfg: &PriorConfig) -> Vec<Vec<Explanation>> {
-    let near = VertexGrid::new(bodies, cfg.max_body_distance_m);
+    let near = VertexTree::new(bodies, cfg.max_body_distance_m);
     let reach = Reach::new(bodies, cfg.max_reach_m);
     use rayon::prelude::*;
     let explain_view = |i: usize, view: &ViewResult| -> Vec<Explanation> {
@@ -596,12 +596,12 @@ impl ViewGeometry<'_> {
 /// The fraction of `points`' body points within `max_distance_m` of `body`'s vertices; None
 /// when there are no body points.
 pub fn explained_fraction(body: &PriorBody, points: &[LabelledPoint], max_distance_m: f64) -> Option<f64> {
-    let grid = VertexGrid::new(std::slice::from_ref(body), max_distance_m);
+    let tree = VertexTree::new(std::slice::from_ref(body), max_distance_m);
     let body_points: Vec<Point3> = points.iter().filter(|p| p.part != 0).map(|p| p.point()).collect();
     if body_points.is_empty() {
         return None;
     }
-    let explained = body_points.iter().filter(|p| grid.near(p)).count();
+    let explained = body_points.iter().filter(|p| tree.near(p)).count();
     Some(explained as f64 / body_points.len() as f64)
 }
 
