@@ -309,27 +309,27 @@ fn eval_with_fit_config(dir: &Path, rec: &Path, parser: &str, name: &str, fit_ya
 }
 
 #[test]
-fn a_second_start_from_median_centroids_mends_cold_fits_in_a_simulated_two_person_scene() {
-    // Two people, one reaching a leg across the other's (simulator, simple scene, seed 21,
-    // 4 frames, ground-truth masks): fusion gives most of the reaching leg to the other person,
-    // and the cold fits' part centroids are pulled off the parts. A cold fit whose part means
-    // lie > 5 cm from their medians is also fitted from the medians (`robust_start_m`), and the
-    // lower data cost picks the median start in all three cold fits here. Measured: V2V median
-    // 24.2 mm with the second start (default), 39.1 without. The side and limb tests mend these
-    // fits too (16.1 mm with the second start, 15.8 without), so both runs leave them off.
+fn a_second_start_from_median_centroids_mends_bodypix_fits_in_a_simulated_two_person_scene() {
+    // Two people (simulator, simple scene, seed 31, 4 frames, BodyPix + YOLOX): BodyPix's
+    // stray labels (a neighbour's limb, bleeding onto the floor) pull part means off the parts,
+    // and a fit started from those centroids lands in the wrong basin. A cold fit whose part
+    // means lie > 5 cm from their medians is also fitted from the medians (`robust_start_m`),
+    // and the lower data cost is kept; so is a claimant whose previous fit does not explain the
+    // limb it was given. Measured: V2V median 39.9 mm with the second start (default), 56.7
+    // without.
     let tmp = tempfile::tempdir().unwrap();
-    let rec = simulate(tmp.path(), "simple", 21, 2, 4);
-    let off_yaml = format!("{NO_SIDE_OR_LIMB_TESTS}  robust_start_m: 0.0\n");
-    let eval = |name: &str, yaml: &str| eval_with_fit_config(tmp.path(), &rec, "masks", name, Some(yaml));
-    let (on, off) = (eval("on", NO_SIDE_OR_LIMB_TESTS), eval("off", &off_yaml));
+    let rec = simulate(tmp.path(), "simple", 31, 2, 4);
+    let eval = |name: &str, yaml: Option<&str>| eval_with_fit_config(tmp.path(), &rec, "bodypix", name, yaml);
+    let (on, off) = (eval("on", None), eval("off", Some("research:\n  robust_start_m: 0.0\n")));
     let v2v = |m: &serde_json::Value| m["fit"]["v2v_mm_median"].as_f64().unwrap();
-    let (on, off) = (v2v(&on), v2v(&off));
-    eprintln!("V2V median: {on:.1} mm with the median start, {off:.1} without");
-    assert!(on < 30.0, "V2V {on:.1} mm with the median start");
+    let (v_on, v_off) = (v2v(&on), v2v(&off));
+    eprintln!("V2V median: {v_on:.1} mm with the median start, {v_off:.1} without");
+    assert!(v_on < 45.0, "V2V {v_on:.1} mm with the median start");
     assert!(
-        on < off - 5.0,
-        "with {on:.1} vs without {off:.1}: the scene no longer tests the median start"
+        v_on < v_off - 8.0,
+        "with {v_on:.1} vs without {v_off:.1}: the scene no longer tests the median start"
     );
+    assert_eq!(on["fit"]["persons_matched"], off["fit"]["persons_matched"]);
 }
 
 #[test]

@@ -594,6 +594,19 @@ pub struct FitResult {
     /// The refined canonical part id of every input point (same order as the input).
     pub refined_labels: Vec<u8>,
     pub report: FitReport,
+    /// What the refinement of this fit reads while it is still to be done: the fitter refines
+    /// only the fits it keeps (each refinement queries every point against the body), so the
+    /// hypotheses it discards are never refined.
+    pending_refinement: Option<PendingRefinement>,
+}
+
+/// The input of a fit's label refinement (see [`FitResult`]).
+#[derive(Clone, Debug)]
+struct PendingRefinement {
+    /// The labels the stage fitted (the refined labels of the first stage in a re-fit on them).
+    labels: Vec<u8>,
+    /// Limb labels matched either side in that stage.
+    unsided: bool,
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -262,6 +262,69 @@ pub fn fit_frame_with(fitter: &Fitter, persons: &[PersonInput]) -> FrameFit {
     fit_frame_seen(fitter, persons, None)
 }
 
+/// The claimant `i`'s claimed points (part, world position) of `moves`.
+fn claims_of(moves: &[(usize, usize, u8, Vec<usize>)], persons: &[PersonInput], i: usize) -> Vec<(u8, Point3)> {
+    moves
+        .iter()
+        .filter(|m| m.0 == i)
+        .flat_map(|(_, from, part, idx)| idx.iter().map(move |&k| (*part, persons[*from].points[k].point())))
+        .collect()
+}
+
+/// A claimant fitted again on `pts` (its points with the claimed ones). From the previous
+/// frame's fit first, where there is one: it holds the limb where the last frame's claim put
+/// it, and when that fit explains the claimed points (their median distance to its vertices of
+/// their part within `limb_unexplained_m`) it is kept. Otherwise from the part centroids as
+/// well (the limb must travel to the points, which a robust kernel of a few centimetres would
+/// ignore from a warm start), and the lower final objective is kept.
+fn refit_claimant(
+    fitter: &Fitter,
+    pts: &[LabelledPoint],
+    warm: Option<&BodyParams>,
+    claimed: &[(u8, Point3)],
+    i: usize,
+    seen: Option<&FreeSpace>,
+) -> Result<FitResult, FitError> {
+    let warm = match warm.map(|w| fitter.fit_seen(pts, Some(w), &[], i, seen)) {
+        Some(Ok(w)) if claims_explained(fitter, &w, claimed) => return Ok(w),
+        other => other,
+    };
+    let cold = fitter.fit_seen(pts, None, &[], i, seen);
+    match warm {
+        Some(Ok(w)) if cold.as_ref().map_or(true, |c| w.report.final_cost < c.report.final_cost) => Ok(w),
+        _ => cold,
+    }
+}
+
+/// Whether `fit` explains the claimed points: their median distance to its vertices of their
+/// part (either side) is within `limb_unexplained_m`.
+fn claims_explained(fitter: &Fitter, fit: &FitResult, claimed: &[(u8, Point3)]) -> bool {
+    let vparts = fitter.model().vertex_parts();
+    let mut of_part: BTreeMap<u8, Vec<Point3>> = BTreeMap::new();
+    let mut d: Vec<f64> = claimed
+        .iter()
+        .map(|(part, q)| {
+            let verts = of_part.entry(*part).or_insert_with(|| {
+                let want = Part::from_u8(*part);
+                let on_part = |vp: &Part| want.is_some_and(|w| *vp == w || *vp == w.mirrored());
+                fit.output
+                    .vertices
+                    .iter()
+                    .zip(vparts)
+                    .filter(|(_, vp)| on_part(vp))
+                    .map(|(v, _)| *v)
+                    .collect()
+            });
+            verts.iter().map(|v| (v - q).norm()).fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    if d.is_empty() {
+        return false;
+    }
+    d.sort_by(f64::total_cmp);
+    d[d.len() / 2] <= fitter.config().multi_person.limb_unexplained_m
+}
+
 /// [`fit_frame_with`] with the frame set's depth views (see [`Fitter::fit_seen`]).
 pub fn fit_frame_seen(fitter: &Fitter, persons: &[PersonInput], seen: Option<&FreeSpace>) -> FrameFit {
     let t0 = Instant::now();
@@ -322,14 +385,7 @@ pub fn fit_frame_seen(fitter: &Fitter, persons: &[PersonInput], seen: Option<&Fr
             .map(|i| {
                 let pts = owned[i].as_ref()?;
                 Some(if claimant[i] {
-                    // From the part centroids and, where there is one, from the previous
-                    // frame's fit (it holds the limb where the last frame's claim put it); the
-                    // lower final objective is kept.
-                    let cold = fitter.fit_seen(pts, None, &[], i, seen);
-                    match persons[i].warm_start.as_ref().map(|w| fitter.fit_seen(pts, Some(w), &[], i, seen)) {
-                        Some(Ok(warm)) if cold.as_ref().map_or(true, |c| warm.report.final_cost < c.report.final_cost) => Ok(warm),
-                        _ => cold,
-                    }
+                    refit_claimant(fitter, pts, persons[i].warm_start.as_ref(), &claims_of(&moves, persons, i), i, seen)
                 } else {
                     match first[i].as_ref() {
                         Ok(f) => fitter.refit(pts, f, &[], i, config.multi_person.contact_outer_iterations, seen),

@@ -3,7 +3,7 @@
 
 use super::prior::PosePrior;
 use super::sides::needs_side_resolution;
-use super::{Ablation, FitConfig, FitError, FitReport, FitResult, FreeSpace, Optimiser, ResidualKind, SideMode};
+use super::{Ablation, FitConfig, FitError, FitReport, FitResult, FreeSpace, Optimiser, PendingRefinement, ResidualKind, SideMode};
 use crate::body::{BodyModel, BodyOutput, BodyParams, JacobianRequest};
 use crate::cloud::LabelledPoint;
 use crate::eval::body::umeyama;
@@ -563,6 +563,7 @@ impl<'m> Fitter<'m> {
         if limbs {
             fit = self.limb_test(points, &pts, &labels, fit, others, person, seen);
         }
+        let mut fit = self.refined(fit, points);
         fit.report.seen_through_fraction = self.seen_through_of(&fit.output, seen);
         if testing || limbs {
             // Every hypothesis' time counts.
@@ -809,6 +810,7 @@ impl<'m> Fitter<'m> {
         person: usize,
         stage: Stage2,
     ) -> Result<FitResult, FitError> {
+        let first = self.refined(first, points);
         // The centroid-only ablation has no full fit, so no re-fit either.
         let relabel = self.cfg.research.ablation != Ablation::CentroidOnly
             && first.report.relabelled_fraction >= self.cfg.refinement.relabel_refit_min_fraction
@@ -844,10 +846,8 @@ impl<'m> Fitter<'m> {
         let Ok(mut second) = self.rounds(input, Some(&first.params), others, person, rounds) else {
             return Ok(first);
         };
-        let changed = second.refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
         let r = &mut second.report;
         r.follows(&first.report);
-        r.relabelled_fraction = changed as f64 / points.len().max(1) as f64;
         r.relabel_refits += usize::from(relabel);
         Ok(second)
     }
@@ -872,19 +872,14 @@ impl<'m> Fitter<'m> {
         hold: bool,
     ) -> Result<FitResult, FitError> {
         let unsided = self.unsided_for(&part_labels(points));
-        self.rounds(
-            points,
-            warm,
-            others,
-            person,
-            Rounds {
-                outer,
-                mixture,
-                hold,
-                unsided,
-                seen: None,
-            },
-        )
+        let rounds = Rounds {
+            outer,
+            mixture,
+            hold,
+            unsided,
+            seen: None,
+        };
+        Ok(self.refined(self.rounds(points, warm, others, person, rounds)?, points))
     }
 
     /// A warm re-fit from `from` (one stage of `outer` rounds, the pose prior's mixture), with
@@ -905,7 +900,7 @@ impl<'m> Fitter<'m> {
             unsided: from.report.sides_resolved,
             seen,
         };
-        let mut r = self.rounds(points, Some(&from.params), others, person, rounds)?;
+        let mut r = self.refined(self.rounds(points, Some(&from.params), others, person, rounds)?, points);
         r.report.side_test_scores = from.report.side_test_scores.clone();
         r.report.seen_through_fraction = self.seen_through_of(&r.output, seen);
         Ok(r)
@@ -1070,15 +1065,10 @@ impl<'m> Fitter<'m> {
         let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len().max(1) as f64).sqrt();
         res.sort_by(|a, b| a.total_cmp(b));
         let med = res.get(res.len() / 2).copied().unwrap_or(0.0);
-        let input: Vec<u8> = points.iter().map(|p| p.part).collect();
-        let refined_labels = refine_labels(
-            &output.vertices,
-            self.model.vertex_parts(),
-            &pts,
-            &input,
-            &self.cfg.refinement_rule(unsided),
-        );
-        let changed = refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
+        let pending = PendingRefinement {
+            labels: points.iter().map(|p| p.part).collect(),
+            unsided,
+        };
         let penetrating = count_penetrating(&output.vertices, &self.anchors[0], others);
         let final_term = self.prior_term(&prep, &output, &params);
         let final_cost = self.cost_only(&params, warm.unwrap_or(&params), &final_term, &corr);
@@ -1115,7 +1105,8 @@ impl<'m> Fitter<'m> {
             limbs_refitted: 0,
             warm_started: warm.is_some(),
             seen_through_fraction: None,
-            relabelled_fraction: changed as f64 / points.len().max(1) as f64,
+            // Set by the refinement (`Fitter::refined`).
+            relabelled_fraction: f64::NAN,
             penetrating_vertices: penetrating,
             unseen_joints,
             relabel_refits: 0,
@@ -1123,9 +1114,25 @@ impl<'m> Fitter<'m> {
         Ok(FitResult {
             params,
             output,
-            refined_labels,
+            refined_labels: Vec::new(),
             report,
+            pending_refinement: Some(pending),
         })
+    }
+
+    /// `fit` (a fit of `points`) with its labels refined from the fitted body (§3.6, see
+    /// [`refine_labels`]) where that is still pending, and the fraction of `points` whose label
+    /// the refinement changed.
+    fn refined(&self, mut fit: FitResult, points: &[LabelledPoint]) -> FitResult {
+        let Some(pending) = fit.pending_refinement.take() else {
+            return fit;
+        };
+        let pts: Vec<Vector3> = points.iter().map(|p| p.point().coords).collect();
+        let rule = self.cfg.refinement_rule(pending.unsided);
+        fit.refined_labels = refine_labels(&fit.output.vertices, self.model.vertex_parts(), &pts, &pending.labels, &rule);
+        let changed = fit.refined_labels.iter().zip(points).filter(|(a, b)| **a != b.part).count();
+        fit.report.relabelled_fraction = changed as f64 / points.len().max(1) as f64;
+        fit
     }
 
     /// The same body rotated by `angle` about the world axis `up` through `c`.
