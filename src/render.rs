@@ -60,11 +60,19 @@ fn body_mesh(model: &BodyModel, body: &FittedBody) -> Mesh {
     }
 }
 
+/// The per-pixel rays of the cameras [`render_bodies`] renders into, computed once per camera.
+static RAYS: RayTables<[f64; 2]> = RayTables::new();
+
+/// Computes `camera`'s ray table now (it takes an undistortion per pixel), so that the first
+/// [`render_bodies`] into it does not: a long-running pipeline prepares its cameras at start.
+pub fn prepare(camera: &PinholeCamera) {
+    RAYS.get(camera, ray_table);
+}
+
 /// Renders `bodies` (fits of `model`) into `camera` placed at `world_from_cam`. Bodies whose
 /// vertex count is not the model's are skipped (they cannot carry its faces). The camera's ray
-/// table is computed once per camera and shared by later calls.
+/// table is computed once per camera (see [`prepare`]) and shared by later calls.
 pub fn render_bodies(model: &BodyModel, bodies: &[FittedBody], camera: &PinholeCamera, world_from_cam: &Isometry3) -> BodyRender {
-    static RAYS: RayTables<[f64; 2]> = RayTables::new();
     let rays = RAYS.get(camera, ray_table);
     let mut scene = RenderScene::new(vec![Material::solid([0.5; 3])]);
     for b in bodies.iter().filter(|b| b.vertices.len() == model.num_vertices()) {

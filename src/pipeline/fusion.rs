@@ -50,6 +50,11 @@ impl<'m> FusionStage<'m> {
     /// `cfg` must be validated ([`PipelineConfig::validate`]).
     pub fn new(rig: Rig, cfg: PipelineConfig, fit: Option<FitStage<'m>>) -> FusionStage<'m> {
         let tracker = Tracker::new(cfg.tracking.clone());
+        if cfg.prior.enabled && fit.is_some() {
+            // The prior renders into every depth camera from the second frame set on.
+            use rayon::prelude::*;
+            rig.cameras.par_iter().for_each(|c| crate::render::prepare(&c.depth));
+        }
         FusionStage {
             rig,
             cfg,

@@ -42,11 +42,12 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// Stage statistics of frame reports.
 pub fn stage_stats(reports: &[FrameReport]) -> Vec<StageStat> {
-    let stages: [(&str, fn(&FrameReport) -> f64); 9] = [
+    let stages: [(&str, fn(&FrameReport) -> f64); 10] = [
         ("parse+detect (slowest camera)", |r| r.times.parse_ms),
         ("back-project (slowest camera)", |r| r.times.backproject_ms),
         ("algorithm 1 boxes (slowest camera)", |r| r.times.boxes_ms),
         ("camera stage (slowest camera)", |r| r.times.camera_ms),
+        ("prior (tracked bodies)", |r| r.times.prior_ms),
         ("fuse", |r| r.times.fuse_ms),
         ("fit (all persons)", |r| r.times.fit_ms),
         ("refine labels", |r| r.times.refine_ms),
