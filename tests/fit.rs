@@ -444,6 +444,39 @@ fn centroid_only_is_worse_than_the_full_fit_and_no_parts_runs() {
 }
 
 #[test]
+fn the_kept_hypothesis_carries_the_refined_labels_of_its_own_body() {
+    // The fitter refines labels only on the fits it keeps: after the side test (two fits) and
+    // the limb test (a re-fit per limb), the labels and the relabelled fraction it returns must
+    // be the kept body's own, for a cold fit, a warm fit and a re-fit.
+    let m = model();
+    let joints = fit::body_joint_indices(m);
+    let sp = &synth::persons(m, &joints, &synth::SynthConfig::default(), 1, 5)[0];
+    let cfg = FitConfig::default();
+    let fitter = fit::Fitter::new(m, cfg.clone()).unwrap();
+    let pts: Vec<Vector3> = sp.points.iter().map(|p| p.point().coords).collect();
+    let input: Vec<u8> = sp.points.iter().map(|p| p.part).collect();
+    let check = |what: &str, r: &fit::FitResult, unsided: bool| {
+        assert_eq!(r.refined_labels.len(), sp.points.len(), "{what}");
+        let changed = r.refined_labels.iter().zip(&input).filter(|(a, b)| a != b).count();
+        let fraction = changed as f64 / input.len() as f64;
+        assert_eq!(r.report.relabelled_fraction, fraction, "{what}");
+        if r.report.relabel_refits == 0 {
+            // Refined from the input labels: recomputing on the kept body gives the same.
+            let own = fit::refine_labels(&r.output.vertices, m.vertex_parts(), &pts, &input, &cfg.refinement_rule(unsided));
+            assert_eq!(r.refined_labels, own, "{what}: the labels are not the kept body's");
+        }
+    };
+    let cold = fitter.fit(&sp.points, None, &[], 0).unwrap();
+    assert_eq!(cold.report.side_test_scores.len(), 2, "the side test did not run");
+    assert!(cold.report.limb_test_scores.len() > 1, "the limb test did not run");
+    check("cold", &cold, cold.report.sides_resolved);
+    let warm = fitter.fit(&sp.points, Some(&sp.gt_params), &[], 0).unwrap();
+    check("warm", &warm, warm.report.sides_resolved);
+    let refit = fitter.refit(&sp.points, &cold, &[], 0, 2, None).unwrap();
+    check("refit", &refit, refit.report.sides_resolved);
+}
+
+#[test]
 fn warm_start_from_the_truth_stays_at_the_truth() {
     let m = model();
     let joints = fit::body_joint_indices(m);
