@@ -146,40 +146,43 @@ impl<'m> FusionStage<'m> {
             let inputs = inputs(&self.rig, &result.views);
             result.fusion.labelled_cloud(&inputs)
         };
-        // 2b. Prior, part half: the fused cloud's body points take their predicted body's part.
-        if let (true, true, Some(stage)) = (self.cfg.prior.enabled, self.cfg.prior.parts, &self.fit) {
-            let tp = Instant::now();
-            let agreeing: Vec<PriorBody> = prior.into_iter().filter(|b| !reinitialised.contains(&b.person)).collect();
-            let taken = take_parts(&mut result.cloud, &agreeing, stage.model.vertex_parts(), &self.cfg.prior);
-            if let Some(stats) = result.report.prior.as_mut() {
-                stats.relabelled = taken.relabelled;
-                stats.claimed = taken.claimed;
-            }
-            result.report.times.prior_ms += ms(tp);
+        // 2b. Prior, part half: the fused cloud's body points take their predicted body's part;
+        // 3. fit, warm-started from the tracks. Side by side: the part half rewrites the fused
+        // cloud, which the fit does not read (it fits each person's cloud with the parser's parts).
+        let parts_on = self.cfg.prior.enabled && self.cfg.prior.parts;
+        let agreeing: Vec<PriorBody> = prior
+            .into_iter()
+            .filter(|b| parts_on && !reinitialised.contains(&b.person))
+            .collect();
+        let (taken, fitted) = {
+            let (cloud, fusion, views) = (&mut result.cloud, &result.fusion, &result.views);
+            let (stage, rig, prior_cfg) = (self.fit.as_ref(), &self.rig, &self.cfg.prior);
+            rayon::join(
+                || {
+                    let tp = Instant::now();
+                    let s = stage.filter(|_| parts_on)?;
+                    Some((take_parts(cloud, &agreeing, s.model.vertex_parts(), prior_cfg), ms(tp)))
+                },
+                || {
+                    let tfit = Instant::now();
+                    stage.map(|s| (fit_persons(s, rig, fusion, views, assigned), ms(tfit)))
+                },
+            )
+        };
+        if let (Some((taken, parts_ms)), Some(stats)) = (taken, result.report.prior.as_mut()) {
+            stats.relabelled = taken.relabelled;
+            stats.claimed = taken.claimed;
+            result.report.times.prior_ms += parts_ms;
         }
-        // 3. Fit, warm-started from the tracks; 4. labels refined from the fits.
-        if let Some(stage) = &self.fit {
-            let tfit = Instant::now();
-            let persons: Vec<PersonInput> = result
-                .fusion
-                .persons
-                .iter()
-                .zip(assigned)
-                .map(|(p, (track, warm))| PersonInput {
-                    person: track,
-                    points: p.cloud.points.clone(),
-                    warm_start: warm,
-                })
-                .collect();
-            let seen = free_space(&self.rig, &result.views, stage.config());
-            let fits = crate::fit::fit_frame_seen(&stage.fitter, &persons, seen.as_ref());
+        // 4. Labels refined from the fits.
+        if let (Some(stage), Some((fits, fit_ms))) = (&self.fit, fitted) {
             for (k, r) in &fits.persons {
                 self.tracker.set_fit(*k, r.as_ref().ok().map(|f| f.params.clone()));
             }
             if self.cfg.prior.enabled {
                 self.prior = next_prior_of(&self.cfg.prior, &fits, &reinitialised);
             }
-            result.report.times.fit_ms = ms(tfit);
+            result.report.times.fit_ms = fit_ms;
             result.report.notes.extend(fits.claims.iter().map(|c| format!("fit: {c}")));
             result.report.fits = fits.persons.iter().map(|(k, r)| PersonFitSummary::of(*k, r)).collect();
             if self.cfg.refine_labels {
@@ -234,6 +237,29 @@ impl<'m> FusionStage<'m> {
         }
         Ok(fuse_with_view_boxes(&inputs, local, &self.cfg.fusion)?)
     }
+}
+
+/// The fits of the fused persons, warm-started from their tracks (`assigned`: per person its
+/// track and the track's last fit), with the views' free space for the side and limb tests.
+fn fit_persons(
+    stage: &FitStage,
+    rig: &Rig,
+    fusion: &FusionOutput,
+    views: &[ViewResult],
+    assigned: Vec<(TrackId, Option<crate::body::BodyParams>)>,
+) -> FrameFit {
+    let persons: Vec<PersonInput> = fusion
+        .persons
+        .iter()
+        .zip(assigned)
+        .map(|(p, (track, warm))| PersonInput {
+            person: track,
+            points: p.cloud.points.clone(),
+            warm_start: warm,
+        })
+        .collect();
+    let seen = free_space(rig, views, stage.config());
+    crate::fit::fit_frame_seen(&stage.fitter, &persons, seen.as_ref())
 }
 
 /// Next frame set's predicted bodies: this frame set's trusted fits (constant position),

@@ -596,13 +596,54 @@ impl ViewGeometry<'_> {
 /// The fraction of `points`' body points within `max_distance_m` of `body`'s vertices; None
 /// when there are no body points.
 pub fn explained_fraction(body: &PriorBody, points: &[LabelledPoint], max_distance_m: f64) -> Option<f64> {
-    let tree = VertexTree::new(std::slice::from_ref(body), max_distance_m);
+    use rayon::prelude::*;
     let body_points: Vec<Point3> = points.iter().filter(|p| p.part != 0).map(|p| p.point()).collect();
     if body_points.is_empty() {
         return None;
     }
-    let explained = body_points.iter().filter(|p| tree.near(p)).count();
-    Some(explained as f64 / body_points.len() as f64)
+    // Most points lie in a cell that holds a vertex; only the others need the search.
+    let cells = FilledCells::new(&body.vertices, max_distance_m);
+    let rest: Vec<&Point3> = body_points.par_iter().filter(|p| !cells.holds(p)).collect();
+    let far = if rest.is_empty() {
+        0
+    } else {
+        let tree = VertexTree::new(std::slice::from_ref(body), max_distance_m);
+        rest.par_iter().filter(|p| !tree.near(p)).count()
+    };
+    Some((body_points.len() - far) as f64 / body_points.len() as f64)
+}
+
+/// The cells of a grid of side `radius / √3` that hold a vertex: any point of such a cell lies
+/// within the radius of that vertex (the cell's diagonal is the radius), so a point in one is
+/// near the vertices without a search.
+struct FilledCells {
+    side_m: f64,
+    cells: std::collections::HashSet<[i64; 3]>,
+}
+
+impl FilledCells {
+    fn new(vertices: &[Point3], radius_m: f64) -> FilledCells {
+        // A hair under the diagonal, so that rounding cannot admit a point beyond the radius.
+        let side_m = radius_m / 3f64.sqrt() * (1.0 - 1e-9);
+        let mut out = FilledCells {
+            side_m,
+            cells: Default::default(),
+        };
+        if side_m > 0.0 {
+            out.cells = vertices.iter().filter_map(|v| out.cell(v)).collect();
+        }
+        out
+    }
+
+    fn cell(&self, p: &Point3) -> Option<[i64; 3]> {
+        let k = |x: f64| (x / self.side_m).floor();
+        let c = [k(p.x), k(p.y), k(p.z)];
+        c.iter().all(|x| x.is_finite() && x.abs() < 1e15).then(|| c.map(|x| x as i64))
+    }
+
+    fn holds(&self, p: &Point3) -> bool {
+        self.cell(p).is_some_and(|c| self.cells.contains(&c))
+    }
 }
 
 /// A fit that may become a prior body.
@@ -650,6 +691,31 @@ mod tests {
             }
         }
         PriorBody { person, vertices }
+    }
+
+    #[test]
+    fn the_explained_fraction_counts_the_points_within_the_distance_of_a_vertex() {
+        // Against a brute-force count, for points on, near and far from a body (the grid's fast
+        // accept must never admit a point beyond the distance).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let body = cube_body(0, Point3::new(0.4, -0.2, 1.0));
+        for radius_m in [0.03, 0.06, 0.15] {
+            let points: Vec<LabelledPoint> = (0..3000)
+                .map(|_| {
+                    point(
+                        [0.4, -0.2, 1.0].map(|c| c + rng.random_range(-0.35f32..0.35)),
+                        1 + rng.random_range(0..3),
+                    )
+                })
+                .collect();
+            let near = |p: &LabelledPoint| body.vertices.iter().any(|v| (v - p.point()).norm() <= radius_m);
+            let want = points.iter().filter(|p| near(p)).count() as f64 / points.len() as f64;
+            let got = explained_fraction(&body, &points, radius_m).unwrap();
+            assert!((got - want).abs() < 1e-12, "radius {radius_m}: {got} vs brute force {want}");
+            assert!(want > 0.05 && want < 0.95, "radius {radius_m}: the points test both sides ({want})");
+        }
+        assert_eq!(explained_fraction(&body, &[point([0.0; 3], 0)], 0.15), None);
     }
 
     fn point(p: [f32; 3], part: u8) -> LabelledPoint {
