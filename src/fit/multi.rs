@@ -160,20 +160,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
         })
         .collect();
     // A part's fitted vertices.
-    let verts_of = |i: usize, p: Part| -> Vec<Point3> {
-        match &fits[i] {
-            Ok(f) => f
-                .output
-                .vertices
-                .iter()
-                .zip(vparts)
-                .filter(|(_, vp)| **vp == p || (unsided && **vp == p.mirrored()))
-                .map(|(v, _)| *v)
-                .collect(),
-            Err(_) => Vec::new(),
-        }
-    };
-    let nearest = |set: &[Point3], q: &Point3| set.iter().map(|v| (v - q).norm_squared()).fold(f64::INFINITY, f64::min).sqrt();
+    let verts_of = |i: usize, p: Part| -> Vec<Point3> { fits[i].as_ref().map_or(Vec::new(), |f| part_vertices(f, vparts, p, unsided)) };
     let mut out: Vec<(usize, usize, u8, Vec<usize>)> = Vec::new();
     // Per claimant: the points it has claimed so far, by part (anchors for the next parts).
     let mut claimed: Vec<Vec<(Part, Point3)>> = vec![Vec::new(); n];
@@ -202,7 +189,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
             }
             let far: Vec<usize> = idx
                 .into_iter()
-                .filter(|&k| nearest(&own, &persons[j].points[k].point()) > cfg.multi_person.limb_unexplained_m)
+                .filter(|&k| nearest_distance(&own, &persons[j].points[k].point()) > cfg.multi_person.limb_unexplained_m)
                 .collect();
             if far.len() < UNSEEN_PART_POINTS {
                 continue;
@@ -222,8 +209,8 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
                     if anchor.len() < UNSEEN_PART_POINTS {
                         anchor = verts_of(i, parent);
                     }
-                    let d = nearest(&anchor, &centroid);
-                    (d <= cfg.multi_person.limb_claim_reach_m && d < nearest(&donor_parent, &centroid)).then_some((i, d, anchor))
+                    let d = nearest_distance(&anchor, &centroid);
+                    (d <= cfg.multi_person.limb_claim_reach_m && d < nearest_distance(&donor_parent, &centroid)).then_some((i, d, anchor))
                 })
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             if let Some((i, _, anchor)) = best {
@@ -233,7 +220,7 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
                     .into_iter()
                     .filter(|&k| {
                         let q = persons[j].points[k].point();
-                        nearest(&anchor, &q) < nearest(&donor_parent, &q)
+                        nearest_distance(&anchor, &q) < nearest_distance(&donor_parent, &q)
                     })
                     .collect();
                 if take.len() < MIN_CLAIM_POINTS {
@@ -248,6 +235,23 @@ fn claim_limbs(fitter: &Fitter, persons: &[PersonInput], fits: &[Result<FitResul
         }
     }
     out
+}
+
+/// The vertices of `fit` on `part` (of `vertex_parts`, the model's), and on its mirrored part
+/// too when `either_side`.
+fn part_vertices(fit: &FitResult, vertex_parts: &[Part], part: Part, either_side: bool) -> Vec<Point3> {
+    fit.output
+        .vertices
+        .iter()
+        .zip(vertex_parts)
+        .filter(|(_, vp)| **vp == part || (either_side && **vp == part.mirrored()))
+        .map(|(v, _)| *v)
+        .collect()
+}
+
+/// The distance from `q` to the nearest point of `set` (infinite for an empty set).
+fn nearest_distance(set: &[Point3], q: &Point3) -> f64 {
+    set.iter().map(|v| (v - q).norm_squared()).fold(f64::INFINITY, f64::min).sqrt()
 }
 
 /// Fits every person of a frame in parallel, then re-fits those in contact with a penetration
@@ -304,18 +308,10 @@ fn claims_explained(fitter: &Fitter, fit: &FitResult, claimed: &[(u8, Point3)]) 
     let mut d: Vec<f64> = claimed
         .iter()
         .map(|(part, q)| {
-            let verts = of_part.entry(*part).or_insert_with(|| {
-                let want = Part::from_u8(*part);
-                let on_part = |vp: &Part| want.is_some_and(|w| *vp == w || *vp == w.mirrored());
-                fit.output
-                    .vertices
-                    .iter()
-                    .zip(vparts)
-                    .filter(|(_, vp)| on_part(vp))
-                    .map(|(v, _)| *v)
-                    .collect()
-            });
-            verts.iter().map(|v| (v - q).norm()).fold(f64::INFINITY, f64::min)
+            let verts = of_part
+                .entry(*part)
+                .or_insert_with(|| Part::from_u8(*part).map_or(Vec::new(), |w| part_vertices(fit, vparts, w, true)));
+            nearest_distance(verts, q)
         })
         .collect();
     if d.is_empty() {
